@@ -1,0 +1,1 @@
+"""Shard readers -> torch datasets and batches of variable-size scenes."""

@@ -1,0 +1,1 @@
+"""Encoder, denoiser, diffusion schedule and samplers, estimators, heads, baselines, zoo."""
