@@ -29,3 +29,7 @@ class RawScene:
     av_index: int
     agent_index: int
     num_observed: int  # tracks [0, num_observed) have a row among the first 20 timestamps
+    # track index of each CSV row at timestamp 19, in file row order (HiVT's ``df_19``: it queries
+    # lanes and pairs lanes with actors in this order, and rows within a timestamp are not sorted in
+    # real files). None = actors valid at step 19 in track order (exact only if the file agrees).
+    rows_at_19: np.ndarray | None = None  # int64 [K]

@@ -59,6 +59,9 @@ class Scene:
     traffic_controls: np.ndarray  # bool [L]
     lane_actor_index: np.ndarray  # int64 [2, E], rows (lane segment, actor)
     lane_actor_vectors: np.ndarray  # float32 [E, 2], lane start - actor position at step 19
+    # actors with a CSV row at step 19, in file row order (see RawScene.rows_at_19); kept so that a
+    # re-framed scene (raw_from_scene -> build_scene) orders lanes and pairs exactly as HiVT. Optional.
+    rows_at_19: np.ndarray | None = None  # int64 [K]
 
     @property
     def num_actors(self) -> int:
@@ -110,3 +113,7 @@ class Scene:
         if e and (self.lane_actor_index.min() < 0 or self.lane_actor_index[0].max() >= lanes
                   or self.lane_actor_index[1].max() >= n):
             raise AdmbenchError(f"{where}: lane_actor_index points outside [0, L) x [0, N)")
+        r19 = self.rows_at_19
+        if r19 is not None and (not isinstance(r19, np.ndarray) or r19.ndim != 1 or r19.dtype != np.int64
+                                or (r19.size and (r19.min() < 0 or r19.max() >= n))):
+            raise AdmbenchError(f"{where}: field rows_at_19 should be int64[K] with values in [0, {n})")
