@@ -1,0 +1,351 @@
+"""build_scene against an independent, loop-by-loop re-statement of HiVT's ``process_argoverse``.
+
+The reference below works from CSV-like rows (file order) with torch float32 tensors, one actor
+at a time, exactly as HiVT's code reads; build_scene works from a RawScene with vectorised numpy.
+Each HiVT edge case has its own hand-built scene, and random scenes cover the combinations.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from admbench.converters.frames import build_scene, perturb_history, raw_from_scene
+from admbench.converters.raw import AV_TRACK_ID, RawScene
+from admbench.errors import AdmbenchError
+from admbench.schemas.scene import OBJECT_TYPES, TURN_DIRECTIONS
+
+
+@dataclass
+class Row:
+    ts: float
+    track: str
+    otype: str
+    x: float
+    y: float
+
+
+class ToyMap:
+    """A CityMap-like lane table: Manhattan box query on each lane's centerline bbox +- 1.9 m."""
+
+    def __init__(self, lanes: list[tuple[int, np.ndarray, bool, str, bool]]) -> None:
+        self.lane_ids = np.array([lane[0] for lane in lanes], dtype=np.int64)
+        self.lines = [np.asarray(lane[1], dtype=np.float64) for lane in lanes]
+        counts = [len(c) for c in self.lines]
+        self.centerline_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.centerline_points = np.concatenate(self.lines) if lanes else np.zeros((0, 2))
+        self.is_intersections = np.array([lane[2] for lane in lanes], dtype=bool)
+        self.turn_directions = np.array([TURN_DIRECTIONS.index(lane[3]) for lane in lanes], dtype=np.int8)
+        self.traffic_controls = np.array([lane[4] for lane in lanes], dtype=bool)
+        self.bbox = np.array([[*(c.min(0) - 1.9), *(c.max(0) + 1.9)] for c in self.lines]).reshape(-1, 4)
+        self.attrs = {lane[0]: lane[2:] for lane in lanes}
+        self.line_of = {lane[0]: self.lines[i] for i, lane in enumerate(lanes)}
+
+    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        b = self.bbox
+        hit = ((b[None, :, 0] <= xy[:, None, 0] + radius) & (b[None, :, 2] >= xy[:, None, 0] - radius)
+               & (b[None, :, 1] <= xy[:, None, 1] + radius) & (b[None, :, 3] >= xy[:, None, 1] - radius))
+        q, lane = np.nonzero(hit)
+        return q.astype(np.int64), lane.astype(np.int64)
+
+    # the two calls HiVT makes on ArgoverseMap, for the reference
+    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
+        _, rows = self.lane_rows_in_boxes(np.array([[x, y]]), radius)
+        return [int(self.lane_ids[r]) for r in rows]
+
+
+def raw_from_rows(rows: list[Row], seq_id: int = 1, city: str = "PIT") -> RawScene:
+    """What the CSV reader produces (contract of RawScene), by a plain loop over the rows."""
+    stamps = sorted({r.ts for r in rows})
+    hist = set(stamps[:20])
+    observed = list(dict.fromkeys(r.track for r in rows if r.ts in hist))
+    rest = [t for t in dict.fromkeys(r.track for r in rows) if t not in observed]
+    tracks = observed + rest
+    n, t = len(tracks), len(stamps)
+    pos, valid = np.zeros((n, t, 2)), np.zeros((n, t), dtype=bool)
+    types = np.zeros(n, dtype=np.int8)
+    for r in rows:
+        i, s = tracks.index(r.track), stamps.index(r.ts)
+        pos[i, s] = (r.x, r.y)
+        valid[i, s] = True
+        types[i] = OBJECT_TYPES.index(r.otype)
+    rows19 = [tracks.index(r.track) for r in rows if len(stamps) > 19 and r.ts == stamps[19]]
+    return RawScene(seq_id=seq_id, city=city, source=f"{seq_id}.csv", timestamps=np.array(stamps),
+                    track_ids=tracks, object_types=types, positions=pos, valid=valid,
+                    av_index=tracks.index(AV_TRACK_ID),
+                    agent_index=next(i for i, r in enumerate(tracks) if types[i] == 1),
+                    num_observed=len(observed), rows_at_19=np.array(rows19, dtype=np.int64))
+
+
+def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50.0) -> dict:
+    """HiVT's process_argoverse + get_lane_features, statement by statement, on rows in file order."""
+    stamps = sorted({r.ts for r in rows})
+    hist = set(stamps[:20])
+    actor_ids = list(dict.fromkeys(r.track for r in rows if r.ts in hist))
+    rows = [r for r in rows if r.track in actor_ids]
+    n = len(actor_ids)
+    av_rows = [r for r in rows if r.otype == "AV"]
+    origin = torch.tensor([av_rows[19].x, av_rows[19].y], dtype=torch.float)
+    hv = origin - torch.tensor([av_rows[18].x, av_rows[18].y], dtype=torch.float)
+    theta = torch.atan2(hv[1], hv[0])
+    rot = torch.tensor([[torch.cos(theta), -torch.sin(theta)], [torch.sin(theta), torch.cos(theta)]])
+    x = torch.zeros(n, 50, 2)
+    pad = torch.ones(n, 50, dtype=torch.bool)
+    bos = torch.zeros(n, 20, dtype=torch.bool)
+    angles = torch.zeros(n)
+    for node, actor in enumerate(actor_ids):
+        mine = [r for r in rows if r.track == actor]
+        steps = [stamps.index(r.ts) for r in mine]
+        pad[node, steps] = False
+        if pad[node, 19]:
+            pad[node, 20:] = True
+        xy = torch.tensor([[r.x, r.y] for r in mine], dtype=torch.float64).float()
+        x[node, steps] = torch.matmul(xy - origin, rot)
+        hsteps = [s for s in steps if s < 20]
+        if len(hsteps) > 1:
+            h = x[node, hsteps[-1]] - x[node, hsteps[-2]]
+            angles[node] = torch.atan2(h[1], h[0])
+        else:
+            pad[node, 20:] = True
+    bos[:, 0] = ~pad[:, 0]
+    bos[:, 1:20] = pad[:, :19] & ~pad[:, 1:20]
+    positions = x.clone()
+    x[:, 20:] = torch.where((pad[:, 19].unsqueeze(-1) | pad[:, 20:]).unsqueeze(-1), torch.zeros(n, 30, 2),
+                            x[:, 20:] - x[:, 19].unsqueeze(-2))
+    x[:, 1:20] = torch.where((pad[:, :19] | pad[:, 1:20]).unsqueeze(-1), torch.zeros(n, 19, 2),
+                             x[:, 1:20] - x[:, :19])
+    x[:, 0] = 0
+    rows19 = [r for r in rows if r.ts == stamps[19]]
+    inds19 = [actor_ids.index(r.track) for r in rows19]
+    p19 = torch.tensor([[r.x, r.y] for r in rows19], dtype=torch.float64).float()
+    lane_ids: set[int] = set()
+    for p in p19:
+        lane_ids.update(amap.get_lane_ids_in_xy_bbox(float(p[0]), float(p[1]), radius))
+    p19 = torch.matmul(p19 - origin, rot).float()
+    lp, lv, inter, turn, tc = [], [], [], [], []
+    for lane_id in lane_ids:
+        c = torch.from_numpy(amap.line_of[lane_id]).float()
+        c = torch.matmul(c - origin, rot)
+        lp.append(c[:-1])
+        lv.append(c[1:] - c[:-1])
+        a = amap.attrs[lane_id]
+        k = len(c) - 1
+        inter.append(int(a[0]) * torch.ones(k, dtype=torch.uint8))
+        turn.append(TURN_DIRECTIONS.index(a[1]) * torch.ones(k, dtype=torch.uint8))
+        tc.append(int(a[2]) * torch.ones(k, dtype=torch.uint8))
+    out = {"x": x[:, :20], "y": None if split == "test" else x[:, 20:], "positions": positions,
+           "padding_mask": pad, "bos_mask": bos, "rotate_angles": angles, "theta": float(theta),
+           "origin": origin, "lane_ids": list(lane_ids)}
+    if not lp:
+        out.update(lane_positions=torch.zeros(0, 2), lane_vectors=torch.zeros(0, 2),
+                   lane_actor_index=torch.zeros(2, 0, dtype=torch.long), lane_actor_vectors=torch.zeros(0, 2),
+                   is_intersections=torch.zeros(0), turn_directions=torch.zeros(0), traffic_controls=torch.zeros(0))
+        return out
+    lp, lv = torch.cat(lp), torch.cat(lv)
+    pairs = [(seg, node) for seg in range(lp.size(0)) for node in inds19]
+    index = torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t()
+    vec = lp.repeat_interleave(len(inds19), dim=0) - p19.repeat(lp.size(0), 1)
+    keep = torch.norm(vec, p=2, dim=-1) < radius
+    out.update(lane_positions=lp, lane_vectors=lv, lane_actor_index=index[:, keep], lane_actor_vectors=vec[keep],
+               is_intersections=torch.cat(inter), turn_directions=torch.cat(turn), traffic_controls=torch.cat(tc))
+    return out
+
+
+def assert_matches(scene, ref: dict) -> None:
+    scene.validate()
+    close = {"atol": 2e-4, "rtol": 1e-6}
+    for name in ("positions", "x", "rotate_angles", "lane_positions", "lane_vectors", "lane_actor_vectors"):
+        np.testing.assert_allclose(getattr(scene, name), ref[name].numpy(), err_msg=name, **close)
+    if ref["y"] is None:
+        assert scene.y is None
+    else:
+        np.testing.assert_allclose(scene.y, ref["y"].numpy(), err_msg="y", **close)
+    for name in ("padding_mask", "bos_mask", "lane_actor_index"):
+        np.testing.assert_array_equal(getattr(scene, name), ref[name].numpy(), err_msg=name)
+    for name in ("is_intersections", "turn_directions", "traffic_controls"):
+        np.testing.assert_array_equal(getattr(scene, name).astype(np.int64), ref[name].numpy().astype(np.int64))
+    assert scene.theta == pytest.approx(ref["theta"], abs=1e-6)
+    np.testing.assert_allclose(scene.origin, ref["origin"].numpy().astype(np.float64), atol=1e-3)
+
+
+# ----------------------------------------------------------------------------------------------
+# scene builders
+
+BASE = (2500.0, 1300.0)  # city-like magnitudes, so float32 rounding behaves as on real data
+STAMPS = [315975941.5 + 0.1 * i + (0.013 if i % 7 == 0 else 0.0) for i in range(50)]
+
+
+def track(tid: str, otype: str, steps, start=(0.0, 0.0), vel=(1.0, 0.0), stamps=STAMPS) -> list[Row]:
+    return [Row(stamps[s], tid, otype, BASE[0] + start[0] + vel[0] * s, BASE[1] + start[1] + vel[1] * s)
+            for s in steps]
+
+
+def interleave(*tracks: list[Row], rng: np.random.Generator | None = None) -> list[Row]:
+    """Rows sorted by timestamp; within a timestamp in argument order, or shuffled with rng."""
+    rows = [r for t in tracks for r in t]
+    key = {id(r): (r.ts, i if rng is None else rng.random()) for i, r in enumerate(rows)}
+    return sorted(rows, key=lambda r: key[id(r)])
+
+
+def lane(lane_id, *points, inter=False, turn="NONE", tc=False):
+    return (lane_id, np.array([[BASE[0] + px, BASE[1] + py] for px, py in points]), inter, turn, tc)
+
+
+AV = track(AV_TRACK_ID, "AV", range(50), start=(0.0, 0.0), vel=(1.0, 0.0))
+AGENT = track("agent", "AGENT", range(50), start=(5.0, 3.0), vel=(0.5, 0.5))
+ROAD = ToyMap([lane(101, (0, -2), (10, -2), (20, -2), (30, -2)), lane(202, (30, 5), (40, 9), (70, 12)),
+               lane(303, (-300, -300), (-290, -300))])
+
+
+def check(rows: list[Row], amap: ToyMap = ROAD, split: str = "train"):
+    raw = raw_from_rows(rows)
+    scene = build_scene(raw, amap, split)
+    assert_matches(scene, hivt_reference(rows, amap, split))
+    return scene
+
+
+def test_future_only_actor_dropped():
+    late = track("late", "OTHERS", range(25, 50), start=(3.0, 3.0))
+    scene = check(interleave(AV, AGENT, late))
+    assert scene.track_ids == [AV_TRACK_ID, "agent"]
+    assert scene.num_actors == 2 and scene.city_positions.shape == (2, 50, 2)
+
+
+def test_absent_at_19_masks_future_but_keeps_positions():
+    gone = track("gone", "OTHERS", [*range(0, 19), *range(22, 50)], start=(2.0, -4.0))
+    scene = check(interleave(AV, AGENT, gone))
+    i = scene.track_ids.index("gone")
+    assert scene.padding_mask[i, 20:].all() and not scene.padding_mask[i, :19].any()
+    assert not scene.y[i].any()
+    assert np.abs(scene.positions[i, 22:]).min() > 0  # HiVT never zeroes these (cloned before masking)
+
+
+def test_single_observed_step():
+    once = track("once", "OTHERS", [19, *range(20, 50)], start=(1.0, 1.0))
+    scene = check(interleave(AV, AGENT, once))
+    i = scene.track_ids.index("once")
+    assert scene.rotate_angles[i] == 0 and scene.padding_mask[i, 20:].all()
+    assert scene.bos_mask[i].tolist() == [s == 19 for s in range(20)]
+
+
+def test_heading_from_non_adjacent_last_two_valid_steps():
+    gap = track("gap", "OTHERS", [*range(0, 11), 15, 19, *range(20, 50)], start=(0.0, 10.0), vel=(0.3, -0.2))
+    gap[11] = Row(gap[11].ts, "gap", "OTHERS", gap[11].x + 4.0, gap[11].y)  # step 15 off the line
+    scene = check(interleave(AV, AGENT, gap))
+    i = scene.track_ids.index("gap")
+    d = scene.positions[i, 19] - scene.positions[i, 15]
+    assert scene.rotate_angles[i] == pytest.approx(math.atan2(d[1], d[0]), abs=1e-6)
+    assert not scene.x[i, 11:20].any() and scene.x[i, 1:11].any()
+
+
+def test_bos_mask_patterns():
+    gaps = track("gaps", "OTHERS", [0, 1, 4, 5, 6, 12, 19, *range(20, 50)], start=(-5.0, 2.0))
+    late = track("late", "OTHERS", range(7, 50), start=(8.0, -1.0))
+    scene = check(interleave(AV, AGENT, gaps, late))
+    g, lt = scene.track_ids.index("gaps"), scene.track_ids.index("late")
+    assert np.flatnonzero(scene.bos_mask[g]).tolist() == [0, 4, 12, 19]
+    assert np.flatnonzero(scene.bos_mask[lt]).tolist() == [7]
+    assert np.flatnonzero(scene.bos_mask[scene.av_index]).tolist() == [0]
+
+
+def test_no_lane_in_range_keeps_scene_with_empty_lane_arrays():
+    far = ToyMap([lane(7, (900, 900), (910, 900))])
+    scene = build_scene(raw_from_rows(interleave(AV, AGENT)), far, "train")
+    scene.validate()
+    assert scene.num_lanes == 0 and scene.lane_actor_index.shape == (2, 0)
+    assert scene.lane_actor_vectors.shape == (0, 2) and scene.turn_directions.dtype == np.int8
+
+
+def test_lane_set_order_follows_hivt_insertion_order():
+    # ids 9, 17, 1 share a hash slot in a small set, so the set's order depends on insertion order
+    amap = ToyMap([lane(1, (-100, 0), (-95, 0)), lane(9, (100, 0), (105, 0)), lane(17, (101, 1), (106, 1))])
+    west = track("west", "OTHERS", range(50), start=(-120.0, 0.0), vel=(0.0, 0.0))
+    east = track("east", "OTHERS", range(50), start=(80.0, 0.0), vel=(0.0, 0.0))
+    orders = []
+    for first, second in ((west, east), (east, west)):
+        rows = interleave(first, second, AV, AGENT)
+        scene = check(rows, amap)
+        ref = hivt_reference(rows, amap, "train")
+        orders.append(ref["lane_ids"])
+        by_start = {-119.0: 1, 81.0: 9, 82.0: 17}  # theta = 0, origin = AV at step 19 = BASE + (19, 0)
+        seg_ids = [by_start[float(v)] for v in scene.lane_positions[:, 0]]
+        assert seg_ids == ref["lane_ids"]
+    assert orders[0] != orders[1]  # the test can tell the orders apart
+
+
+def test_lane_actor_pairs_strictly_inside_radius_and_only_actors_at_19():
+    # theta = 0 (AV moves along +x), so the scene frame is a pure translation: exact distances
+    amap = ToyMap([lane(5, (19 + 30, 40), (19 + 31, 40)), lane(6, (19 + 50, 0), (19 + 51, 0)),
+                   lane(8, (19 + 49.5, 0), (19 + 49.75, 0))])
+    gone = track("gone", "OTHERS", range(0, 19), start=(19.0, 0.0), vel=(0.0, 0.0))
+    scene = check(interleave(AV, AGENT, gone), amap)
+    av = scene.av_index
+    pairs = {(int(lane_i), int(a)) for lane_i, a in scene.lane_actor_index.T}
+    starts = {tuple(scene.lane_positions[s]): s for s in range(scene.num_lanes)}
+    assert (starts[(30.0, 40.0)], av) not in pairs  # exactly 50 m: excluded
+    assert (starts[(50.0, 0.0)], av) not in pairs
+    assert (starts[(49.5, 0.0)], av) in pairs
+    assert scene.track_ids.index("gone") not in {a for _, a in pairs}
+
+
+def random_rows(rng: np.random.Generator, n_others: int) -> list[Row]:
+    tracks = [AV, track("agent", "AGENT", range(50), start=tuple(rng.uniform(-20, 20, 2)),
+                        vel=tuple(rng.uniform(-1, 1, 2)))]
+    for k in range(n_others):
+        start = int(rng.integers(0, 45))
+        span = np.arange(start, int(rng.integers(start + 1, 51)))
+        span = span[rng.random(span.size) > rng.uniform(0, 0.4)] if span.size > 2 else span
+        if span.size:
+            tracks.append(track(f"t{k}", "OTHERS", span.tolist(), start=tuple(rng.uniform(-60, 60, 2)),
+                                vel=tuple(rng.uniform(-2, 2, 2))))
+    return interleave(*tracks, rng=rng)
+
+
+def random_map(rng: np.random.Generator, n: int = 40) -> ToyMap:
+    lanes = []
+    for k in range(n):
+        p0 = rng.uniform(-150, 150, 2)
+        pts = p0 + np.cumsum(rng.uniform(-6, 6, (int(rng.integers(2, 10)), 2)), axis=0)
+        lanes.append(lane(int(rng.integers(1, 10**7)) * 8 + k, *map(tuple, pts), inter=bool(rng.random() < 0.3),
+                          turn=TURN_DIRECTIONS[int(rng.integers(0, 3))], tc=bool(rng.random() < 0.2)))
+    return ToyMap(lanes)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_scenes_match_reference(seed):
+    rng = np.random.default_rng(seed)
+    check(random_rows(rng, int(rng.integers(0, 25))), random_map(rng), "test" if seed % 4 == 0 else "train")
+
+
+def test_test_split_has_20_steps_and_no_future():
+    rows = [r for r in interleave(AV, AGENT) if r.ts in set(STAMPS[:20])]
+    scene = check(rows, split="test")
+    assert scene.y is None and len(scene.timestamps) == 20 and scene.padding_mask[:, 20:].all()
+
+
+def test_raw_from_scene_reframes_identically_and_perturb_touches_history_only():
+    rng = np.random.default_rng(3)
+    amap = random_map(rng)
+    raw = raw_from_rows(random_rows(rng, 15))
+    scene = build_scene(raw, amap, "val")
+    again = build_scene(raw_from_scene(scene), amap, "val")
+    for name in ("positions", "x", "y", "padding_mask", "bos_mask", "rotate_angles", "lane_positions",
+                 "lane_actor_index", "lane_actor_vectors", "city_positions"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(scene, name), err_msg=name)
+    noisy = perturb_history(raw, 0.5, np.random.default_rng(0))
+    moved = np.abs(noisy.positions - raw.positions).sum(-1) > 0
+    assert not moved[:, 20:].any() and not (moved & ~raw.valid).any()
+    assert moved[:, :20][raw.valid[:, :20]].mean() > 0.99
+    assert (noisy.valid == raw.valid).all()
+    build_scene(noisy, amap, "val").validate()
+
+
+def test_av_without_20_rows_is_a_user_error():
+    rows = interleave(track(AV_TRACK_ID, "AV", range(10)), AGENT)
+    with pytest.raises(AdmbenchError, match="1.csv"):
+        build_scene(raw_from_rows(rows), ROAD, "train")
