@@ -1,0 +1,121 @@
+"""A uniform-grid index over lane bounding boxes that answers argoverse-api's box query exactly.
+
+The official ``get_lane_ids_in_xy_bbox(x, y, city, r)`` compares the query square
+``[x - r, x + r] x [y - r, y + r]`` with every row of the halluc bbox table
+(utils/manhattan_search.py): a box overlaps when, along each axis, its max lies in the query
+range, or its min does, or it contains the query range - touching counts. For a well-formed box
+(min <= max, checked at load) that is exactly ``qmin <= qmax and bmin <= qmax and bmax >= qmin``,
+the test applied here to every candidate, in float64 with the same ``x - r`` / ``x + r`` roundings,
+so the result equals the official one bit for bit.
+
+Candidates come from a grid: a box is listed in every cell its range covers, a query visits every
+cell its square covers. The cell of a coordinate is ``floor((v - origin) / cell)``, clipped to the
+grid; that map is monotone in ``v``, so ``bmax >= qmin`` implies ``cell(bmax) >= cell(qmin)`` (and
+likewise for the min side): every overlapping box shares a cell with the query, even on edges and
+for points outside the grid. A (query, box) pair is kept only in the first cell the two share,
+so there are no duplicates to remove. Everything is vectorised over all queries at once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+DEFAULT_CELL_SIZE = 25.0
+"""Metres. With a 50 m radius a query visits about 5 x 5 cells; lanes span 1-3 cells."""
+
+_MAX_PAIRS_PER_CHUNK = 1 << 18
+
+
+def overlaps_official(bboxes: np.ndarray, qmin_x: float, qmin_y: float, qmax_x: float, qmax_y: float) -> np.ndarray:
+    """The official per-row rule, written out literally (reference for tests and tiny maps)."""
+    x1, y1, x2, y2 = bboxes[:, 0], bboxes[:, 1], bboxes[:, 2], bboxes[:, 3]
+    x_in = (
+        ((qmin_x <= x2) & (x2 <= qmax_x))
+        | ((qmin_x <= x1) & (x1 <= qmax_x))
+        | ((x1 <= qmin_x) & (qmin_x <= qmax_x) & (qmax_x <= x2))
+    )
+    y_in = (
+        ((qmin_y <= y2) & (y2 <= qmax_y))
+        | ((qmin_y <= y1) & (y1 <= qmax_y))
+        | ((y1 <= qmin_y) & (qmin_y <= qmax_y) & (qmax_y <= y2))
+    )
+    return x_in & y_in
+
+
+class LaneBoxIndex:
+    """Grid buckets over [L, 4] ``[xmin, ymin, xmax, ymax]`` boxes (finite, min <= max)."""
+
+    def __init__(self, bboxes: np.ndarray, cell_size: float = DEFAULT_CELL_SIZE) -> None:
+        self.bboxes = np.ascontiguousarray(bboxes, dtype=np.float64)
+        self.cell_size = float(cell_size)
+        n = len(self.bboxes)
+        if n == 0:
+            self.origin = np.zeros(2)
+            self.shape = (1, 1)
+        else:
+            self.origin = self.bboxes[:, :2].min(axis=0)
+            top = self.bboxes[:, 2:].max(axis=0)
+            self.shape = tuple(int(v) + 1 for v in np.floor((top - self.origin) / self.cell_size))
+        bx0, bx1 = self._cells(self.bboxes[:, 0], 0), self._cells(self.bboxes[:, 2], 0)
+        by0, by1 = self._cells(self.bboxes[:, 1], 1), self._cells(self.bboxes[:, 3], 1)
+        self.box_x0, self.box_y0 = bx0, by0
+        nx = bx1 - bx0 + 1
+        counts = nx * (by1 - by0 + 1)
+        box = np.repeat(np.arange(n, dtype=np.int64), counts)
+        local = np.arange(counts.sum(), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+        cell = (by0[box] + local // nx[box]) * self.shape[0] + bx0[box] + local % nx[box]
+        order = np.argsort(cell, kind="stable")  # rows stay ascending within a cell
+        self.cell_rows = box[order]
+        self.cell_ptr = np.zeros(self.shape[0] * self.shape[1] + 1, dtype=np.int64)
+        np.cumsum(np.bincount(cell, minlength=self.shape[0] * self.shape[1]), out=self.cell_ptr[1:])
+
+    def _cells(self, v: np.ndarray, axis: int) -> np.ndarray:
+        """Monotone coordinate -> cell map, clipped to the grid (NaN must be filtered before)."""
+        c = np.floor((v - self.origin[axis]) / self.cell_size)
+        return np.clip(c, 0, self.shape[axis] - 1).astype(np.int64)
+
+    def query(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (query index, box row) for every overlap, sorted by query then row."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(xy),))
+        qmin = xy - r[:, None]
+        qmax = xy + r[:, None]
+        live = np.flatnonzero(np.all(qmin <= qmax, axis=1))  # official: empty (or NaN) square -> nothing
+        if len(live) == 0 or len(self.bboxes) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        qx0, qx1 = self._cells(qmin[live, 0], 0), self._cells(qmax[live, 0], 0)
+        qy0, qy1 = self._cells(qmin[live, 1], 1), self._cells(qmax[live, 1], 1)
+        ncell = (qx1 - qx0 + 1) * (qy1 - qy0 + 1)
+        # chunk by visited cells so that a few huge-radius queries cannot blow up memory
+        csum = np.cumsum(ncell)
+        cuts = np.searchsorted(csum, np.arange(1, int(csum[-1] // _MAX_PAIRS_PER_CHUNK) + 1) * _MAX_PAIRS_PER_CHUNK) + 1
+        edges = np.unique(np.concatenate([[0], np.minimum(cuts, len(live)), [len(live)]]))
+        out_q, out_r = [], []
+        for start, stop in zip(edges[:-1], edges[1:]):
+            s = slice(start, stop)
+            q, rows = self._query_chunk(live[s], qmin[live[s]], qmax[live[s]], qx0[s], qx1[s], qy0[s], qy1[s])
+            out_q.append(q)
+            out_r.append(rows)
+        return np.concatenate(out_q), np.concatenate(out_r)
+
+    def _query_chunk(self, qid, qmin, qmax, qx0, qx1, qy0, qy1) -> tuple[np.ndarray, np.ndarray]:
+        nxq = qx1 - qx0 + 1
+        ncell = nxq * (qy1 - qy0 + 1)
+        qrep = np.repeat(np.arange(len(qid)), ncell)
+        local = np.arange(ncell.sum(), dtype=np.int64) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+        cx = qx0[qrep] + local % nxq[qrep]
+        cy = qy0[qrep] + local // nxq[qrep]
+        cell = cy * self.shape[0] + cx
+        start = self.cell_ptr[cell]
+        lens = self.cell_ptr[cell + 1] - start
+        pair = np.repeat(np.arange(len(cell)), lens)
+        idx = np.arange(lens.sum(), dtype=np.int64) - np.repeat(np.cumsum(lens) - lens, lens) + start[pair]
+        rows = self.cell_rows[idx]
+        q = qrep[pair]
+        # keep each (query, box) once: in the first cell both ranges share
+        first = (cx[pair] == np.maximum(qx0[q], self.box_x0[rows])) & (cy[pair] == np.maximum(qy0[q], self.box_y0[rows]))
+        q, rows = q[first], rows[first]
+        b = self.bboxes[rows]
+        hit = (b[:, 0] <= qmax[q, 0]) & (b[:, 2] >= qmin[q, 0]) & (b[:, 1] <= qmax[q, 1]) & (b[:, 3] >= qmin[q, 1])
+        key = np.sort(q[hit] * len(self.bboxes) + rows[hit])
+        return qid[key // len(self.bboxes)], key % len(self.bboxes)
