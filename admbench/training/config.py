@@ -1,0 +1,102 @@
+"""Training settings: one dataclass with HiVT/ADM defaults, read from TOML ``[train]`` and CLI flags.
+
+A TOML file has two sections: ``[model]`` (handed to the zoo's ``config_from_dict``) and
+``[train]`` (the fields of :class:`TrainConfig`).  Unknown keys are errors that name the file, so a
+typo never silently trains with a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from admbench.errors import AdmbenchError
+
+# Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
+# be the run it claims to continue.
+LOCKED_ON_RESUME = ("epochs", "batch_size", "lr", "weight_decay", "seed", "shuffle", "train_split", "drop_last")
+
+
+@dataclass
+class TrainConfig:
+    """Everything about a training run that is not the model (defaults: HiVT's train.py / ADM)."""
+
+    epochs: int = 64
+    batch_size: int = 32
+    lr: float = 5e-4
+    weight_decay: float = 1e-4
+    seed: int = 2022
+    device: str = "auto"  # auto | cpu | cuda | cuda:N
+    max_steps: int | None = None  # stop (and checkpoint) after this many optimiser steps in total
+    checkpoint_every: int = 1000  # steps between mid-epoch checkpoints (0: epoch ends only)
+    train_split: str = "train"
+    val_split: str | None = "val"  # None or "": no validation, no -best checkpoint
+    val_scenes: int | None = 1000  # cap on validation scenes per epoch (None: the whole split)
+    val_k: int = 6
+    val_sampler: str | None = None  # model default when None
+    val_steps: int | None = None
+    shuffle: bool = True
+    drop_last: bool = False
+    bf16: bool = False  # autocast to bfloat16 (meant for CUDA)
+    num_threads: int | None = None  # torch.set_num_threads
+    deterministic: bool = True  # torch.use_deterministic_algorithms on CPU
+    find_unused_parameters: bool = True  # DDP: tolerate trainable parameters a stage's loss skips
+    progress: bool | None = None  # tqdm bar; None: only on a TTY
+
+    def __post_init__(self) -> None:
+        if self.val_split == "":
+            self.val_split = None
+
+    def check(self, where: str | Path | None = None) -> None:
+        """Reject values that cannot train, naming the field."""
+        positive = {"epochs": self.epochs, "batch_size": self.batch_size, "val_k": self.val_k}
+        for name, value in positive.items():
+            if not isinstance(value, int) or value < 1:
+                raise AdmbenchError(f"train.{name} must be a positive integer, got {value!r}", where)
+        if self.lr <= 0 or self.weight_decay < 0:
+            raise AdmbenchError(f"train.lr must be > 0 and weight_decay >= 0 (got {self.lr}, {self.weight_decay})", where)
+        if self.max_steps is not None and self.max_steps < 1:
+            raise AdmbenchError(f"train.max_steps must be >= 1, got {self.max_steps}", where)
+        if self.checkpoint_every < 0:
+            raise AdmbenchError(f"train.checkpoint_every must be >= 0, got {self.checkpoint_every}", where)
+        if self.val_scenes is not None and self.val_scenes < 1:
+            raise AdmbenchError(f"train.val_scenes must be >= 1, got {self.val_scenes}", where)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, overrides: Mapping[str, Any], where: str | Path | None = None) -> TrainConfig:
+        """A copy with ``overrides`` applied; unknown keys are an AdmbenchError naming ``where``."""
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise AdmbenchError(f"unknown [train] setting(s) {', '.join(unknown)} (known: {', '.join(sorted(names))})", where)
+        return dataclasses.replace(self, **dict(overrides))
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], where: str | Path | None = None) -> TrainConfig:
+        return cls().replace(values, where)
+
+
+def read_config_file(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``([model] dict, [train] dict)`` of a TOML file; anything else in it is an error."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise AdmbenchError("config file not found", path) from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise AdmbenchError(f"not valid TOML: {exc}", path) from exc
+    extra = sorted(set(doc) - {"model", "train"})
+    if extra:
+        raise AdmbenchError(f"unknown section(s) {', '.join(extra)}; expected [model] and [train]", path)
+    model, train = doc.get("model", {}), doc.get("train", {})
+    if not isinstance(model, dict) or not isinstance(train, dict):
+        raise AdmbenchError("[model] and [train] must be tables", path)
+    TrainConfig().replace(train, path)  # validate the keys now, naming the file
+    return model, train

@@ -1,0 +1,510 @@
+"""The training loop: one function, :func:`train`, for stage 1, stage 2 and one-stage baselines.
+
+The loop never looks inside a model: it asks the zoo model for the parameters of a stage
+(``configure_stage``), back-propagates ``losses(batch, stage)["loss"]``, and validates with
+``predict``.  What it owns is everything around that: devices and DDP, the optimiser and schedule,
+checkpoints that make ``--resume`` continue bit-for-bit, and the per-epoch record.
+
+Resume model: a checkpoint is taken *between* optimiser steps and stores the model, optimiser,
+scheduler, every rank's RNG states, the epoch, and the number of batches already consumed in that
+epoch.  The loader's order is a pure function of (seed, epoch, rank), so a resumed run re-creates
+the epoch's iterator and skips the consumed batches; from there it draws the same batches and the
+same random numbers as the uninterrupted run, hence (on CPU) the same losses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+from torch import nn
+
+from admbench.checkpoint import (
+    build_model_from_dict,
+    load_checkpoint,
+    load_state,
+    model_config_dict,
+    save_checkpoint,
+)
+from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
+from admbench.models.base import ForecastModel
+from admbench.provenance import machine_description, provenance
+from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
+from admbench.training.distributed import DistContext
+from admbench.training.metrics_log import MetricsLog
+from admbench.training.optim import build_optimizer, cosine_schedule
+from admbench.training.rng import capture_rng, restore_rng, seed_everything
+from admbench.training.validate import validate
+
+DEFAULT_MODEL = "adm"
+
+
+class Loader(Protocol):
+    """What the loop needs of a loader (admbench.data.reader.SceneLoader is one)."""
+
+    def __iter__(self) -> Iterator[Batch]: ...
+    def __len__(self) -> int: ...
+    def set_epoch(self, epoch: int) -> None: ...
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    stage: int
+    checkpoint: Path | None  # RUN/stage{k}.pt (None on ranks other than 0)
+    best_checkpoint: Path | None  # RUN/stage{k}-best.pt when validation ran
+    step: int  # optimiser steps done in total (including before a resume)
+    epoch: int  # epochs completed
+    losses: list[float] = field(default_factory=list)  # total loss of each step run by this call
+    epochs: list[dict[str, Any]] = field(default_factory=list)  # metrics rows logged by this call
+    stopped_early: bool = False  # max_steps reached before the last epoch ended
+
+
+class _StageLoss(nn.Module):
+    """``forward(batch) = model.losses(batch, stage)``: DDP only syncs gradients through forward()."""
+
+    def __init__(self, model: ForecastModel, stage: int) -> None:
+        super().__init__()
+        self.model = model
+        self.stage = stage
+
+    def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
+        return self.model.losses(batch, self.stage)
+
+
+class _EpochStats:
+    """Running sums for one epoch; kept in checkpoints so a resumed epoch reports the whole epoch."""
+
+    def __init__(self, state: Mapping[str, Any] | None = None) -> None:
+        state = state or {}
+        self.terms: dict[str, float] = dict(state.get("terms", {}))
+        self.steps = int(state.get("steps", 0))
+        self.scenes = int(state.get("scenes", 0))
+        self.data_time = float(state.get("data_time", 0.0))
+        self.step_time = float(state.get("step_time", 0.0))
+        self._pending: dict[str, torch.Tensor] = {}
+
+    def add(self, terms: Mapping[str, torch.Tensor], scenes: int, data_time: float, step_time: float) -> None:
+        for k, v in terms.items():
+            v = v.detach().float()
+            self._pending[k] = self._pending[k] + v if k in self._pending else v
+        self.steps += 1
+        self.scenes += scenes
+        self.data_time += data_time
+        self.step_time += step_time
+
+    def _flush(self) -> None:
+        for k, v in self._pending.items():
+            self.terms[k] = self.terms.get(k, 0.0) + float(v)
+        self._pending = {}
+
+    def state(self) -> dict[str, Any]:
+        self._flush()
+        return {"terms": dict(self.terms), "steps": self.steps, "scenes": self.scenes,
+                "data_time": self.data_time, "step_time": self.step_time}
+
+
+def package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for name in ("torch", "numpy", "polars", "pyarrow", "tqdm", "click"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: bool, seed: int, rank: int,
+                world_size: int, drop_last: bool) -> Loader:
+    """A :class:`admbench.data.reader.SceneLoader` over ``shards/<split>``."""
+    from admbench.data.reader import SceneLoader
+
+    return SceneLoader(shards, split, batch_size=batch_size, shuffle=shuffle, seed=seed, rank=rank,
+                       world_size=world_size, drop_last=drop_last)
+
+
+def _has_split(shards: str | Path, split: str) -> bool:
+    manifest = Path(shards) / "manifest.json"
+    try:
+        splits = json.loads(manifest.read_text()).get("splits", {})
+    except (OSError, ValueError):
+        return (Path(shards) / split).is_dir()
+    return int(splits.get(split, {}).get("num_scenes", 0)) > 0
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapping[str, Any] | None,
+                    where: Path | None) -> TrainConfig:
+    base = TrainConfig.from_dict(stored, where) if stored is not None else TrainConfig()
+    if config is None:
+        cfg = base
+    elif isinstance(config, TrainConfig):
+        cfg = config
+    else:
+        cfg = base.replace(config)
+    if stored is not None:
+        changed = [f"{k} ({getattr(base, k)!r} -> {getattr(cfg, k)!r})"
+                   for k in LOCKED_ON_RESUME if getattr(cfg, k) != getattr(base, k)]
+        if changed:
+            raise AdmbenchError(f"--resume cannot change {', '.join(changed)}; start a new run instead", where)
+    cfg.check()
+    return cfg
+
+
+def train(
+    shards: str | Path | None = None,
+    out: str | Path | None = None,
+    *,
+    stage: int = 1,
+    model: str | None = None,
+    model_config: Mapping[str, Any] | None = None,
+    init_from: str | Path | None = None,
+    config: TrainConfig | Mapping[str, Any] | None = None,
+    resume: bool = False,
+    train_loader: Loader | None = None,
+    val_loader: Loader | None = None,
+    argv: Sequence[str] | None = None,
+) -> TrainResult:
+    """Train ``model`` (zoo name, default ``adm``) for ``stage`` on ``shards``; write RUN=``out``.
+
+    * stage 1: a fresh model built from ``model_config`` (a ``[model]`` dict for the zoo).
+    * stage 2: ``init_from`` is a stage-1 checkpoint; its model and config are used, with
+      ``model_config`` keys layered on top (e.g. an encoder-freezing switch); ``out`` defaults to
+      the checkpoint's folder.  ``model``, if given, must match the checkpoint.
+    * ``config``: a full :class:`TrainConfig`, or a dict of overrides on top of the defaults
+      (on ``resume``: on top of the stored config; schedule-defining fields may not change).
+    * ``resume``: continue from RUN/stage{k}.pt when it exists (else start fresh).
+    * ``train_loader``/``val_loader``: ready loaders instead of ``shards`` (library use, tests).
+
+    Under torchrun (WORLD_SIZE > 1) this joins the process group and trains with DDP; rank 0
+    writes checkpoints and logs.  Returns a :class:`TrainResult` (on every rank).
+    """
+    if stage not in (1, 2):
+        raise AdmbenchError(f"--stage must be 1 or 2, got {stage}")
+    if init_from is not None and stage != 2:
+        raise AdmbenchError("--from starts stage 2 from a stage-1 checkpoint; use it with --stage 2")
+    run_dir = Path(out) if out is not None else Path(init_from).parent if init_from is not None else None
+    if run_dir is None:
+        raise AdmbenchError("--out RUN is required (stage 2 defaults to the folder of --from)")
+    latest = run_dir / f"stage{stage}.pt"
+    stored = load_checkpoint(latest, expect_stage=stage) if resume and latest.exists() else None
+    if stage == 2 and init_from is None and stored is None:
+        raise AdmbenchError("stage 2 needs --from RUN/stage1.pt (or --resume with RUN/stage2.pt present)")
+    if shards is None and train_loader is None:
+        raise AdmbenchError("--shards is required")
+    if shards is not None and not Path(shards).is_dir():
+        raise AdmbenchError("shard directory not found", shards)
+    cfg = _resolve_config(config, stored["train_config"] if stored else None, latest if stored else None)
+
+    ctx = DistContext.from_env(cfg.device)
+    threads = torch.get_num_threads()
+    deterministic = (torch.are_deterministic_algorithms_enabled(),
+                     torch.is_deterministic_algorithms_warn_only_enabled())
+    try:
+        if cfg.num_threads:
+            torch.set_num_threads(cfg.num_threads)
+        if cfg.deterministic and ctx.device.type == "cpu":
+            torch.use_deterministic_algorithms(True, warn_only=True)
+        return _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
+                    train_loader, val_loader, argv).run()
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(deterministic[0], warn_only=deterministic[1])
+        ctx.close()
+
+
+class _Run:
+    """One call of :func:`train` (state that the helpers share)."""
+
+    def __init__(self, ctx: DistContext, cfg: TrainConfig, run_dir: Path, stage: int, model: str | None,
+                 model_config: Mapping[str, Any] | None, init_from: str | Path | None,
+                 stored: dict[str, Any] | None, shards: str | Path | None, train_loader: Loader | None,
+                 val_loader: Loader | None, argv: Sequence[str] | None) -> None:
+        self.ctx, self.cfg, self.run_dir, self.stage = ctx, cfg, run_dir, stage
+        self.latest = run_dir / f"stage{stage}.pt"
+        self.best_path = run_dir / f"stage{stage}-best.pt"
+        self.init_from = None if init_from is None else str(init_from)
+        self.stored, self.shards, self.argv = stored, shards, argv
+        seed_everything(cfg.seed)  # model initialisation is the same on every rank and every run
+        self.model = self._build_model(model, model_config)
+        self.model_name = self.model.name
+        self.model_config = model_config_dict(self.model)
+        if stage not in self.model.stages:
+            raise AdmbenchError(f"model {self.model_name!r} trains in stage(s) "
+                                f"{', '.join(map(str, self.model.stages))}; --stage {stage} does not apply")
+        trainable = list(self.model.configure_stage(stage))
+        keep = {id(p) for p in trainable}
+        for p in self.model.parameters():  # what the stage does not train needs no gradient (and DDP skips it)
+            p.requires_grad_(id(p) in keep)
+        if not trainable:
+            raise AdmbenchError(f"model {self.model_name!r} has no parameters to train in stage {stage}")
+        self.model.to(ctx.device)
+        self.model.train()
+        self.module: nn.Module = _StageLoss(self.model, stage)
+        if ctx.distributed:
+            self.module = nn.parallel.DistributedDataParallel(
+                self.module, device_ids=[ctx.device.index] if ctx.device.type == "cuda" else None,
+                find_unused_parameters=cfg.find_unused_parameters)
+        self.train_loader = train_loader or open_loader(
+            shards, cfg.train_split, cfg.batch_size, shuffle=cfg.shuffle, seed=cfg.seed, rank=ctx.rank,
+            world_size=ctx.world_size, drop_last=cfg.drop_last)
+        self.val_loader = val_loader
+        if self.val_loader is None and cfg.val_split and ctx.is_main and shards is not None:
+            if _has_split(shards, cfg.val_split):
+                self.val_loader = open_loader(shards, cfg.val_split, cfg.batch_size, shuffle=False, seed=cfg.seed,
+                                              rank=0, world_size=1, drop_last=False)
+            else:
+                print(f"admbench train: no {cfg.val_split!r} split in {shards}; no validation, no -best checkpoint",
+                      file=sys.stderr)
+        self.steps_per_epoch = ctx.min_int(len(self.train_loader))
+        if self.steps_per_epoch < 1:
+            raise AdmbenchError(f"no training batches in split {cfg.train_split!r}", shards)
+        self.total_steps = cfg.epochs * self.steps_per_epoch
+        self.optimizer = build_optimizer(self.model, trainable, cfg.lr, cfg.weight_decay)
+        self.scheduler = cosine_schedule(self.optimizer, self.total_steps)
+        self.step = self.epoch = self.position = 0
+        self.best: float | None = None
+        self.stats = _EpochStats()
+        self.log = MetricsLog(run_dir, stage)
+        if stored is not None:
+            self._restore(stored)
+        else:
+            seed_everything(cfg.seed + ctx.rank)  # ranks draw different noise for their shards
+        self.autocast = (torch.autocast(device_type=ctx.device.type, dtype=torch.bfloat16)
+                         if cfg.bf16 else contextlib.nullcontext())
+
+    # -- setup -------------------------------------------------------------------------------------
+
+    def _build_model(self, name: str | None, overrides: Mapping[str, Any] | None) -> ForecastModel:
+        if self.stored is not None:
+            s = self.stored
+            if name is not None and name != s["model_name"]:
+                raise AdmbenchError(f"checkpoint of model {s['model_name']!r}, --model says {name!r}", self.latest)
+            net = build_model_from_dict(s["model_name"], s["model_config"], self.latest)
+            if overrides and model_config_dict(build_model_from_dict(
+                    s["model_name"], {**s["model_config"], **overrides}, self.latest)) != model_config_dict(net):
+                raise AdmbenchError("--resume cannot change the [model] config", self.latest)
+            load_state(net, s["model_state"], self.latest)
+            return net
+        if self.init_from is not None:
+            src = load_checkpoint(self.init_from, expect_model=name, expect_stage=1)
+            net = build_model_from_dict(src["model_name"], {**src["model_config"], **(overrides or {})},
+                                        self.init_from)
+            load_state(net, src["model_state"], self.init_from)
+            return net
+        return build_model_from_dict(name or DEFAULT_MODEL, overrides)
+
+    def _restore(self, s: dict[str, Any]) -> None:
+        if int(s["total_steps"]) != self.total_steps:
+            raise AdmbenchError(
+                f"checkpoint was planned for {s['total_steps']} steps, this run has {self.total_steps} "
+                f"({self.cfg.epochs} epochs x {self.steps_per_epoch} batches): the data or world size changed",
+                self.latest)
+        self.optimizer.load_state_dict(s["optimizer"])
+        self.scheduler.load_state_dict(s["scheduler"])
+        self.step, self.epoch, self.position = int(s["step"]), int(s["epoch"]), int(s["position"])
+        self.best = s.get("best_val_minFDE")
+        self.stats = _EpochStats(s.get("epoch_stats"))
+        states = s["rng"]
+        if len(states) == self.ctx.world_size:
+            restore_rng(states[self.ctx.rank])
+        else:  # a different number of ranks: the old streams cannot be continued; reseed deterministically
+            seed_everything(self.cfg.seed + self.ctx.rank + 7919 * self.step)
+        if self.ctx.is_main:
+            self.log.truncate_from(self.epoch)
+
+    def _write_run_config(self) -> None:
+        path = self.run_dir / "config.json"
+        try:
+            doc = json.loads(path.read_text()) if path.exists() else {}
+        except ValueError:
+            doc = {}
+        doc[f"stage{self.stage}"] = {
+            "model": self.model_name,
+            "model_config": self.model_config,
+            "train": self.cfg.to_dict(),
+            "stage": self.stage,
+            "init_from": self.init_from,
+            "shards": None if self.shards is None else str(Path(self.shards).resolve()),
+            "world_size": self.ctx.world_size,
+            "device": str(self.ctx.device),
+            "steps_per_epoch": self.steps_per_epoch,
+            "total_steps": self.total_steps,
+            "resumed_at_step": self.step if self.stored is not None else None,
+            "command": list(self.argv) if self.argv is not None else None,
+            "provenance": provenance(),
+            "versions": package_versions(),
+            "machine": machine_description(),
+            "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        }
+        _write_json_atomic(path, doc)
+
+    # -- checkpoints -------------------------------------------------------------------------------
+
+    def _payload(self, metrics: Mapping[str, Any] | None) -> dict[str, Any]:
+        return {
+            "model_name": self.model_name,
+            "model_config": self.model_config,
+            "model_state": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
+            "stage": self.stage,
+            "step": self.step,
+            "epoch": self.epoch,
+            "position": self.position,
+            "steps_per_epoch": self.steps_per_epoch,
+            "total_steps": self.total_steps,
+            "world_size": self.ctx.world_size,
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "rng": None,  # filled by _save (needs every rank)
+            "epoch_stats": self.stats.state(),
+            "best_val_minFDE": self.best,
+            "metrics": dict(metrics or {}),
+            "train_config": self.cfg.to_dict(),
+            "init_from": self.init_from,
+            **provenance(),
+            "versions": package_versions(),
+        }
+
+    def _save(self, metrics: Mapping[str, Any] | None = None, best: bool = False) -> None:
+        rng = self.ctx.gather(capture_rng())  # collective: every rank calls _save
+        if self.ctx.is_main:
+            payload = self._payload(metrics)
+            payload["rng"] = rng
+            save_checkpoint(self.latest, payload)
+            if best:
+                save_checkpoint(self.best_path, payload)
+
+    # -- the loop ----------------------------------------------------------------------------------
+
+    def _progress(self):  # noqa: ANN202 - tqdm or a stand-in
+        show = self.cfg.progress if self.cfg.progress is not None else sys.stderr.isatty()
+        from tqdm import tqdm
+
+        return tqdm(total=self.total_steps, initial=self.step, disable=not (show and self.ctx.is_main),
+                    desc=f"{self.model_name} stage {self.stage}", unit="step", dynamic_ncols=True, leave=False)
+
+    def _batches(self) -> Iterator[Batch]:
+        """This epoch's batches after the ``position`` already consumed (same order as before a resume)."""
+        self.train_loader.set_epoch(self.epoch)
+        it = iter(self.train_loader)
+        for _ in range(self.position):
+            next(it)
+        return it
+
+    def run(self) -> TrainResult:
+        cfg, ctx = self.cfg, self.ctx
+        if ctx.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            self._write_run_config()
+        result = TrainResult(self.run_dir, self.stage, None, None, self.step, self.epoch)
+        stop = cfg.max_steps is not None and self.step >= cfg.max_steps
+        bar = self._progress()
+        try:
+            while self.epoch < cfg.epochs and not stop:
+                batches = self._batches()
+                epoch_start = time.perf_counter()
+                saved_at = -1  # step of the last mid-epoch checkpoint
+                while self.position < self.steps_per_epoch:
+                    t0 = time.perf_counter()
+                    try:
+                        batch = next(batches)
+                    except StopIteration:
+                        break
+                    batch = batch.to(ctx.device, non_blocking=True)
+                    t1 = time.perf_counter()
+                    loss_value = self._step(batch)
+                    t2 = time.perf_counter()
+                    self.stats.add(self._last_terms, batch.num_scenes, t1 - t0, t2 - t0)
+                    result.losses.append(loss_value)
+                    bar.update(1)
+                    if self.step % 10 == 0 or self.position == self.steps_per_epoch:
+                        rate = self.stats.scenes / max(self.stats.step_time, 1e-9) * ctx.world_size
+                        bar.set_postfix(loss=f"{loss_value:.4f}", scenes_s=f"{rate:.1f}", epoch=self.epoch)
+                    stop = cfg.max_steps is not None and self.step >= cfg.max_steps
+                    if self.position < self.steps_per_epoch and (
+                            stop or (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0)):
+                        self._save()
+                        saved_at = self.step
+                    if stop:
+                        break
+                if self.position >= self.steps_per_epoch or not stop:  # done, or the loader ran dry early
+                    result.epochs.append(self._end_epoch(time.perf_counter() - epoch_start))
+                elif self.step != saved_at:
+                    self._save()
+        finally:
+            bar.close()
+        result.step, result.epoch = self.step, self.epoch
+        result.stopped_early = self.epoch < cfg.epochs
+        if ctx.is_main:
+            result.checkpoint = self.latest
+            result.best_checkpoint = self.best_path if self.best_path.exists() else None
+        return result
+
+    def _step(self, batch: Batch) -> float:
+        with self.autocast:
+            terms = self.module(batch)
+        if "loss" not in terms:
+            raise RuntimeError(f"{self.model_name}.losses() returned {sorted(terms)} without 'loss'")
+        loss = terms["loss"]
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.scheduler.step()
+        self.step += 1
+        self.position += 1
+        self._last_terms = terms
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            raise AdmbenchError(f"loss became {value} at step {self.step} (epoch {self.epoch}); "
+                                f"lower --lr or check the data", self.run_dir)
+        return value
+
+    def _end_epoch(self, wall: float) -> dict[str, Any]:
+        cfg, ctx = self.cfg, self.ctx
+        st = self.stats.state()
+        keys = sorted(st["terms"])
+        sums = ctx.sum_floats([st["terms"][k] for k in keys] + [st["steps"], st["scenes"]])
+        steps = max(sums[-2], 1.0)
+        row: dict[str, Any] = {"epoch": self.epoch, "step": self.step,
+                               "lr": float(self.scheduler.get_last_lr()[0])}
+        row.update({k: sums[i] / steps for i, k in enumerate(keys)})
+        row["scenes"] = int(sums[-1])
+        row["scenes_per_s"] = sums[-1] / max(st["step_time"], 1e-9)
+        row["data_time_share"] = st["data_time"] / max(st["step_time"], 1e-9)
+        row["epoch_time_s"] = wall
+        is_best = False
+        if ctx.is_main and self.val_loader is not None:
+            t0 = time.perf_counter()
+            val = validate(self.model, self.val_loader, ctx.device, k=cfg.val_k, max_scenes=cfg.val_scenes,
+                           sampler=cfg.val_sampler, steps=cfg.val_steps, seed=cfg.seed)
+            row.update(val)
+            if val:
+                row["val_time_s"] = time.perf_counter() - t0
+                if self.best is None or val["val_minFDE"] < self.best:
+                    self.best = float(val["val_minFDE"])
+                    is_best = True
+        ctx.barrier()
+        self.epoch += 1
+        self.position = 0
+        self.stats = _EpochStats()
+        self._save(metrics=row, best=is_best)
+        if ctx.is_main:
+            self.log.append(row)
+        return row
