@@ -1,0 +1,217 @@
+"""The diffusion forecasters: ADM (estimator + 5 steps), its MLP-estimator ablation, and the
+DDPM/DDIM baselines (same network without estimator, sampled from i.i.d. noise).
+
+One class covers all four, switched by ``DiffusionConfig.estimator``; a stage-1 checkpoint of ADM
+is therefore also a valid DDPM/DDIM model (Table 2 runs DDPM-1000 and DDIM-S from the stage-1
+weights and ADM-5 from stage 2).
+
+Components (``count_parameters`` reports them by these names): ``encoder`` (HiVT), ``aggregator``
+(phi_agg), ``denoiser``, ``estimator``, ``heads`` (g_proj, g_prob, g_laplace).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
+from admbench.models.base import Forecast, ForecastModel
+from admbench.models.config import DiffusionConfig
+from admbench.models.denoiser import Aggregator, TransformerDenoiser
+from admbench.models.diffusion import NoiseSchedule
+from admbench.models.encoder import HiVTEncoder
+from admbench.models.estimator import MLPEstimator, MotionEstimator
+from admbench.models.heads import ModeHeads
+from admbench.models.losses import best_of_k, laplace_nll, soft_target_ce, summed_l2
+from admbench.models.samplers import ADMSampler, Sampler, make_sampler
+from admbench.models.targets import local_future
+
+NUM_FUTURE = 30
+
+
+def build_encoder(c) -> HiVTEncoder:  # noqa: ANN001 - any EncoderConfig
+    return HiVTEncoder(c.hidden, c.num_heads, c.num_aa_layers, c.num_temporal_layers, c.num_al_layers,
+                       c.num_global_layers, c.radius, c.dropout)
+
+
+class DiffusionForecaster(ForecastModel):
+    def __init__(self, config: DiffusionConfig, name: str = "adm") -> None:
+        super().__init__()
+        self.name, self.config = name, config
+        c = config
+        if c.prediction_type not in ("epsilon", "sample"):
+            raise AdmbenchError(f"model {name}: prediction_type must be epsilon or sample, got {c.prediction_type!r}")
+        self.schedule = NoiseSchedule(c.diffusion_steps, c.beta_schedule, c.beta_start, c.beta_end)
+        self.encoder = build_encoder(c)
+        self.aggregator = Aggregator(c.hidden)
+        self.denoiser = TransformerDenoiser(c.hidden, c.denoiser_layers, c.denoiser_heads, c.dropout)
+        if c.estimator == "adm":
+            self.estimator: nn.Module | None = MotionEstimator(c.hidden, c.num_modes, c.estimator_enc_width,
+                                                               c.estimator_dec_width)
+        elif c.estimator == "mlp":
+            self.estimator = MLPEstimator(c.hidden, c.num_modes, c.mlp_estimator_width)
+        elif c.estimator == "none":
+            self.estimator = None
+        else:
+            raise AdmbenchError(f"model {name}: estimator must be adm, mlp or none, got {c.estimator!r}")
+        self.heads = ModeHeads(c.hidden, c.num_modes)
+        self.stages = (1, 2) if self.estimator is not None else (1,)
+        self._frozen: list[nn.Module] = []
+
+    # ------------------------------------------------------------------ stages
+    def configure_stage(self, stage: int) -> list[nn.Parameter]:
+        """Stage 1: encoder + aggregator + denoiser + heads (g_laplace learns; g_prob gets no loss).
+        Stage 2: denoiser and aggregator frozen, encoder frozen unless ``stage2_train_encoder``;
+        estimator + heads train."""
+        if stage not in self.stages:
+            raise AdmbenchError(f"model {self.name} has stages {self.stages}, not {stage}")
+        if stage == 1:
+            train = [self.encoder, self.aggregator, self.denoiser, self.heads]
+        else:
+            train = [self.estimator, self.heads] + ([self.encoder] if self.config.stage2_train_encoder else [])
+        train_ids = {id(m) for m in train}
+        self._frozen = [m for m in self._components().values() if id(m) not in train_ids]
+        for m in self._components().values():
+            m.requires_grad_(id(m) in train_ids)
+        self.train(self.training)
+        return [p for m in train for p in m.parameters()]
+
+    def _components(self) -> dict[str, nn.Module]:
+        comps = {"encoder": self.encoder, "aggregator": self.aggregator, "denoiser": self.denoiser}
+        if self.estimator is not None:
+            comps["estimator"] = self.estimator
+        comps["heads"] = self.heads
+        return comps
+
+    def train(self, mode: bool = True) -> DiffusionForecaster:
+        """Frozen components stay in eval mode (no dropout) while the rest trains."""
+        super().train(mode)
+        for m in self._frozen:
+            m.eval()
+        return self
+
+    # ------------------------------------------------------------------ pieces
+    def encode(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(local, global, phi_agg), each [N, D]."""
+        out = self.encoder(batch)
+        return out.local, out.global_, self.aggregator(out.local, out.global_)
+
+    def denoise_fn(self, phi: torch.Tensor, k: int):  # noqa: ANN201 - closure for run_sampler
+        """model_fn(x_t [A*K, 30, 2], t) for actors with context phi [A, D], K samples each."""
+        cond = phi.repeat_interleave(k, dim=0)
+
+        def fn(x_t: torch.Tensor, t: int) -> torch.Tensor:
+            steps = torch.full((x_t.shape[0],), t, dtype=torch.long, device=x_t.device)
+            return self.denoiser(x_t, steps, cond)
+
+        return fn
+
+    def sampler(self, name: str | None = None, steps: int | None = None) -> Sampler:
+        c = self.config
+        name = name or c.sampler
+        if name == "adm" and self.estimator is None:
+            raise AdmbenchError(f"model {self.name} has no estimator: use sampler ddpm or ddim, not adm")
+        if steps is None and name == c.sampler:
+            steps = c.sampler_steps
+        try:
+            return make_sampler(name, self.schedule, c.prediction_type, steps, c.gamma, c.ddim_eta, c.ddim_spacing,
+                                c.ddpm_variance)
+        except ValueError as exc:
+            raise AdmbenchError(f"model {self.name}: {exc}") from None
+
+    def run(self, sampler: Sampler, phi: torch.Tensor, k: int, start: torch.Tensor | None = None,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        """[A, K, 30, 2] samples in metres; ``start`` [A, K, 30, 2] (normalised) or noise."""
+        a = phi.shape[0]
+        if start is None:
+            dev = generator.device if generator is not None else phi.device
+            start = torch.randn((a * k, NUM_FUTURE, 2), generator=generator, device=dev, dtype=phi.dtype)
+            start = start.to(phi.device)
+        x = start.reshape(a * k, NUM_FUTURE, 2)
+        fn = self.denoise_fn(phi, k)
+        for t in sampler.timesteps:
+            x = sampler.step(fn(x, t), t, x, generator).prev_sample
+        return x.view(a, k, NUM_FUTURE, 2) * self.config.trajectory_scale
+
+    # ------------------------------------------------------------------ training
+    def losses(self, batch: Batch, stage: int) -> dict[str, torch.Tensor]:
+        if stage not in self.stages:
+            raise AdmbenchError(f"model {self.name} has stages {self.stages}, not {stage}")
+        y, mask = local_future(batch)
+        sel = mask.any(-1).nonzero(as_tuple=True)[0]
+        y, mask = y[sel], mask[sel]
+        return self._stage1(batch, sel, y, mask) if stage == 1 else self._stage2(batch, sel, y, mask)
+
+    def _stage1(self, batch: Batch, sel: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        c, s = self.config, self.schedule
+        local, global_, phi = self.encode(batch)
+        a, n_s = sel.shape[0], c.stage1_samples
+        x0 = (y / c.trajectory_scale).repeat_interleave(n_s, 0)  # [A*S, 30, 2]
+        m = mask.repeat_interleave(n_s, 0)
+        t = torch.randint(0, s.num_steps, (a * n_s,), device=x0.device)
+        noise = torch.randn_like(x0)
+        x_t = s.q_sample(x0, t, noise)
+        out = self.denoiser(x_t, t, phi[sel].repeat_interleave(n_s, 0))
+        eps_hat, x0_hat = s.split_output(out, x_t, t, c.prediction_type)
+        target = noise if c.prediction_type == "epsilon" else x0
+        pred = eps_hat if c.prediction_type == "epsilon" else x0_hat
+        me = m[..., None].expand_as(pred)
+        mse = (pred - target).square()[me].mean()
+        result = {"eps_mse" if c.prediction_type == "epsilon" else "x0_mse": mse}
+        loss = c.stage1_eps_weight * mse
+        if c.stage1_nll_weight > 0:
+            traj = (x0_hat * c.trajectory_scale).view(a, n_s, NUM_FUTURE, 2)
+            l2 = summed_l2(traj, y, mask)
+            l2 = l2.masked_fill((t >= c.stage1_nll_max_t).view(a, n_s), float("inf"))
+            ok = torch.isfinite(l2).any(-1)
+            best, _ = best_of_k(traj[ok], y[ok], mask[ok], l2[ok])
+            scale = self.heads.scale(self.heads.features(local[sel[ok]], global_[sel[ok]]))
+            nll = laplace_nll(best, scale, y[ok], mask[ok])
+            result["nll"] = nll
+            loss = loss + c.stage1_nll_weight * nll
+        result["loss"] = loss
+        return result
+
+    def _stage2(self, batch: Batch, sel: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+        c = self.config
+        with torch.set_grad_enabled(torch.is_grad_enabled() and c.stage2_train_encoder):
+            local, global_, phi = self.encode(batch)
+        local, global_, phi = local[sel], global_[sel], phi[sel]
+        prior = self.estimator(phi).prior  # type: ignore[misc]
+        sampler = ADMSampler(self.schedule, c.prediction_type, c.gamma, c.ddpm_variance)
+        traj = self.run(sampler, phi, c.num_modes, start=prior)
+        best, l2 = best_of_k(traj, y, mask)
+        feats = self.heads.features(local, global_)
+        nll = laplace_nll(best, self.heads.scale(feats), y, mask)
+        ce = soft_target_ce(self.heads.logits(feats), l2, mask)
+        return {"loss": nll + c.stage2_cls_weight * ce, "nll": nll, "cls": ce}
+
+    # ------------------------------------------------------------------ inference
+    @torch.no_grad()
+    def predict(self, batch: Batch, k: int = 6, actor_index: torch.Tensor | None = None, sampler: str | None = None,
+                steps: int | None = None, generator: torch.Generator | None = None) -> Forecast:
+        """K samples per actor in metres, local frame. Sampler 'adm': the estimator's prior + gamma DDPM
+        steps, probabilities softmax(g_prob); 'ddpm' (T steps) / 'ddim' (``steps``, default 50): from
+        i.i.d. N(0, I), probabilities uniform 1/K (samples from noise carry no ranking)."""
+        smp = self.sampler(sampler, steps)
+        if smp.name == "adm" and k != self.config.num_modes:
+            raise AdmbenchError(f"model {self.name}: the adm sampler yields its {self.config.num_modes} modes, "
+                                f"not k={k}")
+        idx = batch.agent_index if actor_index is None else actor_index.to(batch.agent_index.device)
+        was_training = self.training
+        self.eval()
+        try:
+            local, global_, phi = self.encode(batch)
+            local, global_, phi = local[idx], global_[idx], phi[idx]
+            if smp.name == "adm":
+                start = self.estimator(phi).prior  # type: ignore[misc]
+                traj = self.run(smp, phi, k, start=start, generator=generator)
+                probs = F.softmax(self.heads.logits(self.heads.features(local, global_)), dim=-1)
+            else:
+                traj = self.run(smp, phi, k, generator=generator)
+                probs = torch.full((idx.shape[0], k), 1.0 / k, device=traj.device)
+        finally:
+            self.train(was_training)
+        return Forecast(actor_index=idx, trajectories=traj.float(), probabilities=probs.float())

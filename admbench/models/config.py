@@ -1,0 +1,76 @@
+"""Model configs: flat dataclasses of JSON types with the paper's defaults.
+
+Flat (inheritance, not nesting) so a checkpoint stores ``asdict(config)`` as a plain dict that
+``torch.load(weights_only=True)`` accepts, and ``config_from_dict`` can check keys in one place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class EncoderConfig:
+    """HiVT-128 encoder (argoverse1.md §4, adm-paper.md §7)."""
+
+    hidden: int = 128
+    num_heads: int = 8
+    num_aa_layers: int = 1
+    num_temporal_layers: int = 4
+    num_al_layers: int = 1
+    num_global_layers: int = 3
+    radius: float = 50.0
+    dropout: float = 0.1
+    num_modes: int = 6
+
+
+@dataclass
+class DiffusionConfig(EncoderConfig):
+    """ADM / DDPM / DDIM models: encoder + denoiser (+ estimator) + heads.
+
+    ``estimator``: 'adm' (LED-style, ~1.6M), 'mlp' (~230k) or 'none' (ddpm/ddim baselines).
+    ``sampler``/``sampler_steps``: what ``predict`` uses when the caller names none.
+    ``trajectory_scale``: metres per unit of the normalised space the diffusion runs in.
+    Stage 1 (reading 7): ``stage1_eps_weight`` * eps-MSE + ``stage1_nll_weight`` * best-of-S Laplace
+    NLL of x0 rebuilt from eps, S = ``stage1_samples`` noised copies per actor, only copies with
+    t < ``stage1_nll_max_t`` count for the NLL (x0 from eps is meaningless when alpha_bar ~ 0).
+    Stage 2 (reading 8): NLL + ``stage2_cls_weight`` * soft CE; ``stage2_train_encoder`` unfreezes
+    the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train).
+    """
+
+    diffusion_steps: int = 1000
+    beta_schedule: str = "linear"
+    beta_start: float = 1e-4
+    beta_end: float = 0.02
+    prediction_type: str = "epsilon"
+    trajectory_scale: float = 10.0
+    denoiser_layers: int = 3
+    denoiser_heads: int = 4
+    estimator: str = "adm"
+    estimator_enc_width: int = 256
+    estimator_dec_width: int = 664
+    mlp_estimator_width: int = 344
+    gamma: int = 5
+    sampler: str = "adm"
+    sampler_steps: int | None = None
+    ddim_eta: float = 0.0
+    ddim_spacing: str = "uniform"
+    ddpm_variance: str = "beta"
+    stage1_eps_weight: float = 1.0
+    stage1_nll_weight: float = 1.0
+    stage1_nll_max_t: int = 250
+    stage1_samples: int = 1
+    stage2_train_encoder: bool = False
+    stage2_cls_weight: float = 1.0
+
+
+@dataclass
+class HiVTConfig(EncoderConfig):
+    """HiVT-128 one-pass baseline (encoder + HiVT's MLP decoder)."""
+
+
+@dataclass
+class CVConfig:
+    """Constant velocity: K identical copies of the last observed velocity, uniform probabilities."""
+
+    num_modes: int = 6

@@ -1,0 +1,67 @@
+"""The denoiser: a transformer over the 30 future steps, conditioned MID-style on context.
+
+Context per trajectory = [phi_agg ; step embedding], where phi_agg = MLP(local ⊕ global) is the
+aggregated actor embedding (adm-paper.md §7) and the step embedding is a sinusoidal embedding of the
+integer step index t followed by a small MLP (not MID's raw beta). As in MID, the context enters
+through "concat-squash" layers (h = W x * sigmoid(G c) + B c) at the input and output of a
+standard pre-LN transformer encoder over the 30 positions.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from admbench.models.layers import init_weights, mlp, sinusoidal_embedding
+
+NUM_FUTURE = 30
+
+
+class ContextSquash(nn.Module):
+    """Linear(x) gated and shifted by the context."""
+
+    def __init__(self, in_dim: int, out_dim: int, ctx_dim: int) -> None:
+        super().__init__()
+        self.lin = nn.Linear(in_dim, out_dim)
+        self.gate = nn.Linear(ctx_dim, out_dim)
+        self.shift = nn.Linear(ctx_dim, out_dim, bias=False)
+
+    def forward(self, x: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
+        # x [B, T, in], ctx [B, ctx]
+        return self.lin(x) * torch.sigmoid(self.gate(ctx))[:, None] + self.shift(ctx)[:, None]
+
+
+class Aggregator(nn.Module):
+    """phi_agg = MLP(local ⊕ global): the actor context the denoiser and the estimator read."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.net = mlp([2 * dim, dim, dim], norm_last=True)
+        self.apply(init_weights)
+
+    def forward(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([local, global_], dim=-1))
+
+
+class TransformerDenoiser(nn.Module):
+    """Predicts epsilon (or x0) for [B, 30, 2] noisy trajectories given step t [B] and phi [B, D]."""
+
+    def __init__(self, dim: int = 128, layers: int = 3, heads: int = 4, dropout: float = 0.1) -> None:
+        super().__init__()
+        self.dim = dim
+        self.time_mlp = nn.Sequential(nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
+        ctx = 2 * dim
+        self.inp = ContextSquash(2, dim, ctx)
+        self.pos_embed = nn.Parameter(torch.empty(NUM_FUTURE, dim))
+        layer = nn.TransformerEncoderLayer(dim, heads, dim * 4, dropout, batch_first=True, norm_first=True)
+        self.transformer = nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(dim), enable_nested_tensor=False)
+        self.mid = ContextSquash(dim, dim // 2, ctx)
+        self.out = nn.Linear(dim // 2, 2)
+        self.apply(init_weights)
+        nn.init.normal_(self.pos_embed, std=0.02)
+
+    def forward(self, x_t: torch.Tensor, t: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+        ctx = torch.cat([phi, self.time_mlp(sinusoidal_embedding(t, self.dim))], dim=-1)
+        h = self.inp(x_t, ctx) + self.pos_embed[None]
+        h = self.transformer(h)
+        return self.out(torch.relu(self.mid(h, ctx)))

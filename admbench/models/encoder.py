@@ -1,0 +1,192 @@
+"""HiVT-style scene encoder: local (agent-agent, temporal, agent-lane) then global interaction.
+
+Frames follow HiVT: the batch is already in each scene's frame (AV at step 19), and every input an
+actor i sees is rotated by i's own ``R_i`` (``rotation_matrices(rotate_angles)``), so the local
+embedding is invariant to rotating the scene about any point as long as ``rotate_angles`` rotate
+with it (translation invariance holds exactly because only displacements enter).
+
+Edges are built here from the batch (never stored): agent-agent edges per observed step among
+actors of the same scene that are both valid and closer than ``radius``; agent-lane edges from
+``lane_actor_index``; global edges between all actors of a scene valid at step 19. Attention over
+all 20 steps runs as one sparse pass (node id = t * N + i).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from admbench.data.batch import Batch
+from admbench.models.layers import GatedGraphAttention, MultipleInputEmbedding, SingleInputEmbedding, init_weights
+
+NUM_HISTORY = 20
+
+
+@dataclass
+class EncoderOutput:
+    local: torch.Tensor  # [N, D]
+    global_: torch.Tensor  # [N, D] (HiVT's global output before its Linear(D -> 6D))
+
+
+def same_scene_pairs(actor_ptr: torch.Tensor, actor_scene: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """All ordered pairs (src, dst), src != dst, of actors in the same scene, without a Python loop."""
+    sizes = (actor_ptr[1:] - actor_ptr[:-1])[actor_scene]  # scene size of each actor
+    n = actor_scene.shape[0]
+    dst = torch.repeat_interleave(torch.arange(n, device=actor_ptr.device), sizes)
+    starts = torch.cumsum(sizes, 0) - sizes
+    offset = torch.arange(dst.shape[0], device=actor_ptr.device) - torch.repeat_interleave(starts, sizes)
+    src = actor_ptr[actor_scene][dst] + offset
+    keep = src != dst
+    return src[keep], dst[keep]
+
+
+def rotate(v: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """Row vectors v [..., 2] times R = [[cos, -sin], [sin, cos]] (HiVT's ``v @ rotate_mat``)."""
+    x, y = v[..., 0], v[..., 1]
+    return torch.stack([x * cos + y * sin, -x * sin + y * cos], dim=-1)
+
+
+class AgentAgentLayer(nn.Module):
+    """Neighbour embedding + gated attention for the AA interaction of all 20 steps at once."""
+
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.nbr_embed = MultipleInputEmbedding([2, 2], dim)
+        self.lin_k = nn.Linear(dim, dim)
+        self.lin_v = nn.Linear(dim, dim)
+        self.block = GatedGraphAttention(dim, heads, dropout)
+
+    def forward(self, center: torch.Tensor, nbr_inputs: list[torch.Tensor], dst: torch.Tensor) -> torch.Tensor:
+        nbr = self.nbr_embed(nbr_inputs)
+        x = center + self.block.attend(self.block.norm1(center), self.lin_k(nbr), self.lin_v(nbr), dst)
+        return self.block.feed_forward(x)
+
+
+class AgentLaneLayer(nn.Module):
+    """Lane embedding (vectors + categorical attributes) + gated attention for the AL interaction."""
+
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.lane_embed = MultipleInputEmbedding([2, 2], dim)
+        self.is_intersection_embed = nn.Embedding(2, dim)
+        self.turn_direction_embed = nn.Embedding(3, dim)
+        self.traffic_control_embed = nn.Embedding(2, dim)
+        self.lin_k = nn.Linear(dim, dim)
+        self.lin_v = nn.Linear(dim, dim)
+        self.block = GatedGraphAttention(dim, heads, dropout)
+
+    def forward(self, x: torch.Tensor, lane_inputs: list[torch.Tensor], categorical: list[torch.Tensor],
+                dst: torch.Tensor) -> torch.Tensor:
+        cats = [self.is_intersection_embed(categorical[0]), self.turn_direction_embed(categorical[1]),
+                self.traffic_control_embed(categorical[2])]
+        lane = self.lane_embed(lane_inputs, cats)
+        x = x + self.block.attend(self.block.norm1(x), self.lin_k(lane), self.lin_v(lane), dst)
+        return self.block.feed_forward(x)
+
+
+class GlobalLayer(nn.Module):
+    """One global interactor layer: keys/values from neighbour nodes plus relative-pose edges."""
+
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.lin_k_node = nn.Linear(dim, dim)
+        self.lin_k_edge = nn.Linear(dim, dim)
+        self.lin_v_node = nn.Linear(dim, dim)
+        self.lin_v_edge = nn.Linear(dim, dim)
+        self.block = GatedGraphAttention(dim, heads, dropout)
+
+    def forward(self, x: torch.Tensor, edge: torch.Tensor, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+        h = self.block.norm1(x)
+        hj = h.index_select(0, src)
+        key = self.lin_k_node(hj) + self.lin_k_edge(edge)
+        value = self.lin_v_node(hj) + self.lin_v_edge(edge)
+        x = x + self.block.attend(h, key, value, dst)
+        return self.block.feed_forward(x)
+
+
+class HiVTEncoder(nn.Module):
+    """Local encoder (AA per step -> causal temporal transformer -> AL) + global interactor."""
+
+    def __init__(self, dim: int = 128, heads: int = 8, num_aa_layers: int = 1, num_temporal_layers: int = 4,
+                 num_al_layers: int = 1, num_global_layers: int = 3, radius: float = 50.0,
+                 dropout: float = 0.1) -> None:
+        super().__init__()
+        self.dim, self.radius = dim, radius
+        self.center_embed = SingleInputEmbedding(2, dim)
+        self.bos_token = nn.Parameter(torch.empty(NUM_HISTORY, dim))
+        self.aa_layers = nn.ModuleList(AgentAgentLayer(dim, heads, dropout) for _ in range(num_aa_layers))
+        self.padding_token = nn.Parameter(torch.empty(NUM_HISTORY, dim))
+        self.cls_token = nn.Parameter(torch.empty(1, dim))
+        self.pos_embed = nn.Parameter(torch.empty(NUM_HISTORY + 1, dim))
+        layer = nn.TransformerEncoderLayer(dim, heads, dim * 4, dropout, batch_first=True, norm_first=True)
+        self.temporal = nn.TransformerEncoder(layer, num_temporal_layers, norm=nn.LayerNorm(dim),
+                                              enable_nested_tensor=False)
+        mask = torch.triu(torch.full((NUM_HISTORY + 1, NUM_HISTORY + 1), float("-inf")), diagonal=1)
+        self.register_buffer("causal_mask", mask, persistent=False)
+        self.al_layers = nn.ModuleList(AgentLaneLayer(dim, heads, dropout) for _ in range(num_al_layers))
+        self.rel_embed = MultipleInputEmbedding([2, 2], dim)
+        self.global_layers = nn.ModuleList(GlobalLayer(dim, heads, dropout) for _ in range(num_global_layers))
+        self.global_norm = nn.LayerNorm(dim)
+        self.apply(init_weights)
+        for p in (self.bos_token, self.padding_token, self.cls_token, self.pos_embed):
+            nn.init.normal_(p, mean=0.0, std=0.02)
+
+    def forward(self, batch: Batch) -> EncoderOutput:
+        cos, sin = torch.cos(batch.rotate_angles), torch.sin(batch.rotate_angles)
+        local = self.local(batch, cos, sin)
+        return EncoderOutput(local=local, global_=self.global_(batch, local, cos, sin))
+
+    def local(self, batch: Batch, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+        n, t_obs = batch.num_actors, NUM_HISTORY
+        valid = ~batch.padding_mask[:, :t_obs]  # [N, 20]
+        # centre embeddings of every (t, i), time-major
+        x_rot = rotate(batch.x, cos[:, None], sin[:, None])  # [N, 20, 2]
+        center = self.center_embed(x_rot.transpose(0, 1).reshape(t_obs * n, 2)).view(t_obs, n, self.dim)
+        center = torch.where(batch.bos_mask.t()[..., None], self.bos_token[:, None, :], center)
+        center = center.reshape(t_obs * n, self.dim)
+        # AA edges of all steps: same-scene pairs, both valid at t, closer than the radius
+        src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
+        pos = batch.positions[:, :t_obs]
+        rel = pos.index_select(0, src) - pos.index_select(0, dst)  # [P, 20, 2]
+        keep = valid.index_select(0, src) & valid.index_select(0, dst) & (rel.square().sum(-1) < self.radius ** 2)
+        p_idx, t_idx = keep.nonzero(as_tuple=True)
+        e_src, e_dst = src[p_idx], dst[p_idx]
+        c, s = cos[e_dst], sin[e_dst]
+        nbr_inputs = [rotate(batch.x[e_src, t_idx], c, s), rotate(rel[p_idx, t_idx], c, s)]
+        node_dst = t_idx * n + e_dst
+        h = center
+        for layer in self.aa_layers:
+            h = layer(h, nbr_inputs, node_dst)
+        # temporal: padded steps -> padding token, CLS appended, causal transformer, CLS out
+        h = h.view(t_obs, n, self.dim).transpose(0, 1)  # [N, 20, D]
+        h = torch.where(valid[..., None], h, self.padding_token[None])
+        h = torch.cat([h, self.cls_token.expand(n, 1, self.dim)], dim=1) + self.pos_embed[None]
+        h = self.temporal(h, mask=self.causal_mask, is_causal=True)[:, -1]  # [N, D]
+        # AL interaction over lane_actor_index (within the radius)
+        lane, actor = batch.lane_actor_index[0], batch.lane_actor_index[1]
+        vec = batch.lane_actor_vectors
+        near = vec.square().sum(-1) < self.radius ** 2
+        if not bool(near.all()):
+            lane, actor, vec = lane[near], actor[near], vec[near]
+        c, s = cos[actor], sin[actor]
+        lane_inputs = [rotate(batch.lane_vectors[lane], c, s), rotate(vec, c, s)]
+        cats = [batch.is_intersections[lane], batch.turn_directions[lane], batch.traffic_controls[lane]]
+        for layer in self.al_layers:
+            h = layer(h, lane_inputs, cats, actor)
+        return h
+
+    def global_(self, batch: Batch, local: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+        valid19 = ~batch.padding_mask[:, NUM_HISTORY - 1]
+        src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
+        keep = valid19[src] & valid19[dst]
+        src, dst = src[keep], dst[keep]
+        pos = batch.positions[:, NUM_HISTORY - 1]
+        rel_pos = rotate(pos[src] - pos[dst], cos[dst], sin[dst])
+        dtheta = batch.rotate_angles[src] - batch.rotate_angles[dst]
+        edge = self.rel_embed([rel_pos, torch.stack([torch.cos(dtheta), torch.sin(dtheta)], -1)])
+        h = local
+        for layer in self.global_layers:
+            h = layer(h, edge, src, dst)
+        return self.global_norm(h)

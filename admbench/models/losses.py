@@ -1,0 +1,46 @@
+"""Loss terms shared by the diffusion models and the HiVT baseline (HiVT's definitions).
+
+- best mode = argmin over K of the *summed* per-step L2 over valid future steps (not FDE);
+- Laplace NLL log(2b) + |y - mu| / b of the best mode, averaged over valid (actor, step, coord)
+  elements, b clamped at 1e-6;
+- soft-target cross-entropy with targets softmax_K(-l2 / valid_steps) (detached), averaged over
+  actors with at least one valid future step.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def summed_l2(trajectories: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[A, K] sum over valid steps of ||traj - target|| for trajectories [A, K, 30, 2], target [A, 30, 2]."""
+    err = torch.linalg.vector_norm(trajectories - target[:, None], dim=-1)  # [A, K, 30]
+    return (err * mask[:, None].to(err.dtype)).sum(-1)
+
+
+def laplace_nll(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean Laplace NLL over the valid elements; loc/scale/target [A, 30, 2], mask [A, 30]."""
+    b = scale.clamp_min(1e-6)
+    nll = torch.log(2 * b) + (target - loc).abs() / b
+    m = mask[..., None].expand_as(nll)
+    return nll[m].mean() if bool(m.any()) else nll.sum() * 0.0
+
+
+def best_of_k(trajectories: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+              l2: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(best trajectory [A, 30, 2], l2 [A, K]) by summed L2."""
+    if l2 is None:
+        l2 = summed_l2(trajectories, target, mask)
+    best = l2.argmin(dim=1)
+    return trajectories[torch.arange(trajectories.shape[0], device=best.device), best], l2
+
+
+def soft_target_ce(logits: torch.Tensor, l2: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """HiVT's soft-target CE: targets softmax(-l2 / valid_steps) over K, detached."""
+    steps = mask.sum(-1)
+    keep = steps > 0
+    if not bool(keep.any()):
+        return logits.sum() * 0.0
+    target = F.softmax(-l2[keep] / steps[keep, None].to(l2.dtype), dim=-1).detach()
+    return -(target * F.log_softmax(logits[keep], dim=-1)).sum(-1).mean()

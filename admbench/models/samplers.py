@@ -1,0 +1,168 @@
+"""Samplers as small pieces over one :class:`~admbench.models.diffusion.NoiseSchedule`.
+
+Each sampler has ``timesteps`` (descending ints fed to the network) and a diffusers-like
+``step(model_output, t, sample, generator) -> StepOutput``; :func:`run_sampler` is the loop. The
+network is called once per step on everything at once (all K modes of all actors).
+
+- :class:`DDPMSampler`: ancestral steps t -> t-1 with the posterior mean and variance beta_t (the
+  paper's choice, adm-paper.md §7) or the posterior variance beta_tilde_t; no noise at t = 0.
+- :class:`DDIMSampler`: any number of steps, eta, 'uniform' (t = i * T // S), 'quadratic' (DDIM
+  paper) or 'trailing' spacing; the last step always goes to alpha_bar = 1, i.e. it returns the
+  x0 prediction; no clipping anywhere.
+- :class:`ADMSampler`: DDPM restricted to t = gamma-1 .. 0 (gamma = 5), started from the estimated
+  prior instead of noise (adm-paper.md reading 5).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from admbench.models.diffusion import NoiseSchedule
+
+
+@dataclass
+class StepOutput:
+    prev_sample: torch.Tensor  # the sample of the next (less noisy) step
+    pred_x0: torch.Tensor  # the x0 estimate made at this step
+
+
+def _noise(like: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    """N(0, I) like ``like``, drawn on the generator's device (so a CPU generator works for CUDA)."""
+    dev = generator.device if generator is not None else like.device
+    return torch.randn(like.shape, generator=generator, device=dev, dtype=like.dtype).to(like.device)
+
+
+class Sampler:
+    """Common part: a schedule, the network's parameterisation and the timesteps to visit."""
+
+    name = "sampler"
+    starts_from_noise = True
+
+    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon") -> None:
+        self.schedule, self.prediction_type = schedule, prediction_type
+        self.timesteps: list[int] = []
+
+    def initial_sample(self, shape: tuple[int, ...], generator: torch.Generator | None = None,
+                       device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32) -> torch.Tensor:
+        dev = generator.device if generator is not None else device
+        return torch.randn(shape, generator=generator, device=dev, dtype=dtype).to(device)
+
+    def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
+             generator: torch.Generator | None = None) -> StepOutput:
+        raise NotImplementedError
+
+    @property
+    def num_steps(self) -> int:
+        return len(self.timesteps)
+
+
+class DDPMSampler(Sampler):
+    """Ancestral DDPM over ``timesteps`` (default all T, descending)."""
+
+    name = "ddpm"
+
+    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", variance: str = "beta",
+                 timesteps: list[int] | None = None) -> None:
+        super().__init__(schedule, prediction_type)
+        if variance not in ("beta", "posterior"):
+            raise ValueError(f"unknown DDPM variance {variance!r} (beta or posterior)")
+        self.variance = variance
+        self.timesteps = list(range(schedule.num_steps - 1, -1, -1)) if timesteps is None else list(timesteps)
+
+    def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
+             generator: torch.Generator | None = None) -> StepOutput:
+        s = self.schedule
+        _, x0 = s.split_output(model_output, sample, t, self.prediction_type)
+        mean = s.posterior_mean(x0, sample, t)
+        if t == 0:
+            return StepOutput(mean, x0)
+        table = s.betas if self.variance == "beta" else s.posterior_variance
+        return StepOutput(mean + s.at(table, t, sample).sqrt() * _noise(sample, generator), x0)
+
+
+class ADMSampler(DDPMSampler):
+    """gamma DDPM steps (network fed t = gamma-1 .. 0) from a prior that stands for x_{gamma-1}."""
+
+    name = "adm"
+    starts_from_noise = False
+
+    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", gamma: int = 5,
+                 variance: str = "beta") -> None:
+        if not 1 <= gamma <= schedule.num_steps:
+            raise ValueError(f"gamma must be in 1..{schedule.num_steps}")
+        super().__init__(schedule, prediction_type, variance, list(range(gamma - 1, -1, -1)))
+        self.gamma = gamma
+
+
+def ddim_timesteps(num_train: int, num_steps: int, spacing: str = "uniform") -> list[int]:
+    """Descending DDIM timesteps. 'uniform': i * (T // S); 'trailing': round(T - i T/S) - 1;
+    'quadratic': (linspace(0, sqrt(0.8 T), S)^2) as in the DDIM paper (duplicates merged)."""
+    if not 1 <= num_steps <= num_train:
+        raise ValueError(f"DDIM steps must be in 1..{num_train}, got {num_steps}")
+    if spacing == "uniform":
+        ts = [i * (num_train // num_steps) for i in range(num_steps)]
+    elif spacing == "trailing":
+        ts = [round(num_train - i * num_train / num_steps) - 1 for i in range(num_steps)]
+    elif spacing == "quadratic":
+        lin = torch.linspace(0, (0.8 * num_train) ** 0.5, num_steps, dtype=torch.float64) ** 2
+        ts = sorted({int(v) for v in lin.tolist()})
+    else:
+        raise ValueError(f"unknown DDIM spacing {spacing!r} (uniform, quadratic or trailing)")
+    return sorted(set(ts), reverse=True)
+
+
+class DDIMSampler(Sampler):
+    """DDIM (Song et al.) over a sub-sequence; eta = 0 is deterministic."""
+
+    name = "ddim"
+
+    def __init__(self, schedule: NoiseSchedule, num_steps: int = 50, prediction_type: str = "epsilon",
+                 eta: float = 0.0, spacing: str = "uniform") -> None:
+        super().__init__(schedule, prediction_type)
+        self.eta, self.spacing = eta, spacing
+        self.timesteps = ddim_timesteps(schedule.num_steps, num_steps, spacing)
+        self._prev = {t: p for t, p in zip(self.timesteps, self.timesteps[1:] + [-1])}
+
+    def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
+             generator: torch.Generator | None = None) -> StepOutput:
+        s = self.schedule
+        eps, x0 = s.split_output(model_output, sample, t, self.prediction_type)
+        prev = self._prev[t]
+        ab = s.alpha_bar[t]
+        ab_prev = s.alpha_bar[prev] if prev >= 0 else torch.ones((), dtype=torch.float64)
+        sigma = self.eta * ((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)).sqrt()
+        dir_coef = (1 - ab_prev - sigma ** 2).clamp_min(0).sqrt()
+        cast = {"dtype": sample.dtype, "device": sample.device}
+        out = ab_prev.sqrt().to(**cast) * x0 + dir_coef.to(**cast) * eps
+        if self.eta > 0 and prev >= 0:
+            out = out + sigma.to(**cast) * _noise(sample, generator)
+        return StepOutput(out, x0)
+
+
+def run_sampler(sampler: Sampler, model_fn: Callable[[torch.Tensor, int], torch.Tensor], sample: torch.Tensor,
+                generator: torch.Generator | None = None) -> torch.Tensor:
+    """Denoise ``sample`` through all of ``sampler.timesteps``; ``model_fn(x_t, t)`` is called once
+    per step on the whole tensor. Returns the final sample (x0)."""
+    for t in sampler.timesteps:
+        sample = sampler.step(model_fn(sample, t), t, sample, generator).prev_sample
+    return sample
+
+
+def make_sampler(name: str, schedule: NoiseSchedule, prediction_type: str = "epsilon", steps: int | None = None,
+                 gamma: int = 5, eta: float = 0.0, spacing: str = "uniform", variance: str = "beta") -> Sampler:
+    """Build a sampler by name: 'ddpm' (steps must be None or T), 'ddim' (steps default 50), 'adm'
+    (steps must be None or gamma)."""
+    if name == "ddpm":
+        if steps not in (None, schedule.num_steps):
+            raise ValueError(f"DDPM runs all {schedule.num_steps} steps (got steps={steps}); use ddim for fewer")
+        return DDPMSampler(schedule, prediction_type, variance)
+    if name == "ddim":
+        return DDIMSampler(schedule, 50 if steps is None else steps, prediction_type, eta, spacing)
+    if name == "adm":
+        if steps not in (None, gamma):
+            raise ValueError(f"the ADM sampler runs exactly gamma={gamma} steps (got steps={steps})")
+        return ADMSampler(schedule, prediction_type, gamma, variance)
+    raise ValueError(f"unknown sampler {name!r} (ddpm, ddim or adm)")
