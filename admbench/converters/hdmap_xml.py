@@ -161,7 +161,7 @@ def _bools(values: np.ndarray, lane_ids: np.ndarray, key: str) -> np.ndarray:
     bad = ~true & (values != "False")
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise _XmlProblem(f"lane {lane_ids[i]}: {key}={values[i]!r} (must be 'True' or 'False')")
+        raise _XmlProblem(f"lane {lane_ids[i]}: {key}={str(values[i])!r} (must be 'True' or 'False')")
     return true
 
 
@@ -172,7 +172,7 @@ def _neighbors(values: np.ndarray, lane_ids: np.ndarray, key: str) -> np.ndarray
     out[some] = _to_int64(values[some].tolist(), key)
     if (out[some] < 0).any():
         i = int(some[np.flatnonzero(out[some] < 0)[0]])
-        raise _XmlProblem(f"lane {lane_ids[i]}: {key}={values[i]!r} is negative")
+        raise _XmlProblem(f"lane {lane_ids[i]}: {key}={str(values[i])!r} is negative")
     return out
 
 
@@ -299,7 +299,7 @@ def _assemble(col: _Collector) -> XmlLanes:
         turns[turn_s == name] = code
     if (turns < 0).any():
         i = int(np.flatnonzero(turns < 0)[0])
-        raise _XmlProblem(f"lane {lane_ids[i]}: turn_direction={turn_s[i]!r} (must be NONE, LEFT or RIGHT)")
+        raise _XmlProblem(f"lane {lane_ids[i]}: turn_direction={str(turn_s[i])!r} (must be NONE, LEFT or RIGHT)")
 
     lists = {}
     for key in _LIST_TAGS:
