@@ -177,11 +177,13 @@ def per_scene_dac(
     on = np.zeros((s, kk, h), dtype=bool)
     city_arr = np.asarray(cities)
     for city in np.unique(city_arr):  # one raster lookup per city, all its points at once
-        if city not in city_maps:
-            raise AdmbenchError(f"no map for city {city!r} (have {sorted(city_maps)})")
+        try:
+            city_map = city_maps[str(city)]
+        except (KeyError, AdmbenchError) as exc:
+            raise AdmbenchError(f"no map for city {str(city)!r} ({exc})") from exc
         sel = city_arr == city
         pts = kept[sel].reshape(-1, 2)
-        on[sel] = np.asarray(city_maps[city].on_drivable_area(pts), dtype=bool).reshape(-1, kk, h)
+        on[sel] = np.asarray(city_map.on_drivable_area(pts), dtype=bool).reshape(-1, kk, h)
     return on.all(axis=2).sum(axis=1) / kk
 
 

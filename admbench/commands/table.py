@@ -1,0 +1,105 @@
+"""``admbench table NAME``: the paper's tables as Markdown + CSV (+ PNG), logic in admbench.reports."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+
+from admbench.commands.eval import command_line
+
+
+def _common(f: Callable[..., Any]) -> Callable[..., Any]:
+    """Options every table takes."""
+    opts = [
+        click.option("--out", required=True, type=click.Path(path_type=Path), help="Directory for NAME.md/.csv/.json."),
+        click.option("--shards", required=True, type=click.Path(path_type=Path), help="Shard directory."),
+        click.option("--split", default="val", show_default=True),
+        click.option("--max-scenes", type=int, help="Only the first N scenes of the split."),
+        click.option("--device", default="auto", show_default=True),
+        click.option("--batch-size", default=32, show_default=True, type=int),
+        click.option("--seed", default=2022, show_default=True, type=int),
+        click.option("--paper", is_flag=True, help="Show the paper's published numbers beside ours (labelled)."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+def _run(name: str, out: Path, paper: bool, **kwargs: Any) -> None:
+    from admbench.reports import make_table
+    from admbench.reports.common import markdown
+
+    table, paths = make_table(name, out=out, paper=paper, command=command_line(), **kwargs)
+    click.echo(markdown(table, paper), nl=False)
+    click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
+
+
+@click.group()
+def table() -> None:
+    """Produce the paper's tables (Markdown + CSV + PNG)."""
+
+
+@table.command("inference-time")
+@click.option("--stage1", required=True, help="Stage-1 checkpoint (DDPM / DDIM rows).")
+@click.option("--stage2", required=True, help="Stage-2 ADM checkpoint (ADM-5 row).")
+@click.option("--hivt", help="Optional HiVT checkpoint (one-pass row).")
+@click.option("--ddpm-max-scenes", type=int, help="Evaluate DDPM-1000 on only this many scenes (slow on CPU).")
+@click.option("--ddim-steps", default="50,30,20,5", show_default=True, help="Comma-separated DDIM step counts.")
+@click.option("--ddpm-steps", default=1000, show_default=True, type=int)
+@click.option("--timing-scenes", default=20, show_default=True, type=int, help="Scenes timed one by one.")
+@click.option("--warmup", default=3, show_default=True, type=int)
+@_common
+def inference_time(stage1: str, stage2: str, hivt: str | None, ddpm_max_scenes: int | None, ddim_steps: str,
+                   ddpm_steps: int, timing_scenes: int, warmup: int, out: Path, shards: Path, split: str,
+                   max_scenes: int | None, device: str, batch_size: int, seed: int, paper: bool) -> None:
+    """Table II: DDPM-1000, DDIM-50/30/20/5 (stage 1) and ADM-5 (stage 2): accuracy and ms per agent."""
+    steps = tuple(int(s) for s in ddim_steps.split(",") if s.strip())
+    _run("inference-time", out, paper, stage1=stage1, stage2=stage2, shards=shards, split=split, hivt=hivt,
+         max_scenes=max_scenes, ddpm_max_scenes=ddpm_max_scenes, ddpm_steps=ddpm_steps, ddim_steps=steps,
+         timing_scenes=timing_scenes, warmup=warmup, device=device, batch_size=batch_size, seed=seed)
+
+
+@table.command()
+@click.option("--checkpoint", "checkpoints", multiple=True, help="NAME=CHECKPOINT (repeatable).")
+@click.option("--no-cv", is_flag=True, help="Leave out the constant-velocity baseline.")
+@_common
+def accuracy(checkpoints: tuple[str, ...], no_cv: bool, out: Path, shards: Path, split: str, max_scenes: int | None,
+             device: str, batch_size: int, seed: int, paper: bool) -> None:
+    """minADE, minFDE, MR, brier-minFDE (K=6) for every model given, plus constant velocity."""
+    from admbench.reports.common import parse_named
+
+    _run("accuracy", out, paper, checkpoints=parse_named(checkpoints), shards=shards, split=split,
+         include_cv=not no_cv, max_scenes=max_scenes, device=device, batch_size=batch_size, seed=seed)
+
+
+@table.command()
+@click.option("--stage1", required=True, help="Stage-1 checkpoint: no estimator, DDIM from i.i.d. noise.")
+@click.option("--mlp", help="Stage-2 checkpoint of adm-mlp (MLP estimator).")
+@click.option("--adm", help="Stage-2 checkpoint of adm (ADM estimator).")
+@click.option("--ks", default="6,20,40", show_default=True, help="K values for the no-estimator rows.")
+@click.option("--ddim-steps", default=30, show_default=True, type=int)
+@_common
+def ablation(stage1: str, mlp: str | None, adm: str | None, ks: str, ddim_steps: int, out: Path, shards: Path,
+             split: str, max_scenes: int | None, device: str, batch_size: int, seed: int, paper: bool) -> None:
+    """Table III: no estimator (K=6/20/40), MLP estimator, ADM estimator, with parameter counts."""
+    _run("ablation", out, paper, stage1=stage1, mlp=mlp, adm=adm, shards=shards, split=split,
+         ks=tuple(int(k) for k in ks.split(",") if k.strip()), ddim_steps=ddim_steps, max_scenes=max_scenes,
+         device=device, batch_size=batch_size, seed=seed)
+
+
+@table.command()
+@click.option("--checkpoint", "checkpoints", multiple=True, required=True, help="NAME=CHECKPOINT (repeatable).")
+@click.option("--maps", required=True, type=click.Path(path_type=Path), help="map_files (noisy scenes are re-framed).")
+@click.option("--stds", default="0,0.2,0.4,0.6,0.8,1.0", show_default=True, help="Noise std values (m).")
+@_common
+def robustness(checkpoints: tuple[str, ...], maps: Path, stds: str, out: Path, shards: Path, split: str,
+               max_scenes: int | None, device: str, batch_size: int, seed: int, paper: bool) -> None:
+    """Gaussian observation noise std 0..1 m per model: Markdown, CSV and a PNG line plot."""
+    from admbench.reports.common import parse_named
+
+    _run("robustness", out, paper, checkpoints=parse_named(checkpoints), shards=shards, maps=maps, split=split,
+         stds=tuple(float(s) for s in stds.split(",") if s.strip()), max_scenes=max_scenes, device=device,
+         batch_size=batch_size, seed=seed)

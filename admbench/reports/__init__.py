@@ -1,0 +1,38 @@
+"""The paper's tables (``admbench table NAME``): one module per table, each building a
+:class:`~admbench.reports.common.Table` that :func:`~admbench.reports.common.write_table` puts on disk
+as Markdown + CSV + JSON (+ PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+TABLES: dict[str, tuple[str, str]] = {
+    "inference-time": ("admbench.reports.inference_time", "inference_time_table"),
+    "accuracy": ("admbench.reports.accuracy", "accuracy_table"),
+    "ablation": ("admbench.reports.ablation", "ablation_table"),
+    "robustness": ("admbench.reports.robustness", "robustness_table"),
+}
+
+
+def make_table(name: str, out: str | Path | None = None, paper: bool = False, command: str | None = None,
+               **kwargs: Any):
+    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there.
+
+    Returns ``(table, paths)`` (paths is empty without ``out``)."""
+    import importlib
+
+    from admbench.errors import AdmbenchError
+
+    if name not in TABLES:
+        raise AdmbenchError(f"unknown table {name!r} (have {', '.join(TABLES)})")
+    module, attr = TABLES[name]
+    table = getattr(importlib.import_module(module), attr)(**kwargs)
+    paths = {}
+    if out is not None:
+        from admbench.evaluation import resolve_device
+        from admbench.reports.common import write_table
+
+        paths = write_table(table, out, with_paper=paper, command=command,
+                            device=resolve_device(kwargs.get("device", "auto")))
+    return table, paths

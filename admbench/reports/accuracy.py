@@ -1,0 +1,50 @@
+"""Accuracy of every model given (Table I's metrics on our split): minADE, minFDE, MR and
+brier-minFDE at K=6 for the focal AGENT, plus the constant-velocity baseline, which needs no
+checkpoint."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from admbench.evaluation import resolve_device
+from admbench.reports import paper
+from admbench.reports.common import Table, parameter_count
+from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+
+COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "MR", "brier-minFDE", "p-minFDE"]
+
+
+def accuracy_table(
+    checkpoints: Sequence[tuple[str, str | Path]],
+    shards: str | Path,
+    split: str = "val",
+    include_cv: bool = True,
+    max_scenes: int | None = None,
+    k: int = 6,
+    device: str = "auto",
+    batch_size: int = 32,
+    seed: int = 2022,
+) -> Table:
+    device = resolve_device(device)
+    scenes = load_eval_scenes(shards, split, max_scenes)
+    specs = list(checkpoints) + ([("constant velocity", "cv")] if include_cv else [])
+    rows = []
+    for name, ck in specs:
+        model, _ = load(ck, device)
+        met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed)
+        rows.append({"method": name, "model": model.name, "params": parameter_count(model), "scenes": len(scenes),
+                     **{c: met.get(c) for c in COLUMNS[4:]}})
+    notes = [
+        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k}, each model's default sampler.",
+        "brier-minFDE / p-minFDE need ranked forecasts; they are '–' for a model without probabilities.",
+        "The paper's Table I is the *test* leaderboard; its val numbers come from Table II (ADM) and the "
+        "released HiVT-128 log. Different splits: compare with care.",
+    ]
+    paper_rows = [{**r, "method": f"{r['method']} (test)"} for r in paper.TABLE_I]
+    paper_rows += [
+        {"method": "ADM (val, Table II)", "minADE": 0.616, "minFDE": 0.875, "MR": 0.082},
+        {"method": "HiVT-128 (val, released log)", "minADE": 0.6611, "minFDE": 0.9692, "MR": 0.0920},
+    ]
+    return Table("accuracy", f"Accuracy on {split} (K={k})", COLUMNS, rows, notes=notes, paper_rows=paper_rows,
+                 paper_source=paper.TABLE_I_SOURCE + "; val rows from Table II and HiVT's log")

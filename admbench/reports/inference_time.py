@@ -1,0 +1,80 @@
+"""Table II: samplers against time. DDPM-1000 and DDIM-50/30/20/5 run the stage-1 denoiser from
+i.i.d. noise; ADM-5 runs the stage-2 model from its estimated prior (optionally HiVT beside them).
+
+Accuracy is measured batched over the evaluation scenes; time is measured separately, one scene per
+``predict`` call (the focal AGENT's K=6 trajectories, encoder included), median and p90 after
+warm-up, because that is what "ms to infer one agent's trajectories" means.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from admbench.evaluation import resolve_device
+from admbench.reports import paper
+from admbench.reports.common import Table, time_predict
+from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+
+COLUMNS = ["method", "steps", "model", "scenes", "minADE", "minFDE", "MR", "ms", "ms_p90", "timed_scenes"]
+
+
+def inference_time_table(
+    stage1: str | Path,
+    stage2: str | Path,
+    shards: str | Path,
+    split: str = "val",
+    hivt: str | Path | None = None,
+    max_scenes: int | None = None,
+    ddpm_max_scenes: int | None = None,
+    ddpm_steps: int = 1000,
+    ddim_steps: Sequence[int] = (50, 30, 20, 5),
+    adm_steps: int | None = None,
+    timing_scenes: int = 20,
+    warmup: int = 3,
+    k: int = 6,
+    device: str = "auto",
+    batch_size: int = 32,
+    seed: int = 2022,
+) -> Table:
+    device = resolve_device(device)
+    scenes = load_eval_scenes(shards, split, max_scenes)
+    n_ddpm = len(scenes) if ddpm_max_scenes is None else min(ddpm_max_scenes, len(scenes))
+    timed = scenes[: max(1, min(timing_scenes, len(scenes)))]
+    m1, _ = load(stage1, device)
+    m2, _ = load(stage2, device)
+    plan = [("DDPM", ddpm_steps, m1, "stage 1", "ddpm", n_ddpm)]
+    plan += [("DDIM", s, m1, "stage 1", "ddim", len(scenes)) for s in ddim_steps]
+    plan += [("ADM", adm_steps, m2, "stage 2", "adm", len(scenes))]
+    if hivt is not None:
+        mh, _ = load(hivt, device)
+        plan.append(("HiVT", None, mh, "one pass", None, len(scenes)))
+    rows = []
+    for method, steps, model, which, sampler, n in plan:
+        met = run_metrics(model, scenes[:n], k=k, sampler=sampler, steps=steps, device=device,
+                          batch_size=batch_size, seed=seed)
+        t_scenes = timed[: min(len(timed), n)]
+        ms = time_predict(model, t_scenes, device, k=k, sampler=sampler, steps=steps, warmup=warmup, seed=seed)
+        rows.append({"method": method, "steps": steps if steps is not None else _default_steps(model, sampler),
+                     "model": which, "scenes": n, "minADE": met["minADE"], "minFDE": met["minFDE"],
+                     "MR": met["MR"], "ms": float(np.median(ms)), "ms_p90": float(np.percentile(ms, 90)),
+                     "timed_scenes": len(t_scenes)})
+    notes = [
+        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m).",
+        f"ms: `model.predict` for one scene's AGENT (batch 1, encoder included, on {device}), median and p90 "
+        f"over the timed scenes after {warmup} warm-up calls.",
+    ]
+    if n_ddpm < len(scenes):
+        notes.append(f"DDPM-{ddpm_steps} is evaluated on the first {n_ddpm} scenes only (it is "
+                     f"{ddpm_steps} denoiser calls per scene); its accuracy is not on the same scene set.")
+    return Table("inference-time", "Inference time against accuracy (ADM paper Table II)", COLUMNS, rows,
+                 notes=notes, paper_rows=[*paper.TABLE_II, paper.TABLE_II_HIVT], paper_source=paper.TABLE_II_SOURCE)
+
+
+def _default_steps(model, sampler: str | None) -> int | None:
+    cfg = getattr(model, "config", None)
+    if sampler == "adm":
+        return getattr(cfg, "gamma", None)
+    return getattr(cfg, "sampler_steps", None)

@@ -1,0 +1,73 @@
+"""Robustness (the paper's Fig. 4): N(0, std²) metres on every observed city position, scenes framed
+again by the converter's code, clean ground truth; minADE/minFDE/MR at K=6 per model and std, as a
+table and a line plot. The same noise draws are used for every model (one seed per std)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from admbench.errors import AdmbenchError
+from admbench.evaluation import load_city_maps, resolve_device
+from admbench.reports import paper
+from admbench.reports.common import Table
+from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+
+COLUMNS = ["method", "noise_std", "scenes", "minADE", "minFDE", "MR"]
+DEFAULT_STDS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def robustness_table(
+    checkpoints: Sequence[tuple[str, str | Path]],
+    shards: str | Path,
+    maps: str | Path,
+    split: str = "val",
+    stds: Sequence[float] = DEFAULT_STDS,
+    max_scenes: int | None = None,
+    k: int = 6,
+    device: str = "auto",
+    batch_size: int = 32,
+    seed: int = 2022,
+) -> Table:
+    if maps is None:
+        raise AdmbenchError("the robustness table needs --maps: noisy scenes are framed again with the map")
+    device = resolve_device(device)
+    scenes = load_eval_scenes(shards, split, max_scenes)
+    city_map = load_city_maps(maps)
+    rows = []
+    for name, ck in checkpoints:
+        model, _ = load(ck, device)
+        for std in stds:
+            met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed,
+                              noise_std=float(std), city_map=city_map if std > 0 else None)
+            rows.append({"method": name, "noise_std": float(std), "scenes": len(scenes),
+                         **{m: met[m] for m in ("minADE", "minFDE", "MR")}})
+    notes = [
+        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' 20 observed "
+        "city positions (std in metres per coordinate), map and ground truth clean.",
+        paper.ROBUSTNESS_NOTE,
+    ]
+    return Table("robustness", f"Robustness to observation noise ({split}, K={k})", COLUMNS, rows, notes=notes,
+                 paper_rows=[], paper_source="ADM paper, Fig. 4", figure=lambda path: plot(rows, path))
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """minADE and minFDE against noise std, one line per model (PNG, Agg backend)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, metric in zip(axes, ("minADE", "minFDE", "MR")):
+        for name in dict.fromkeys(r["method"] for r in rows):
+            pts = [(r["noise_std"], r[metric]) for r in rows if r["method"] == name]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=name)
+        ax.set_xlabel("noise std (m)")
+        ax.set_ylabel(metric + (" (m)" if metric != "MR" else ""))
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    fig.suptitle("Robustness to observation noise (K=6)")
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=120)
+    plt.close(fig)
