@@ -1,0 +1,346 @@
+"""The Arrow schema of a scene row, and exact conversions Scene <-> Arrow (one row per scene).
+
+``SCHEMA`` is the one definition; every Parquet shard carries ``SCHEMA_VERSION`` and the admbench
+version in its file metadata, and readers refuse any other version.
+
+Stored vs reconstructed. Three Scene fields are *not* stored, because they are pure float32
+functions of stored fields and are rebuilt bit for bit by the same code that built them:
+
+* ``x``, ``y``  = :func:`admbench.converters.frames.local_frames` of ``positions`` and
+  ``padding_mask`` (HiVT's rewrite: ``x[t] = p[t] - p[t-1]``, ``y[t] = p[t] - p[19]``, 0 where padded);
+* ``lane_actor_vectors[e] = lane_positions[lane] - positions[actor, 19]`` (HiVT subtracts the same
+  two float32 values), for the pairs ``lane_actor_index`` = (``lane_actor_lane``, ``lane_actor_actor``).
+
+These are the three largest arrays of a scene (pairs alone are ~25k per real scene), so leaving
+them out is what brings a shard under half the CSV bytes. Indices are stored narrow (int32 lane,
+int16 actor) and widened to int64 on read. ``y`` is absent (``has_future`` false) for test scenes.
+
+Layout of per-actor-per-step arrays whose T varies (20 or 50): flattened actor-major to N*T
+entries (``valid``, ``city_positions``); fixed 50/20-step arrays are fixed-size lists.
+
+:func:`decode_table` turns a table into flat numpy columns with offsets (:class:`SceneColumns`),
+vectorised over all rows; :func:`table_to_scenes` slices that into Scene objects and the shard
+loader gathers batches from it without building per-scene objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa
+
+from admbench import __version__
+from admbench.errors import AdmbenchError
+from admbench.schemas.scene import NUM_HISTORY, NUM_STEPS, Scene
+
+SCHEMA_VERSION: int = 1
+VERSION_KEY = b"admbench.schema_version"
+ADMBENCH_VERSION_KEY = b"admbench.version"
+
+
+def _xy(t: pa.DataType) -> pa.DataType:
+    return pa.list_(t, 2)  # fixed-size list of 2
+
+
+_COLUMNS: list[pa.Field] = [
+    pa.field("seq_id", pa.int64(), nullable=False),
+    pa.field("city", pa.string(), nullable=False),
+    pa.field("split", pa.string(), nullable=False),
+    pa.field("source", pa.string(), nullable=False),
+    pa.field("timestamps", pa.list_(pa.float64()), nullable=False),  # [T] seconds
+    pa.field("track_ids", pa.list_(pa.string()), nullable=False),  # [N]
+    pa.field("object_types", pa.list_(pa.int8()), nullable=False),  # [N]
+    pa.field("av_index", pa.int32(), nullable=False),
+    pa.field("agent_index", pa.int32(), nullable=False),
+    pa.field("valid", pa.list_(pa.bool_()), nullable=False),  # [N*T]
+    pa.field("city_positions", pa.list_(_xy(pa.float64())), nullable=False),  # [N*T, 2]
+    pa.field("rows_at_19", pa.list_(pa.int32()), nullable=True),  # [K] or null
+    pa.field("origin", _xy(pa.float64()), nullable=False),
+    pa.field("theta", pa.float64(), nullable=False),
+    pa.field("positions", pa.list_(pa.list_(_xy(pa.float32()), NUM_STEPS)), nullable=False),  # [N, 50, 2]
+    pa.field("padding_mask", pa.list_(pa.list_(pa.bool_(), NUM_STEPS)), nullable=False),  # [N, 50]
+    pa.field("bos_mask", pa.list_(pa.list_(pa.bool_(), NUM_HISTORY)), nullable=False),  # [N, 20]
+    pa.field("rotate_angles", pa.list_(pa.float32()), nullable=False),  # [N]
+    pa.field("has_future", pa.bool_(), nullable=False),  # y stored implicitly (reconstructed)
+    pa.field("lane_positions", pa.list_(_xy(pa.float32())), nullable=False),  # [L, 2]
+    pa.field("lane_vectors", pa.list_(_xy(pa.float32())), nullable=False),  # [L, 2]
+    pa.field("is_intersections", pa.list_(pa.bool_()), nullable=False),  # [L]
+    pa.field("turn_directions", pa.list_(pa.int8()), nullable=False),  # [L]
+    pa.field("traffic_controls", pa.list_(pa.bool_()), nullable=False),  # [L]
+    pa.field("lane_actor_lane", pa.list_(pa.int32()), nullable=False),  # [E] lane_actor_index[0]
+    pa.field("lane_actor_actor", pa.list_(pa.int16()), nullable=False),  # [E] lane_actor_index[1]
+]
+
+SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
+    {VERSION_KEY: str(SCHEMA_VERSION).encode(), ADMBENCH_VERSION_KEY: __version__.encode()}
+)
+FLOAT_COLUMNS = ["timestamps", "city_positions", "origin", "theta", "positions", "rotate_angles",
+                 "lane_positions", "lane_vectors"]
+
+
+def _offsets(counts: Sequence[int] | np.ndarray) -> np.ndarray:
+    out = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def _list(values: pa.Array, counts: np.ndarray) -> pa.Array:
+    """A ListArray of len(counts) rows over ``values`` (int32 offsets: far below 2**31 per shard)."""
+    offsets = _offsets(counts)
+    if offsets[-1] >= 2**31:
+        raise ValueError("too many values for one table; write smaller shards")
+    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), values)
+
+
+def _fixed(values: np.ndarray, *widths: int) -> pa.Array:
+    """Nest a flat numpy array into fixed-size lists, innermost width last."""
+    arr: pa.Array = pa.array(np.ascontiguousarray(values).reshape(-1))
+    for w in reversed(widths):
+        arr = pa.FixedSizeListArray.from_arrays(arr, w)
+    return arr
+
+
+def _cat(arrays: list[np.ndarray], dtype, tail: tuple[int, ...] = ()) -> np.ndarray:
+    if not arrays:
+        return np.zeros((0, *tail), dtype=dtype)
+    return np.concatenate([np.asarray(a, dtype=dtype).reshape(-1, *tail) for a in arrays], axis=0)
+
+
+def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
+    """One row per scene, in the given order, conforming to ``SCHEMA`` (metadata included)."""
+    for s in scenes:
+        s.validate()
+        if s.num_actors >= 2**15:
+            raise AdmbenchError(f"scene {s.seq_id} ({s.source}): {s.num_actors} actors exceed the int16 index")
+    n = np.array([s.num_actors for s in scenes], dtype=np.int64)
+    nt = np.array([s.num_actors * len(s.timestamps) for s in scenes], dtype=np.int64)
+    lanes = np.array([s.num_lanes for s in scenes], dtype=np.int64)
+    pairs = np.array([s.lane_actor_index.shape[1] for s in scenes], dtype=np.int64)
+    rows19 = [s.rows_at_19 for s in scenes]
+    k19 = np.array([0 if r is None else len(r) for r in rows19], dtype=np.int64)
+    rows19_arr = _list(pa.array(_cat([r for r in rows19 if r is not None], np.int32)), k19)
+    if any(r is None for r in rows19):
+        mask = pa.array([r is None for r in rows19])
+        rows19_arr = pa.ListArray.from_arrays(rows19_arr.offsets, rows19_arr.values, mask=mask)
+    cols = {
+        "seq_id": pa.array([s.seq_id for s in scenes], pa.int64()),
+        "city": pa.array([s.city for s in scenes], pa.string()),
+        "split": pa.array([s.split for s in scenes], pa.string()),
+        "source": pa.array([s.source for s in scenes], pa.string()),
+        "timestamps": _list(pa.array(_cat([s.timestamps for s in scenes], np.float64)),
+                            [len(s.timestamps) for s in scenes]),
+        "track_ids": pa.array([list(s.track_ids) for s in scenes], pa.list_(pa.string())),
+        "object_types": _list(pa.array(_cat([s.object_types for s in scenes], np.int8)), n),
+        "av_index": pa.array([s.av_index for s in scenes], pa.int32()),
+        "agent_index": pa.array([s.agent_index for s in scenes], pa.int32()),
+        "valid": _list(pa.array(_cat([s.valid for s in scenes], bool)), nt),
+        "city_positions": _list(_fixed(_cat([s.city_positions for s in scenes], np.float64, (2,)), 2), nt),
+        "rows_at_19": rows19_arr,
+        "origin": _fixed(_cat([s.origin for s in scenes], np.float64, (2,)), 2),
+        "theta": pa.array([float(s.theta) for s in scenes], pa.float64()),
+        "positions": _list(_fixed(_cat([s.positions for s in scenes], np.float32, (NUM_STEPS, 2)),
+                                  NUM_STEPS, 2), n),
+        "padding_mask": _list(_fixed(_cat([s.padding_mask for s in scenes], bool, (NUM_STEPS,)), NUM_STEPS), n),
+        "bos_mask": _list(_fixed(_cat([s.bos_mask for s in scenes], bool, (NUM_HISTORY,)), NUM_HISTORY), n),
+        "rotate_angles": _list(pa.array(_cat([s.rotate_angles for s in scenes], np.float32)), n),
+        "has_future": pa.array([s.y is not None for s in scenes], pa.bool_()),
+        "lane_positions": _list(_fixed(_cat([s.lane_positions for s in scenes], np.float32, (2,)), 2), lanes),
+        "lane_vectors": _list(_fixed(_cat([s.lane_vectors for s in scenes], np.float32, (2,)), 2), lanes),
+        "is_intersections": _list(pa.array(_cat([s.is_intersections for s in scenes], bool)), lanes),
+        "turn_directions": _list(pa.array(_cat([s.turn_directions for s in scenes], np.int8)), lanes),
+        "traffic_controls": _list(pa.array(_cat([s.traffic_controls for s in scenes], bool)), lanes),
+        "lane_actor_lane": _list(pa.array(_cat([s.lane_actor_index[0] for s in scenes], np.int32)), pairs),
+        "lane_actor_actor": _list(pa.array(_cat([s.lane_actor_index[1] for s in scenes], np.int16)), pairs),
+    }
+    return pa.Table.from_arrays([cols[f.name] for f in _COLUMNS], schema=SCHEMA)
+
+
+def check_schema(schema: pa.Schema, where: str) -> None:
+    """Refuse a table/file written with another schema version or another column layout."""
+    meta = schema.metadata or {}
+    got = meta.get(VERSION_KEY)
+    if got is None:
+        raise AdmbenchError("not an admbench scene shard (no admbench.schema_version in its metadata)", where)
+    if got != str(SCHEMA_VERSION).encode():
+        raise AdmbenchError(
+            f"scene schema version {got.decode(errors='replace')} (written by admbench "
+            f"{meta.get(ADMBENCH_VERSION_KEY, b'?').decode(errors='replace')}); this admbench reads "
+            f"version {SCHEMA_VERSION}: convert the data again", where)
+    if not schema.remove_metadata().equals(SCHEMA.remove_metadata()):
+        raise AdmbenchError("columns do not match the scene schema of this version", where)
+
+
+# ---- decoding ------------------------------------------------------------------------------------
+
+
+def _column(table: pa.Table, name: str) -> pa.Array:
+    col = table.column(name)
+    return col.combine_chunks() if col.num_chunks != 1 else col.chunk(0)
+
+
+def _list_parts(arr: pa.Array) -> tuple[np.ndarray, pa.Array]:
+    """Offsets (from 0, int64) and the values of a (possibly sliced) ListArray."""
+    off = arr.offsets.to_numpy().astype(np.int64)
+    return off - off[0], arr.flatten()
+
+
+def _np(arr: pa.Array, dtype, tail: tuple[int, ...] = ()) -> np.ndarray:
+    while pa.types.is_fixed_size_list(arr.type):
+        arr = arr.flatten()
+    return arr.to_numpy(zero_copy_only=False).astype(dtype, copy=False).reshape(-1, *tail)
+
+
+@dataclass
+class SceneColumns:
+    """S scenes as flat numpy columns: per-actor, per-lane, per-pair and per-(actor, step) arrays
+    concatenated over scenes, with offsets. Pair indices are scene-local."""
+
+    seq_id: np.ndarray  # int64 [S]
+    city: list[str]
+    split: list[str]
+    source: list[str]
+    av_index: np.ndarray  # int64 [S], scene-local
+    agent_index: np.ndarray  # int64 [S], scene-local
+    origin: np.ndarray  # float64 [S, 2]
+    theta: np.ndarray  # float64 [S]
+    has_future: np.ndarray  # bool [S]
+    time_ptr: np.ndarray  # int64 [S+1] into timestamps
+    timestamps: np.ndarray  # float64 [sum T]
+    actor_ptr: np.ndarray  # int64 [S+1]
+    object_types: np.ndarray  # int8 [N]
+    step_ptr: np.ndarray  # int64 [S+1] into valid / city_positions (N*T per scene)
+    valid: np.ndarray  # bool [sum N*T]
+    city_positions: np.ndarray  # float64 [sum N*T, 2]
+    positions: np.ndarray  # float32 [N, 50, 2]
+    padding_mask: np.ndarray  # bool [N, 50]
+    bos_mask: np.ndarray  # bool [N, 20]
+    rotate_angles: np.ndarray  # float32 [N]
+    x: np.ndarray  # float32 [N, 20, 2]
+    y: np.ndarray  # float32 [N, 30, 2] (zeros for scenes without future)
+    lane_ptr: np.ndarray  # int64 [S+1]
+    lane_positions: np.ndarray  # float32 [L, 2]
+    lane_vectors: np.ndarray  # float32 [L, 2]
+    is_intersections: np.ndarray  # bool [L]
+    turn_directions: np.ndarray  # int8 [L]
+    traffic_controls: np.ndarray  # bool [L]
+    pair_ptr: np.ndarray  # int64 [S+1]
+    pair_lane: np.ndarray  # int64 [E], scene-local lane segment
+    pair_actor: np.ndarray  # int64 [E], scene-local actor
+    lane_actor_vectors: np.ndarray  # float32 [E, 2]
+    rows19_ptr: np.ndarray  # int64 [S+1]
+    rows_at_19: np.ndarray  # int64 [K]
+    rows19_null: np.ndarray  # bool [S]
+    track_ids: pa.Array  # ListArray<string> [S], decoded lazily (only Scene objects need it)
+
+    @property
+    def num_scenes(self) -> int:
+        return len(self.seq_id)
+
+
+def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
+    """All rows of a scene table as :class:`SceneColumns` (vectorised; x, y and lane-actor vectors
+    reconstructed as described in the module docstring)."""
+    from admbench.converters.frames import local_frames  # the one definition of HiVT's rewrite
+
+    check_schema(table.schema, where)
+    time_ptr, ts = _list_parts(_column(table, "timestamps"))
+    actor_ptr, pos = _list_parts(_column(table, "positions"))
+    step_ptr, valid = _list_parts(_column(table, "valid"))
+    lane_ptr, lpos = _list_parts(_column(table, "lane_positions"))
+    pair_ptr, plane = _list_parts(_column(table, "lane_actor_lane"))
+    rows19_col = _column(table, "rows_at_19")
+    rows19_ptr, rows19 = _list_parts(rows19_col)
+
+    positions = _np(pos, np.float32, (NUM_STEPS, 2))
+    padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (NUM_STEPS,))
+    x, y = local_frames(positions, padding)
+    lane_positions = _np(lpos, np.float32, (2,))
+    pair_lane = _np(plane, np.int64)
+    pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int64)
+    pair_scene = np.repeat(np.arange(table.num_rows), np.diff(pair_ptr))
+    lane_actor_vectors = (lane_positions[pair_lane + lane_ptr[pair_scene]]
+                          - positions[pair_actor + actor_ptr[pair_scene], 19])
+    return SceneColumns(
+        seq_id=_np(_column(table, "seq_id"), np.int64),
+        city=_column(table, "city").to_pylist(),
+        split=_column(table, "split").to_pylist(),
+        source=_column(table, "source").to_pylist(),
+        av_index=_np(_column(table, "av_index"), np.int64),
+        agent_index=_np(_column(table, "agent_index"), np.int64),
+        origin=_np(_column(table, "origin"), np.float64, (2,)),
+        theta=_np(_column(table, "theta"), np.float64),
+        has_future=_np(_column(table, "has_future"), bool),
+        time_ptr=time_ptr,
+        timestamps=_np(ts, np.float64),
+        actor_ptr=actor_ptr,
+        object_types=_np(_list_parts(_column(table, "object_types"))[1], np.int8),
+        step_ptr=step_ptr,
+        valid=_np(valid, bool),
+        city_positions=_np(_list_parts(_column(table, "city_positions"))[1], np.float64, (2,)),
+        positions=positions,
+        padding_mask=padding,
+        bos_mask=_np(_list_parts(_column(table, "bos_mask"))[1], bool, (NUM_HISTORY,)),
+        rotate_angles=_np(_list_parts(_column(table, "rotate_angles"))[1], np.float32),
+        x=x,
+        y=y,
+        lane_ptr=lane_ptr,
+        lane_positions=lane_positions,
+        lane_vectors=_np(_list_parts(_column(table, "lane_vectors"))[1], np.float32, (2,)),
+        is_intersections=_np(_list_parts(_column(table, "is_intersections"))[1], bool),
+        turn_directions=_np(_list_parts(_column(table, "turn_directions"))[1], np.int8),
+        traffic_controls=_np(_list_parts(_column(table, "traffic_controls"))[1], bool),
+        pair_ptr=pair_ptr,
+        pair_lane=pair_lane,
+        pair_actor=pair_actor,
+        lane_actor_vectors=np.ascontiguousarray(lane_actor_vectors, dtype=np.float32),
+        rows19_ptr=rows19_ptr,
+        rows_at_19=_np(rows19, np.int64),
+        rows19_null=np.asarray(rows19_col.is_null().to_numpy(zero_copy_only=False), dtype=bool),
+        track_ids=_column(table, "track_ids"),
+    )
+
+
+def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
+    """Slice decoded columns into Scene objects (copies, so each Scene owns its arrays)."""
+    tracks = cols.track_ids.to_pylist()
+    out = []
+    for i in range(cols.num_scenes):
+        a0, a1 = cols.actor_ptr[i], cols.actor_ptr[i + 1]
+        l0, l1 = cols.lane_ptr[i], cols.lane_ptr[i + 1]
+        e0, e1 = cols.pair_ptr[i], cols.pair_ptr[i + 1]
+        s0, s1 = cols.step_ptr[i], cols.step_ptr[i + 1]
+        t = int(cols.time_ptr[i + 1] - cols.time_ptr[i])
+        n = int(a1 - a0)
+        out.append(Scene(
+            seq_id=int(cols.seq_id[i]), city=cols.city[i], split=cols.split[i], source=cols.source[i],
+            timestamps=cols.timestamps[cols.time_ptr[i]:cols.time_ptr[i + 1]].copy(),
+            track_ids=tracks[i],
+            object_types=cols.object_types[a0:a1].copy(),
+            av_index=int(cols.av_index[i]), agent_index=int(cols.agent_index[i]),
+            city_positions=cols.city_positions[s0:s1].reshape(n, t, 2).copy(),
+            valid=cols.valid[s0:s1].reshape(n, t).copy(),
+            origin=cols.origin[i].copy(), theta=float(cols.theta[i]),
+            positions=cols.positions[a0:a1].copy(),
+            padding_mask=cols.padding_mask[a0:a1].copy(),
+            bos_mask=cols.bos_mask[a0:a1].copy(),
+            rotate_angles=cols.rotate_angles[a0:a1].copy(),
+            x=cols.x[a0:a1].copy(),
+            y=cols.y[a0:a1].copy() if cols.has_future[i] else None,
+            lane_positions=cols.lane_positions[l0:l1].copy(),
+            lane_vectors=cols.lane_vectors[l0:l1].copy(),
+            is_intersections=cols.is_intersections[l0:l1].copy(),
+            turn_directions=cols.turn_directions[l0:l1].copy(),
+            traffic_controls=cols.traffic_controls[l0:l1].copy(),
+            lane_actor_index=np.stack([cols.pair_lane[e0:e1], cols.pair_actor[e0:e1]]),
+            lane_actor_vectors=cols.lane_actor_vectors[e0:e1].copy(),
+            rows_at_19=None if cols.rows19_null[i]
+            else cols.rows_at_19[cols.rows19_ptr[i]:cols.rows19_ptr[i + 1]].copy(),
+        ))
+    return out
+
+
+def table_to_scenes(table: pa.Table) -> list[Scene]:
+    """The scenes of a table written by :func:`scenes_to_table`, identical to those given."""
+    return columns_to_scenes(decode_table(table))
