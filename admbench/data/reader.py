@@ -1,0 +1,294 @@
+"""Shard reader: a split's Parquet shards -> Scenes, or -> Batches straight from Arrow columns.
+
+``SceneLoader`` never builds per-scene Python objects: each shard is decoded once into flat numpy
+columns with offsets (:class:`admbench.schemas.arrow.SceneColumns`), and a batch is a handful of
+vectorised gathers over them plus offset arithmetic. The result equals
+``admbench.data.batch.collate`` of the same scenes (tested).
+
+Order. With ``cache`` (the default for splits up to ``CACHE_LIMIT_BYTES`` of Parquet) the split is
+decoded once and kept, and each epoch is a full permutation of all scenes (seeded by ``seed`` and
+the epoch given to :meth:`SceneLoader.set_epoch`). Without it, shards are streamed one at a time:
+the epoch shuffles the shard order and the scenes within each shard, so memory stays at about
+two decoded shards (a batch may straddle a shard boundary).
+
+DDP. Rank ``r`` of ``world_size`` takes positions ``r, r + W, ...`` of the epoch order truncated to
+a multiple of W: the ranks' subsets are disjoint and of equal length (so every rank runs the same
+number of steps); up to W - 1 scenes sit out an epoch, different ones each epoch when shuffled.
+``drop_last`` drops a final incomplete batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import torch
+
+from admbench.converters.parquet_shard import open_parquet_shard, read_parquet_table
+from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
+from admbench.schemas.arrow import SceneColumns, columns_to_scenes, decode_table
+from admbench.schemas.scene import Scene
+
+SPLIT_ALIASES = {"test_obs": "test", "forecasting_sample": "sample"}
+CACHE_LIMIT_BYTES = 4 << 30  # decode-once cache by default up to this much Parquet
+
+
+def canonical_split(split: str) -> str:
+    return SPLIT_ALIASES.get(split, split)
+
+
+def split_shards(shard_dir: str | Path, split: str) -> list[Path]:
+    """The split's Parquet shards: from ``O/manifest.json`` when present, else ``O/<split>/*.parquet``."""
+    root = Path(shard_dir)
+    split = canonical_split(split)
+    manifest = root / "manifest.json"
+    if manifest.is_file():
+        from admbench.converters.manifest import read_json
+
+        doc = read_json(manifest)
+        splits = doc.get("splits", {}) if isinstance(doc, dict) else {}
+        if split not in splits:
+            have = ", ".join(sorted(splits)) or "none"
+            raise AdmbenchError(f"no split {split!r} in the manifest (splits: {have})", manifest)
+        try:
+            names = [s["files"]["parquet"]["name"] for s in splits[split]["shards"]]
+        except (KeyError, TypeError) as exc:
+            raise AdmbenchError(f"split {split!r} lists a shard without a parquet file ({exc})", manifest) from exc
+        paths = [root / n for n in names]
+        for p in paths:
+            if not p.is_file():
+                raise AdmbenchError(f"shard listed in {manifest} is missing", p)
+        return paths
+    if not root.is_dir():
+        raise AdmbenchError("shard directory not found", root)
+    paths = sorted((root / split).glob("*.parquet"))
+    if not paths:
+        raise AdmbenchError(f"no manifest.json and no {split}/*.parquet shards", root)
+    return paths
+
+
+def _decode(path: Path, seq_ids: Iterable[int] | None = None) -> SceneColumns:
+    table = read_parquet_table(path, seq_ids)
+    try:
+        return decode_table(table, str(path))
+    except (pa.ArrowException, ValueError, IndexError) as exc:
+        raise AdmbenchError(f"corrupt Parquet shard ({exc})", path) from exc
+
+
+def _check_shapes(cols: SceneColumns, where: Path) -> None:
+    """Vectorised version of Scene.validate's cross-field checks, for the batch path."""
+    n = np.diff(cols.actor_ptr)
+    t = np.diff(cols.time_ptr)
+    bad = []
+    if not np.array_equal(np.diff(cols.step_ptr), n * t):
+        bad.append("valid/city_positions length != N*T")
+    if not np.isin(t, (20, 50)).all():
+        bad.append("timestamps count not 20 or 50")
+    if ((cols.av_index < 0) | (cols.av_index >= n) | (cols.agent_index < 0) | (cols.agent_index >= n)).any():
+        bad.append("av_index/agent_index out of range")
+    for name in ("bos_mask", "rotate_angles", "object_types"):
+        if len(getattr(cols, name)) != cols.actor_ptr[-1]:
+            bad.append(f"{name} length != actors")
+    for name in ("lane_vectors", "is_intersections", "turn_directions", "traffic_controls"):
+        if len(getattr(cols, name)) != cols.lane_ptr[-1]:
+            bad.append(f"{name} length != lane segments")
+    if len(cols.pair_actor) != cols.pair_ptr[-1]:
+        bad.append("lane_actor_actor length != pairs")
+    scene_of_pair = np.repeat(np.arange(cols.num_scenes), np.diff(cols.pair_ptr))
+    if cols.pair_lane.size and ((cols.pair_lane < 0) | (cols.pair_lane >= np.diff(cols.lane_ptr)[scene_of_pair])
+                                | (cols.pair_actor < 0) | (cols.pair_actor >= n[scene_of_pair])).any():
+        bad.append("lane_actor_index outside [0, L) x [0, N)")
+    if bad:
+        raise AdmbenchError("invalid scene arrays: " + "; ".join(bad), where)
+
+
+def load_scenes(shard_dir: str | Path, split: str, seq_ids: Iterable[int] | None = None) -> list[Scene]:
+    """The split's scenes (all, or those with the given seq ids), validated, in shard order."""
+    wanted = None if seq_ids is None else np.unique(np.asarray(list(seq_ids), dtype=np.int64))
+    scenes: list[Scene] = []
+    for path in split_shards(shard_dir, split):
+        for s in columns_to_scenes(_decode(path, wanted)):
+            try:
+                s.validate()
+            except AdmbenchError as exc:
+                raise AdmbenchError(str(exc), path) from exc
+            scenes.append(s)
+    if wanted is not None:
+        missing = np.setdiff1d(wanted, [s.seq_id for s in scenes])
+        if missing.size:
+            raise AdmbenchError(f"seq ids not in split {split!r}: {missing[:10].tolist()}", shard_dir)
+    return scenes
+
+
+# ---- batches straight from columns -----------------------------------------------------------------
+
+
+def _ranges(ptr: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenated element indices of the rows ``idx`` of a CSR ``ptr``, and the per-row counts."""
+    starts, counts = ptr[idx], ptr[idx + 1] - ptr[idx]
+    total = int(counts.sum())
+    shift = np.repeat(starts - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    return shift + np.arange(total, dtype=np.int64), counts
+
+
+def _offsets(counts: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
+    """One Batch of the scenes ``idx`` of each (columns, idx) group, in that order."""
+    parts: dict[str, list] = {}
+
+    def put(name: str, value) -> None:
+        parts.setdefault(name, []).append(value)
+
+    for cols, idx in groups:
+        idx = np.asarray(idx, dtype=np.int64)
+        a, n_act = _ranges(cols.actor_ptr, idx)
+        lanes, n_lane = _ranges(cols.lane_ptr, idx)
+        e, n_pair = _ranges(cols.pair_ptr, idx)
+        put("n_act", n_act)
+        put("n_lane", n_lane)
+        put("n_pair", n_pair)
+        for name in ("x", "positions", "padding_mask", "bos_mask", "rotate_angles", "y"):
+            put(name, getattr(cols, name)[a])
+        for name in ("lane_positions", "lane_vectors", "is_intersections", "turn_directions", "traffic_controls"):
+            put(name, getattr(cols, name)[lanes])
+        put("pair_lane", cols.pair_lane[e])
+        put("pair_actor", cols.pair_actor[e])
+        put("lane_actor_vectors", cols.lane_actor_vectors[e])
+        put("agent_index", cols.agent_index[idx])
+        put("av_index", cols.av_index[idx])
+        put("origin", cols.origin[idx])
+        put("theta", cols.theta[idx])
+        put("seq_id", cols.seq_id[idx])
+        put("has_future", cols.has_future[idx])
+        put("city", [cols.city[i] for i in idx.tolist()])
+
+    def cat(name: str) -> np.ndarray:
+        return parts[name][0] if len(parts[name]) == 1 else np.concatenate(parts[name], axis=0)
+
+    n_act, n_lane, n_pair = cat("n_act"), cat("n_lane"), cat("n_pair")
+    s = len(n_act)
+    actor_ptr, lane_ptr = _offsets(n_act), _offsets(n_lane)
+    pair_scene = np.repeat(np.arange(s, dtype=np.int64), n_pair)
+    lane_actor_index = np.stack([cat("pair_lane") + lane_ptr[pair_scene], cat("pair_actor") + actor_ptr[pair_scene]])
+    t = torch.from_numpy
+    return Batch(
+        num_scenes=s,
+        actor_ptr=t(actor_ptr),
+        actor_scene=t(np.repeat(np.arange(s, dtype=np.int64), n_act)),
+        x=t(cat("x")),
+        positions=t(cat("positions")),
+        padding_mask=t(cat("padding_mask")),
+        bos_mask=t(cat("bos_mask")),
+        rotate_angles=t(cat("rotate_angles")),
+        y=t(cat("y")) if cat("has_future").all() else None,
+        agent_index=t(cat("agent_index") + actor_ptr[:-1]),
+        av_index=t(cat("av_index") + actor_ptr[:-1]),
+        lane_ptr=t(lane_ptr),
+        lane_positions=t(cat("lane_positions")),
+        lane_vectors=t(cat("lane_vectors")),
+        is_intersections=t(cat("is_intersections").astype(np.int64)),
+        turn_directions=t(cat("turn_directions").astype(np.int64)),
+        traffic_controls=t(cat("traffic_controls").astype(np.int64)),
+        lane_actor_index=t(lane_actor_index),
+        lane_actor_vectors=t(cat("lane_actor_vectors")),
+        origin=t(np.ascontiguousarray(cat("origin"), dtype=np.float64)),
+        theta=t(np.ascontiguousarray(cat("theta"), dtype=np.float64)),
+        seq_id=t(cat("seq_id")),
+        city=[c for part in parts["city"] for c in part],
+    )
+
+
+class SceneLoader:
+    """Iterate a split's shards as :class:`Batch` es (see the module docstring for order and DDP)."""
+
+    def __init__(self, shard_dir: str | Path, split: str, batch_size: int, shuffle: bool = False,
+                 seed: int = 0, rank: int = 0, world_size: int = 1, drop_last: bool = False,
+                 cache: bool | None = None) -> None:
+        if batch_size < 1:
+            raise ValueError("batch_size must be >= 1")
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank {rank} outside [0, {world_size})")
+        self.paths = split_shards(shard_dir, split)
+        self.split = canonical_split(split)
+        self.batch_size, self.shuffle, self.seed = batch_size, shuffle, seed
+        self.rank, self.world_size, self.drop_last = rank, world_size, drop_last
+        self.epoch = 0
+        self.shard_sizes = np.array([open_parquet_shard(p).metadata.num_rows for p in self.paths], dtype=np.int64)
+        self.shard_ptr = _offsets(self.shard_sizes)
+        if cache is None:
+            cache = sum(p.stat().st_size for p in self.paths) <= CACHE_LIMIT_BYTES
+        self.cache = cache
+        self._columns: list[SceneColumns | None] = [None] * len(self.paths)
+
+    @property
+    def num_scenes_total(self) -> int:
+        return int(self.shard_ptr[-1])
+
+    @property
+    def num_scenes(self) -> int:
+        """Scenes this rank sees per epoch."""
+        return self.num_scenes_total // self.world_size
+
+    def __len__(self) -> int:
+        n = self.num_scenes
+        return n // self.batch_size if self.drop_last else -(-n // self.batch_size)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Reseed the shuffle (call before each epoch, the same value on every rank)."""
+        self.epoch = int(epoch)
+
+    def columns(self, shard: int) -> SceneColumns:
+        """Decoded columns of one shard (kept when caching)."""
+        cols = self._columns[shard]
+        if cols is None:
+            cols = _decode(self.paths[shard])
+            if len(cols.seq_id) != self.shard_sizes[shard]:
+                raise AdmbenchError("shard changed while reading", self.paths[shard])
+            _check_shapes(cols, self.paths[shard])
+            if self.cache:
+                self._columns[shard] = cols
+        return cols
+
+    def order(self) -> np.ndarray:
+        """This rank's global scene indices for the current epoch, in iteration order."""
+        total = self.num_scenes_total
+        if not self.shuffle:
+            order = np.arange(total, dtype=np.int64)
+        else:
+            rng = np.random.default_rng([self.seed, self.epoch])
+            if self.cache:
+                order = rng.permutation(total).astype(np.int64)
+            else:
+                shards = rng.permutation(len(self.paths))
+                order = np.concatenate([self.shard_ptr[k] + rng.permutation(int(self.shard_sizes[k]))
+                                        for k in shards]).astype(np.int64) if total else np.zeros(0, np.int64)
+        order = order[: total - total % self.world_size]
+        return order[self.rank:: self.world_size]
+
+    def __iter__(self) -> Iterator[Batch]:
+        order = self.order()
+        b = self.batch_size
+        stop = len(order) - len(order) % b if self.drop_last else len(order)
+        live: dict[int, SceneColumns] = {}
+        for start in range(0, stop, b):
+            chunk = order[start:start + b]
+            shard = np.searchsorted(self.shard_ptr, chunk, side="right") - 1
+            groups = []
+            # consecutive runs of the same shard keep the chunk's order
+            cut = np.flatnonzero(np.diff(shard)) + 1
+            for run_idx, run_shard in zip(np.split(chunk, cut), shard[np.concatenate([[0], cut])]):
+                k = int(run_shard)
+                if k not in live:
+                    if not self.cache:
+                        live = {j: c for j, c in live.items() if j in set(shard.tolist())}
+                    live[k] = self.columns(k)
+                groups.append((live[k], run_idx - self.shard_ptr[k]))
+            yield batch_from_columns(groups)
