@@ -48,17 +48,16 @@ def table() -> None:
 @click.option("--hivt", help="Optional HiVT checkpoint (one-pass row).")
 @click.option("--ddpm-max-scenes", type=int, help="Evaluate DDPM-1000 on only this many scenes (slow on CPU).")
 @click.option("--ddim-steps", default="50,30,20,5", show_default=True, help="Comma-separated DDIM step counts.")
-@click.option("--ddpm-steps", default=1000, show_default=True, type=int)
 @click.option("--timing-scenes", default=20, show_default=True, type=int, help="Scenes timed one by one.")
 @click.option("--warmup", default=3, show_default=True, type=int)
 @_common
 def inference_time(stage1: str, stage2: str, hivt: str | None, ddpm_max_scenes: int | None, ddim_steps: str,
-                   ddpm_steps: int, timing_scenes: int, warmup: int, out: Path, shards: Path, split: str,
+                   timing_scenes: int, warmup: int, out: Path, shards: Path, split: str,
                    max_scenes: int | None, device: str, batch_size: int, seed: int, paper: bool) -> None:
     """Table II: DDPM-1000, DDIM-50/30/20/5 (stage 1) and ADM-5 (stage 2): accuracy and ms per agent."""
     steps = tuple(int(s) for s in ddim_steps.split(",") if s.strip())
     _run("inference-time", out, paper, stage1=stage1, stage2=stage2, shards=shards, split=split, hivt=hivt,
-         max_scenes=max_scenes, ddpm_max_scenes=ddpm_max_scenes, ddpm_steps=ddpm_steps, ddim_steps=steps,
+         max_scenes=max_scenes, ddpm_max_scenes=ddpm_max_scenes, ddim_steps=steps,
          timing_scenes=timing_scenes, warmup=warmup, device=device, batch_size=batch_size, seed=seed)
 
 

@@ -29,7 +29,6 @@ def inference_time_table(
     hivt: str | Path | None = None,
     max_scenes: int | None = None,
     ddpm_max_scenes: int | None = None,
-    ddpm_steps: int = 1000,
     ddim_steps: Sequence[int] = (50, 30, 20, 5),
     adm_steps: int | None = None,
     timing_scenes: int = 20,
@@ -45,7 +44,8 @@ def inference_time_table(
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]
     m1, _ = load(stage1, device)
     m2, _ = load(stage2, device)
-    plan = [("DDPM", ddpm_steps, m1, "stage 1", "ddpm", n_ddpm)]
+    ddpm_steps = int(getattr(m1.config, "diffusion_steps", 1000))  # DDPM always runs the full chain
+    plan = [("DDPM", None, m1, "stage 1", "ddpm", n_ddpm)]
     plan += [("DDIM", s, m1, "stage 1", "ddim", len(scenes)) for s in ddim_steps]
     plan += [("ADM", adm_steps, m2, "stage 2", "adm", len(scenes))]
     if hivt is not None:
@@ -57,7 +57,8 @@ def inference_time_table(
                           batch_size=batch_size, seed=seed)
         t_scenes = timed[: min(len(timed), n)]
         ms = time_predict(model, t_scenes, device, k=k, sampler=sampler, steps=steps, warmup=warmup, seed=seed)
-        rows.append({"method": method, "steps": steps if steps is not None else _default_steps(model, sampler),
+        shown = ddpm_steps if sampler == "ddpm" else steps if steps is not None else _default_steps(model, sampler)
+        rows.append({"method": method, "steps": shown,
                      "model": which, "scenes": n, "minADE": met["minADE"], "minFDE": met["minFDE"],
                      "MR": met["MR"], "ms": float(np.median(ms)), "ms_p90": float(np.percentile(ms, 90)),
                      "timed_scenes": len(t_scenes)})

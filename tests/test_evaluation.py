@@ -1,0 +1,156 @@
+"""evaluation: frames, top-K by probability, agent selection, noise through the converter's framing,
+DAC, output files, and a real zoo model end to end (in memory; shard-based runs are in test_tables)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+import torch
+
+from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
+from admbench.evaluation import EvalOptions, evaluate, predict, score, write_eval_outputs
+from admbench.models.base import Forecast, ForecastModel, rotation_matrices
+from admbench.models.random_scene import random_scenes
+
+OFFSETS = torch.tensor([3.0, 0.0, 1.0, 2.0, 4.0, 5.0])  # metres, along the actor's local x axis
+PROBS = torch.tensor([0.4, 0.05, 0.2, 0.15, 0.1, 0.1])  # ranked: 3 m, 1 m, 2 m, 4 m, 5 m, 0 m
+
+
+class Oracle(ForecastModel):
+    """Knows the future (batch.y) and forecasts it shifted by known offsets, in HiVT's local frame."""
+
+    name = "oracle"
+
+    def predict(self, batch: Batch, k: int = 6, actor_index=None, sampler=None, steps=None, generator=None):
+        idx = batch.agent_index if actor_index is None else actor_index
+        rot = rotation_matrices(batch.rotate_angles[idx])  # [A,2,2]
+        local = torch.einsum("ati,aij->atj", batch.y[idx], rot)  # HiVT: y_i @ R_i
+        traj = local[:, None].repeat(1, k, 1, 1)
+        traj[..., 0] += OFFSETS[:k].view(1, k, 1)
+        return Forecast(actor_index=idx, trajectories=traj, probabilities=PROBS[:k].expand(len(idx), k).clone())
+
+
+class NoLanes:
+    """A city map with no lanes (build_scene keeps such a scene) and drivable area where x > limit."""
+
+    def __init__(self, limit: float = -np.inf) -> None:
+        self.limit = limit
+
+    def lane_rows_in_boxes(self, xy, radius):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+
+    def on_drivable_area(self, xy: np.ndarray) -> np.ndarray:
+        return xy[:, 0] > self.limit
+
+    def __getitem__(self, city: str) -> NoLanes:
+        return self
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return random_scenes(7, 10, num_actors=8, num_lanes=20)
+
+
+def test_frames_and_top_k_by_probability(scenes) -> None:
+    res = evaluate(Oracle(), scenes, EvalOptions(batch_size=4))
+    m = res.summary["metrics"]
+    assert list(m) == ["K=1", "K=3", "K=6"]
+    assert m["K=1"]["minADE"] == pytest.approx(3.0, abs=1e-4) and m["K=1"]["minFDE"] == pytest.approx(3.0, abs=1e-4)
+    assert m["K=3"]["minFDE"] == pytest.approx(1.0, abs=1e-4)
+    assert m["K=6"]["minADE"] == pytest.approx(0.0, abs=1e-4) and m["K=6"]["MR"] == 0.0
+    assert m["K=6"]["brier-minFDE"] == pytest.approx(0.95**2, abs=1e-4)  # the exact mode has p = 0.05
+    assert m["K=1"]["p-MR"] == pytest.approx(1.0)  # 3 m > 2 m: a miss
+    pred = res.predictions
+    assert pred.trajectories.shape == (10, 6, 30, 2) and pred.is_focal.all()
+    assert np.all(np.diff(pred.probabilities, axis=1) <= 0)  # stored by descending probability
+    truth = np.stack([s.city_positions[s.agent_index, 20:] for s in scenes])
+    np.testing.assert_array_equal(pred.ground_truth, truth)
+    assert res.per_actor.height == 10 and res.per_actor["best_index_K6"].to_list() == [5] * 10
+
+
+def test_all_agents(scenes) -> None:
+    res = evaluate(Oracle(), scenes, EvalOptions(agents="all", batch_size=3))
+    want = sum(int((~s.padding_mask[:, 19:].any(axis=1)).sum()) for s in scenes)
+    assert res.predictions.num_actors == want > 10
+    assert res.summary["metrics"]["K=6"]["minFDE"] == pytest.approx(0.0, abs=1e-4)
+    assert res.summary["metrics_focal"]["K=1"]["minFDE"] == pytest.approx(3.0, abs=1e-4)
+    assert int(res.per_actor["is_focal"].sum()) == 10
+
+
+def test_noise_goes_through_the_converter_and_truth_stays_clean(scenes) -> None:
+    clean = evaluate(Oracle(), scenes, EvalOptions())
+    tiny = evaluate(Oracle(), scenes, EvalOptions(noise_std=1e-7), city_map=NoLanes())
+    # re-framing a (barely) perturbed raw scene with build_scene reproduces the stored frames
+    for key in ("minADE", "minFDE"):
+        assert tiny.summary["metrics"]["K=6"][key] == pytest.approx(clean.summary["metrics"]["K=6"][key], abs=1e-3)
+    noisy = evaluate(Oracle(), scenes, EvalOptions(noise_std=1.0), city_map=NoLanes())
+    np.testing.assert_array_equal(noisy.predictions.ground_truth, clean.predictions.ground_truth)
+    # the oracle's future is relative to the noisy step 19 and framed by the noisy frames: it lands on the
+    # clean future exactly, so the city-frame round trip through noisy frames is consistent
+    assert noisy.summary["metrics"]["K=6"]["minFDE"] == pytest.approx(0.0, abs=1e-3)
+    from admbench.models.zoo import build_model
+
+    cv = build_model("cv")
+    base = evaluate(cv, scenes, EvalOptions()).summary
+    hit = evaluate(cv, scenes, EvalOptions(noise_std=1.0), city_map=NoLanes()).summary
+    again = evaluate(cv, scenes, EvalOptions(noise_std=1.0), city_map=NoLanes()).summary
+    assert hit["metrics"]["K=1"]["minFDE"] > base["metrics"]["K=1"]["minFDE"] + 0.5  # noisy history hurts
+    assert again["metrics"] == hit["metrics"]  # the noise is seeded
+    with pytest.raises(AdmbenchError, match="--maps"):
+        evaluate(Oracle(), scenes, EvalOptions(noise_std=0.5))
+
+
+def test_dac_and_outputs(scenes, tmp_path: Path) -> None:
+    res = evaluate(Oracle(), scenes, EvalOptions(), city_map=NoLanes())
+    assert all(v["DAC"] == 1.0 for v in res.summary["metrics"].values())
+    res = evaluate(Oracle(), scenes, EvalOptions(), city_map=NoLanes(limit=np.inf))
+    assert all(v["DAC"] == 0.0 for v in res.summary["metrics"].values())
+    res.summary.update({"split": "val", "command": "admbench eval ...", "device": "cpu"})
+    paths = write_eval_outputs(res, tmp_path / "out")
+    df = pl.read_parquet(paths["parquet"])
+    assert df.height == 10 and {"seq_id", "track_id", "minFDE_K6", "DAC_K1", "brier-minFDE_K6"} <= set(df.columns)
+    assert json.loads(paths["json"].read_text())["metrics"]["K=6"]["DAC"] == 0.0
+    md = paths["markdown"].read_text()
+    assert "| 6 |" in md and "admbench eval" in md
+
+
+def test_test_split_has_nothing_to_score() -> None:
+    test_scenes = random_scenes(1, 3, with_future=False)
+    pred = predict(ConstantLocal(), test_scenes, EvalOptions())
+    assert pred.ground_truth is None and pred.trajectories.shape == (3, 6, 30, 2)
+    with pytest.raises(AdmbenchError, match="no future"):
+        score(pred)
+
+
+class ConstantLocal(ForecastModel):
+    name = "constant"
+
+    def predict(self, batch, k=6, actor_index=None, sampler=None, steps=None, generator=None):
+        idx = batch.agent_index if actor_index is None else actor_index
+        return Forecast(idx, torch.zeros(len(idx), k, 30, 2), None)
+
+
+def test_bad_options(scenes) -> None:
+    with pytest.raises(AdmbenchError, match="agents"):
+        evaluate(Oracle(), scenes, EvalOptions(agents="some"))
+    with pytest.raises(AdmbenchError, match="noise"):
+        evaluate(Oracle(), scenes, EvalOptions(noise_std=-1.0))
+
+
+def test_zoo_model_end_to_end(scenes) -> None:
+    from admbench.models.zoo import build_model
+
+    cfg = dict(hidden=16, num_heads=2, num_temporal_layers=1, num_global_layers=1, denoiser_layers=1,
+               denoiser_heads=2, estimator_enc_width=16, estimator_dec_width=16, diffusion_steps=50)
+    model = build_model("adm", cfg)
+    a = evaluate(model, scenes[:4], EvalOptions(seed=3))
+    b = evaluate(model, scenes[:4], EvalOptions(seed=3))
+    assert a.summary["metrics"] == b.summary["metrics"]  # seeded sampling
+    assert np.isfinite(a.summary["metrics"]["K=6"]["brier-minFDE"])
+    d = evaluate(model, scenes[:4], EvalOptions(sampler="ddim", steps=5))
+    assert set(d.summary["metrics"]["K=6"]) >= {"minADE", "p-minFDE"}
