@@ -11,10 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from admbench.commands.maps import maps as maps_cli
 from admbench.converters import hdmap
 from admbench.converters.hdmap import CITY_IDS, HDMap, city_summary, load_city, map_filenames
+from admbench.converters.hdmap_index import LaneBoxIndex
 from admbench.errors import AdmbenchError
 
 log = logging.getLogger(__name__)
@@ -68,6 +71,40 @@ def check_queries(cm: hdmap.CityMap, pts: np.ndarray, radius: float, slow: bool 
     np.testing.assert_array_equal(q, eq)
     np.testing.assert_array_equal(rows, np.concatenate(expect))
     return len(rows)
+
+
+_COORD = st.sampled_from([-7.5, -3.0, -1.0, 0.0, 0.1, 0.30000000000000004, 1.0, 2.5, 4.0, 9.75, 10.0, 33.3])
+
+
+@settings(max_examples=60, deadline=None)
+@given(boxes=st.lists(st.tuples(_COORD, _COORD, _COORD, _COORD), min_size=1, max_size=25),
+       queries=st.lists(st.tuples(_COORD, _COORD), min_size=1, max_size=12),
+       radius=st.sampled_from([0.0, 0.1, 0.2, 1.0, 2.5, 3.0, 100.0]),
+       cell=st.sampled_from([0.3, 1.0, 2.5, 7.0, 1000.0]))
+def test_grid_index_equals_official_rule(boxes, queries, radius, cell) -> None:
+    """Few distinct coordinates, so ties (touching edges) are the rule, with cells of every size."""
+    b = np.array([[min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1)] for x0, y0, x1, y1 in boxes])
+    q, rows = LaneBoxIndex(b, cell).query(np.array(queries), radius)
+    expect = [official_box_query(b, x, y, radius) for x, y in queries]
+    np.testing.assert_array_equal(rows, np.concatenate(expect))
+    np.testing.assert_array_equal(q, np.concatenate([np.full(len(e), i) for i, e in enumerate(expect)]))
+
+
+@pytest.mark.parametrize("chunk", [7, 1 << 18])
+def test_grid_index_wide_queries_and_chunks(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
+    """Wide squares take the all-boxes path, narrow ones the grid; tiny chunks split both."""
+    from admbench.converters import hdmap_index
+
+    monkeypatch.setattr(hdmap_index, "_MAX_PAIRS_PER_CHUNK", chunk)
+    rng = np.random.default_rng(5)
+    lo = rng.uniform(0, 100, (60, 2)).round(1)
+    b = np.concatenate([lo, lo + rng.uniform(0, 8, (60, 2)).round(1)], axis=1)
+    pts = rng.uniform(-10, 110, (80, 2)).round(1)
+    radii = rng.choice([0.0, 0.5, 3.0, 10.0, 500.0], size=80)
+    q, rows = LaneBoxIndex(b, 1.0).query(pts, radii)
+    expect = [official_box_query(b, x, y, r) for (x, y), r in zip(pts.tolist(), radii.tolist())]
+    np.testing.assert_array_equal(rows, np.concatenate(expect))
+    np.testing.assert_array_equal(q, np.concatenate([np.full(len(e), i) for i, e in enumerate(expect)]))
 
 
 # ---- a small synthetic city in the exact file formats -------------------------------------------

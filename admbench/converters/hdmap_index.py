@@ -58,7 +58,6 @@ class LaneBoxIndex:
             self.shape = tuple(int(v) + 1 for v in np.floor((top - self.origin) / self.cell_size))
         bx0, bx1 = self._cells(self.bboxes[:, 0], 0), self._cells(self.bboxes[:, 2], 0)
         by0, by1 = self._cells(self.bboxes[:, 1], 1), self._cells(self.bboxes[:, 3], 1)
-        self.box_x0, self.box_y0 = bx0, by0
         nx = bx1 - bx0 + 1
         counts = nx * (by1 - by0 + 1)
         box = np.repeat(np.arange(n, dtype=np.int64), counts)
@@ -68,6 +67,13 @@ class LaneBoxIndex:
         self.cell_rows = box[order]
         self.cell_ptr = np.zeros(self.shape[0] * self.shape[1] + 1, dtype=np.int64)
         np.cumsum(np.bincount(cell, minlength=self.shape[0] * self.shape[1]), out=self.cell_ptr[1:])
+        # per entry: is this cell in the box's first column / row (for the no-duplicates rule)
+        cell = cell[order]
+        self.entry_first_x = bx0[self.cell_rows] == cell % self.shape[0]
+        self.entry_first_y = by0[self.cell_rows] == cell // self.shape[0]
+        self.entry_boxes = self.bboxes[self.cell_rows]
+        self._lo = np.concatenate([self.origin, self.origin])
+        self._hi = np.array([self.shape[0] - 1, self.shape[1] - 1] * 2, dtype=np.float64)
 
     def _cells(self, v: np.ndarray, axis: int) -> np.ndarray:
         """Monotone coordinate -> cell map, clipped to the grid (NaN must be filtered before)."""
@@ -83,17 +89,53 @@ class LaneBoxIndex:
         live = np.flatnonzero(np.all(qmin <= qmax, axis=1))  # official: empty (or NaN) square -> nothing
         if len(live) == 0 or len(self.bboxes) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        qx0, qx1 = self._cells(qmin[live, 0], 0), self._cells(qmax[live, 0], 0)
-        qy0, qy1 = self._cells(qmin[live, 1], 1), self._cells(qmax[live, 1], 1)
+        # the same monotone map as _cells, for [xmin, ymin, xmax, ymax] of all queries at once
+        c = np.concatenate([qmin[live], qmax[live]], axis=1)
+        c -= self._lo
+        c /= self.cell_size
+        np.floor(c, out=c)
+        np.maximum(c, 0.0, out=c)
+        np.minimum(c, self._hi, out=c)
+        c = c.astype(np.int64)
+        qx0, qy0, qx1, qy1 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
         ncell = (qx1 - qx0 + 1) * (qy1 - qy0 + 1)
+        wide = ncell > len(self.bboxes)  # more cells to visit than boxes: compare with every box
+        if wide.any():
+            q_all, r_all = self._query_all(live[wide], qmin[live[wide]], qmax[live[wide]])
+            keep = ~wide
+            q_grid, r_grid = self._query_grid(live[keep], qmin[live[keep]], qmax[live[keep]],
+                                              qx0[keep], qx1[keep], qy0[keep], qy1[keep], ncell[keep])
+            key = np.sort(np.concatenate([q_all, q_grid]) * len(self.bboxes) + np.concatenate([r_all, r_grid]))
+            return key // len(self.bboxes), key % len(self.bboxes)
+        return self._query_grid(live, qmin[live], qmax[live], qx0, qx1, qy0, qy1, ncell)
+
+    def _query_all(self, qid, qmin, qmax) -> tuple[np.ndarray, np.ndarray]:
+        """The overlap test against every box, in chunks of queries."""
+        b = self.bboxes
+        step = max(1, _MAX_PAIRS_PER_CHUNK // max(1, len(b)))
+        out_q, out_r = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        for s in range(0, len(qid), step):
+            lo, hi = qmin[s:s + step, None, :], qmax[s:s + step, None, :]
+            hit = (b[None, :, 0] <= hi[..., 0]) & (b[None, :, 2] >= lo[..., 0]) & \
+                (b[None, :, 1] <= hi[..., 1]) & (b[None, :, 3] >= lo[..., 1])
+            qi, ri = np.nonzero(hit)
+            out_q.append(qid[s + qi])
+            out_r.append(ri.astype(np.int64))
+        return np.concatenate(out_q), np.concatenate(out_r)
+
+    def _query_grid(self, qid, qmin, qmax, qx0, qx1, qy0, qy1, ncell) -> tuple[np.ndarray, np.ndarray]:
+        if len(qid) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if ncell.sum() <= _MAX_PAIRS_PER_CHUNK:
+            return self._query_chunk(qid, qmin, qmax, qx0, qx1, qy0, qy1)
         # chunk by visited cells so that a few huge-radius queries cannot blow up memory
         csum = np.cumsum(ncell)
         cuts = np.searchsorted(csum, np.arange(1, int(csum[-1] // _MAX_PAIRS_PER_CHUNK) + 1) * _MAX_PAIRS_PER_CHUNK) + 1
-        edges = np.unique(np.concatenate([[0], np.minimum(cuts, len(live)), [len(live)]]))
+        edges = np.unique(np.concatenate([[0], np.minimum(cuts, len(qid)), [len(qid)]]))
         out_q, out_r = [], []
         for start, stop in zip(edges[:-1], edges[1:]):
             s = slice(start, stop)
-            q, rows = self._query_chunk(live[s], qmin[live[s]], qmax[live[s]], qx0[s], qx1[s], qy0[s], qy1[s])
+            q, rows = self._query_chunk(qid[s], qmin[s], qmax[s], qx0[s], qx1[s], qy0[s], qy1[s])
             out_q.append(q)
             out_r.append(rows)
         return np.concatenate(out_q), np.concatenate(out_r)
@@ -103,19 +145,21 @@ class LaneBoxIndex:
         ncell = nxq * (qy1 - qy0 + 1)
         qrep = np.repeat(np.arange(len(qid)), ncell)
         local = np.arange(ncell.sum(), dtype=np.int64) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-        cx = qx0[qrep] + local % nxq[qrep]
-        cy = qy0[qrep] + local // nxq[qrep]
-        cell = cy * self.shape[0] + cx
+        dx = local % nxq[qrep]
+        dy = local // nxq[qrep]
+        cell = (qy0[qrep] + dy) * self.shape[0] + qx0[qrep] + dx
         start = self.cell_ptr[cell]
         lens = self.cell_ptr[cell + 1] - start
         pair = np.repeat(np.arange(len(cell)), lens)
         idx = np.arange(lens.sum(), dtype=np.int64) - np.repeat(np.cumsum(lens) - lens, lens) + start[pair]
-        rows = self.cell_rows[idx]
         q = qrep[pair]
-        # keep each (query, box) once: in the first cell both ranges share
-        first = (cx[pair] == np.maximum(qx0[q], self.box_x0[rows])) & (cy[pair] == np.maximum(qy0[q], self.box_y0[rows]))
-        q, rows = q[first], rows[first]
-        b = self.bboxes[rows]
-        hit = (b[:, 0] <= qmax[q, 0]) & (b[:, 2] >= qmin[q, 0]) & (b[:, 1] <= qmax[q, 1]) & (b[:, 3] >= qmin[q, 1])
+        # keep each (query, box) once, in the first cell both ranges share: a cell is the first shared
+        # column when it is the query's first column or the box's (and likewise for rows)
+        keep = ((dx == 0)[pair] | self.entry_first_x[idx]) & ((dy == 0)[pair] | self.entry_first_y[idx])
+        q, idx = q[keep], idx[keep]
+        b = self.entry_boxes[idx]
+        lo, hi = qmin[q], qmax[q]
+        hit = (b[:, 0] <= hi[:, 0]) & (b[:, 2] >= lo[:, 0]) & (b[:, 1] <= hi[:, 1]) & (b[:, 3] >= lo[:, 1])
+        rows = self.cell_rows[idx]
         key = np.sort(q[hit] * len(self.bboxes) + rows[hit])
         return qid[key // len(self.bboxes)], key % len(self.bboxes)
