@@ -1,0 +1,372 @@
+"""Read one Argoverse 1 forecasting CSV into a :class:`~admbench.converters.raw.RawScene`.
+
+The official files are plain comma-separated text with a fixed six-column header, no quoting and
+one row per observed (track, timestamp). A general CSV parser spends most of its time on
+generality (quoting, type inference, per-column builders), so this reader tokenises the bytes
+itself with NumPy: one pass finds every separator, a reshape checks that every line has exactly
+six fields, and the field boundaries become an Arrow binary array laid over the file's own
+buffer (no copy). Arrow then parses the three numeric columns (correctly rounded, so values are
+bit-identical to Python's ``float``) and hashes the track ids; the short OBJECT_TYPE and
+CITY_NAME fields are packed into 8-byte integers and compared as numbers. Everything after that
+is dense NumPy indexing. There is no per-row Python anywhere on the success path.
+
+Every problem a user's file can have becomes an :class:`~admbench.errors.AdmbenchError` that
+names the file and, where there is one, the line: the fuzz test in tests/test_csv_reader.py holds
+the reader to raising nothing else.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from admbench.converters.raw import RawScene
+from admbench.errors import AdmbenchError
+from admbench.schemas import NUM_HISTORY, NUM_STEPS, OBJECT_TYPES
+
+COLUMNS = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
+CITIES = ("MIA", "PIT")
+# shard split name -> (fewest, most) unique timestamps a file of that split may hold
+TIMESTAMP_RANGE: dict[str, tuple[int, int]] = {
+    "train": (NUM_STEPS, NUM_STEPS),
+    "val": (NUM_STEPS, NUM_STEPS),
+    "sample": (NUM_STEPS, NUM_STEPS),
+    "test": (NUM_HISTORY, NUM_STEPS),
+}
+# steps the scene frame needs the AV at (HiVT: origin at step 19, heading from 18 -> 19)
+AV_FRAME_STEPS = (NUM_HISTORY - 2, NUM_HISTORY - 1)
+
+_COMMA, _NEWLINE = ord(","), ord("\n")
+_SEP_PATTERN = np.array([_COMMA] * 5 + [_NEWLINE], dtype=np.uint8)
+# _LOW_BYTES[n] keeps the low n bytes of a little-endian word; n = 9 stands for "longer than 8"
+_LOW_BYTES = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [0], dtype=np.uint64)
+_MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
+_PAD = _MAX_ID + 8  # zero bytes after the data, so a window may start at any field
+_MIX = np.uint64(0x9E3779B97F4A7C15)  # odd 64-bit multiplier (golden ratio) for the id hash
+_INT_STEM = re.compile(r"[0-9]+")
+
+
+def _pack(word: bytes) -> np.uint64:
+    """The 8-byte little-endian integer a field of up to 8 bytes packs into (zero padded)."""
+    return np.frombuffer(word.ljust(8, b"\0"), dtype="<u8")[0]
+
+
+_AV, _AGENT = OBJECT_TYPES.index("AV"), OBJECT_TYPES.index("AGENT")
+
+
+def seq_id_from_name(name: str) -> int:
+    """``int(stem)`` of the file a name points at (``"a.tar.gz!val/data/12.csv"`` -> 12)."""
+    stem = Path(name.rsplit("!", 1)[-1]).stem
+    if not _INT_STEM.fullmatch(stem):
+        raise AdmbenchError(f"file name stem {stem!r} is not an integer scenario id", name)
+    return int(stem)
+
+
+def read_scenario(
+    source: str | Path | bytes,
+    *,
+    name: str | None = None,
+    split: str = "train",
+    seq_id: int | None = None,
+) -> RawScene:
+    """Parse one Argoverse 1 forecasting CSV (a path, or its bytes) into a :class:`RawScene`.
+
+    ``name`` is what messages and ``RawScene.source`` call the file (default: the path, or
+    ``"<bytes>"``). ``split`` is a shard split name (train, val, sample: exactly 50 timestamps;
+    test: 20 to 50). ``seq_id`` defaults to the integer stem of the file name.
+    """
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        data = bytes(source)
+        name = name or "<bytes>"
+    else:
+        name = name or str(source)
+        try:
+            data = Path(source).read_bytes()
+        except OSError as exc:
+            raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
+    if split not in TIMESTAMP_RANGE:
+        raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(TIMESTAMP_RANGE)})", name)
+    if seq_id is None:
+        seq_id = seq_id_from_name(name)
+    return _Parser(data, name).scene(split, seq_id)
+
+
+class _Parser:
+    """The state of one parse: the bytes, field boundaries, and helpers that name lines in errors."""
+
+    def __init__(self, data: bytes, name: str) -> None:
+        self.name = name
+        if not data or data.isspace():
+            self.fail("empty file")
+        if b"\r" in data:  # tolerate Windows line ends; a stray lone CR stays and fails below
+            data = data.replace(b"\r\n", b"\n")
+        if b'"' in data:
+            self.fail("quoted fields are not part of the Argoverse CSV format")
+        if b"\0" in data:
+            self.fail("file holds NUL bytes (not a text CSV)")
+        data = data.rstrip(b"\n") + b"\n"  # trailing blank lines are tolerated
+        self.data = data
+        size = len(data)
+        header_end = data.index(b"\n")
+        self.col = self._header(data[:header_end])
+        if header_end + 1 == size:
+            self.fail("no data rows after the header")
+        # zero padding lets a fixed-width window start at any field (see _window)
+        self.buf = np.frombuffer(data + bytes(_PAD), dtype=np.uint8)
+        body = self.buf[header_end + 1 : size]
+        sep = np.flatnonzero((body == _COMMA) | (body == _NEWLINE)) + (header_end + 1)
+        self._check_fields(sep)
+        self.n = sep.size // 6
+        starts = np.empty(sep.size, dtype=np.int64)
+        starts[0] = header_end + 1
+        starts[1:] = sep[:-1] + 1
+        self.starts = starts.reshape(self.n, 6)
+        self.ends = sep.reshape(self.n, 6)
+        # one Arrow array over the file's own bytes: element 2k is field k, 2k+1 the separator after it
+        offsets = np.empty(2 * sep.size + 1, dtype=np.int64)
+        offsets[0:-1:2] = starts
+        offsets[1::2] = sep
+        offsets[-1] = sep[-1] + 1
+        self.fields = pa.Array.from_buffers(
+            pa.large_binary(), 2 * sep.size, [None, pa.py_buffer(offsets), pa.py_buffer(data)]
+        )
+
+    # ----------------------------------------------------------------------------------- errors
+    def fail(self, message: str) -> NoReturn:
+        raise AdmbenchError(message, self.name)
+
+    def field_text(self, row: int | np.integer, column: str) -> str:
+        raw = self.data[self.starts[row, self.col[column]] : self.ends[row, self.col[column]]]
+        text = raw.decode("utf-8", errors="replace")
+        return repr(text if len(text) <= 40 else text[:40] + "...")
+
+    @staticmethod
+    def line(row: int | np.integer) -> int:
+        return int(row) + 2  # line 1 is the header
+
+    # ---------------------------------------------------------------------------------- structure
+    def _header(self, header: bytes) -> dict[str, int]:
+        try:
+            names = header.decode("utf-8").split(",")
+        except UnicodeDecodeError:
+            self.fail("header is not UTF-8 text")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            self.fail(f"header repeats column(s) {', '.join(map(repr, repeated))}")
+        missing = [c for c in COLUMNS if c not in names]
+        extra = [n for n in names if n not in COLUMNS]
+        if missing or extra:
+            parts = []
+            if missing:
+                parts.append(f"missing column(s) {', '.join(missing)}")
+            if extra:
+                parts.append(f"unexpected column(s) {', '.join(map(repr, extra))}")
+            self.fail(f"bad header ({'; '.join(parts)}); expected {','.join(COLUMNS)}")
+        return {n: i for i, n in enumerate(names)}
+
+    def _check_fields(self, sep: np.ndarray) -> None:
+        """Every line must be exactly five commas and a newline apart."""
+        chars = self.buf[sep]
+        if sep.size % 6 == 0 and (chars.reshape(-1, 6) == _SEP_PATTERN).all():
+            return
+        line_ends = np.flatnonzero(chars == _NEWLINE)
+        per_line = np.diff(np.concatenate(([-1], line_ends)))  # fields on each line
+        bad = int(np.flatnonzero(per_line != 6)[0])
+        self.fail(f"line {self.line(bad)} has {int(per_line[bad])} fields, expected 6")
+
+    # ----------------------------------------------------------------------------------- columns
+    def _span(self, column: str) -> tuple[np.ndarray, np.ndarray]:
+        c = self.col[column]
+        return self.starts[:, c], self.ends[:, c] - self.starts[:, c]
+
+    def _window(self, starts: np.ndarray, width: int) -> np.ndarray:
+        """[n, width] bytes from each start (a copy; reads into the zero padding past the end)."""
+        view = np.lib.stride_tricks.as_strided(self.buf, shape=(len(self.data), width), strides=(1, 1))
+        return view[starts]
+
+    def numbers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """TIMESTAMP, X, Y as float64, all finite (Arrow's parser: correctly rounded, strict syntax)."""
+        names = ("TIMESTAMP", "X", "Y")
+        index = (np.arange(self.n, dtype=np.int64) * 12)[None, :] + np.array([2 * self.col[c] for c in names])[:, None]
+        text = pc.take(self.fields, pa.array(index.ravel()))
+        try:
+            values = pc.cast(text, pa.float64()).to_numpy()
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+            bad = self._first_unparsable(text)
+            column, row = names[bad // self.n], bad % self.n
+            self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not a number")
+        nonfinite = ~np.isfinite(values)
+        if nonfinite.any():
+            bad = int(np.flatnonzero(nonfinite)[0])
+            column, row = names[bad // self.n], bad % self.n
+            self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not finite")
+        return values[: self.n], values[self.n : 2 * self.n], values[2 * self.n :]
+
+    @staticmethod
+    def _first_unparsable(text: pa.Array) -> int:
+        """Index of the first element Arrow cannot parse as float64, by bisection (error path only)."""
+        lo, hi = 0, len(text)  # invariant: text[lo:hi] holds a failure
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            try:
+                pc.cast(text.slice(lo, mid - lo), pa.float64())
+                lo = mid
+            except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+                hi = mid
+        return lo
+
+    def _keyword(self, column: str, vocabulary: tuple[str, ...]) -> np.ndarray:
+        """Index into ``vocabulary`` of each row's field, comparing fields packed into 8-byte words."""
+        starts, lengths = self._span(column)
+        keys = self._window(starts, 8).view("<u8")[:, 0] & _LOW_BYTES[np.minimum(lengths, 9)]
+        table = np.array([_pack(v.encode()) for v in vocabulary], dtype=np.uint64)
+        order = np.argsort(table)
+        pos = np.minimum(np.searchsorted(table[order], keys), len(table) - 1)
+        unknown = table[order][pos] != keys
+        if unknown.any():
+            row = int(np.flatnonzero(unknown)[0])
+            self.fail(
+                f"line {self.line(row)}: unknown {column} {self.field_text(row, column)} "
+                f"(expected one of {', '.join(vocabulary)})"
+            )
+        return order[pos]
+
+    def track_codes(self) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Per-row track code, each code's first row, and the distinct TRACK_ID strings.
+
+        Each id (at most 256 bytes) is read as zero-padded 8-byte words, hashed to one uint64 and
+        grouped by a sort of the hashes; a final exact comparison of every row's words with its
+        group's first row rules out hash collisions.
+        """
+        starts, lengths = self._span("TRACK_ID")
+        if (lengths == 0).any():
+            self.fail(f"line {self.line(np.flatnonzero(lengths == 0)[0])}: empty TRACK_ID")
+        longest = int(lengths.max())
+        if longest > _MAX_ID:
+            row = int(np.argmax(lengths))
+            self.fail(f"line {self.line(row)}: TRACK_ID of {longest} bytes (at most {_MAX_ID} supported)")
+        width = -(-longest // 8) * 8
+        chars = self._window(starts, width)
+        chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
+        words = chars.view("<u8")
+        digest = lengths.astype(np.uint64)
+        for j in range(words.shape[1]):  # a handful of words, vectorised over rows
+            digest = (digest ^ words[:, j]) * _MIX
+            digest ^= digest >> np.uint64(31)
+        _, first, codes = np.unique(digest, return_index=True, return_inverse=True)
+        codes = codes.reshape(-1)
+        if not (np.array_equal(words, words[first[codes]]) and np.array_equal(lengths, lengths[first[codes]])):
+            self.fail("TRACK_ID hash collision (two different ids with equal 64-bit hashes)")
+        try:
+            ids = [self.data[s : s + n].decode("utf-8") for s, n in zip(starts[first].tolist(), lengths[first].tolist())]
+        except UnicodeDecodeError:
+            self.fail("a TRACK_ID is not valid UTF-8 text")
+        return codes, first, ids
+
+    def timestamp_steps(self, t_raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted unique timestamps and each row's step; official files list rows in time order."""
+        if t_raw.size == 1 or (t_raw[1:] >= t_raw[:-1]).all():
+            change = np.empty(t_raw.size, dtype=bool)
+            change[0] = True
+            np.greater(t_raw[1:], t_raw[:-1], out=change[1:])
+            return t_raw[change], np.cumsum(change) - 1
+        timestamps, steps = np.unique(t_raw, return_inverse=True)
+        return timestamps, steps.reshape(-1)
+
+    # ------------------------------------------------------------------------------------- scene
+    def scene(self, split: str, seq_id: int) -> RawScene:
+        t_raw, x, y = self.numbers()
+        codes, first_any, ids = self.track_codes()
+        row_type = self._keyword("OBJECT_TYPE", OBJECT_TYPES).astype(np.int8)
+        city_index = self._keyword("CITY_NAME", CITIES)
+        if (city_index != city_index[0]).any():
+            row = int(np.flatnonzero(city_index != city_index[0])[0])
+            self.fail(
+                f"mixed CITY_NAME: line 2 says {self.field_text(0, 'CITY_NAME')}, "
+                f"line {self.line(row)} says {self.field_text(row, 'CITY_NAME')}"
+            )
+
+        timestamps, t_idx = self.timestamp_steps(t_raw)
+        num_t = timestamps.size
+        lo, hi = TIMESTAMP_RANGE[split]
+        if not lo <= num_t <= hi:
+            want = f"exactly {lo}" if lo == hi else f"{lo} to {hi}"
+            self.fail(f"{num_t} unique timestamps, split {split} needs {want}")
+
+        # HiVT's actor order: first appearance among rows of the first 20 steps, then future-only
+        k = len(ids)
+        observed_rows = np.flatnonzero(t_idx < NUM_HISTORY)
+        obs_codes, first_in_obs = np.unique(codes[observed_rows], return_index=True)
+        sort_key = first_any + self.n
+        sort_key[obs_codes] = observed_rows[first_in_obs]
+        order = np.argsort(sort_key, kind="stable")
+        rank = np.empty(k, dtype=np.int64)
+        rank[order] = np.arange(k)
+        actor = rank[codes]
+
+        cell = actor * num_t + t_idx
+        counts = np.bincount(cell, minlength=k * num_t)
+        if counts.max() > 1:
+            dup = np.flatnonzero(counts[cell] > 1)
+            first, second = int(dup[0]), int(dup[np.flatnonzero(cell[dup] == cell[dup[0]])[1]])
+            self.fail(
+                f"lines {self.line(first)} and {self.line(second)}: track {ids[codes[first]]} has "
+                f"two rows at TIMESTAMP {self.field_text(first, 'TIMESTAMP')}"
+            )
+        positions = np.zeros((k * num_t, 2), dtype=np.float64)
+        positions[cell, 0] = x
+        positions[cell, 1] = y
+        valid = counts.astype(bool).reshape(k, num_t)
+
+        object_types = np.empty(k, dtype=np.int8)
+        object_types[actor] = row_type
+        mixed = object_types[actor] != row_type
+        if mixed.any():
+            row = int(np.flatnonzero(mixed)[0])
+            self.fail(f"line {self.line(row)}: track {ids[codes[row]]} changes OBJECT_TYPE")
+
+        agent_index = self._single_track(object_types, _AGENT, row_type, t_idx, num_t)
+        av_index = self._single_track(object_types, _AV, row_type, t_idx, num_t)
+        missing = [s for s in AV_FRAME_STEPS if not valid[av_index, s]]
+        if missing:
+            self.fail(
+                f"the AV has no row at step(s) {', '.join(map(str, missing))}, needed for the scene frame"
+            )
+        return RawScene(
+            seq_id=int(seq_id),
+            city=CITIES[int(city_index[0])],
+            source=self.name,
+            timestamps=timestamps,
+            track_ids=[ids[c] for c in order.tolist()],
+            object_types=object_types,
+            positions=positions.reshape(k, num_t, 2),
+            valid=valid,
+            av_index=av_index,
+            agent_index=agent_index,
+            num_observed=int(obs_codes.size),
+        )
+
+    def _single_track(
+        self, object_types: np.ndarray, kind: int, row_type: np.ndarray, t_idx: np.ndarray, num_t: int
+    ) -> int:
+        """The one track of an object type; AGENT must also have exactly one row at every timestamp."""
+        label = OBJECT_TYPES[kind]
+        tracks = np.flatnonzero(object_types == kind)
+        if tracks.size == 0:
+            self.fail(f"no {label} rows")
+        if kind == _AGENT:
+            per_step = np.bincount(t_idx[row_type == kind], minlength=num_t)
+            if (per_step != 1).any():
+                step = int(np.flatnonzero(per_step != 1)[0])
+                self.fail(
+                    f"{int(per_step[step])} AGENT rows at step {step} (the AGENT must be one track "
+                    f"present at every timestamp)"
+                )
+        if tracks.size > 1:
+            self.fail(f"{tracks.size} tracks have OBJECT_TYPE {label}, expected one")
+        return int(tracks[0])
