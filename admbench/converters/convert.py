@@ -28,6 +28,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -258,7 +259,11 @@ class _Runner:
     def _drain(self, how: str) -> None:
         done, self.pending = wait(self.pending, return_when=how)
         for fut in done:
-            self.on_done(fut.result())  # re-raises a worker's AdmbenchError
+            try:
+                record = fut.result()  # re-raises a worker's AdmbenchError
+            except BrokenProcessPool as exc:
+                raise AdmbenchError("a conversion worker died (killed, or out of memory); rerun to resume") from exc
+            self.on_done(record)
 
     def finish(self) -> None:
         if self.pool is not None:

@@ -159,6 +159,7 @@ _CUBE_COLOR = np.array([_field(3, _doubles(_COLOR[t])) for t in OBJECT_TYPES], d
 _CUBE_HEAD = bytes([8 << 3 | 2]) + _varint(136)  # SceneEntity.cubes, 136-byte CubePrimitive
 _POSE_HEAD = bytes([1 << 3 | 2, 67, 1 << 3 | 2, 27])  # pose { position { ... 27 bytes
 _ORIENT_HEAD = bytes([2 << 3 | 2, 36])  # orientation { ... 36 bytes
+_CUBE_BYTES = len(_CUBE_HEAD) + 136
 
 
 def _cubes(xy: np.ndarray, z: np.ndarray, yaw: np.ndarray, types: np.ndarray) -> bytes:
@@ -215,12 +216,18 @@ def _tracks_entity(scene: Scene, t_ns: int) -> bytes:
     return _entity(t_ns, "tracks", [_line_list(seg, point_colors=colors, thickness=0.2)])
 
 
-def _actors_update(scene: Scene, t_ns: int, step: int, yaw: np.ndarray) -> bytes:
-    present = np.flatnonzero(~scene.padding_mask[:, step])
-    types = scene.object_types[present].astype(np.int64)
+def _actor_updates(scene: Scene, steps_ns: Sequence[int]) -> list[bytes]:
+    """One SceneUpdate per timestamp with a box per present actor; all boxes encoded in one go."""
+    present = ~scene.padding_mask[:, : len(steps_ns)]
+    step, actor = np.nonzero(present.T)  # step-major, so each step's boxes are contiguous
+    yaw = _headings(scene)[actor, step]
+    types = scene.object_types[actor].astype(np.int64)
     z = np.array([_BOX_SIZE[t][2] / 2 for t in OBJECT_TYPES])[types]
-    cubes = _cubes(scene.positions[present, step], z, yaw[present, step], types)
-    return _scene_update(_entity(t_ns, "actors", cubes=cubes, metadata={"step": str(step)}))
+    cubes = _cubes(scene.positions[actor, step], z, yaw, types)
+    ends = np.cumsum(np.bincount(step, minlength=len(steps_ns))) * _CUBE_BYTES
+    starts = np.r_[0, ends[:-1]]
+    return [_scene_update(_entity(t, "actors", cubes=cubes[a:b], metadata={"step": str(i)}))
+            for i, (t, a, b) in enumerate(zip(steps_ns, starts.tolist(), ends.tolist()))]
 
 
 def _frame_transform(scene: Scene, t_ns: int) -> bytes:
@@ -267,9 +274,9 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
                 if visualise:
                     writer.add_message(ch_lanes, t0, _lanes_update(scene, t0), t0)
                     writer.add_message(ch_actors, t0, _scene_update(_tracks_entity(scene, t0)), t0)
-                    yaw = _headings(scene)
-                    for step, t in enumerate(steps.tolist()):
-                        writer.add_message(ch_actors, t, _actors_update(scene, t, step, yaw), t, sequence=step)
+                    times = steps.tolist()
+                    for step, (t, update) in enumerate(zip(times, _actor_updates(scene, times))):
+                        writer.add_message(ch_actors, t, update, t, sequence=step)
                 writer.flush()  # one chunk per scene
                 writer.add_metadata(METADATA_NAME, {
                     "index": str(index),

@@ -5,7 +5,8 @@ descriptor is built here at runtime (no ``.proto`` file, no generated code) and 
 MCAP file as a ``FileDescriptorSet``.  A reader that has only the ``mcap`` package and
 ``protobuf`` can rebuild the message class from the schema record and get every array back
 bit-exactly: each array is a ``Tensor`` holding its numpy dtype string (``"<f4"``, ``"|b1"``...),
-its shape and its raw little-endian bytes.  Raw bytes rather than packed repeated numbers,
+its shape and its raw little-endian bytes (integer arrays narrowed to the smallest integer type
+holding their values, with ``as_dtype`` naming the type to widen back to).  Raw bytes rather than packed repeated numbers,
 because encoding and decoding them is a memory copy (the converter writes this channel even
 with visualisation off), and because they keep float32 and int8 arrays exact without
 relying on how each protobuf runtime widens numbers.
@@ -83,6 +84,9 @@ def _scene_file_proto() -> descriptor_pb2.FileDescriptorProto:
     tensor.field.add(name="dtype", number=1, type=t.TYPE_STRING, label=t.LABEL_OPTIONAL)
     tensor.field.add(name="shape", number=2, type=t.TYPE_UINT64, label=t.LABEL_REPEATED)
     tensor.field.add(name="data", number=3, type=t.TYPE_BYTES, label=t.LABEL_OPTIONAL)
+    # integer arrays are stored in the narrowest type that holds their values; as_dtype is the
+    # array's own dtype to widen back to (exact), empty when data is stored as is
+    tensor.field.add(name="as_dtype", number=4, type=t.TYPE_STRING, label=t.LABEL_OPTIONAL)
     scene = fdp.message_type.add(name="Scene")
     number = 0
     for number, (name, ftype, label) in enumerate(_SCALARS, start=1):
@@ -142,6 +146,18 @@ def scene_message_class() -> type[Message]:
     return message_class_from_schema(scene_schema_data())
 
 
+def _narrow(arr: np.ndarray) -> np.ndarray:
+    """int64/int32 arrays as int16/int32 when every value fits (lane-actor indices are most of a scene)."""
+    if arr.dtype.kind != "i" or arr.dtype.itemsize <= 2 or arr.size == 0:
+        return arr
+    lo, hi = int(arr.min()), int(arr.max())
+    for small in (np.int16, np.int32):
+        info = np.iinfo(small)
+        if np.dtype(small).itemsize < arr.dtype.itemsize and info.min <= lo and hi <= info.max:
+            return arr.astype(small)
+    return arr
+
+
 def encode_scene(scene: Scene) -> bytes:
     """Serialise a scene to an ``admbench.Scene`` message (arrays as dtype + shape + raw bytes)."""
     msg = scene_message_class()(
@@ -163,9 +179,12 @@ def encode_scene(scene: Scene) -> bytes:
         if arr.dtype.byteorder == ">":
             arr = arr.astype(arr.dtype.newbyteorder("<"))
         tensor = getattr(msg, name)
-        tensor.dtype = arr.dtype.str
         tensor.shape.extend(arr.shape)
-        tensor.data = arr.tobytes()
+        stored = _narrow(arr)
+        if stored.dtype != arr.dtype:
+            tensor.as_dtype = arr.dtype.str
+        tensor.dtype = stored.dtype.str
+        tensor.data = stored.tobytes()
     return msg.SerializeToString()
 
 
@@ -190,9 +209,10 @@ def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "sc
         tensor = getattr(msg, name)
         try:
             arr = np.frombuffer(tensor.data, dtype=np.dtype(tensor.dtype)).reshape(tuple(tensor.shape))
+            arr = arr.astype(np.dtype(tensor.as_dtype)) if tensor.as_dtype else arr.copy()
         except (TypeError, ValueError) as exc:
             raise AdmbenchError(f"{where}: field {name} does not match its dtype/shape ({exc})") from exc
-        arrays[name] = arr.copy()
+        arrays[name] = arr
     missing = [n for n, a in arrays.items() if a is None and n not in OPTIONAL_ARRAYS]
     if missing:
         raise AdmbenchError(f"{where}: fields missing: {', '.join(missing)}")
