@@ -60,7 +60,10 @@ def test_table_round_trip_is_exact(scenes):
 
 def test_reconstructed_fields_are_not_stored(scenes):
     names = set(SCHEMA.names)
-    assert not {"x", "y", "lane_actor_vectors"} & names
+    assert not {"x", "y", "lane_actor_vectors", "lane_vectors"} & names
+    table = scenes_to_table(scenes)
+    implicit = table.column("lane_vector_implicit").combine_chunks().flatten().to_numpy(zero_copy_only=False)
+    assert implicit.mean() > 0.5  # most vectors are implied by the next segment's start
     assert SCHEMA.field("lane_actor_actor").type == pa.list_(pa.int16())
 
 
@@ -160,8 +163,9 @@ def real_scenes(root: Path, archive: str, limit: int):
 
 
 @pytest.mark.realdata
-def test_real_shard_is_under_half_the_csv_bytes(real_root: Path, tmp_path: Path):
-    scenes, csv_bytes = real_scenes(real_root, "forecasting_val_mini.tar.gz", 120)
+@pytest.mark.parametrize("archive,limit", [("forecasting_val_mini.tar.gz", 120), ("forecasting_test_mini.tar.gz", 208)])
+def test_real_shard_is_under_half_the_csv_bytes(real_root: Path, tmp_path: Path, archive: str, limit: int):
+    scenes, csv_bytes = real_scenes(real_root, archive, limit)
     path = tmp_path / "val.parquet"
     write_parquet_shard(scenes, path)
     assert path.stat().st_size <= 0.5 * csv_bytes

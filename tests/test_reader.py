@@ -14,6 +14,7 @@ from admbench.converters.parquet_shard import write_parquet_shard
 from admbench.data.batch import Batch, collate
 from admbench.data.reader import SceneLoader, load_scenes, split_shards
 from admbench.errors import AdmbenchError
+from admbench.schemas.arrow import SCHEMA_VERSION
 
 SHARD_SIZES = (13, 9, 11)
 
@@ -29,7 +30,7 @@ def write_split(root: Path, split: str, scenes, sizes, manifest: bool = True) ->
                         "files": {"parquet": {"name": name, "bytes": (root / name).stat().st_size, "sha256": ""}}})
     if manifest:
         path = root / "manifest.json"
-        doc = json.loads(path.read_text()) if path.exists() else {"schema_version": 1, "splits": {}}
+        doc = json.loads(path.read_text()) if path.exists() else {"schema_version": SCHEMA_VERSION, "splits": {}}
         doc["splits"][split] = {"num_scenes": len(scenes), "num_errors": 0, "errors": f"{split}/errors.jsonl",
                                 "shards": entries}
         path.write_text(json.dumps(doc))

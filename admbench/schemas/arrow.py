@@ -11,9 +11,14 @@ functions of stored fields and are rebuilt bit for bit by the same code that bui
 * ``lane_actor_vectors[e] = lane_positions[lane] - positions[actor, 19]`` (HiVT subtracts the same
   two float32 values), for the pairs ``lane_actor_index`` = (``lane_actor_lane``, ``lane_actor_actor``).
 
-These are the three largest arrays of a scene (pairs alone are ~25k per real scene), so leaving
-them out is what brings a shard under half the CSV bytes. Indices are stored narrow (int32 lane,
-int16 actor) and widened to int64 on read. ``y`` is absent (``has_future`` false) for test scenes.
+and ``lane_vectors`` is stored only where it is not implied: HiVT's vector of segment i is
+``c[i+1] - c[i]`` of the framed centerline, and ``c[i+1]`` is the next segment's start inside a
+lane, so ``lane_vector_implicit[i]`` (checked bitwise by the writer) says
+``lane_vectors[i] == lane_positions[i+1] - lane_positions[i]``; the others (each lane's last
+segment) are in ``lane_vector_rest``. Together this keeps shards under half the CSV bytes even for
+the 20-step test split, whose map part is as large as a full scene's. Indices are stored narrow
+(int32 lane, sorted, delta-encoded in Parquet; int16 actor) and widened to int64 on read. ``y`` is
+absent (``has_future`` false) for test scenes.
 
 Layout of per-actor-per-step arrays whose T varies (20 or 50): flattened actor-major to N*T
 entries (``valid``, ``city_positions``); fixed 50/20-step arrays are fixed-size lists.
@@ -35,7 +40,7 @@ from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.schemas.scene import NUM_HISTORY, NUM_STEPS, Scene
 
-SCHEMA_VERSION: int = 1
+SCHEMA_VERSION: int = 2
 VERSION_KEY = b"admbench.schema_version"
 ADMBENCH_VERSION_KEY = b"admbench.version"
 
@@ -65,7 +70,8 @@ _COLUMNS: list[pa.Field] = [
     pa.field("rotate_angles", pa.list_(pa.float32()), nullable=False),  # [N]
     pa.field("has_future", pa.bool_(), nullable=False),  # y stored implicitly (reconstructed)
     pa.field("lane_positions", pa.list_(_xy(pa.float32())), nullable=False),  # [L, 2]
-    pa.field("lane_vectors", pa.list_(_xy(pa.float32())), nullable=False),  # [L, 2]
+    pa.field("lane_vector_implicit", pa.list_(pa.bool_()), nullable=False),  # [L]
+    pa.field("lane_vector_rest", pa.list_(_xy(pa.float32())), nullable=False),  # [L - implicit, 2]
     pa.field("is_intersections", pa.list_(pa.bool_()), nullable=False),  # [L]
     pa.field("turn_directions", pa.list_(pa.int8()), nullable=False),  # [L]
     pa.field("traffic_controls", pa.list_(pa.bool_()), nullable=False),  # [L]
@@ -77,7 +83,7 @@ SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
     {VERSION_KEY: str(SCHEMA_VERSION).encode(), ADMBENCH_VERSION_KEY: __version__.encode()}
 )
 FLOAT_COLUMNS = ["timestamps", "city_positions", "origin", "theta", "positions", "rotate_angles",
-                 "lane_positions", "lane_vectors"]
+                 "lane_positions", "lane_vector_rest"]
 
 
 def _offsets(counts: Sequence[int] | np.ndarray) -> np.ndarray:
@@ -108,6 +114,23 @@ def _cat(arrays: list[np.ndarray], dtype, tail: tuple[int, ...] = ()) -> np.ndar
     return np.concatenate([np.asarray(a, dtype=dtype).reshape(-1, *tail) for a in arrays], axis=0)
 
 
+def implicit_vectors(lane_positions: np.ndarray, lane_vectors: np.ndarray) -> np.ndarray:
+    """bool [L]: where a segment's vector is bitwise the next segment's start minus its own."""
+    implied = np.zeros(len(lane_positions), dtype=bool)
+    if len(lane_positions) > 1:
+        nxt = lane_positions[1:] - lane_positions[:-1]
+        implied[:-1] = (nxt.view(np.int32) == lane_vectors[:-1].view(np.int32)).all(axis=1)
+    return implied
+
+
+def _expand_vectors(lane_positions: np.ndarray, implicit: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    vectors = np.empty_like(lane_positions)
+    idx = np.flatnonzero(implicit)
+    vectors[idx] = lane_positions[idx + 1] - lane_positions[idx]
+    vectors[~implicit] = rest
+    return vectors
+
+
 def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
     """One row per scene, in the given order, conforming to ``SCHEMA`` (metadata included)."""
     for s in scenes:
@@ -118,6 +141,9 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
     nt = np.array([s.num_actors * len(s.timestamps) for s in scenes], dtype=np.int64)
     lanes = np.array([s.num_lanes for s in scenes], dtype=np.int64)
     pairs = np.array([s.lane_actor_index.shape[1] for s in scenes], dtype=np.int64)
+    implicit = [implicit_vectors(np.asarray(s.lane_positions, np.float32), np.asarray(s.lane_vectors, np.float32))
+                for s in scenes]
+    rest = [s.lane_vectors[~m] for s, m in zip(scenes, implicit)]
     rows19 = [s.rows_at_19 for s in scenes]
     k19 = np.array([0 if r is None else len(r) for r in rows19], dtype=np.int64)
     rows19_arr = _list(pa.array(_cat([r for r in rows19 if r is not None], np.int32)), k19)
@@ -147,7 +173,8 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "rotate_angles": _list(pa.array(_cat([s.rotate_angles for s in scenes], np.float32)), n),
         "has_future": pa.array([s.y is not None for s in scenes], pa.bool_()),
         "lane_positions": _list(_fixed(_cat([s.lane_positions for s in scenes], np.float32, (2,)), 2), lanes),
-        "lane_vectors": _list(_fixed(_cat([s.lane_vectors for s in scenes], np.float32, (2,)), 2), lanes),
+        "lane_vector_implicit": _list(pa.array(_cat(implicit, bool)), lanes),
+        "lane_vector_rest": _list(_fixed(_cat(rest, np.float32, (2,)), 2), [len(r) for r in rest]),
         "is_intersections": _list(pa.array(_cat([s.is_intersections for s in scenes], bool)), lanes),
         "turn_directions": _list(pa.array(_cat([s.turn_directions for s in scenes], np.int8)), lanes),
         "traffic_controls": _list(pa.array(_cat([s.traffic_controls for s in scenes], bool)), lanes),
@@ -257,6 +284,9 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
     padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (NUM_STEPS,))
     x, y = local_frames(positions, padding)
     lane_positions = _np(lpos, np.float32, (2,))
+    lane_vectors = _expand_vectors(lane_positions,
+                                   _np(_list_parts(_column(table, "lane_vector_implicit"))[1], bool),
+                                   _np(_list_parts(_column(table, "lane_vector_rest"))[1], np.float32, (2,)))
     pair_lane = _np(plane, np.int64)
     pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int64)
     pair_scene = np.repeat(np.arange(table.num_rows), np.diff(pair_ptr))
@@ -287,7 +317,7 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
         y=y,
         lane_ptr=lane_ptr,
         lane_positions=lane_positions,
-        lane_vectors=_np(_list_parts(_column(table, "lane_vectors"))[1], np.float32, (2,)),
+        lane_vectors=lane_vectors,
         is_intersections=_np(_list_parts(_column(table, "is_intersections"))[1], bool),
         turn_directions=_np(_list_parts(_column(table, "turn_directions"))[1], np.int8),
         traffic_controls=_np(_list_parts(_column(table, "traffic_controls"))[1], bool),
