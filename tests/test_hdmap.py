@@ -500,3 +500,29 @@ def test_real_cli_query(real_maps: Path) -> None:
     assert res.exit_code == 0
     ids = [int(v) for v in res.output.split()]
     assert 9604854 in ids and ids == sorted(ids)
+
+
+# ---- cross-check with the synthetic city generator (another module; skipped until it is there) ----
+
+
+def test_synthetic_generator_map_reads_and_queries_exactly(tmp_path: Path) -> None:
+    network = pytest.importorskip("admbench.converters.synth.network")
+    mapfiles = pytest.importorskip("admbench.converters.synth.mapfiles")
+    if not (hasattr(network, "build_network") and hasattr(mapfiles, "write_map_files")):
+        pytest.skip("synthetic map writer not available")
+    mapfiles.write_map_files(network.build_network("MIA"), tmp_path)
+    cm = HDMap(tmp_path)["MIA"]
+    assert cm.num_lanes > 0 and cm.on_drivable_area(cm.centerline_points).all()
+    rng = np.random.default_rng(11)
+    rows = rng.integers(0, cm.num_lanes, 400)
+    pts = np.concatenate([cm.centerline_points[cm.centerline_ptr[rows]] + rng.normal(0, 10, (400, 2)),
+                          cm.bboxes[rows[:100], :2] - 50.0, cm.bboxes[rows[:100], 2:] + 50.0])
+    assert check_queries(cm, pts, 50.0) > 0
+    np.testing.assert_array_equal(cm.on_drivable_area(pts), official_raster(cm.drivable_area, cm.city_to_image, pts))
+
+
+def test_bench_report_runs(synth_dir: Path) -> None:
+    res = CliRunner().invoke(maps_cli, ["bench", "--maps", str(synth_dir), "--city", "PIT", "--radius", "5", "--quick"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert lines[0].startswith("machine:") and any("lane_rows_in_boxes  30 points" in ln for ln in lines)

@@ -56,3 +56,16 @@ def query(maps_dir: Path, city: str, x: float, y: float, radius: float) -> None:
 
     ids = np.sort(HDMap(maps_dir)[city].lane_ids_in_xy_bbox(x, y, radius))
     click.echo("\n".join(str(i) for i in ids.tolist()))
+
+
+@maps.command()
+@_MAPS
+@click.option("--city", type=click.Choice(["PIT", "MIA"]), default="MIA", show_default=True)
+@click.option("--radius", default=50.0, show_default=True, type=float)
+@click.option("--quick", is_flag=True, help="1/20 of the timing loops (a smoke run, noisier figures).")
+def bench(maps_dir: Path, city: str, radius: float, quick: bool) -> None:
+    """Time loading, the lane box query (beside the official per-point rule) and the drivable-area test."""
+    from admbench.converters.hdmap_bench import run
+
+    for line in run(maps_dir, city, radius, quick=quick):
+        click.echo(line)
