@@ -43,20 +43,26 @@ AV_FRAME_STEPS = (NUM_HISTORY - 2, NUM_HISTORY - 1)
 
 _COMMA, _NEWLINE = ord(","), ord("\n")
 _SEP_PATTERN = np.array([_COMMA] * 5 + [_NEWLINE], dtype=np.uint8)
-# _LOW_BYTES[n] keeps the low n bytes of a little-endian word; n = 9 stands for "longer than 8"
-_LOW_BYTES = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [0], dtype=np.uint64)
-_MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
-_PAD = _MAX_ID + 8  # zero bytes after the data, so a window may start at any field
-_MIX = np.uint64(0x9E3779B97F4A7C15)  # odd 64-bit multiplier (golden ratio) for the id hash
+_AV, _AGENT = OBJECT_TYPES.index("AV"), OBJECT_TYPES.index("AGENT")
 _INT_STEM = re.compile(r"[0-9]+")
 
 
-def _pack(word: bytes) -> np.uint64:
-    """The 8-byte little-endian integer a field of up to 8 bytes packs into (zero padded)."""
-    return np.frombuffer(word.ljust(8, b"\0"), dtype="<u8")[0]
+_MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
+# odd 64-bit multipliers for the TRACK_ID hash, one per 8-byte word (wrapping uint64 arithmetic)
+_MIX = (np.arange(1, _MAX_ID // 8 + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)) | np.uint64(1)
+# _LOW_BYTES[n] keeps the low n bytes of a little-endian word; n = 9 stands for "longer than 8"
+_LOW_BYTES = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [0], dtype=np.uint64)
 
 
-_AV, _AGENT = OBJECT_TYPES.index("AV"), OBJECT_TYPES.index("AGENT")
+def _pack(word: str) -> int:
+    """The little-endian integer of a word of at most 8 bytes, zero padded."""
+    return int.from_bytes(word.encode().ljust(8, b"\0"), "little")
+
+
+# every OBJECT_TYPE then every CITY_NAME word, packed and sorted for a binary search
+_WORDS = [(_pack(w), i) for i, w in enumerate(OBJECT_TYPES + CITIES)]
+_WORD_KEYS = np.array([k for k, _ in sorted(_WORDS)], dtype=np.uint64)
+_WORD_INDEX = np.array([i for _, i in sorted(_WORDS)], dtype=np.int64)
 
 
 def seq_id_from_name(name: str) -> int:
@@ -116,8 +122,7 @@ class _Parser:
         self.col = self._header(data[:header_end])
         if header_end + 1 == size:
             self.fail("no data rows after the header")
-        # zero padding lets a fixed-width window start at any field (see _window)
-        self.buf = np.frombuffer(data + bytes(_PAD), dtype=np.uint8)
+        self.buf = np.frombuffer(data, dtype=np.uint8)
         body = self.buf[header_end + 1 : size]
         sep = np.flatnonzero((body == _COMMA) | (body == _NEWLINE)) + (header_end + 1)
         self._check_fields(sep)
@@ -180,36 +185,40 @@ class _Parser:
         self.fail(f"line {self.line(bad)} has {int(per_line[bad])} fields, expected 6")
 
     # ----------------------------------------------------------------------------------- columns
-    def _span(self, column: str) -> tuple[np.ndarray, np.ndarray]:
-        c = self.col[column]
-        return self.starts[:, c], self.ends[:, c] - self.starts[:, c]
+    def _columns(self, *columns: str) -> pa.Array:
+        """The field array with only ``columns``' fields valid: Arrow kernels skip null slots, so
+        a cast or hash over it touches just those fields, with no gather copy."""
+        valid = np.zeros((self.n, 12), dtype=bool)
+        valid[:, [2 * self.col[c] for c in columns]] = True
+        bitmap = np.packbits(valid.reshape(-1), bitorder="little")
+        return pa.Array.from_buffers(
+            pa.large_binary(), 12 * self.n, [pa.py_buffer(bitmap), *self.fields.buffers()[1:]]
+        )
 
-    def _window(self, starts: np.ndarray, width: int) -> np.ndarray:
-        """[n, width] bytes from each start (a copy; reads into the zero padding past the end)."""
-        view = np.lib.stride_tricks.as_strided(self.buf, shape=(len(self.data), width), strides=(1, 1))
-        return view[starts]
+    def _slots(self, out: pa.Array, dtype: type, column: str) -> np.ndarray:
+        """One column's slots of a 12-per-row Arrow result (a strided view of its value buffer)."""
+        values = np.frombuffer(out.buffers()[1], dtype=dtype, count=12 * self.n)
+        return values.reshape(self.n, 12)[:, 2 * self.col[column]]
 
     def numbers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """TIMESTAMP, X, Y as float64, all finite (Arrow's parser: correctly rounded, strict syntax)."""
         names = ("TIMESTAMP", "X", "Y")
-        index = (np.arange(self.n, dtype=np.int64) * 12)[None, :] + np.array([2 * self.col[c] for c in names])[:, None]
-        text = pc.take(self.fields, pa.array(index.ravel()))
         try:
-            values = pc.cast(text, pa.float64()).to_numpy()
+            out = pc.cast(self._columns(*names), pa.float64())
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
-            bad = self._first_unparsable(text)
-            column, row = names[bad // self.n], bad % self.n
-            self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not a number")
-        nonfinite = ~np.isfinite(values)
-        if nonfinite.any():
-            bad = int(np.flatnonzero(nonfinite)[0])
-            column, row = names[bad // self.n], bad % self.n
-            self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not finite")
-        return values[: self.n], values[self.n : 2 * self.n], values[2 * self.n :]
+            self._report_unparsable(names)
+        values = [self._slots(out, np.float64, c) for c in names]
+        for column, v in zip(names, values):
+            nonfinite = ~np.isfinite(v)
+            if nonfinite.any():
+                row = int(np.flatnonzero(nonfinite)[0])
+                self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not finite")
+        return values[0], values[1], values[2]
 
-    @staticmethod
-    def _first_unparsable(text: pa.Array) -> int:
-        """Index of the first element Arrow cannot parse as float64, by bisection (error path only)."""
+    def _report_unparsable(self, names: tuple[str, ...]) -> NoReturn:
+        """Find the first field Arrow cannot parse as float64, by bisection (error path only)."""
+        index = np.arange(self.n, dtype=np.int64)[:, None] * 12 + np.array([2 * self.col[c] for c in names])
+        text = pc.take(self.fields, pa.array(index.reshape(-1)))  # row-major: line order
         lo, hi = 0, len(text)  # invariant: text[lo:hi] holds a failure
         while hi - lo > 1:
             mid = (lo + hi) // 2
@@ -218,52 +227,79 @@ class _Parser:
                 lo = mid
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
                 hi = mid
-        return lo
+        row, column = lo // len(names), names[lo % len(names)]
+        self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not a number")
 
-    def _keyword(self, column: str, vocabulary: tuple[str, ...]) -> np.ndarray:
-        """Index into ``vocabulary`` of each row's field, comparing fields packed into 8-byte words."""
-        starts, lengths = self._span(column)
-        keys = self._window(starts, 8).view("<u8")[:, 0] & _LOW_BYTES[np.minimum(lengths, 9)]
-        table = np.array([_pack(v.encode()) for v in vocabulary], dtype=np.uint64)
-        order = np.argsort(table)
-        pos = np.minimum(np.searchsorted(table[order], keys), len(table) - 1)
-        unknown = table[order][pos] != keys
-        if unknown.any():
-            row = int(np.flatnonzero(unknown)[0])
-            self.fail(
-                f"line {self.line(row)}: unknown {column} {self.field_text(row, column)} "
-                f"(expected one of {', '.join(vocabulary)})"
-            )
-        return order[pos]
+    def _windows(self, starts: np.ndarray, width: int) -> np.ndarray:
+        """[len(starts), width] bytes from each start (a copy), zero past the end of the file."""
+        padded = np.frombuffer(self.data + bytes(width), dtype=np.uint8)
+        view = np.ndarray((len(self.data), width), dtype=np.uint8, buffer=padded, strides=(1, 1))
+        return view[starts]
+
+    def _keywords(self) -> tuple[np.ndarray, np.ndarray]:
+        """OBJECT_TYPE as an index into OBJECT_TYPES and CITY_NAME as one into CITIES, per row.
+
+        Both are short words, so each field is packed into one zero-padded 8-byte integer and
+        looked up by value; a field longer than 8 bytes packs to 0, which matches no word.
+        """
+        columns = (("OBJECT_TYPE", OBJECT_TYPES), ("CITY_NAME", CITIES))
+        cols = [self.col[c] for c, _ in columns]
+        starts = self.starts[:, cols].T.reshape(-1)
+        lengths = np.minimum(self.ends[:, cols].T.reshape(-1) - starts, 9)
+        keys = self._windows(starts, 8).view("<u8")[:, 0] & _LOW_BYTES[lengths]
+        pos = np.minimum(np.searchsorted(_WORD_KEYS, keys), _WORD_KEYS.size - 1)
+        index = np.where(_WORD_KEYS[pos] == keys, _WORD_INDEX[pos], -1).reshape(2, self.n)
+        for (column, vocabulary), got, offset in zip(columns, index, (0, len(OBJECT_TYPES))):
+            bad = (got < offset) | (got >= offset + len(vocabulary))
+            if bad.any():
+                row = int(np.flatnonzero(bad)[0])
+                self.fail(
+                    f"line {self.line(row)}: unknown {column} {self.field_text(row, column)} "
+                    f"(expected one of {', '.join(vocabulary)})"
+                )
+        return index[0], index[1] - len(OBJECT_TYPES)
 
     def track_codes(self) -> tuple[np.ndarray, np.ndarray, list[str]]:
         """Per-row track code, each code's first row, and the distinct TRACK_ID strings.
 
-        Each id (at most 256 bytes) is read as zero-padded 8-byte words, hashed to one uint64 and
-        grouped by a sort of the hashes; a final exact comparison of every row's words with its
-        group's first row rules out hash collisions.
+        Each id is read as zero-padded 8-byte words, hashed to one uint64 (a dot product with odd
+        constants, plus the length) and grouped by a stable sort of the hashes; an exact
+        comparison of every row's words with its group's first row then rules out collisions.
         """
-        starts, lengths = self._span("TRACK_ID")
+        starts, ends = self.starts[:, self.col["TRACK_ID"]], self.ends[:, self.col["TRACK_ID"]]
+        lengths = ends - starts
         if (lengths == 0).any():
             self.fail(f"line {self.line(np.flatnonzero(lengths == 0)[0])}: empty TRACK_ID")
         longest = int(lengths.max())
         if longest > _MAX_ID:
-            row = int(np.argmax(lengths))
-            self.fail(f"line {self.line(row)}: TRACK_ID of {longest} bytes (at most {_MAX_ID} supported)")
+            self.fail(
+                f"line {self.line(np.argmax(lengths))}: TRACK_ID of {longest} bytes "
+                f"(at most {_MAX_ID} supported)"
+            )
         width = -(-longest // 8) * 8
-        chars = self._window(starts, width)
-        chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
+        chars = self._windows(starts, width)
+        if lengths.min() == longest:
+            chars[:, longest:] = 0
+        else:
+            chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
         words = chars.view("<u8")
-        digest = lengths.astype(np.uint64)
-        for j in range(words.shape[1]):  # a handful of words, vectorised over rows
-            digest = (digest ^ words[:, j]) * _MIX
-            digest ^= digest >> np.uint64(31)
-        _, first, codes = np.unique(digest, return_index=True, return_inverse=True)
-        codes = codes.reshape(-1)
+        digest = words @ _MIX[: words.shape[1]] + lengths.astype(np.uint64)
+        order = np.argsort(digest, kind="stable")
+        ranked = digest[order]
+        new_group = np.empty(self.n, dtype=bool)
+        new_group[0] = True
+        np.not_equal(ranked[1:], ranked[:-1], out=new_group[1:])
+        codes = np.empty(self.n, dtype=np.int64)
+        codes[order] = np.cumsum(new_group) - 1
+        first = order[new_group]  # stable sort: the first row of each group
         if not (np.array_equal(words, words[first[codes]]) and np.array_equal(lengths, lengths[first[codes]])):
-            self.fail("TRACK_ID hash collision (two different ids with equal 64-bit hashes)")
+            self.fail("two different TRACK_IDs have equal 64-bit hashes; cannot group the rows")
+        head = chars[first]
         try:
-            ids = [self.data[s : s + n].decode("utf-8") for s, n in zip(starts[first].tolist(), lengths[first].tolist())]
+            if (head < 128).all():  # ASCII, as official ids are: decode all in one NumPy cast
+                ids = head.view(f"S{width}").reshape(-1).astype(f"U{width}").tolist()
+            else:
+                ids = [self.data[a : a + n].decode("utf-8") for a, n in zip(starts[first].tolist(), lengths[first].tolist())]
         except UnicodeDecodeError:
             self.fail("a TRACK_ID is not valid UTF-8 text")
         return codes, first, ids
@@ -282,8 +318,8 @@ class _Parser:
     def scene(self, split: str, seq_id: int) -> RawScene:
         t_raw, x, y = self.numbers()
         codes, first_any, ids = self.track_codes()
-        row_type = self._keyword("OBJECT_TYPE", OBJECT_TYPES).astype(np.int8)
-        city_index = self._keyword("CITY_NAME", CITIES)
+        row_type, city_index = self._keywords()
+        row_type = row_type.astype(np.int8)
         if (city_index != city_index[0]).any():
             row = int(np.flatnonzero(city_index != city_index[0])[0])
             self.fail(
