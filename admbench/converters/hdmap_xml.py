@@ -214,8 +214,7 @@ def _assemble(col: _Collector) -> XmlLanes:
 
     # ---- nodes -------------------------------------------------------------------------------
     nodes = col.nodes
-    fast = [a for a in nodes if len(a) >= 6 and a[0] == "id" and a[2] == "x" and a[4] == "y"]
-    if len(fast) == len(nodes):
+    if all(len(a) >= 6 and a[0] == "id" and a[2] == "x" and a[4] == "y" for a in nodes):
         ids_s, xs_s, ys_s = [a[1] for a in nodes], [a[3] for a in nodes], [a[5] for a in nodes]
     else:  # attributes in another order: look them up by name
         ids_s, xs_s, ys_s = [], [], []
