@@ -335,6 +335,7 @@ XML_BREAKS = {
     "nan x": (_sub('x="5.0"', 'x="nan"'), "not finite"),
     "no lane id": (_sub('<way lane_id="1000">', "<way>"), "no lane_id"),
     "nd without ref": (_sub('<nd ref="0" />', '<nd id="0" />'), "first attribute is not 'ref'"),
+    "node without y": (_sub('<node id="1" x="5.0" y="0.0" />', '<node id="1" x="5.0" />'), "lacks attribute"),
     "no ways": (lambda t: t[: t.index("<way")] + "</ArgoverseVectorMap>\n", "no <way>"),
 }
 
@@ -347,6 +348,21 @@ def test_malformed_xml_is_rejected(synth_dir: Path, case: str) -> None:
     with pytest.raises(AdmbenchError) as err:
         load_city(synth_dir, "PIT")
     assert path.name in str(err.value) and message in str(err.value)
+
+
+def test_attribute_order_and_extras_are_accepted(synth_dir: Path) -> None:
+    """Nodes with y, x, id order and a height, extra tag keys and comments read the same."""
+    import re
+
+    path = synth_dir / map_filenames("PIT")["vector_map"]
+    before = load_city(synth_dir, "PIT")
+    text = re.sub(r'<node id="(\d+)" x="([^"]*)" y="([^"]*)" />', r'<node y="\3" height="1.5" x="\2" id="\1" />',
+                  path.read_text())
+    text = text.replace('<tag k="turn_direction"', '<!-- c --><tag k="city_note" v="x" /><tag k="turn_direction"')
+    path.write_text(text)
+    after = load_city(synth_dir, "PIT")
+    np.testing.assert_array_equal(after.centerline_points, before.centerline_points)
+    np.testing.assert_array_equal(after.turn_directions, before.turn_directions)
 
 
 def _json_edit(fn):
