@@ -110,6 +110,13 @@ def _schema_version() -> Any:
     return SCHEMA_VERSION
 
 
+def _versions() -> dict[str, Any]:
+    """The on-disk format versions: shards written under other versions are not resumed."""
+    from admbench.schemas.mcap import SCENE_MESSAGE_VERSION
+
+    return {"parquet_schema_version": _schema_version(), "mcap_scene_version": SCENE_MESSAGE_VERSION}
+
+
 # --- worker side -----------------------------------------------------------------------------------
 
 _HDMAP: Any = None
@@ -183,7 +190,7 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                 shutil.rmtree(child)
             elif child.name.startswith("manifest") and child.suffix == ".json":
                 child.unlink()
-    want = {"options": _compatible(options.to_json()), "inputs": inputs}
+    want = {"options": {**_compatible(options.to_json()), **_versions()}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
         if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
@@ -345,12 +352,14 @@ def convert(
     radius: float = 50.0,
     progress: bool | None = None,
     buffer_bytes: int = BUFFER_BYTES,
+    hdmap: Any = None,
 ) -> dict[str, Any]:
     """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
 
     ``partition=(I, P)`` converts every P-th shard starting at I and writes
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
-    ``progress=None`` shows a bar only on a terminal.
+    ``progress=None`` shows a bar only on a terminal. ``hdmap`` reuses an already opened
+    :class:`~admbench.converters.hdmap.HDMap` of ``maps`` (tests, benchmarks).
     """
     from admbench.converters.hdmap import HDMap
     from admbench.converters.sources import discover_sources
@@ -421,7 +430,7 @@ def convert(
         done[(record["split"], record["index"])] = record
         bar.update(record["num_scenes"] + len(record["errors"]))
 
-    hdmap = HDMap(maps)
+    hdmap = hdmap if hdmap is not None else HDMap(maps)
     runner = _Runner(workers, hdmap, out, options, on_done)
     started = time.perf_counter()
     try:

@@ -83,7 +83,8 @@ def _format_array(name: str, value: Any) -> str:
         return f"  {name:<20} None"
     if isinstance(value, np.ndarray):
         flat = value.reshape(-1)[:6]
-        vals = np.array2string(flat, precision=3, separator=", ", max_line_width=200)
+        vals = np.array2string(flat, separator=", ", max_line_width=200,
+                               formatter={"float_kind": lambda v: f"{v:.10g}"})
         more = " ..." if value.size > 6 else ""
         return f"  {name:<20} {str(value.dtype):<8} {str(list(value.shape)):<14} {vals}{more}"
     if isinstance(value, list):
