@@ -144,7 +144,9 @@ def make_scenes(count: int, seed: int = 0, actors: int = 4, lanes: int = 6) -> l
     return [random_scene(rng, num_actors=actors, num_lanes=lanes, seq_id=seed * 1000 + i) for i in range(count)]
 
 
-def _ddp_main(out: str, stage: int) -> None:
+def _ddp_main(out: str, stage: int, max_steps: int | None, resume: bool) -> None:
+    """One torchrun worker: train the tiny model on 16 scenes (sharded by rank), record the losses."""
+    import json
     import os
 
     from admbench.training import train
@@ -153,12 +155,14 @@ def _ddp_main(out: str, stage: int) -> None:
     rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
     loader = MemoryLoader(make_scenes(16), batch_size=2, seed=3, rank=rank, world_size=world)
     val = MemoryLoader(make_scenes(4, seed=1), batch_size=4, shuffle=False) if rank == 0 else None
-    init = str(Path(out) / "stage1.pt") if stage == 2 else None
-    result = train(None, out, stage=stage, model="tiny" if stage == 1 else None, init_from=init,
-                   config={"epochs": 1, "max_steps": 3, "checkpoint_every": 2, "num_threads": 1},
+    init = str(Path(out) / "stage1.pt") if stage == 2 and not resume else None
+    result = train(None, out, stage=stage, model="tiny" if stage == 1 else None, init_from=init, resume=resume,
+                   config={"epochs": 1, "max_steps": max_steps, "checkpoint_every": 2, "num_threads": 1},
                    train_loader=loader, val_loader=val)
-    print(f"rank {rank} losses {result.losses}", flush=True)
+    with open(Path(out) / f"losses-stage{stage}-rank{rank}.jsonl", "a") as fh:
+        fh.write(json.dumps(result.losses) + "\n")
 
 
 if __name__ == "__main__":
-    _ddp_main(sys.argv[1], int(sys.argv[2]))
+    _ddp_main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if sys.argv[3] != "none" else None,
+              len(sys.argv) > 4 and sys.argv[4] == "resume")

@@ -47,6 +47,7 @@ from admbench.training.rng import capture_rng, restore_rng, seed_everything
 from admbench.training.validate import validate
 
 DEFAULT_MODEL = "adm"
+STAGE1_VAL_DDIM_STEPS = 10
 
 
 class Loader(Protocol):
@@ -136,12 +137,12 @@ def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: boo
 
 
 def _has_split(shards: str | Path, split: str) -> bool:
-    manifest = Path(shards) / "manifest.json"
+    from admbench.data.reader import split_shards
+
     try:
-        splits = json.loads(manifest.read_text()).get("splits", {})
-    except (OSError, ValueError):
-        return (Path(shards) / split).is_dir()
-    return int(splits.get(split, {}).get("num_scenes", 0)) > 0
+        return bool(split_shards(shards, split))
+    except AdmbenchError:
+        return False
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -273,6 +274,11 @@ class _Run:
             else:
                 print(f"admbench train: no {cfg.val_split!r} split in {shards}; no validation, no -best checkpoint",
                       file=sys.stderr)
+        self.val_sampler, self.val_steps = cfg.val_sampler, cfg.val_steps
+        if self.val_sampler is None and stage < max(self.model.stages):
+            # the model's default sampler belongs to its last stage (ADM's needs the stage-2 estimator);
+            # earlier stages are judged by a short DDIM run of the denoiser they train
+            self.val_sampler, self.val_steps = "ddim", cfg.val_steps or STAGE1_VAL_DDIM_STEPS
         self.steps_per_epoch = ctx.min_int(len(self.train_loader))
         if self.steps_per_epoch < 1:
             raise AdmbenchError(f"no training batches in split {cfg.train_split!r}", shards)
@@ -493,7 +499,7 @@ class _Run:
         if ctx.is_main and self.val_loader is not None:
             t0 = time.perf_counter()
             val = validate(self.model, self.val_loader, ctx.device, k=cfg.val_k, max_scenes=cfg.val_scenes,
-                           sampler=cfg.val_sampler, steps=cfg.val_steps, seed=cfg.seed)
+                           sampler=self.val_sampler, steps=self.val_steps, seed=cfg.seed)
             row.update(val)
             if val:
                 row["val_time_s"] = time.perf_counter() - t0

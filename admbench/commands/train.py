@@ -1,0 +1,65 @@
+"""``admbench train``: stage 1 / stage 2 (or a one-stage baseline); logic in :mod:`admbench.training`.
+
+Settings come from, in increasing precedence: :class:`~admbench.training.TrainConfig` defaults
+(or, with ``--resume``, the checkpoint's stored settings), the ``[train]`` table of ``--config``,
+and the flags given on the command line.  Works unchanged under ``torchrun -m admbench train``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+
+@click.command("train")
+@click.option("--stage", type=click.IntRange(1, 2), default=1, show_default=True,
+              help="1: encoder + denoiser (or a one-stage model); 2: estimator + heads, denoiser frozen.")
+@click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory (manifest.json).")
+@click.option("--out", type=click.Path(path_type=Path),
+              help="Run directory RUN (stage 2: defaults to the folder of --from).")
+@click.option("--from", "init_from", type=click.Path(path_type=Path), help="Stage 2: the stage-1 checkpoint.")
+@click.option("--model", help="Zoo model (stage 1 default: adm; stage 2: the checkpoint's). See `admbench models`.")
+@click.option("--config", "config_file", type=click.Path(path_type=Path),
+              help="TOML file with [model] (zoo config keys) and [train] (TrainConfig fields).")
+@click.option("--epochs", type=int, help="Epochs (default 64).")
+@click.option("--batch-size", type=int, help="Scenes per batch and rank (default 32).")
+@click.option("--lr", type=float, help="Peak AdamW learning rate, cosine to 0 (default 5e-4).")
+@click.option("--weight-decay", type=float, help="AdamW weight decay on layer weights (default 1e-4).")
+@click.option("--device", help="auto, cpu or cuda[:N] (default auto).")
+@click.option("--max-steps", type=int, help="Stop (with a checkpoint) after this many steps in total.")
+@click.option("--resume", is_flag=True, help="Continue from RUN/stage{k}.pt if present.")
+@click.option("--seed", type=int, help="Seed for init, shuffling and noise (default 2022).")
+@click.option("--train-split", help="Split to train on (default train).")
+@click.option("--val-split", help="Split for per-epoch validation ('none': no validation; default val).")
+@click.option("--val-scenes", type=int, help="Validation scenes per epoch (default 1000).")
+@click.option("--checkpoint-every", type=int, help="Steps between mid-epoch checkpoints (0: epoch ends only).")
+@click.option("--bf16/--no-bf16", default=None, help="bfloat16 autocast (for CUDA).")
+@click.option("--num-threads", type=int, help="torch.set_num_threads for this run.")
+@click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a TTY).")
+def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
+          config_file: Path | None, **flags: Any) -> None:
+    """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
+    from admbench.training import read_config_file
+    from admbench.training import train as run_training
+
+    resume = flags.pop("resume")
+    model_cfg: dict[str, Any] = {}
+    overrides: dict[str, Any] = {}
+    if config_file is not None:
+        model_cfg, overrides = read_config_file(config_file)
+    given = {k: v for k, v in flags.items() if v is not None}
+    if "val_split" in given and given["val_split"].lower() in ("none", ""):
+        given["val_split"] = None
+    overrides.update(given)
+    result = run_training(shards, out, stage=stage, model=model, model_config=model_cfg or None,
+                          init_from=init_from, config=overrides, resume=resume, argv=["admbench", *sys.argv[1:]])
+    if result.checkpoint is None:  # ranks other than 0 stay quiet
+        return
+    last = result.epochs[-1] if result.epochs else {}
+    shown = ", ".join(f"{k} {last[k]:.4f}" for k in ("loss", "val_minADE", "val_minFDE", "val_MR") if k in last)
+    click.echo(f"stage {stage}: step {result.step}, {result.epoch} epoch(s) done"
+               f"{' (stopped at --max-steps)' if result.stopped_early else ''}{'; ' + shown if shown else ''}")
+    click.echo(f"wrote {result.checkpoint}" + (f" and {result.best_checkpoint}" if result.best_checkpoint else ""))

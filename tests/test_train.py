@@ -1,0 +1,144 @@
+"""The training loop on a tiny model: determinism, exact resume, stage 2 freezing, optimiser split."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from torch import nn
+
+import admbench.checkpoint as ckpt
+from admbench.errors import AdmbenchError
+from admbench.training import TrainConfig, read_config_file, train
+from admbench.training.optim import CosineDecay, parameter_groups
+from tests.train_fixtures import FAKE_ZOO, MemoryLoader, make_scenes
+
+TRAIN = make_scenes(10, seed=0)
+VAL = make_scenes(4, seed=1)
+
+
+@pytest.fixture(autouse=True)
+def fake_zoo(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(ckpt, "_zoo", lambda: FAKE_ZOO)
+
+
+def _run(out: Path, stage: int = 1, resume: bool = False, **cfg):
+    config = {"epochs": 2, "checkpoint_every": 3, "num_threads": 1, **cfg}
+    return train(None, out, stage=stage, model="tiny" if stage == 1 else None,
+                 init_from=out / "stage1.pt" if stage == 2 and not resume else None, config=config, resume=resume,
+                 train_loader=MemoryLoader(TRAIN, batch_size=2, seed=5),
+                 val_loader=MemoryLoader(VAL, batch_size=2, shuffle=False))
+
+
+def _state(path: Path) -> dict[str, torch.Tensor]:
+    return ckpt.load_checkpoint(path)["model_state"]
+
+
+def test_two_identical_runs_give_identical_losses(tmp_path: Path) -> None:
+    a, b = _run(tmp_path / "a"), _run(tmp_path / "b")
+    assert len(a.losses) == 10 and a.losses == b.losses
+    assert all(torch.equal(v, _state(b.checkpoint)[k]) for k, v in _state(a.checkpoint).items())
+    assert _run(tmp_path / "c", seed=1).losses != a.losses
+
+
+@pytest.mark.parametrize("stop", [4, 5, 7])  # mid-epoch, exactly at an epoch end, mid second epoch
+def test_resume_gives_the_same_losses_as_an_uninterrupted_run(tmp_path: Path, stop: int) -> None:
+    straight = _run(tmp_path / "straight")
+    first = _run(tmp_path / "resumed", max_steps=stop)
+    assert first.stopped_early and first.step == stop
+    second = _run(tmp_path / "resumed", resume=True, max_steps=None)
+    assert second.step == 10 and first.losses + second.losses == straight.losses
+    a, b = _state(straight.checkpoint), _state(second.checkpoint)
+    assert all(torch.equal(v, b[k]) for k, v in a.items())
+    rows_a = [json.loads(x) for x in (tmp_path / "straight" / "metrics-stage1.jsonl").read_text().splitlines()]
+    rows_b = [json.loads(x) for x in (tmp_path / "resumed" / "metrics-stage1.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in rows_b] == [0, 1]
+    for ra, rb in zip(rows_a, rows_b):
+        assert rb["loss"] == pytest.approx(ra["loss"], rel=1e-6) and rb["val_minFDE"] == ra["val_minFDE"]
+
+
+def test_resume_refuses_a_changed_schedule(tmp_path: Path) -> None:
+    _run(tmp_path, max_steps=2)
+    with pytest.raises(AdmbenchError, match="cannot change epochs"):
+        _run(tmp_path, resume=True, epochs=3)
+
+
+def test_checkpoint_contents_and_logs(tmp_path: Path) -> None:
+    result = _run(tmp_path)
+    data = ckpt.load_checkpoint(result.checkpoint, expect_model="tiny", expect_stage=1)
+    assert data["step"] == 10 and data["epoch"] == 2 and data["position"] == 0
+    assert {"optimizer", "scheduler", "rng", "git_revision", "admbench_version", "train_config"} <= set(data)
+    assert result.best_checkpoint == tmp_path / "stage1-best.pt"
+    best = ckpt.load_checkpoint(result.best_checkpoint)
+    assert best["metrics"]["val_minFDE"] == min(r["val_minFDE"] for r in result.epochs)
+    header = (tmp_path / "metrics-stage1.csv").read_text().splitlines()[0].split(",")
+    assert {"loss", "lr", "scenes_per_s", "data_time_share", "val_minADE", "val_minFDE", "val_MR"} <= set(header)
+    doc = json.loads((tmp_path / "config.json").read_text())["stage1"]
+    assert doc["model"] == "tiny" and doc["train"]["epochs"] == 2 and "git_revision" in doc["provenance"]
+    assert "torch" in doc["versions"]
+    assert result.epochs[-1]["lr"] == pytest.approx(0.0)  # cosine reaches 0 at the planned end
+
+
+def test_stage2_freezes_the_denoiser_and_writes_next_to_stage1(tmp_path: Path) -> None:
+    _run(tmp_path, epochs=1)
+    s1 = _state(tmp_path / "stage1.pt")
+    r2 = train(None, None, stage=2, init_from=tmp_path / "stage1.pt",
+               config={"epochs": 1, "num_threads": 1},
+               train_loader=MemoryLoader(TRAIN, batch_size=2, seed=5), val_loader=None)
+    assert r2.checkpoint == tmp_path / "stage2.pt" and r2.step == 5
+    s2 = _state(r2.checkpoint)
+    assert all(torch.equal(s1[k], s2[k]) for k in s1 if k.startswith("denoiser."))
+    assert not all(torch.equal(s1[k], s2[k]) for k in s1 if k.startswith("estimator."))
+    assert not torch.equal(s1["encoder.0.weight"], s2["encoder.0.weight"])
+    # the encoder-freezing switch is a [model] option layered over the stage-1 config
+    r3 = train(None, tmp_path / "frozen", stage=2, init_from=tmp_path / "stage1.pt",
+               model_config={"freeze_encoder": True}, config={"epochs": 1, "num_threads": 1},
+               train_loader=MemoryLoader(TRAIN, batch_size=2, seed=5))
+    s3 = _state(r3.checkpoint)
+    assert torch.equal(s1["encoder.0.weight"], s3["encoder.0.weight"])
+    with pytest.raises(AdmbenchError, match="expected stage 1"):
+        train(None, tmp_path / "x", stage=2, init_from=r2.checkpoint, train_loader=MemoryLoader(TRAIN, 2))
+    with pytest.raises(AdmbenchError, match="needs --from"):
+        train(None, tmp_path / "y", stage=2, train_loader=MemoryLoader(TRAIN, 2))
+
+
+def test_weight_decay_split_follows_hivt() -> None:
+    class M(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.lin = nn.Linear(4, 4)
+            self.norm = nn.LayerNorm(4)
+            self.emb = nn.Embedding(3, 4)
+            self.attn = nn.MultiheadAttention(4, 2)
+            self.gru = nn.GRU(4, 4)
+            self.token = nn.Parameter(torch.zeros(4))
+
+    m = M()
+    decay, no_decay = parameter_groups(m, m.parameters(), 1e-4)
+    names = {id(p): n for n, p in m.named_parameters()}
+    assert sorted(names[id(p)] for p in decay["params"]) == sorted(
+        ["lin.weight", "attn.in_proj_weight", "attn.out_proj.weight", "gru.weight_ih_l0", "gru.weight_hh_l0"])
+    assert decay["weight_decay"] == 1e-4 and no_decay["weight_decay"] == 0.0
+    assert {"token", "norm.weight", "emb.weight", "lin.bias", "attn.in_proj_bias"} <= {
+        names[id(p)] for p in no_decay["params"]}
+    sched = CosineDecay(10)
+    assert sched(0) == 1.0 and sched(5) == pytest.approx(0.5) and sched(10) == pytest.approx(0.0)
+
+
+def test_config_file_and_errors(tmp_path: Path) -> None:
+    toml = tmp_path / "run.toml"
+    toml.write_text('[model]\nhidden = 12\n\n[train]\nepochs = 1\nlr = 1e-3\n')
+    model, tcfg = read_config_file(toml)
+    assert model == {"hidden": 12} and TrainConfig.from_dict(tcfg).lr == 1e-3
+    toml.write_text("[train]\nepoch = 1\n")
+    with pytest.raises(AdmbenchError, match="unknown .train. setting.*epoch"):
+        read_config_file(toml)
+    toml.write_text("[optim]\n")
+    with pytest.raises(AdmbenchError, match="unknown section"):
+        read_config_file(toml)
+    with pytest.raises(AdmbenchError, match="must be 1 or 2"):
+        train(None, tmp_path, stage=3)
+    with pytest.raises(AdmbenchError, match="shard directory not found"):
+        train(tmp_path / "nope", tmp_path)
