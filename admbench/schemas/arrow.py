@@ -20,8 +20,11 @@ the 20-step test split, whose map part is as large as a full scene's. Indices ar
 (int32 lane, sorted, delta-encoded in Parquet; int16 actor) and widened to int64 on read. ``y`` is
 absent (``has_future`` false) for test scenes.
 
-Layout of per-actor-per-step arrays whose T varies (20 or 50): flattened actor-major to N*T
-entries (``valid``, ``city_positions``); fixed 50/20-step arrays are fixed-size lists.
+Layout. Every per-scene array is one flat list column in row-major (C) order; its shape is in the
+field's metadata (``shape``, e.g. ``N,50,2``) and is checked against the other columns on read.
+Fixed-size list nesting (``list<fixed<fixed<float32,2>,50>>``) was measured and dropped: Parquet
+has no fixed-size lists, so each nesting level becomes repetition/definition levels decoded per
+value, and reading a real train shard was ~1.6x slower than with flat lists of the same bytes.
 
 :func:`decode_table` turns a table into flat numpy columns with offsets (:class:`SceneColumns`),
 vectorised over all rows; :func:`table_to_scenes` slices that into Scene objects and the shard
@@ -40,13 +43,18 @@ from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.schemas.scene import NUM_HISTORY, NUM_STEPS, Scene
 
-SCHEMA_VERSION: int = 2
+SCHEMA_VERSION: int = 3
 VERSION_KEY = b"admbench.schema_version"
 ADMBENCH_VERSION_KEY = b"admbench.version"
 
 
 def _xy(t: pa.DataType) -> pa.DataType:
     return pa.list_(t, 2)  # fixed-size list of 2
+
+
+def _arr(name: str, t: pa.DataType, shape: str) -> pa.Field:
+    """A per-scene array column: a flat list in C order, its shape in the field metadata."""
+    return pa.field(name, pa.list_(t), nullable=False, metadata={b"shape": shape.encode()})
 
 
 _COLUMNS: list[pa.Field] = [
@@ -60,18 +68,18 @@ _COLUMNS: list[pa.Field] = [
     pa.field("av_index", pa.int32(), nullable=False),
     pa.field("agent_index", pa.int32(), nullable=False),
     pa.field("valid", pa.list_(pa.bool_()), nullable=False),  # [N*T]
-    pa.field("city_positions", pa.list_(_xy(pa.float64())), nullable=False),  # [N*T, 2]
+    _arr("city_positions", pa.float64(), "N,T,2"),
     pa.field("rows_at_19", pa.list_(pa.int32()), nullable=True),  # [K] or null
     pa.field("origin", _xy(pa.float64()), nullable=False),
     pa.field("theta", pa.float64(), nullable=False),
-    pa.field("positions", pa.list_(pa.list_(_xy(pa.float32()), NUM_STEPS)), nullable=False),  # [N, 50, 2]
-    pa.field("padding_mask", pa.list_(pa.list_(pa.bool_(), NUM_STEPS)), nullable=False),  # [N, 50]
-    pa.field("bos_mask", pa.list_(pa.list_(pa.bool_(), NUM_HISTORY)), nullable=False),  # [N, 20]
+    _arr("positions", pa.float32(), "N,50,2"),
+    _arr("padding_mask", pa.bool_(), "N,50"),
+    _arr("bos_mask", pa.bool_(), "N,20"),
     pa.field("rotate_angles", pa.list_(pa.float32()), nullable=False),  # [N]
     pa.field("has_future", pa.bool_(), nullable=False),  # y stored implicitly (reconstructed)
-    pa.field("lane_positions", pa.list_(_xy(pa.float32())), nullable=False),  # [L, 2]
+    _arr("lane_positions", pa.float32(), "L,2"),
     pa.field("lane_vector_implicit", pa.list_(pa.bool_()), nullable=False),  # [L]
-    pa.field("lane_vector_rest", pa.list_(_xy(pa.float32())), nullable=False),  # [L - implicit, 2]
+    _arr("lane_vector_rest", pa.float32(), "L_rest,2"),  # lane_vectors[~lane_vector_implicit]
     pa.field("is_intersections", pa.list_(pa.bool_()), nullable=False),  # [L]
     pa.field("turn_directions", pa.list_(pa.int8()), nullable=False),  # [L]
     pa.field("traffic_controls", pa.list_(pa.bool_()), nullable=False),  # [L]
@@ -124,10 +132,10 @@ def implicit_vectors(lane_positions: np.ndarray, lane_vectors: np.ndarray) -> np
 
 
 def _expand_vectors(lane_positions: np.ndarray, implicit: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`implicit_vectors` (the same float32 subtraction, so bitwise equal)."""
     vectors = np.empty_like(lane_positions)
-    idx = np.flatnonzero(implicit)
-    vectors[idx] = lane_positions[idx + 1] - lane_positions[idx]
-    vectors[~implicit] = rest
+    vectors[:-1] = lane_positions[1:] - lane_positions[:-1]
+    vectors[np.flatnonzero(~implicit)] = rest
     return vectors
 
 
@@ -162,19 +170,22 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "av_index": pa.array([s.av_index for s in scenes], pa.int32()),
         "agent_index": pa.array([s.agent_index for s in scenes], pa.int32()),
         "valid": _list(pa.array(_cat([s.valid for s in scenes], bool)), nt),
-        "city_positions": _list(_fixed(_cat([s.city_positions for s in scenes], np.float64, (2,)), 2), nt),
+        "city_positions": _list(pa.array(_cat([s.city_positions for s in scenes], np.float64, (2,)).ravel()), 2 * nt),
         "rows_at_19": rows19_arr,
         "origin": _fixed(_cat([s.origin for s in scenes], np.float64, (2,)), 2),
         "theta": pa.array([float(s.theta) for s in scenes], pa.float64()),
-        "positions": _list(_fixed(_cat([s.positions for s in scenes], np.float32, (NUM_STEPS, 2)),
-                                  NUM_STEPS, 2), n),
-        "padding_mask": _list(_fixed(_cat([s.padding_mask for s in scenes], bool, (NUM_STEPS,)), NUM_STEPS), n),
-        "bos_mask": _list(_fixed(_cat([s.bos_mask for s in scenes], bool, (NUM_HISTORY,)), NUM_HISTORY), n),
+        "positions": _list(pa.array(_cat([s.positions for s in scenes], np.float32, (NUM_STEPS, 2)).ravel()),
+                           2 * NUM_STEPS * n),
+        "padding_mask": _list(pa.array(_cat([s.padding_mask for s in scenes], bool, (NUM_STEPS,)).ravel()),
+                              NUM_STEPS * n),
+        "bos_mask": _list(pa.array(_cat([s.bos_mask for s in scenes], bool, (NUM_HISTORY,)).ravel()),
+                          NUM_HISTORY * n),
         "rotate_angles": _list(pa.array(_cat([s.rotate_angles for s in scenes], np.float32)), n),
         "has_future": pa.array([s.y is not None for s in scenes], pa.bool_()),
-        "lane_positions": _list(_fixed(_cat([s.lane_positions for s in scenes], np.float32, (2,)), 2), lanes),
+        "lane_positions": _list(pa.array(_cat([s.lane_positions for s in scenes], np.float32, (2,)).ravel()),
+                                2 * lanes),
         "lane_vector_implicit": _list(pa.array(_cat(implicit, bool)), lanes),
-        "lane_vector_rest": _list(_fixed(_cat(rest, np.float32, (2,)), 2), [len(r) for r in rest]),
+        "lane_vector_rest": _list(pa.array(_cat(rest, np.float32, (2,)).ravel()), [2 * len(r) for r in rest]),
         "is_intersections": _list(pa.array(_cat([s.is_intersections for s in scenes], bool)), lanes),
         "turn_directions": _list(pa.array(_cat([s.turn_directions for s in scenes], np.int8)), lanes),
         "traffic_controls": _list(pa.array(_cat([s.traffic_controls for s in scenes], bool)), lanes),
@@ -266,6 +277,22 @@ class SceneColumns:
         return len(self.seq_id)
 
 
+def _check_offsets(table: pa.Table, where: str, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr) -> None:
+    """Every flat column must hold exactly (its width) x (its axis length) values in every row."""
+    axes = {"N": actor_ptr, "L": lane_ptr, "NT": step_ptr, "E": pair_ptr}
+    expect = {"object_types": ("N", 1), "track_ids": ("N", 1), "positions": ("N", 2 * NUM_STEPS),
+              "padding_mask": ("N", NUM_STEPS), "bos_mask": ("N", NUM_HISTORY), "valid": ("NT", 1),
+              "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_vector_implicit": ("L", 1),
+              "turn_directions": ("L", 1), "traffic_controls": ("L", 1), "lane_actor_actor": ("E", 1)}
+    for name, (axis, width) in expect.items():
+        off = _list_parts(_column(table, name))[0]
+        if not np.array_equal(off, width * axes[axis]):
+            raise AdmbenchError(f"column {name} does not match the scene's {axis} count", where)
+    n, t = np.diff(actor_ptr), np.diff(time_ptr)
+    if not np.array_equal(np.diff(step_ptr), n * t):
+        raise AdmbenchError("column valid does not hold N*T entries per scene", where)
+
+
 def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
     """All rows of a scene table as :class:`SceneColumns` (vectorised; x, y and lane-actor vectors
     reconstructed as described in the module docstring)."""
@@ -273,10 +300,13 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
 
     check_schema(table.schema, where)
     time_ptr, ts = _list_parts(_column(table, "timestamps"))
-    actor_ptr, pos = _list_parts(_column(table, "positions"))
+    actor_ptr, angles = _list_parts(_column(table, "rotate_angles"))
     step_ptr, valid = _list_parts(_column(table, "valid"))
-    lane_ptr, lpos = _list_parts(_column(table, "lane_positions"))
+    lane_ptr, inter = _list_parts(_column(table, "is_intersections"))
+    pos = _list_parts(_column(table, "positions"))[1]
+    lpos = _list_parts(_column(table, "lane_positions"))[1]
     pair_ptr, plane = _list_parts(_column(table, "lane_actor_lane"))
+    _check_offsets(table, where, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
     rows19_col = _column(table, "rows_at_19")
     rows19_ptr, rows19 = _list_parts(rows19_col)
 
@@ -290,8 +320,9 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
     pair_lane = _np(plane, np.int64)
     pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int64)
     pair_scene = np.repeat(np.arange(table.num_rows), np.diff(pair_ptr))
-    lane_actor_vectors = (lane_positions[pair_lane + lane_ptr[pair_scene]]
-                          - positions[pair_actor + actor_ptr[pair_scene], 19])
+    p19 = np.ascontiguousarray(positions[:, 19])
+    lane_actor_vectors = (np.take(lane_positions, pair_lane + lane_ptr[pair_scene], axis=0)
+                          - np.take(p19, pair_actor + actor_ptr[pair_scene], axis=0))
     return SceneColumns(
         seq_id=_np(_column(table, "seq_id"), np.int64),
         city=_column(table, "city").to_pylist(),
@@ -312,13 +343,13 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
         positions=positions,
         padding_mask=padding,
         bos_mask=_np(_list_parts(_column(table, "bos_mask"))[1], bool, (NUM_HISTORY,)),
-        rotate_angles=_np(_list_parts(_column(table, "rotate_angles"))[1], np.float32),
+        rotate_angles=_np(angles, np.float32),
         x=x,
         y=y,
         lane_ptr=lane_ptr,
         lane_positions=lane_positions,
         lane_vectors=lane_vectors,
-        is_intersections=_np(_list_parts(_column(table, "is_intersections"))[1], bool),
+        is_intersections=_np(inter, bool),
         turn_directions=_np(_list_parts(_column(table, "turn_directions"))[1], np.int8),
         traffic_controls=_np(_list_parts(_column(table, "traffic_controls"))[1], bool),
         pair_ptr=pair_ptr,
