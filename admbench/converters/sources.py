@@ -159,6 +159,8 @@ class ArchiveSource(SplitSource):
             return gz, tarfile.open(fileobj=gz, mode="r|")
         except _ARCHIVE_ERRORS as exc:
             gz.close()
+            if isinstance(exc, (EOFError, zlib.error)):
+                raise self._broken(None, exc) from None
             raise AdmbenchError(f"cannot read as a .tar.gz archive: {_why(exc)}", self.location) from None
 
     def _members(self, tar: tarfile.TarFile) -> Iterator[tarfile.TarInfo]:
@@ -184,6 +186,8 @@ class ArchiveSource(SplitSource):
         try:
             for member in self._members(tar):
                 parts = _member_parts(self.location, member)
+                if not parts:
+                    continue
                 if parts[0] not in SHARD_SPLIT_NAMES:
                     raise AdmbenchError(
                         f"member {member.name!r} is not under a split folder "
@@ -199,6 +203,8 @@ class ArchiveSource(SplitSource):
     def _scenario_id(self, member: tarfile.TarInfo) -> int | None:
         """The member's scenario id; None for a directory entry on the way to ``<split>/data/``."""
         parts = _member_parts(self.location, member)
+        if not parts:
+            return None
         if parts[0] != self.split:
             raise AdmbenchError(
                 f"member {member.name!r} is not under {self.split}/ (an archive holds one split)",
@@ -291,7 +297,8 @@ def _kind(member: tarfile.TarInfo) -> str:
 
 
 def _member_parts(archive: Path, member: tarfile.TarInfo) -> list[str]:
-    """The member's path components, refusing absolute paths and ``..`` (a leading ``./`` is fine)."""
+    """The member's path components, refusing absolute paths and ``..`` (a leading ``./`` is fine;
+    the top directory ``.`` itself gives no components)."""
     name = member.name
     if name.startswith("/") or "\\" in name or re.match(r"[A-Za-z]:", name):
         raise AdmbenchError(f"member {name!r} has an absolute path", archive)
@@ -302,6 +309,8 @@ def _member_parts(archive: Path, member: tarfile.TarInfo) -> list[str]:
         parts.pop(0)
     if parts and parts[-1] == "":
         parts.pop()  # "train/" names a directory
+    if not parts and member.isdir():
+        return []  # "." or "./": the archive's own top directory
     if not parts or "" in parts or "." in parts:
         raise AdmbenchError(f"member {name!r} is not a plain relative path", archive)
     return parts
