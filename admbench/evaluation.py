@@ -295,38 +295,29 @@ def evaluate(
 # shards, checkpoints and files
 
 
-def manifest_shards(shards: str | Path, split: str) -> list[dict[str, Any]]:
-    """The manifest's shard records of ``split`` (each with ``seq_ids``)."""
-    shards = Path(shards)
-    manifest = shards / "manifest.json"
-    if not manifest.is_file():
-        raise AdmbenchError("no manifest.json: not a shard directory", shards)
-    try:
-        info = json.loads(manifest.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise AdmbenchError(f"unreadable manifest ({exc})", manifest) from exc
-    splits = info.get("splits", {})
-    if split not in splits:
-        raise AdmbenchError(f"no split {split!r} (the manifest has {sorted(splits)})", manifest)
-    shard_list = splits[split].get("shards", [])
-    if not shard_list:
-        raise AdmbenchError(f"split {split!r} has no shards", manifest)
-    return list(shard_list)
-
-
 def manifest_seq_ids(shards: str | Path, split: str) -> list[int]:
-    """Every sequence id of ``split`` as the manifest lists it (what a submission must cover)."""
-    return [int(i) for shard in manifest_shards(shards, split) for i in shard.get("seq_ids", [])]
+    """Every sequence id of ``split`` (what a submission must cover): from the manifest when it lists
+    them, else read from the shards."""
+    from admbench.data.reader import canonical_split
+
+    manifest = Path(shards) / "manifest.json"
+    if manifest.is_file():
+        try:
+            info = json.loads(manifest.read_text())
+            records = info["splits"][canonical_split(split)]["shards"]
+            return [int(i) for rec in records for i in rec["seq_ids"]]
+        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
+            pass
+    return [s.seq_id for s in iter_shard_scenes(shards, split)]
 
 
 def iter_shard_scenes(shards: str | Path, split: str) -> Iterator[Scene]:
-    """Scenes of ``shards/<split>`` one shard at a time (memory stays one shard's worth)."""
-    from admbench.data.reader import load_scenes
+    """Validated scenes of ``shards/<split>``, one shard at a time (memory stays one shard's worth)."""
+    from admbench.converters.parquet_shard import read_parquet_shard
+    from admbench.data.reader import split_shards
 
-    for shard in manifest_shards(shards, split):
-        ids = [int(i) for i in shard.get("seq_ids", [])]
-        if ids:
-            yield from load_scenes(shards, split, seq_ids=ids)
+    for path in split_shards(shards, split):
+        yield from read_parquet_shard(path)  # validated by the reader
 
 
 def resolve_device(spec: str) -> str:
@@ -371,7 +362,10 @@ def _progress_bar(total: int | None, desc: str):
 
 def split_size(shards: str | Path, split: str) -> int | None:
     try:
-        return int(json.loads((Path(shards) / "manifest.json").read_text())["splits"][split]["num_scenes"])
+        from admbench.data.reader import canonical_split
+
+        info = json.loads((Path(shards) / "manifest.json").read_text())
+        return int(info["splits"][canonical_split(split)]["num_scenes"])
     except (OSError, KeyError, ValueError, TypeError):
         return None
 
