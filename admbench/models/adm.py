@@ -189,7 +189,7 @@ class DiffusionForecaster(ForecastModel):
         return {"loss": nll + c.stage2_cls_weight * ce, "nll": nll, "cls": ce}
 
     # ------------------------------------------------------------------ inference
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, batch: Batch, k: int = 6, actor_index: torch.Tensor | None = None, sampler: str | None = None,
                 steps: int | None = None, generator: torch.Generator | None = None) -> Forecast:
         """K samples per actor in metres, local frame. Sampler 'adm': the estimator's prior + gamma DDPM

@@ -44,7 +44,7 @@ class ConstantVelocity(ForecastModel):
     def losses(self, batch: Batch, stage: int) -> dict[str, torch.Tensor]:
         raise AdmbenchError(f"model {self.name} has no parameters and no training stages")
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, batch: Batch, k: int = 6, actor_index: torch.Tensor | None = None, sampler: str | None = None,
                 steps: int | None = None, generator: torch.Generator | None = None) -> Forecast:
         """K identical constant-velocity trajectories, probabilities 1/K."""

@@ -19,7 +19,12 @@ import torch
 from torch import nn
 
 from admbench.data.batch import Batch
-from admbench.models.layers import GatedGraphAttention, MultipleInputEmbedding, SingleInputEmbedding, init_weights
+from admbench.models.layers import (
+    GatedGraphAttention,
+    MultipleInputEmbedding,
+    SingleInputEmbedding,
+    init_weights,
+)
 
 NUM_HISTORY = 20
 

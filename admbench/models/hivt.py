@@ -51,7 +51,7 @@ class HiVTModel(ForecastModel):
         cls = soft_target_ce(pi, l2, mask)
         return {"loss": reg + cls, "nll": reg, "cls": cls}
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, batch: Batch, k: int = 6, actor_index: torch.Tensor | None = None, sampler: str | None = None,
                 steps: int | None = None, generator: torch.Generator | None = None) -> Forecast:
         """The K decoded modes (Laplace locations) and softmax(pi); sampler/steps/generator are ignored."""

@@ -1,0 +1,141 @@
+"""``admbench bench inference``: end-to-end forecast latency of one scene's AGENT, K = 6.
+
+What is timed (adm-paper.md reading 14): ``model.predict`` on a collated one-scene batch, encoder
+included, for the AGENT only, under ``torch.inference_mode`` — the same call evaluation makes.
+Collating the scene is not timed. Samplers DDPM-1000, DDIM-50/20/5 and ADM-5 run on the same
+model instance in the same process (untrained weights: latency does not depend on their values),
+and each is reported as median / p90 ms after warm-up and as a ratio to ADM. The scene is a
+synthetic one of median Argoverse size (33 actors, ~450 lane segments) unless ``--shards`` points
+at a converted shard directory, in which case the scene whose actor count is closest to
+``--actors`` in the first shard of ``--split`` is used.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+
+DEFAULT_SAMPLERS = ("ddpm-1000", "ddim-50", "ddim-20", "ddim-5", "adm-5")
+
+
+def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):  # noqa: ANN202 - Scene
+    if shards is None:
+        from admbench.models.random_scene import random_scene
+
+        return random_scene(np.random.default_rng(seed), num_actors=actors, num_lanes=lanes, extent=60.0)
+    from admbench.converters.parquet_shard import read_parquet_shard
+    from admbench.errors import AdmbenchError
+
+    files = sorted((shards / split).glob(f"{split}-*.parquet"))
+    if not files:
+        raise AdmbenchError(f"no {split}-*.parquet shard found", shards / split)
+    scenes = read_parquet_shard(files[0])
+    if not scenes:
+        raise AdmbenchError("shard holds no scenes", files[0])
+    return min(scenes, key=lambda s: abs(s.num_actors - actors))
+
+
+def time_call(fn, warmup: int, repeats: int) -> np.ndarray:  # noqa: ANN001
+    """Wall-clock ms of ``fn()`` over ``repeats`` calls after ``warmup`` untimed calls."""
+    import torch
+
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(repeats):
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        fn()
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        out.append((time.perf_counter() - t0) * 1000.0)
+    return np.asarray(out)
+
+
+def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: int = 450, repeats: int = 30,
+                        warmup: int = 3, slow_repeats: int = 3, samplers: tuple[str, ...] = DEFAULT_SAMPLERS,
+                        shards: Path | None = None, split: str = "val", device: str = "cpu",
+                        threads: int | None = None, seed: int = 0) -> dict[str, object]:
+    """Time each sampler; returns {"machine", "scene", "results": {name: {median_ms, p90_ms, steps}}}."""
+    import torch
+
+    from admbench.data.batch import collate
+    from admbench.errors import AdmbenchError
+    from admbench.models.zoo import build_model
+    from admbench.provenance import machine_description
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    scene = _scene(shards, split, actors, lanes, seed)
+    batch = collate([scene]).to(device)
+    model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
+    gen = torch.Generator(device=device).manual_seed(seed)
+    results: dict[str, dict[str, float]] = {}
+    for spec in samplers:
+        name, _, steps_s = spec.partition("-")
+        if name not in ("ddpm", "ddim", "adm") or not steps_s.isdigit():
+            raise AdmbenchError(f"sampler spec {spec!r} should look like ddpm-1000, ddim-50 or adm-5")
+        steps = int(steps_s)
+        if name == "ddpm" and steps != model.config.diffusion_steps:
+            raise AdmbenchError(f"ddpm runs all {model.config.diffusion_steps} steps, not {steps}")
+        if name == "adm" and steps != model.config.gamma:
+            raise AdmbenchError(f"adm runs gamma = {model.config.gamma} steps, not {steps}")
+
+        def call(name: str = name, steps: int = steps) -> None:
+            with torch.inference_mode():
+                model.predict(batch, k=k, sampler=name, steps=steps if name == "ddim" else None, generator=gen)
+
+        slow = steps > 100
+        ms = time_call(call, 1 if slow else warmup, slow_repeats if slow else repeats)
+        results[spec] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
+                         "steps": steps, "repeats": int(ms.size)}
+    return {"machine": machine_description(), "device": device,
+            "scene": {"seq_id": int(scene.seq_id), "actors": scene.num_actors, "lanes": scene.num_lanes,
+                      "lane_actor_pairs": int(scene.lane_actor_index.shape[1]),
+                      "source": "synthetic" if shards is None else str(scene.source)},
+            "hidden": hidden, "k": k, "results": results}
+
+
+@click.command("inference")
+@click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width.")
+@click.option("--k", "k", default=6, show_default=True, help="Modes per actor.")
+@click.option("--actors", default=33, show_default=True, help="Actors of the synthetic scene (median Argoverse).")
+@click.option("--lanes", default=450, show_default=True, help="Lane segments of the synthetic scene.")
+@click.option("--repeats", default=30, show_default=True, help="Timed calls per fast sampler.")
+@click.option("--warmup", default=3, show_default=True, help="Untimed calls before timing.")
+@click.option("--slow-repeats", default=3, show_default=True, help="Timed calls for samplers over 100 steps.")
+@click.option("--sampler", "samplers", multiple=True, help="Sampler spec (repeatable), e.g. ddim-30; "
+              f"default {' '.join(DEFAULT_SAMPLERS)}.")
+@click.option("--shards", type=click.Path(path_type=Path, file_okay=False, exists=True), default=None,
+              help="Use a real scene from this shard directory instead of a synthetic one.")
+@click.option("--split", default="val", show_default=True, help="Split of --shards to take the scene from.")
+@click.option("--device", default="cpu", show_default=True, help="torch device.")
+@click.option("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: int, slow_repeats: int,
+            samplers: tuple[str, ...], shards: Path | None, split: str, device: str, threads: int | None,
+            as_json: bool) -> None:
+    """ADM inference latency (AGENT, K modes, encoder included) beside DDPM/DDIM on the same model."""
+    import json
+
+    out = run_inference_bench(hidden, k, actors, lanes, repeats, warmup, slow_repeats, samplers or DEFAULT_SAMPLERS,
+                              shards, split, device, threads)
+    if as_json:
+        click.echo(json.dumps(out, indent=2))
+        return
+    m = out["machine"]
+    click.echo(f"machine: {json.dumps(m)}  device: {out['device']}")
+    sc = out["scene"]
+    click.echo(f"scene: {sc['source']} seq {sc['seq_id']}, {sc['actors']} actors, {sc['lanes']} lane segments, "
+               f"{sc['lane_actor_pairs']} lane-actor pairs; hidden {out['hidden']}, K {out['k']}, AGENT only")
+    res = out["results"]
+    base = res.get("adm-5", {}).get("median_ms")
+    click.echo(f"{'sampler':>10s} {'steps':>6s} {'median ms':>10s} {'p90 ms':>9s} {'x ADM':>8s} {'n':>4s}")
+    for spec, r in res.items():
+        ratio = f"{r['median_ms'] / base:8.2f}" if base else f"{'-':>8s}"
+        click.echo(f"{spec:>10s} {r['steps']:>6d} {r['median_ms']:>10.1f} {r['p90_ms']:>9.1f} {ratio} {r['repeats']:>4d}")
