@@ -73,6 +73,7 @@ class ConvertOptions:
     on_error: str = "fail"
     radius: float = 50.0
     row_group_size: int = 1024
+    limit: int | None = None  # first N scenes only (benchmarks, quick looks)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -353,13 +354,15 @@ def convert(
     progress: bool | None = None,
     buffer_bytes: int = BUFFER_BYTES,
     hdmap: Any = None,
+    limit: int | None = None,
 ) -> dict[str, Any]:
     """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
 
     ``partition=(I, P)`` converts every P-th shard starting at I and writes
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
     ``progress=None`` shows a bar only on a terminal. ``hdmap`` reuses an already opened
-    :class:`~admbench.converters.hdmap.HDMap` of ``maps`` (tests, benchmarks).
+    :class:`~admbench.converters.hdmap.HDMap` of ``maps`` (tests, benchmarks). ``limit`` keeps
+    only the first ``limit`` scenes (sorted ids, splits in order), recorded in the options.
     """
     from admbench.converters.hdmap import HDMap
     from admbench.converters.sources import discover_sources
@@ -394,16 +397,22 @@ def convert(
     if not by_split:
         raise AdmbenchError(f"no Argoverse 1 split found under {', '.join(map(str, roots))}")
     options = ConvertOptions(splits=tuple(s for s in SPLIT_ORDER if s in by_split), shard_size=shard_size,
-                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius)
+                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit)
     inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
-    _prepare_out(out, options, inputs, overwrite)
-
     seq_ids = {}
     for split, source in by_split.items():
         ids = list(source.seq_ids())
         if len(set(ids)) != len(ids):
             raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
         seq_ids[split] = ids
+    if limit is not None:
+        left = limit
+        for split in list(seq_ids):
+            seq_ids[split] = sorted(seq_ids[split])[:max(left, 0)]
+            left -= len(seq_ids[split])
+        seq_ids = {k: v for k, v in seq_ids.items() if v}
+        options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
+    _prepare_out(out, options, inputs, overwrite)
     planned, mine = plan_shards(seq_ids, shard_size, partition)
 
     done: dict[tuple[str, int], dict[str, Any]] = {}

@@ -1,0 +1,282 @@
+"""``admbench bench convert``: conversion throughput beside its floor, peak memory, bytes per scene.
+
+Runs, on the same inputs and in the same process:
+
+1. **floor** -- the CSV parse alone (``read_scenario``), fed by the converter's own streaming and
+   worker pool, so the difference to (2) is exactly what framing, map queries and writers cost;
+2. **convert, MCAP visualisation off** and **3. on** -- the real ``convert()`` into a fresh
+   temporary directory each (worker start-up and map loading included: that is what a user waits
+   for);
+4. a **single-process stage profile** over the first scenes (parse, frames, Parquet, MCAP
+   off/on, ms per scene) naming where the time goes.
+
+Peak memory is the largest sum of resident set sizes over this process and all its descendants
+(workers, the fork server), sampled every 50 ms from /proc.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import click
+
+from admbench.errors import AdmbenchError
+
+
+class TreeRSS:
+    """Samples the summed RSS of this process and its descendants in a background thread, and the
+    CPU seconds each of them used (the last sample of a process that exits is at most one
+    interval old), so that a figure taken on a busy machine can be read as CPU cost too."""
+
+    def __init__(self, interval: float = 0.05) -> None:
+        self.interval, self.peak = interval, 0
+        self.cpu: dict[int, float] = {}
+        self._cpu0 = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _tree_rss(self) -> int:
+        me = os.getpid()
+        cpu: dict[int, float] = {}
+        tick = os.sysconf("SC_CLK_TCK")
+        parent: dict[int, int] = {}
+        rss: dict[int, int] = {}
+        page = os.sysconf("SC_PAGE_SIZE")
+        for d in os.listdir("/proc"):
+            if not d.isdigit():
+                continue
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+                with open(f"/proc/{d}/statm") as f:
+                    rss[int(d)] = int(f.read().split()[1]) * page
+                parent[int(d)] = int(fields[1])
+                cpu[int(d)] = (int(fields[11]) + int(fields[12])) / tick
+            except (OSError, IndexError, ValueError):
+                continue
+        total = 0
+        for pid in rss:
+            p, hops = pid, 0
+            while p not in (0, 1) and p != me and hops < 64:
+                p, hops = parent.get(p, 0), hops + 1
+            if p == me:
+                total += rss[pid]
+                self.cpu[pid] = cpu.get(pid, 0.0)
+        return total
+
+    @property
+    def cpu_seconds(self) -> float:
+        return sum(self.cpu.values()) - self._cpu0
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self._tree_rss())
+            self._stop.wait(self.interval)
+
+    def __enter__(self) -> TreeRSS:
+        self.peak = self._tree_rss() if os.path.isdir("/proc") else 0
+        self._cpu0 = self.cpu_seconds
+        if os.path.isdir("/proc"):
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        if os.path.isdir("/proc"):
+            self.peak = max(self.peak, self._tree_rss())
+
+
+def _parse_only(files: list[Any], split: str) -> tuple[int, int]:
+    from admbench.converters.csv_reader import read_scenario
+
+    nbytes = 0
+    for f in files:
+        read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id)
+        nbytes += len(f.data)
+    return len(files), nbytes
+
+
+def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: int) -> dict[str, float]:
+    """CSV parse alone over the same stream: scenes, raw bytes, seconds."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from admbench.converters.convert import _mp_context
+    from admbench.converters.sources import discover_sources
+
+    sources = discover_sources(list(roots))
+    start = time.perf_counter()
+    totals = [0, 0]
+    left = limit
+    pool = ProcessPoolExecutor(workers, mp_context=_mp_context()) if workers > 1 else None
+    futures: list[Any] = []
+
+    def add(result: tuple[int, int]) -> None:
+        totals[0] += result[0]
+        totals[1] += result[1]
+
+    def submit(buf: list[Any], split: str) -> None:
+        if pool is None:
+            add(_parse_only(buf, split))
+            return
+        futures.append(pool.submit(_parse_only, buf, split))
+        while len(futures) > workers + 1:  # the converter's bound on work in flight
+            add(futures.pop(0).result())
+
+    try:
+        for split, source in sources.items():
+            ids = sorted(source.seq_ids())
+            if left is not None:
+                ids = ids[:left]
+                left -= len(ids)
+            if not ids:
+                continue
+            buf: list[Any] = []
+            for f in source.iter_files(set(ids)):
+                buf.append(f)
+                if len(buf) == chunk:
+                    submit(buf, split)
+                    buf = []
+            if buf:
+                submit(buf, split)
+        for fut in futures:
+            add(fut.result())
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    scenes, nbytes = totals
+    return {"scenes": scenes, "bytes": nbytes, "seconds": time.perf_counter() - start}
+
+
+def stage_profile(roots: Sequence[Path], maps: Path, count: int) -> dict[str, float]:
+    """Milliseconds per scene of each stage, in this process, over the first ``count`` scenes."""
+    from admbench.converters.csv_reader import read_scenario
+    from admbench.converters.frames import build_scene
+    from admbench.converters.hdmap import HDMap
+    from admbench.converters.mcap_shard import write_mcap_shard
+    from admbench.converters.parquet_shard import write_parquet_shard
+    from admbench.converters.sources import discover_sources
+
+    files = []
+    for split, source in discover_sources(list(roots)).items():
+        for f in source.iter_files(set(sorted(source.seq_ids())[: count - len(files)])):
+            files.append((split, f))
+        if len(files) >= count:
+            break
+    hdmap = HDMap(maps)
+    t = time.perf_counter()
+    for city in hdmap.available_cities():
+        hdmap.city(city)
+    out = {"map_load_s": time.perf_counter() - t}
+    t = time.perf_counter()
+    raws = [(split, read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id)) for split, f in files]
+    out["parse_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+    t = time.perf_counter()
+    scenes = [build_scene(raw, hdmap, split) for split, raw in raws]
+    out["frames_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+    t = time.perf_counter()
+    for s in scenes:
+        s.validate()
+    out["validate_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+    with tempfile.TemporaryDirectory(prefix="admbench-bench-") as tmp:
+        t = time.perf_counter()
+        write_parquet_shard(scenes, Path(tmp) / "s.parquet")
+        out["parquet_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+        for viz in (False, True):
+            t = time.perf_counter()
+            write_mcap_shard(scenes, Path(tmp) / "s.mcap", visualise=viz)
+            out[f"mcap_{'viz' if viz else 'noviz'}_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+    out["scenes"] = len(files)
+    return out
+
+
+def _bytes(manifest: dict[str, Any], fmt: str) -> int:
+    return sum(sh["files"][fmt]["bytes"] for s in manifest["splits"].values() for sh in s["shards"]
+               if fmt in sh["files"])
+
+
+def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None, shard_size: int,
+              profile_scenes: int = 200) -> dict[str, Any]:
+    from admbench.converters.convert import convert
+    from admbench.provenance import machine_description
+
+    result: dict[str, Any] = {"workers": workers, "shard_size": shard_size, "load_average_before": os.getloadavg()}
+    with TreeRSS() as mem:
+        floor = parse_floor(roots, workers, limit, shard_size)
+    floor["peak_rss"], floor["cpu_seconds"] = mem.peak, mem.cpu_seconds
+    result["floor"] = floor
+    for viz in (False, True):
+        with tempfile.TemporaryDirectory(prefix="admbench-bench-") as tmp, TreeRSS() as mem:
+            t = time.perf_counter()
+            manifest = convert(list(roots), maps, Path(tmp) / "out", workers=workers, shard_size=shard_size,
+                               mcap_viz=viz, limit=limit, progress=False)
+            seconds = time.perf_counter() - t
+        scenes = sum(s["num_scenes"] for s in manifest["splits"].values())
+        result["viz_on" if viz else "viz_off"] = {
+            "scenes": scenes, "seconds": seconds, "peak_rss": mem.peak, "cpu_seconds": mem.cpu_seconds,
+            "parquet_bytes": _bytes(manifest, "parquet"), "mcap_bytes": _bytes(manifest, "mcap"),
+        }
+    result["profile"] = stage_profile(roots, maps, profile_scenes)
+    result["load_average_after"] = os.getloadavg()
+    result["machine"] = machine_description()  # last: it imports torch, which would inflate the RSS figures
+    return result
+
+
+def format_report(r: dict[str, Any], command: str) -> str:
+    floor = r["floor"]
+    raw_per = floor["bytes"] / max(floor["scenes"], 1)
+    lines = [f"admbench bench convert  ({command})",
+             "machine: " + ", ".join(f"{k}={v}" for k, v in r["machine"].items()),
+             f"workers={r['workers']} shard_size={r['shard_size']} load average before "
+             + "/".join(f"{x:.2f}" for x in r["load_average_before"]) + ", after "
+             + "/".join(f"{x:.2f}" for x in r["load_average_after"]),
+             "",
+             f"{'run':<28}{'scenes':>8}{'seconds':>9}{'scenes/s':>10}{'CSV MB/s':>10}{'peak RSS MB':>13}"
+             f"{'CPU s':>8}{'CPU ms/scene':>14}",
+             f"{'floor: CSV parse alone':<28}{floor['scenes']:>8}{floor['seconds']:>9.2f}"
+             f"{floor['scenes'] / floor['seconds']:>10.1f}{floor['bytes'] / 1e6 / floor['seconds']:>10.1f}"
+             f"{floor['peak_rss'] / 1e6:>13.0f}{floor['cpu_seconds']:>8.1f}"
+             f"{floor['cpu_seconds'] / floor['scenes'] * 1e3:>14.2f}"]
+    for key, label in (("viz_off", "convert, MCAP viz off"), ("viz_on", "convert, MCAP viz on")):
+        c = r[key]
+        lines.append(f"{label:<28}{c['scenes']:>8}{c['seconds']:>9.2f}{c['scenes'] / c['seconds']:>10.1f}"
+                     f"{floor['bytes'] / 1e6 / c['seconds']:>10.1f}{c['peak_rss'] / 1e6:>13.0f}"
+                     f"{c['cpu_seconds']:>8.1f}{c['cpu_seconds'] / c['scenes'] * 1e3:>14.2f}")
+    off, on = r["viz_off"], r["viz_on"]
+    lines += ["",
+              f"bytes per scene: raw CSV {raw_per:,.0f}; Parquet {off['parquet_bytes'] / off['scenes']:,.0f} "
+              f"({off['parquet_bytes'] / floor['bytes']:.3f}x raw); MCAP viz off "
+              f"{off['mcap_bytes'] / off['scenes']:,.0f} ({off['mcap_bytes'] / floor['bytes']:.3f}x); "
+              f"MCAP viz on {on['mcap_bytes'] / on['scenes']:,.0f} ({on['mcap_bytes'] / floor['bytes']:.3f}x)"]
+    p = r["profile"]
+    lines += [f"stage profile (1 process, {p['scenes']} scenes, ms/scene): parse {p['parse_ms']:.2f}, "
+              f"frames {p['frames_ms']:.2f}, validate {p['validate_ms']:.2f}, Parquet {p['parquet_ms']:.2f}, "
+              f"MCAP viz off {p['mcap_noviz_ms']:.2f}, MCAP viz on {p['mcap_viz_ms']:.2f}; "
+              f"map load (both cities) {p['map_load_s']:.2f} s per process"]
+    return "\n".join(lines)
+
+
+@click.command("convert")
+@click.option("--root", "roots", multiple=True, required=True, type=click.Path(exists=True, path_type=Path),
+              help="Argoverse 1 root or archives (repeatable).")
+@click.option("--maps", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option("--workers", type=int, default=2, show_default=True)
+@click.option("--limit", type=int, default=None, help="Only the first N scenes (sorted ids, splits in order).")
+@click.option("--shard-size", type=int, default=256, show_default=True)
+@click.option("--profile-scenes", type=int, default=200, show_default=True)
+def command(roots: tuple[Path, ...], maps: Path, workers: int, limit: int | None, shard_size: int,
+            profile_scenes: int) -> None:
+    """Convert throughput (MCAP viz off and on) beside the CSV-parse floor, memory, bytes per scene."""
+    if workers < 1:
+        raise AdmbenchError("--workers must be at least 1")
+    cmd = (f"admbench bench convert {' '.join('--root ' + str(r) for r in roots)} --maps {maps} --workers {workers}"
+           f" --shard-size {shard_size}" + (f" --limit {limit}" if limit else ""))
+    result = run_bench(roots, maps, workers, limit, shard_size, profile_scenes)
+    click.echo(format_report(result, cmd))
