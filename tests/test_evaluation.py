@@ -154,3 +154,37 @@ def test_zoo_model_end_to_end(scenes) -> None:
     assert np.isfinite(a.summary["metrics"]["K=6"]["brier-minFDE"])
     d = evaluate(model, scenes[:4], EvalOptions(sampler="ddim", steps=5))
     assert set(d.summary["metrics"]["K=6"]) >= {"minADE", "p-minFDE"}
+
+
+@pytest.mark.realdata
+def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real_maps: Path, tmp_path: Path) -> None:
+    """On the five real sample scenes: city-frame metrics equal scene-frame ones (HiVT's y), DAC runs on
+    the real raster, and noise through the real map's framing is seeded and leaves the truth clean."""
+    from admbench.converters.convert import convert
+    from admbench.converters.hdmap import HDMap
+    from admbench.data.batch import collate
+    from admbench.evaluation import iter_shard_scenes
+    from admbench.metrics import forecasting_metrics
+    from admbench.models.base import local_to_scene
+    from admbench.models.zoo import build_model
+
+    convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards", formats=("parquet",), progress=False)
+    scenes = list(iter_shard_scenes(tmp_path / "shards", "sample"))
+    assert len(scenes) == 5
+    cv, hd = build_model("cv"), HDMap(real_maps)
+    res = evaluate(cv, scenes, EvalOptions(agents="all"), city_map=hd)
+    batch = collate(scenes)
+    idx = torch.nonzero(~batch.padding_mask[:, 19:].any(dim=1)).flatten()
+    fc = cv.predict(batch, k=6, actor_index=idx)
+    scene_pred = local_to_scene(fc, batch).double().numpy()
+    truth = (batch.y[idx] + batch.positions[idx, 19][:, None]).double().numpy()
+    local = forecasting_metrics(scene_pred, truth, fc.probabilities.double().numpy(), k=6)
+    for key in ("minADE", "minFDE", "MR"):
+        assert res.summary["metrics"]["K=6"][key] == pytest.approx(local[key], abs=1e-3)
+    assert 0.0 <= res.summary["metrics"]["K=6"]["DAC"] <= 1.0
+    noisy = evaluate(cv, scenes, EvalOptions(noise_std=0.5), city_map=hd)
+    again = evaluate(cv, scenes, EvalOptions(noise_std=0.5), city_map=hd)
+    assert noisy.summary["metrics"] == again.summary["metrics"]
+    clean = evaluate(cv, scenes, EvalOptions())
+    np.testing.assert_array_equal(noisy.predictions.ground_truth, clean.predictions.ground_truth)
+    assert noisy.summary["metrics"]["K=1"]["minFDE"] != clean.summary["metrics"]["K=1"]["minFDE"]
