@@ -91,7 +91,10 @@ def test_real_archives_convert_verify_and_read_back(real_root: Path, real_maps: 
     table = pq.read_table(out / "test" / "test-00000.parquet", columns=["seq_id", "city", "positions"])
     ids = table.column("seq_id").to_pylist()
     assert ids == manifest["splits"]["test"]["shards"][0]["seq_ids"] == sorted(ids)
-    flat = table.column("positions").combine_chunks().flatten().flatten().flatten().to_numpy()
+    flat = table.column("positions").combine_chunks()
+    while hasattr(flat, "flatten"):  # nested lists down to the float32 values
+        flat = flat.flatten()
+    flat = flat.to_numpy()
     mine = np.concatenate([s.positions.reshape(-1) for s in mcap_scenes if s.split == "test"][:128])
     assert np.array_equal(flat, mine)
     assert all(s.y is None for s in mcap_scenes if s.split == "test")

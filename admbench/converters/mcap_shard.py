@@ -312,7 +312,7 @@ def iter_mcap_scenes(path: Path) -> Iterator[Scene]:
                 yield decode_scene(message.data, schema.data, where=f"{path}: message at {message.log_time} ns")
     except FileNotFoundError as exc:
         raise AdmbenchError("file not found", path) from exc
-    except (McapError, ValueError, EOFError, OSError) as exc:
+    except (McapError, ValueError, EOFError, OSError, RuntimeError) as exc:  # lz4 raises RuntimeError
         raise AdmbenchError(f"not a readable MCAP shard ({type(exc).__name__}: {exc})", path) from exc
 
 
