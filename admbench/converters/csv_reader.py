@@ -263,7 +263,7 @@ class _Parser:
         """Per-row track code, each code's first row, and the distinct TRACK_ID strings.
 
         Each id is read as zero-padded 8-byte words, hashed to one uint64 (a dot product with odd
-        constants, plus the length) and grouped by a stable sort of the hashes; an exact
+        constants, plus the length) and grouped by a sort of the hashes; an exact
         comparison of every row's words with its group's first row then rules out collisions.
         """
         starts, ends = self.starts[:, self.col["TRACK_ID"]], self.ends[:, self.col["TRACK_ID"]]
@@ -284,14 +284,15 @@ class _Parser:
             chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
         words = chars.view("<u8")
         digest = words @ _MIX[: words.shape[1]] + lengths.astype(np.uint64)
-        order = np.argsort(digest, kind="stable")
+        order = np.argsort(digest)
         ranked = digest[order]
         new_group = np.empty(self.n, dtype=bool)
         new_group[0] = True
         np.not_equal(ranked[1:], ranked[:-1], out=new_group[1:])
         codes = np.empty(self.n, dtype=np.int64)
         codes[order] = np.cumsum(new_group) - 1
-        first = order[new_group]  # stable sort: the first row of each group
+        first = np.full(int(new_group.sum()), self.n, dtype=np.int64)
+        np.minimum.at(first, codes, np.arange(self.n))  # the first row of each group
         if not (np.array_equal(words, words[first[codes]]) and np.array_equal(lengths, lengths[first[codes]])):
             self.fail("two different TRACK_IDs have equal 64-bit hashes; cannot group the rows")
         head = chars[first]
@@ -336,11 +337,12 @@ class _Parser:
 
         # HiVT's actor order: first appearance among rows of the first 20 steps, then future-only
         k = len(ids)
-        observed_rows = np.flatnonzero(t_idx < NUM_HISTORY)
-        obs_codes, first_in_obs = np.unique(codes[observed_rows], return_index=True)
-        sort_key = first_any + self.n
-        sort_key[obs_codes] = observed_rows[first_in_obs]
-        order = np.argsort(sort_key, kind="stable")
+        observed = t_idx < NUM_HISTORY
+        first_observed = np.full(k, 2 * self.n, dtype=np.int64)
+        np.minimum.at(first_observed, codes[observed], np.flatnonzero(observed))
+        num_observed = int((first_observed < self.n).sum())
+        sort_key = np.minimum(first_observed, first_any + self.n)
+        order = np.argsort(sort_key)  # keys are distinct row numbers
         rank = np.empty(k, dtype=np.int64)
         rank[order] = np.arange(k)
         actor = rank[codes]
@@ -384,7 +386,7 @@ class _Parser:
             valid=valid,
             av_index=av_index,
             agent_index=agent_index,
-            num_observed=int(obs_codes.size),
+            num_observed=num_observed,
         )
 
     def _single_track(
