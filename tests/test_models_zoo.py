@@ -116,22 +116,24 @@ def test_stages_freeze_the_right_parts(batch) -> None:
     assert model.stages == (1, 2)
     params = model.configure_stage(1)
     assert {id(p) for p in params} >= {id(p) for p in model.denoiser.parameters()}
+    assert not any(p.requires_grad for p in model.heads.prob.parameters())  # no stage-1 loss reaches g_prob
     assert not any(p.requires_grad for p in model.estimator.parameters())
     model.train()
     out = model.losses(batch, 1)
     assert set(out) == {"loss", "eps_mse", "nll"}
     out["loss"].backward()
-    assert all(p.grad is not None for p in model.denoiser.parameters())
-    assert model.heads.laplace[0].weight.grad is not None
+    assert all(p.grad is not None for p in params)  # every returned parameter gets a gradient
     model.zero_grad(set_to_none=True)
     params = model.configure_stage(2)
     ids = {id(p) for p in params}
     assert ids == {id(p) for m in (model.estimator, model.heads) for p in m.parameters()}
+    assert not any(p.requires_grad for p in model.denoiser.parameters())
     model.train()
     assert not model.denoiser.training and not model.encoder.training and model.estimator.training
     out = model.losses(batch, 2)
     assert set(out) == {"loss", "nll", "cls"}
     out["loss"].backward()
+    assert all(p.grad is not None for p in params)
     assert all(p.grad is None for p in model.denoiser.parameters())
     assert all(p.grad is None for p in model.encoder.parameters())
     assert all(p.grad is not None for p in model.estimator.parameters())

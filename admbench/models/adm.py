@@ -24,7 +24,7 @@ from admbench.models.diffusion import NoiseSchedule
 from admbench.models.encoder import HiVTEncoder
 from admbench.models.estimator import MLPEstimator, MotionEstimator
 from admbench.models.heads import ModeHeads
-from admbench.models.losses import best_of_k, laplace_nll, soft_target_ce, summed_l2
+from admbench.models.losses import best_of_k, laplace_nll, masked_mean, soft_target_ce, summed_l2
 from admbench.models.samplers import ADMSampler, Sampler, make_sampler
 from admbench.models.targets import local_future
 
@@ -62,18 +62,24 @@ class DiffusionForecaster(ForecastModel):
 
     # ------------------------------------------------------------------ stages
     def configure_stage(self, stage: int) -> list[nn.Parameter]:
-        """Stage 1: encoder + aggregator + denoiser + heads (g_laplace learns; g_prob gets no loss).
-        Stage 2: denoiser and aggregator frozen, encoder frozen unless ``stage2_train_encoder``;
-        estimator + heads train."""
+        """Stage 1: encoder + aggregator + denoiser, and g_proj + g_laplace when the stage-1 NLL is on.
+        Stage 2: estimator + g_proj + g_laplace + g_prob; denoiser and aggregator frozen, encoder
+        frozen unless ``stage2_train_encoder``. Only modules that receive a gradient are returned
+        (DDP needs no ``find_unused_parameters``); frozen modules stay in eval mode."""
         if stage not in self.stages:
             raise AdmbenchError(f"model {self.name} has stages {self.stages}, not {stage}")
+        c, h = self.config, self.heads
         if stage == 1:
-            train = [self.encoder, self.aggregator, self.denoiser, self.heads]
+            train = [self.encoder, self.aggregator, self.denoiser]
+            train += [h.proj, h.laplace] if c.stage1_nll_weight > 0 else []
         else:
-            train = [self.estimator, self.heads] + ([self.encoder] if self.config.stage2_train_encoder else [])
+            train = [self.estimator, h.proj, h.laplace] + ([h.prob] if c.stage2_cls_weight > 0 else [])
+            train += [self.encoder] if c.stage2_train_encoder else []
         train_ids = {id(m) for m in train}
-        self._frozen = [m for m in self._components().values() if id(m) not in train_ids]
-        for m in self._components().values():
+        parts = [self.encoder, self.aggregator, self.denoiser, h.proj, h.prob, h.laplace]
+        parts += [self.estimator] if self.estimator is not None else []
+        self._frozen = [m for m in parts if id(m) not in train_ids]
+        for m in parts:
             m.requires_grad_(id(m) in train_ids)
         self.train(self.training)
         return [p for m in train for p in m.parameters()]
@@ -157,8 +163,7 @@ class DiffusionForecaster(ForecastModel):
         eps_hat, x0_hat = s.split_output(out, x_t, t, c.prediction_type)
         target = noise if c.prediction_type == "epsilon" else x0
         pred = eps_hat if c.prediction_type == "epsilon" else x0_hat
-        me = m[..., None].expand_as(pred)
-        mse = (pred - target).square()[me].mean()
+        mse = masked_mean((pred - target).square(), m[..., None].expand_as(pred))
         result = {"eps_mse" if c.prediction_type == "epsilon" else "x0_mse": mse}
         loss = c.stage1_eps_weight * mse
         if c.stage1_nll_weight > 0:

@@ -19,12 +19,16 @@ def summed_l2(trajectories: torch.Tensor, target: torch.Tensor, mask: torch.Tens
     return (err * mask[:, None].to(err.dtype)).sum(-1)
 
 
+def masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values[mask]``; 0 (still attached to the graph) when the mask is empty."""
+    return values[mask].mean() if bool(mask.any()) else values.sum() * 0.0
+
+
 def laplace_nll(loc: torch.Tensor, scale: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean Laplace NLL over the valid elements; loc/scale/target [A, 30, 2], mask [A, 30]."""
     b = scale.clamp_min(1e-6)
     nll = torch.log(2 * b) + (target - loc).abs() / b
-    m = mask[..., None].expand_as(nll)
-    return nll[m].mean() if bool(m.any()) else nll.sum() * 0.0
+    return masked_mean(nll, mask[..., None].expand_as(nll))
 
 
 def best_of_k(trajectories: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
