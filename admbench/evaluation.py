@@ -400,7 +400,7 @@ def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[
     from admbench.provenance import machine_description, provenance
 
     return {
-        "checkpoint": None if meta.get("checkpoint", True) is None else str(checkpoint),
+        "checkpoint": str(checkpoint) if meta.get("checkpoint", True) is not None else f"{checkpoint} (no checkpoint)",
         "checkpoint_stage": meta.get("stage"),
         "checkpoint_step": meta.get("step"),
         "shards": str(shards),
