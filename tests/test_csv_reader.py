@@ -330,3 +330,22 @@ def test_real_sample_scenes_match_plain_python(real_root: Path) -> None:
         for (tid, ts), xy in cells.items():
             i, t = order.index(tid), int(np.searchsorted(scene.timestamps, ts))
             assert scene.valid[i, t] and tuple(scene.positions[i, t]) == xy  # bit-identical
+
+
+@pytest.mark.realdata
+def test_real_archive_scenes_match_plain_python(real_root: Path) -> None:
+    from admbench.converters.sources import ArchiveSource
+
+    source = ArchiveSource(real_root / "forecasting_val_mini.tar.gz")
+    wanted = set(source_ids := [9, 21, 47, 50, 56, 101, 1011, 1019, 3997])
+    seen = []
+    for f in source.iter_files(wanted):
+        scene = read_scenario(f.data, name=f.name, split="val", seq_id=f.seq_id)
+        order, num_observed, cells = reference(f.data)
+        assert scene.track_ids == order and scene.num_observed == num_observed
+        tracks = np.array([order.index(tid) for tid, _ in cells])
+        steps = np.searchsorted(scene.timestamps, [ts for _, ts in cells])
+        assert np.array_equal(scene.positions[tracks, steps], np.array(list(cells.values())))
+        assert scene.valid.sum() == len(cells) and not scene.positions[~scene.valid].any()
+        seen.append(f.seq_id)
+    assert sorted(seen) == source_ids
