@@ -29,11 +29,18 @@ import torch
 from admbench.converters.parquet_shard import open_parquet_shard, read_parquet_table
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.schemas.arrow import SceneColumns, columns_to_scenes, decode_table
+from admbench.schemas.arrow import (
+    BATCH_COLUMNS,
+    SceneColumns,
+    columns_to_scenes,
+    concat_columns,
+    decode_table,
+)
 from admbench.schemas.scene import Scene
 
 SPLIT_ALIASES = {"test_obs": "test", "forecasting_sample": "sample"}
-CACHE_LIMIT_BYTES = 4 << 30  # decode-once cache by default up to this much Parquet
+# decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes)
+CACHE_LIMIT_BYTES = 1 << 30
 
 
 def canonical_split(split: str) -> str:
@@ -70,8 +77,8 @@ def split_shards(shard_dir: str | Path, split: str) -> list[Path]:
     return paths
 
 
-def _decode(path: Path, seq_ids: Iterable[int] | None = None) -> SceneColumns:
-    table = read_parquet_table(path, seq_ids)
+def _decode(path: Path, seq_ids: Iterable[int] | None = None, columns: list[str] | None = None) -> SceneColumns:
+    table = read_parquet_table(path, seq_ids, columns)
     try:
         return decode_table(table, str(path))
     except (pa.ArrowException, ValueError, IndexError) as exc:
@@ -79,28 +86,20 @@ def _decode(path: Path, seq_ids: Iterable[int] | None = None) -> SceneColumns:
 
 
 def _check_shapes(cols: SceneColumns, where: Path) -> None:
-    """Vectorised version of Scene.validate's cross-field checks, for the batch path."""
+    """Scene.validate's cross-field checks, vectorised, for the batch path (column lengths against
+    their axes were checked by decode_table)."""
     n = np.diff(cols.actor_ptr)
-    t = np.diff(cols.time_ptr)
     bad = []
-    if not np.array_equal(np.diff(cols.step_ptr), n * t):
-        bad.append("valid/city_positions length != N*T")
-    if not np.isin(t, (20, 50)).all():
-        bad.append("timestamps count not 20 or 50")
     if ((cols.av_index < 0) | (cols.av_index >= n) | (cols.agent_index < 0) | (cols.agent_index >= n)).any():
         bad.append("av_index/agent_index out of range")
-    for name in ("bos_mask", "rotate_angles", "object_types"):
-        if len(getattr(cols, name)) != cols.actor_ptr[-1]:
-            bad.append(f"{name} length != actors")
-    for name in ("lane_vectors", "is_intersections", "turn_directions", "traffic_controls"):
-        if len(getattr(cols, name)) != cols.lane_ptr[-1]:
-            bad.append(f"{name} length != lane segments")
-    if len(cols.pair_actor) != cols.pair_ptr[-1]:
-        bad.append("lane_actor_actor length != pairs")
-    scene_of_pair = np.repeat(np.arange(cols.num_scenes), np.diff(cols.pair_ptr))
-    if cols.pair_lane.size and ((cols.pair_lane < 0) | (cols.pair_lane >= np.diff(cols.lane_ptr)[scene_of_pair])
-                                | (cols.pair_actor < 0) | (cols.pair_actor >= n[scene_of_pair])).any():
-        bad.append("lane_actor_index outside [0, L) x [0, N)")
+    has = np.flatnonzero(np.diff(cols.pair_ptr) > 0)
+    if has.size:
+        starts = cols.pair_ptr[has]
+        for values, limit in ((cols.pair_lane, np.diff(cols.lane_ptr)), (cols.pair_actor, n)):
+            if np.minimum.reduceat(values, starts).min() < 0 or (np.maximum.reduceat(values, starts)
+                                                                  >= limit[has]).any():
+                bad.append("lane_actor_index outside [0, L) x [0, N)")
+                break
     if bad:
         raise AdmbenchError("invalid scene arrays: " + "; ".join(bad), where)
 
@@ -134,6 +133,13 @@ def _ranges(ptr: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return shift + np.arange(total, dtype=np.int64), counts
 
 
+def _gather(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``values[idx]`` along axis 0; [M, 2] float32 rows are moved as 8-byte items (much faster)."""
+    if values.dtype == np.float32 and values.ndim == 2 and values.shape[1] == 2 and values.flags.c_contiguous:
+        return np.take(values.view(np.float64).reshape(-1), idx).view(np.float32).reshape(-1, 2)
+    return np.take(values, idx, axis=0)
+
+
 def _offsets(counts: np.ndarray) -> np.ndarray:
     out = np.zeros(len(counts) + 1, dtype=np.int64)
     np.cumsum(counts, out=out[1:])
@@ -156,12 +162,12 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
         put("n_lane", n_lane)
         put("n_pair", n_pair)
         for name in ("x", "positions", "padding_mask", "bos_mask", "rotate_angles", "y"):
-            put(name, getattr(cols, name)[a])
+            put(name, _gather(getattr(cols, name), a))
         for name in ("lane_positions", "lane_vectors", "is_intersections", "turn_directions", "traffic_controls"):
-            put(name, getattr(cols, name)[lanes])
-        put("pair_lane", cols.pair_lane[e])
-        put("pair_actor", cols.pair_actor[e])
-        put("lane_actor_vectors", cols.lane_actor_vectors[e])
+            put(name, _gather(getattr(cols, name), lanes))
+        put("pair_lane", np.take(cols.pair_lane, e))
+        put("pair_actor", np.take(cols.pair_actor, e))
+        put("lane_actor_vectors", _gather(cols.lane_actor_vectors, e))
         put("agent_index", cols.agent_index[idx])
         put("av_index", cols.av_index[idx])
         put("origin", cols.origin[idx])
@@ -177,7 +183,9 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
     s = len(n_act)
     actor_ptr, lane_ptr = _offsets(n_act), _offsets(n_lane)
     pair_scene = np.repeat(np.arange(s, dtype=np.int64), n_pair)
-    lane_actor_index = np.stack([cat("pair_lane") + lane_ptr[pair_scene], cat("pair_actor") + actor_ptr[pair_scene]])
+    lane_actor_index = np.empty((2, len(pair_scene)), dtype=np.int64)
+    np.add(cat("pair_lane"), lane_ptr[pair_scene], out=lane_actor_index[0])
+    np.add(cat("pair_actor"), actor_ptr[pair_scene], out=lane_actor_index[1])
     t = torch.from_numpy
     return Batch(
         num_scenes=s,
@@ -226,7 +234,7 @@ class SceneLoader:
         if cache is None:
             cache = sum(p.stat().st_size for p in self.paths) <= CACHE_LIMIT_BYTES
         self.cache = cache
-        self._columns: list[SceneColumns | None] = [None] * len(self.paths)
+        self._merged: SceneColumns | None = None  # the cache: all shards as one SceneColumns
 
     @property
     def num_scenes_total(self) -> int:
@@ -246,16 +254,18 @@ class SceneLoader:
         self.epoch = int(epoch)
 
     def columns(self, shard: int) -> SceneColumns:
-        """Decoded columns of one shard (kept when caching)."""
-        cols = self._columns[shard]
-        if cols is None:
-            cols = _decode(self.paths[shard])
-            if len(cols.seq_id) != self.shard_sizes[shard]:
-                raise AdmbenchError("shard changed while reading", self.paths[shard])
-            _check_shapes(cols, self.paths[shard])
-            if self.cache:
-                self._columns[shard] = cols
+        """The batch columns of one shard, decoded and checked."""
+        cols = _decode(self.paths[shard], columns=BATCH_COLUMNS)
+        if len(cols.seq_id) != self.shard_sizes[shard]:
+            raise AdmbenchError("shard changed while reading", self.paths[shard])
+        _check_shapes(cols, self.paths[shard])
         return cols
+
+    def cached_columns(self) -> SceneColumns:
+        """The whole split decoded once (the cache), shards concatenated in order."""
+        if self._merged is None:
+            self._merged = concat_columns([self.columns(k) for k in range(len(self.paths))])
+        return self._merged
 
     def order(self) -> np.ndarray:
         """This rank's global scene indices for the current epoch, in iteration order."""
@@ -280,15 +290,17 @@ class SceneLoader:
         live: dict[int, SceneColumns] = {}
         for start in range(0, stop, b):
             chunk = order[start:start + b]
+            if self.cache:
+                yield batch_from_columns([(self.cached_columns(), chunk)])
+                continue
             shard = np.searchsorted(self.shard_ptr, chunk, side="right") - 1
             groups = []
             # consecutive runs of the same shard keep the chunk's order
             cut = np.flatnonzero(np.diff(shard)) + 1
             for run_idx, run_shard in zip(np.split(chunk, cut), shard[np.concatenate([[0], cut])]):
                 k = int(run_shard)
-                if k not in live:
-                    if not self.cache:
-                        live = {j: c for j, c in live.items() if j in set(shard.tolist())}
+                if k not in live:  # streaming: keep only the shards this batch touches
+                    live = {j: c for j, c in live.items() if j in set(shard.tolist())}
                     live[k] = self.columns(k)
                 groups.append((live[k], run_idx - self.shard_ptr[k]))
             yield batch_from_columns(groups)

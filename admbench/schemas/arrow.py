@@ -33,6 +33,7 @@ loader gathers batches from it without building per-scene objects.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -90,6 +91,11 @@ _COLUMNS: list[pa.Field] = [
 SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
     {VERSION_KEY: str(SCHEMA_VERSION).encode(), ADMBENCH_VERSION_KEY: __version__.encode()}
 )
+# what SceneLoader reads: everything a Batch needs (no raw tracks, ids, timestamps)
+BATCH_COLUMNS = ["seq_id", "city", "av_index", "agent_index", "origin", "theta", "positions", "padding_mask",
+                 "bos_mask", "rotate_angles", "has_future", "lane_positions", "lane_vector_implicit",
+                 "lane_vector_rest", "is_intersections", "turn_directions", "traffic_controls",
+                 "lane_actor_lane", "lane_actor_actor"]
 FLOAT_COLUMNS = ["timestamps", "city_positions", "origin", "theta", "positions", "rotate_angles",
                  "lane_positions", "lane_vector_rest"]
 
@@ -206,8 +212,12 @@ def check_schema(schema: pa.Schema, where: str) -> None:
             f"scene schema version {got.decode(errors='replace')} (written by admbench "
             f"{meta.get(ADMBENCH_VERSION_KEY, b'?').decode(errors='replace')}); this admbench reads "
             f"version {SCHEMA_VERSION}: convert the data again", where)
-    if not schema.remove_metadata().equals(SCHEMA.remove_metadata()):
-        raise AdmbenchError("columns do not match the scene schema of this version", where)
+    for field in schema:
+        if field.name not in SCHEMA.names or not field.type.equals(SCHEMA.field(field.name).type):
+            raise AdmbenchError(f"column {field.name} ({field.type}) is not in the scene schema of this version",
+                                where)
+    if len(schema.names) == len(SCHEMA.names) and schema.names != SCHEMA.names:
+        raise AdmbenchError("columns are not in the scene schema's order", where)
 
 
 # ---- decoding ------------------------------------------------------------------------------------
@@ -233,24 +243,25 @@ def _np(arr: pa.Array, dtype, tail: tuple[int, ...] = ()) -> np.ndarray:
 @dataclass
 class SceneColumns:
     """S scenes as flat numpy columns: per-actor, per-lane, per-pair and per-(actor, step) arrays
-    concatenated over scenes, with offsets. Pair indices are scene-local."""
+    concatenated over scenes, with offsets. Pair indices are scene-local. Fields marked ``| None``
+    are None when the table was read without their columns (the loader reads BATCH_COLUMNS only)."""
 
     seq_id: np.ndarray  # int64 [S]
     city: list[str]
-    split: list[str]
-    source: list[str]
+    split: list[str] | None
+    source: list[str] | None
     av_index: np.ndarray  # int64 [S], scene-local
     agent_index: np.ndarray  # int64 [S], scene-local
     origin: np.ndarray  # float64 [S, 2]
     theta: np.ndarray  # float64 [S]
     has_future: np.ndarray  # bool [S]
-    time_ptr: np.ndarray  # int64 [S+1] into timestamps
-    timestamps: np.ndarray  # float64 [sum T]
+    time_ptr: np.ndarray | None  # int64 [S+1] into timestamps
+    timestamps: np.ndarray | None  # float64 [sum T]
     actor_ptr: np.ndarray  # int64 [S+1]
-    object_types: np.ndarray  # int8 [N]
-    step_ptr: np.ndarray  # int64 [S+1] into valid / city_positions (N*T per scene)
-    valid: np.ndarray  # bool [sum N*T]
-    city_positions: np.ndarray  # float64 [sum N*T, 2]
+    object_types: np.ndarray | None  # int8 [N]
+    step_ptr: np.ndarray | None  # int64 [S+1] into valid / city_positions (N*T per scene)
+    valid: np.ndarray | None  # bool [sum N*T]
+    city_positions: np.ndarray | None  # float64 [sum N*T, 2]
     positions: np.ndarray  # float32 [N, 50, 2]
     padding_mask: np.ndarray  # bool [N, 50]
     bos_mask: np.ndarray  # bool [N, 20]
@@ -264,13 +275,13 @@ class SceneColumns:
     turn_directions: np.ndarray  # int8 [L]
     traffic_controls: np.ndarray  # bool [L]
     pair_ptr: np.ndarray  # int64 [S+1]
-    pair_lane: np.ndarray  # int64 [E], scene-local lane segment
-    pair_actor: np.ndarray  # int64 [E], scene-local actor
+    pair_lane: np.ndarray  # int32 [E], scene-local lane segment (widened to int64 in Scene/Batch)
+    pair_actor: np.ndarray  # int32 [E], scene-local actor
     lane_actor_vectors: np.ndarray  # float32 [E, 2]
-    rows19_ptr: np.ndarray  # int64 [S+1]
-    rows_at_19: np.ndarray  # int64 [K]
-    rows19_null: np.ndarray  # bool [S]
-    track_ids: pa.Array  # ListArray<string> [S], decoded lazily (only Scene objects need it)
+    rows19_ptr: np.ndarray | None  # int64 [S+1]
+    rows_at_19: np.ndarray | None  # int64 [K]
+    rows19_null: np.ndarray | None  # bool [S]
+    track_ids: pa.Array | None  # ListArray<string> [S], decoded lazily (only Scene objects need it)
 
     @property
     def num_scenes(self) -> int:
@@ -280,66 +291,93 @@ class SceneColumns:
 def _check_offsets(table: pa.Table, where: str, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr) -> None:
     """Every flat column must hold exactly (its width) x (its axis length) values in every row."""
     axes = {"N": actor_ptr, "L": lane_ptr, "NT": step_ptr, "E": pair_ptr}
+    have = set(table.column_names)
     expect = {"object_types": ("N", 1), "track_ids": ("N", 1), "positions": ("N", 2 * NUM_STEPS),
               "padding_mask": ("N", NUM_STEPS), "bos_mask": ("N", NUM_HISTORY), "valid": ("NT", 1),
               "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_vector_implicit": ("L", 1),
               "turn_directions": ("L", 1), "traffic_controls": ("L", 1), "lane_actor_actor": ("E", 1)}
     for name, (axis, width) in expect.items():
+        if name not in have or axes[axis] is None:
+            continue
         off = _list_parts(_column(table, name))[0]
         if not np.array_equal(off, width * axes[axis]):
             raise AdmbenchError(f"column {name} does not match the scene's {axis} count", where)
+    if step_ptr is None or time_ptr is None:
+        return
     n, t = np.diff(actor_ptr), np.diff(time_ptr)
     if not np.array_equal(np.diff(step_ptr), n * t):
         raise AdmbenchError("column valid does not hold N*T entries per scene", where)
 
 
+def _take_rows(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``values[index]`` for a C-contiguous float32 [M, 2] array, gathered as 8-byte items (numpy's
+    row gather of 2-float rows is several times slower than a 1-D take)."""
+    flat = np.ascontiguousarray(values, dtype=np.float32).view(np.float64).reshape(-1)
+    return np.take(flat, index).view(np.float32).reshape(-1, 2)
+
+
+def pair_vectors(lane_positions: np.ndarray, lane_ptr: np.ndarray, positions19: np.ndarray,
+                 actor_ptr: np.ndarray, pair_ptr: np.ndarray, pair_lane: np.ndarray,
+                 pair_actor: np.ndarray) -> np.ndarray:
+    """HiVT's lane_actor_vectors (start - actor position at 19, float32) for scene-local pairs."""
+    counts = np.diff(pair_ptr)
+    lane_global = pair_lane + np.repeat(lane_ptr[:-1], counts)
+    actor_global = pair_actor + np.repeat(actor_ptr[:-1], counts)
+    return _take_rows(lane_positions, lane_global) - _take_rows(positions19, actor_global)
+
+
 def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
-    """All rows of a scene table as :class:`SceneColumns` (vectorised; x, y and lane-actor vectors
-    reconstructed as described in the module docstring)."""
+    """The rows of a scene table as :class:`SceneColumns` (vectorised; x, y, lane vectors and
+    lane-actor vectors reconstructed as described in the module docstring). ``table`` may hold
+    only a subset of the columns (at least :data:`BATCH_COLUMNS`); the missing ones are None."""
     from admbench.converters.frames import local_frames  # the one definition of HiVT's rewrite
 
     check_schema(table.schema, where)
-    time_ptr, ts = _list_parts(_column(table, "timestamps"))
-    actor_ptr, angles = _list_parts(_column(table, "rotate_angles"))
-    step_ptr, valid = _list_parts(_column(table, "valid"))
-    lane_ptr, inter = _list_parts(_column(table, "is_intersections"))
-    pos = _list_parts(_column(table, "positions"))[1]
-    lpos = _list_parts(_column(table, "lane_positions"))[1]
-    pair_ptr, plane = _list_parts(_column(table, "lane_actor_lane"))
-    _check_offsets(table, where, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
-    rows19_col = _column(table, "rows_at_19")
-    rows19_ptr, rows19 = _list_parts(rows19_col)
+    have = set(table.column_names)
+    missing = [c for c in BATCH_COLUMNS if c not in have]
+    if missing:
+        raise AdmbenchError(f"scene table lacks columns {missing}", where)
 
-    positions = _np(pos, np.float32, (NUM_STEPS, 2))
+    def opt(name: str, fn):
+        return fn(_column(table, name)) if name in have else None
+
+    actor_ptr, angles = _list_parts(_column(table, "rotate_angles"))
+    lane_ptr, inter = _list_parts(_column(table, "is_intersections"))
+    pair_ptr, plane = _list_parts(_column(table, "lane_actor_lane"))
+    time_ptr, ts = _list_parts(_column(table, "timestamps")) if "timestamps" in have else (None, None)
+    step_ptr, valid = _list_parts(_column(table, "valid")) if "valid" in have else (None, None)
+    _check_offsets(table, where, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
+    rows19_col = _column(table, "rows_at_19") if "rows_at_19" in have else None
+    rows19_ptr, rows19 = _list_parts(rows19_col) if rows19_col is not None else (None, None)
+
+    positions = _np(_list_parts(_column(table, "positions"))[1], np.float32, (NUM_STEPS, 2))
     padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (NUM_STEPS,))
     x, y = local_frames(positions, padding)
-    lane_positions = _np(lpos, np.float32, (2,))
+    lane_positions = _np(_list_parts(_column(table, "lane_positions"))[1], np.float32, (2,))
     lane_vectors = _expand_vectors(lane_positions,
                                    _np(_list_parts(_column(table, "lane_vector_implicit"))[1], bool),
                                    _np(_list_parts(_column(table, "lane_vector_rest"))[1], np.float32, (2,)))
-    pair_lane = _np(plane, np.int64)
-    pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int64)
-    pair_scene = np.repeat(np.arange(table.num_rows), np.diff(pair_ptr))
-    p19 = np.ascontiguousarray(positions[:, 19])
-    lane_actor_vectors = (np.take(lane_positions, pair_lane + lane_ptr[pair_scene], axis=0)
-                          - np.take(p19, pair_actor + actor_ptr[pair_scene], axis=0))
+    pair_lane = _np(plane, np.int32)
+    pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int32)
+    lane_actor_vectors = pair_vectors(lane_positions, lane_ptr, positions[:, 19], actor_ptr, pair_ptr,
+                                      pair_lane, pair_actor)
     return SceneColumns(
         seq_id=_np(_column(table, "seq_id"), np.int64),
         city=_column(table, "city").to_pylist(),
-        split=_column(table, "split").to_pylist(),
-        source=_column(table, "source").to_pylist(),
+        split=opt("split", lambda c: c.to_pylist()),
+        source=opt("source", lambda c: c.to_pylist()),
         av_index=_np(_column(table, "av_index"), np.int64),
         agent_index=_np(_column(table, "agent_index"), np.int64),
         origin=_np(_column(table, "origin"), np.float64, (2,)),
         theta=_np(_column(table, "theta"), np.float64),
         has_future=_np(_column(table, "has_future"), bool),
         time_ptr=time_ptr,
-        timestamps=_np(ts, np.float64),
+        timestamps=None if ts is None else _np(ts, np.float64),
         actor_ptr=actor_ptr,
-        object_types=_np(_list_parts(_column(table, "object_types"))[1], np.int8),
+        object_types=opt("object_types", lambda c: _np(_list_parts(c)[1], np.int8)),
         step_ptr=step_ptr,
-        valid=_np(valid, bool),
-        city_positions=_np(_list_parts(_column(table, "city_positions"))[1], np.float64, (2,)),
+        valid=None if valid is None else _np(valid, bool),
+        city_positions=opt("city_positions", lambda c: _np(_list_parts(c)[1], np.float64, (2,))),
         positions=positions,
         padding_mask=padding,
         bos_mask=_np(_list_parts(_column(table, "bos_mask"))[1], bool, (NUM_HISTORY,)),
@@ -355,16 +393,43 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
         pair_ptr=pair_ptr,
         pair_lane=pair_lane,
         pair_actor=pair_actor,
-        lane_actor_vectors=np.ascontiguousarray(lane_actor_vectors, dtype=np.float32),
+        lane_actor_vectors=lane_actor_vectors,
         rows19_ptr=rows19_ptr,
-        rows_at_19=_np(rows19, np.int64),
-        rows19_null=np.asarray(rows19_col.is_null().to_numpy(zero_copy_only=False), dtype=bool),
-        track_ids=_column(table, "track_ids"),
+        rows_at_19=None if rows19 is None else _np(rows19, np.int64),
+        rows19_null=None if rows19_col is None
+        else np.asarray(rows19_col.is_null().to_numpy(zero_copy_only=False), dtype=bool),
+        track_ids=opt("track_ids", lambda c: c),
     )
 
 
+def concat_columns(parts: Sequence[SceneColumns]) -> SceneColumns:
+    """One SceneColumns holding the scenes of ``parts`` in order (offsets shifted)."""
+    if len(parts) == 1:
+        return parts[0]
+    out = {}
+    for f in dataclasses.fields(SceneColumns):
+        values = [getattr(p, f.name) for p in parts]
+        if any(v is None for v in values):
+            out[f.name] = None
+        elif f.name.endswith("_ptr"):
+            shifted, base = [values[0]], values[0][-1]
+            for v in values[1:]:
+                shifted.append(v[1:] + base)
+                base += v[-1]
+            out[f.name] = np.concatenate(shifted)
+        elif isinstance(values[0], list):
+            out[f.name] = [x for v in values for x in v]
+        elif isinstance(values[0], pa.Array):
+            out[f.name] = pa.concat_arrays(values)
+        else:
+            out[f.name] = np.concatenate(values, axis=0)
+    return SceneColumns(**out)
+
+
 def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
-    """Slice decoded columns into Scene objects (copies, so each Scene owns its arrays)."""
+    """Slice decoded columns (all columns present) into Scene objects, each owning its arrays."""
+    if cols.track_ids is None or cols.city_positions is None or cols.rows19_null is None:
+        raise ValueError("columns_to_scenes needs a table read with all columns")
     tracks = cols.track_ids.to_pylist()
     out = []
     for i in range(cols.num_scenes):
@@ -394,7 +459,7 @@ def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
             is_intersections=cols.is_intersections[l0:l1].copy(),
             turn_directions=cols.turn_directions[l0:l1].copy(),
             traffic_controls=cols.traffic_controls[l0:l1].copy(),
-            lane_actor_index=np.stack([cols.pair_lane[e0:e1], cols.pair_actor[e0:e1]]),
+            lane_actor_index=np.stack([cols.pair_lane[e0:e1], cols.pair_actor[e0:e1]]).astype(np.int64),
             lane_actor_vectors=cols.lane_actor_vectors[e0:e1].copy(),
             rows_at_19=None if cols.rows19_null[i]
             else cols.rows_at_19[cols.rows19_ptr[i]:cols.rows19_ptr[i + 1]].copy(),

@@ -1,0 +1,113 @@
+"""``admbench bench loader``: Parquet shards -> Batch throughput, beside its floor, in one run.
+
+Measured on the same shards, one after the other, single-threaded by default (``--threads``
+sets both pyarrow's and torch's thread pools), so the figures are per core:
+
+1. **floor** -- ``pyarrow.parquet.read_table`` of every shard of the split, of the columns the
+   loader reads (``BATCH_COLUMNS``), nothing else: the zstd + byte-stream-split + list decoding
+   that any reader of those columns pays (and, for reference, the same with all columns);
+2. **streaming** -- ``SceneLoader(cache=False)``, one epoch: read, decode to flat columns
+   (x, y and lane-actor vectors reconstructed), vectorised gathers into Batch tensors;
+3. **cached, first epoch** -- the same with the decode-once cache being filled;
+4. **cached, later epoch** -- batches from the cache only: what every training epoch after the
+   first costs.
+
+Scenes/s and MB/s (Parquet bytes on disk per second) for each, peak RSS of this process
+(``resource.getrusage``), and the machine (``admbench.provenance.machine_description()``).
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from pathlib import Path
+
+import click
+
+
+def _timed(fn) -> tuple[float, int]:
+    start = time.perf_counter()
+    n = fn()
+    return time.perf_counter() - start, n
+
+
+def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, threads: int = 1,
+                     shuffle: bool = True) -> dict:
+    """Run the four measurements and return them as a dict (see the module docstring)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    import torch
+
+    from admbench.data.reader import SceneLoader, split_shards
+    from admbench.provenance import machine_description, provenance
+    from admbench.schemas.arrow import BATCH_COLUMNS
+
+    pa.set_cpu_count(threads)
+    pa.set_io_thread_count(threads)
+    torch.set_num_threads(threads)
+    paths = split_shards(shards, split)
+    nbytes = sum(p.stat().st_size for p in paths)
+
+    def floor(columns: list[str] | None = BATCH_COLUMNS) -> int:
+        return sum(pq.read_table(p, columns=columns, use_threads=threads > 1).num_rows for p in paths)
+
+    def epoch(loader: SceneLoader, e: int) -> int:
+        loader.set_epoch(e)
+        return sum(b.num_scenes for b in loader)
+
+    floor(None)  # warm the page cache so that every row below reads from memory alike
+    rows: dict[str, dict[str, float]] = {}
+
+    def record(name: str, seconds: float, scenes: int) -> None:
+        rows[name] = {"seconds": seconds, "scenes": scenes, "scenes_per_s": scenes / seconds,
+                      "mb_per_s": nbytes / 1e6 / seconds}
+
+    total = SceneLoader(shards, split, batch_size, cache=False).num_scenes_total
+    record("floor: pyarrow read_table", *_timed(floor))
+    record("(read_table, all columns)", *_timed(lambda: floor(None)))
+    streaming = SceneLoader(shards, split, batch_size, shuffle=shuffle, cache=False)
+    record("streaming (cache off)", *_timed(lambda: epoch(streaming, 0)))
+    cached = SceneLoader(shards, split, batch_size, shuffle=shuffle, cache=True)
+    record("cached, first epoch", *_timed(lambda: epoch(cached, 0)))
+    record("cached, later epoch", *_timed(lambda: epoch(cached, 1)))
+    return {
+        "shards": str(shards), "split": split, "num_shards": len(paths), "num_scenes": total,
+        "parquet_bytes": nbytes, "bytes_per_scene": nbytes / max(total, 1), "batch_size": batch_size,
+        "threads": threads, "shuffle": shuffle, "results": rows,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "machine": machine_description(), **provenance(),
+    }
+
+
+def format_report(report: dict) -> str:
+    lines = [f"loader benchmark: {report['num_scenes']} {report['split']} scenes in {report['num_shards']} "
+             f"shard(s), {report['parquet_bytes'] / 1e6:.1f} MB Parquet "
+             f"({report['bytes_per_scene'] / 1e3:.1f} kB/scene), batch {report['batch_size']}, "
+             f"{report['threads']} thread(s)"]
+    floor = report["results"]["floor: pyarrow read_table"]["scenes_per_s"]
+    for name, r in report["results"].items():
+        lines.append(f"  {name:28s} {r['scenes_per_s']:9.0f} scenes/s  {r['mb_per_s']:8.1f} MB/s  "
+                     f"{r['scenes_per_s'] / floor:5.2f}x floor")
+    lines.append(f"  peak RSS {report['peak_rss_mb']:.0f} MB")
+    m = report["machine"]
+    lines.append("  machine: " + ", ".join(f"{k}={v}" for k, v in m.items()))
+    lines.append(f"  admbench {report['admbench_version']} ({report['git_revision']})")
+    return "\n".join(lines)
+
+
+@click.command("loader")
+@click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory (O/).")
+@click.option("--split", default="train", show_default=True, help="Split to read.")
+@click.option("--batch-size", type=int, default=32, show_default=True)
+@click.option("--threads", type=int, default=1, show_default=True, help="pyarrow + torch threads.")
+@click.option("--shuffle/--no-shuffle", default=True, show_default=True)
+@click.option("--json", "json_out", type=click.Path(path_type=Path), default=None,
+              help="Also write the report as JSON here.")
+def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bool, json_out: Path | None) -> None:
+    """Parquet -> Batch throughput (streaming and cached) beside the raw Parquet read floor."""
+    report = run_loader_bench(shards, split, batch_size, threads, shuffle)
+    click.echo(format_report(report))
+    if json_out is not None:
+        from admbench.converters.manifest import atomic_write_json
+
+        atomic_write_json(json_out, report)
