@@ -18,9 +18,9 @@ REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "tests" / "train_fixtures.py"
 
 
-def _torchrun(out: Path, stage: int, max_steps: str = "none", resume: bool = False) -> None:
+def _torchrun(out: Path, *jobs: str) -> None:
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone",
-           str(WORKER), str(out), str(stage), max_steps] + (["resume"] if resume else [])
+           str(WORKER), str(out), *jobs]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -37,23 +37,23 @@ def test_ddp_two_ranks_stage1_stage2_and_resume(tmp_path: Path, monkeypatch: pyt
 
     monkeypatch.setattr(ckpt, "_zoo", lambda: FAKE_ZOO)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    _torchrun(straight, 1)
+    _torchrun(straight, "1:none", "2:none")  # stage 1, then stage 2 from its checkpoint, in one group
     data = ckpt.load_checkpoint(straight / "stage1.pt", expect_stage=1)
     assert data["world_size"] == 2 and len(data["rng"]) == 2 and data["step"] == 4
     full = [_losses(straight, 1, r)[0] for r in (0, 1)]
     assert all(len(x) == 4 and all(math.isfinite(v) for v in x) for x in full)
     assert full[0] != full[1]  # each rank trained on its own shard
     written = {p.name for p in straight.iterdir() if not p.name.startswith("losses-")}
-    assert written == {"config.json", "stage1.pt", "stage1-best.pt", "metrics-stage1.jsonl", "metrics-stage1.csv"}
+    assert written == {"config.json"} | {f"stage{k}{s}" for k in (1, 2) for s in (".pt", "-best.pt")} | {
+        f"metrics-stage{k}.{e}" for k in (1, 2) for e in ("jsonl", "csv")}  # rank 0 alone wrote, nothing half-done
 
     # stage 2 from the DDP stage-1 checkpoint: the frozen denoiser has no gradients, DDP must cope
-    _torchrun(straight, 2)
     s1, s2 = data["model_state"], ckpt.load_checkpoint(straight / "stage2.pt", expect_stage=2)["model_state"]
     assert all(torch.equal(s1[k], s2[k]) for k in s1 if k.startswith("denoiser."))
 
     # killed after 2 steps, resumed: every rank continues its own stream exactly
-    _torchrun(resumed, 1, max_steps="2")
-    _torchrun(resumed, 1, resume=True)
+    _torchrun(resumed, "1:2")
+    _torchrun(resumed, "1:none:resume")
     for r in (0, 1):
         first, second = _losses(resumed, 1, r)
         assert first + second == full[r]

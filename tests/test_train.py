@@ -142,3 +142,90 @@ def test_config_file_and_errors(tmp_path: Path) -> None:
         train(None, tmp_path, stage=3)
     with pytest.raises(AdmbenchError, match="shard directory not found"):
         train(tmp_path / "nope", tmp_path)
+
+
+TINY_ADM = """[model]
+hidden = 16
+num_heads = 2
+num_temporal_layers = 1
+num_global_layers = 1
+denoiser_layers = 1
+denoiser_heads = 2
+estimator_enc_width = 16
+estimator_dec_width = 16
+
+[train]
+epochs = 1
+batch_size = 3
+val_scenes = 3
+num_threads = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def zoo_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Six train and three val scenes in a glob-discovered shard directory."""
+    from admbench.converters.parquet_shard import write_parquet_shard
+
+    shards = tmp_path_factory.mktemp("shards")
+    for split, scenes in (("train", make_scenes(6, seed=2)), ("val", make_scenes(3, seed=3))):
+        (shards / split).mkdir(parents=True)
+        write_parquet_shard(scenes, shards / split / f"{split}-00000.parquet")
+    return shards
+
+
+def _real_zoo(monkeypatch: pytest.MonkeyPatch):  # noqa: ANN202 - the zoo module
+    zoo = pytest.importorskip("admbench.models.zoo")
+    monkeypatch.setattr(ckpt, "_zoo", lambda: zoo)
+    return zoo
+
+
+def test_real_adm_resumes_exactly(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The zoo's ADM draws its diffusion noise from the global RNG, which checkpoints carry."""
+    import tomllib
+
+    _real_zoo(monkeypatch)
+    model_cfg = tomllib.loads(TINY_ADM)["model"]
+    cfg = {"epochs": 1, "batch_size": 2, "val_split": None, "num_threads": 1}
+    straight = train(zoo_shards, tmp_path / "a", model="adm", model_config=model_cfg, config=cfg)
+    first = train(zoo_shards, tmp_path / "b", model="adm", model_config=model_cfg, config={**cfg, "max_steps": 1})
+    second = train(zoo_shards, tmp_path / "b", resume=True, config={"max_steps": None})
+    assert len(straight.losses) == 3 and first.losses + second.losses == straight.losses
+
+
+def test_cli_trains_zoo_models_on_shards(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The real zoo and SceneLoader: adm stage 1 -> stage 2 -> load_model, and hivt in one stage."""
+    from click.testing import CliRunner
+
+    from admbench.cli import cli
+
+    _real_zoo(monkeypatch)
+    shards = zoo_shards
+    (tmp_path / "tiny.toml").write_text(TINY_ADM)
+    run = tmp_path / "run"
+    runner = CliRunner()
+    res = runner.invoke(cli, ["train", "--stage", "1", "--shards", str(shards), "--out", str(run),
+                              "--config", str(tmp_path / "tiny.toml"), "--seed", "1"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert "wrote" in res.output and (run / "stage1-best.pt").exists()
+    res = runner.invoke(cli, ["train", "--stage", "2", "--shards", str(shards), "--from", str(run / "stage1.pt"),
+                              "--config", str(tmp_path / "tiny.toml")])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    model, meta = ckpt.load_model(run / "stage2.pt")
+    assert meta["model_name"] == "adm" and meta["stage"] == 2 and model.config.hidden == 16
+    s1 = ckpt.load_checkpoint(run / "stage1.pt")["model_state"]
+    assert all(torch.equal(v, meta["model_state"][k]) for k, v in s1.items() if k.startswith("denoiser."))
+    assert json.loads((run / "config.json").read_text()).keys() == {"stage1", "stage2"}
+    (tmp_path / "hivt.toml").write_text(TINY_ADM.split("denoiser_layers")[0] + "\n[train]\nepochs = 1\nbatch_size = 3\n")
+    res = runner.invoke(cli, ["train", "--model", "hivt", "--shards", str(shards), "--out", str(tmp_path / "hivt"),
+                              "--config", str(tmp_path / "hivt.toml"), "--val-split", "none"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert ckpt.load_checkpoint(tmp_path / "hivt" / "stage1.pt", expect_model="hivt")["step"] == 2
+    with pytest.raises(AdmbenchError, match="stage"):
+        cli.main(["train", "--model", "hivt", "--stage", "2", "--shards", str(shards),
+                  "--from", str(tmp_path / "hivt" / "stage1.pt")], standalone_mode=False)
+
+
+def test_bf16_autocast_trains(tmp_path: Path) -> None:
+    result = _run(tmp_path, epochs=1, bf16=True)
+    assert len(result.losses) == 5 and all(torch.isfinite(torch.tensor(result.losses)))

@@ -144,25 +144,32 @@ def make_scenes(count: int, seed: int = 0, actors: int = 4, lanes: int = 6) -> l
     return [random_scene(rng, num_actors=actors, num_lanes=lanes, seq_id=seed * 1000 + i) for i in range(count)]
 
 
-def _ddp_main(out: str, stage: int, max_steps: int | None, resume: bool) -> None:
-    """One torchrun worker: train the tiny model on 16 scenes (sharded by rank), record the losses."""
+def _ddp_main(out: str, jobs: list[str]) -> None:
+    """One torchrun worker: run ``jobs`` ("STAGE:MAX_STEPS[:resume]") in one process group on 16 scenes
+    (sharded by rank); append each job's losses to OUT/losses-stage{k}-rank{r}.jsonl."""
     import json
-    import os
+
+    import torch.distributed as dist
 
     from admbench.training import train
 
     install_fake_zoo()
-    rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-    loader = MemoryLoader(make_scenes(16), batch_size=2, seed=3, rank=rank, world_size=world)
-    val = MemoryLoader(make_scenes(4, seed=1), batch_size=4, shuffle=False) if rank == 0 else None
-    init = str(Path(out) / "stage1.pt") if stage == 2 and not resume else None
-    result = train(None, out, stage=stage, model="tiny" if stage == 1 else None, init_from=init, resume=resume,
-                   config={"epochs": 1, "max_steps": max_steps, "checkpoint_every": 2, "num_threads": 1},
-                   train_loader=loader, val_loader=val)
-    with open(Path(out) / f"losses-stage{stage}-rank{rank}.jsonl", "a") as fh:
-        fh.write(json.dumps(result.losses) + "\n")
+    dist.init_process_group("gloo")  # owned by the caller: train() must join it, not re-create it
+    rank, world = dist.get_rank(), dist.get_world_size()
+    for job in jobs:
+        stage_s, max_s, *flag = job.split(":")
+        stage, resume = int(stage_s), flag == ["resume"]
+        loader = MemoryLoader(make_scenes(16), batch_size=2, seed=3, rank=rank, world_size=world)
+        val = MemoryLoader(make_scenes(4, seed=1), batch_size=4, shuffle=False) if rank == 0 else None
+        init = str(Path(out) / "stage1.pt") if stage == 2 and not resume else None
+        result = train(None, out, stage=stage, model="tiny" if stage == 1 else None, init_from=init, resume=resume,
+                       config={"epochs": 1, "max_steps": None if max_s == "none" else int(max_s),
+                               "checkpoint_every": 2, "num_threads": 1},
+                       train_loader=loader, val_loader=val)
+        with open(Path(out) / f"losses-stage{stage}-rank{rank}.jsonl", "a") as fh:
+            fh.write(json.dumps(result.losses) + "\n")
+    dist.destroy_process_group()
 
 
 if __name__ == "__main__":
-    _ddp_main(sys.argv[1], int(sys.argv[2]), int(sys.argv[3]) if sys.argv[3] != "none" else None,
-              len(sys.argv) > 4 and sys.argv[4] == "resume")
+    _ddp_main(sys.argv[1], sys.argv[2:])
