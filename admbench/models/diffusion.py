@@ -20,6 +20,10 @@ import math
 import torch
 
 
+def _sqrt(x: torch.Tensor | float) -> torch.Tensor | float:
+    return x.sqrt() if torch.is_tensor(x) else math.sqrt(x)
+
+
 class NoiseSchedule:
     """Betas ('linear' 1e-4..0.02 by default, or 'cosine'), alphas, alpha_bar and the DDPM algebra."""
 
@@ -45,32 +49,37 @@ class NoiseSchedule:
         self.posterior_variance = betas * (1 - self.alpha_bar_prev) / (1 - self.alpha_bar)
         self.posterior_coef_x0 = betas * self.alpha_bar_prev.sqrt() / (1 - self.alpha_bar)
         self.posterior_coef_xt = (1 - self.alpha_bar_prev) * self.alphas.sqrt() / (1 - self.alpha_bar)
+        self._cache: dict[tuple[int, torch.device, torch.dtype], torch.Tensor] = {}
 
-    @staticmethod
-    def at(table: torch.Tensor, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
-        """table[t] as ``like``'s dtype/device, shaped to broadcast over like's trailing dims."""
+    def at(self, table: torch.Tensor, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor | float:
+        """table[t]: a Python float for an int t (samplers: no host-to-device copy per step), else a
+        tensor of ``like``'s dtype/device shaped to broadcast over like's trailing dims."""
         if not torch.is_tensor(t):
-            return table[int(t)].to(dtype=like.dtype, device=like.device)
-        value = table.to(like.device)[t.to(like.device).long()].to(like.dtype)
+            return float(table[int(t)])
+        key = (id(table), like.device, like.dtype)
+        cached = self._cache.get(key)
+        if cached is None:
+            cached = self._cache[key] = table.to(device=like.device, dtype=like.dtype)
+        value = cached[t.to(like.device).long()]
         return value.reshape(value.shape + (1,) * (like.dim() - value.dim()))
 
     def q_sample(self, x0: torch.Tensor, t: torch.Tensor | int, noise: torch.Tensor) -> torch.Tensor:
         """x_t = sqrt(ab_t) x0 + sqrt(1 - ab_t) noise (t broadcast over x0's leading dims)."""
         ab = self.at(self.alpha_bar, t, x0)
-        return ab.sqrt() * x0 + (1 - ab).sqrt() * noise
+        return _sqrt(ab) * x0 + _sqrt(1 - ab) * noise
 
     def eps_to_x0(self, x_t: torch.Tensor, t: torch.Tensor | int, eps: torch.Tensor) -> torch.Tensor:
         ab = self.at(self.alpha_bar, t, x_t)
-        return (x_t - (1 - ab).sqrt() * eps) / ab.sqrt()
+        return (x_t - _sqrt(1 - ab) * eps) / _sqrt(ab)
 
     def x0_to_eps(self, x_t: torch.Tensor, t: torch.Tensor | int, x0: torch.Tensor) -> torch.Tensor:
         ab = self.at(self.alpha_bar, t, x_t)
-        return (x_t - ab.sqrt() * x0) / (1 - ab).sqrt()
+        return (x_t - _sqrt(ab) * x0) / _sqrt(1 - ab)
 
     def posterior_mean(self, x0: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor | int) -> torch.Tensor:
         return self.at(self.posterior_coef_x0, t, x_t) * x0 + self.at(self.posterior_coef_xt, t, x_t) * x_t
 
-    def posterior_var(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor:
+    def posterior_var(self, t: torch.Tensor | int, like: torch.Tensor) -> torch.Tensor | float:
         return self.at(self.posterior_variance, t, like)
 
     def split_output(self, model_output: torch.Tensor, x_t: torch.Tensor, t: torch.Tensor | int,

@@ -15,6 +15,7 @@ network is called once per step on everything at once (all K modes of all actors
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -80,7 +81,7 @@ class DDPMSampler(Sampler):
         if t == 0:
             return StepOutput(mean, x0)
         table = s.betas if self.variance == "beta" else s.posterior_variance
-        return StepOutput(mean + s.at(table, t, sample).sqrt() * _noise(sample, generator), x0)
+        return StepOutput(mean + math.sqrt(s.at(table, t, sample)) * _noise(sample, generator), x0)
 
 
 class ADMSampler(DDPMSampler):
@@ -131,14 +132,12 @@ class DDIMSampler(Sampler):
         s = self.schedule
         eps, x0 = s.split_output(model_output, sample, t, self.prediction_type)
         prev = self._prev[t]
-        ab = s.alpha_bar[t]
-        ab_prev = s.alpha_bar[prev] if prev >= 0 else torch.ones((), dtype=torch.float64)
-        sigma = self.eta * ((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev)).sqrt()
-        dir_coef = (1 - ab_prev - sigma ** 2).clamp_min(0).sqrt()
-        cast = {"dtype": sample.dtype, "device": sample.device}
-        out = ab_prev.sqrt().to(**cast) * x0 + dir_coef.to(**cast) * eps
+        ab = float(s.alpha_bar[t])
+        ab_prev = float(s.alpha_bar[prev]) if prev >= 0 else 1.0
+        sigma = self.eta * math.sqrt((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev))
+        out = math.sqrt(ab_prev) * x0 + math.sqrt(max(1 - ab_prev - sigma ** 2, 0.0)) * eps
         if self.eta > 0 and prev >= 0:
-            out = out + sigma.to(**cast) * _noise(sample, generator)
+            out = out + sigma * _noise(sample, generator)
         return StepOutput(out, x0)
 
 
