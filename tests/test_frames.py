@@ -53,10 +53,40 @@ class ToyMap:
         q, lane = np.nonzero(hit)
         return q.astype(np.int64), lane.astype(np.int64)
 
-    # the two calls HiVT makes on ArgoverseMap, for the reference
+    # the ArgoverseMap calls HiVT makes, for the reference
     def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
         _, rows = self.lane_rows_in_boxes(np.array([[x, y]]), radius)
         return [int(self.lane_ids[r]) for r in rows]
+
+    def centerline_of(self, lane_id: int) -> np.ndarray:
+        return self.line_of[lane_id]
+
+    def attributes_of(self, lane_id: int) -> tuple[bool, str, bool]:
+        return self.attrs[lane_id]
+
+
+class RealMap:
+    """The project's CityMap seen through the ArgoverseMap calls HiVT makes (for the reference)."""
+
+    def __init__(self, city_map) -> None:
+        self.cm = city_map
+
+    def lane_rows_in_boxes(self, xy, radius):
+        return self.cm.lane_rows_in_boxes(xy, radius)
+
+    def __getattr__(self, name):
+        return getattr(self.cm, name)
+
+    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
+        return [int(i) for i in self.cm.lane_ids_in_xy_bbox(x, y, radius)]
+
+    def centerline_of(self, lane_id: int) -> np.ndarray:
+        return self.cm.centerline(int(self.cm.row_of(lane_id)))
+
+    def attributes_of(self, lane_id: int) -> tuple[bool, str, bool]:
+        row = int(self.cm.row_of(lane_id))
+        return (bool(self.cm.is_intersections[row]), TURN_DIRECTIONS[int(self.cm.turn_directions[row])],
+                bool(self.cm.traffic_controls[row]))
 
 
 def raw_from_rows(rows: list[Row], seq_id: int = 1, city: str = "PIT") -> RawScene:
@@ -129,11 +159,11 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
     p19 = torch.matmul(p19 - origin, rot).float()
     lp, lv, inter, turn, tc = [], [], [], [], []
     for lane_id in lane_ids:
-        c = torch.from_numpy(amap.line_of[lane_id]).float()
+        c = torch.from_numpy(np.ascontiguousarray(amap.centerline_of(lane_id)[:, :2])).float()
         c = torch.matmul(c - origin, rot)
         lp.append(c[:-1])
         lv.append(c[1:] - c[:-1])
-        a = amap.attrs[lane_id]
+        a = amap.attributes_of(lane_id)
         k = len(c) - 1
         inter.append(int(a[0]) * torch.ones(k, dtype=torch.uint8))
         turn.append(TURN_DIRECTIONS.index(a[1]) * torch.ones(k, dtype=torch.uint8))
@@ -159,8 +189,21 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
 def assert_matches(scene, ref: dict) -> None:
     scene.validate()
     close = {"atol": 2e-4, "rtol": 1e-6}
-    for name in ("positions", "x", "rotate_angles", "lane_positions", "lane_vectors", "lane_actor_vectors"):
+    for name in ("positions", "x", "lane_positions", "lane_vectors", "lane_actor_vectors"):
         np.testing.assert_allclose(getattr(scene, name), ref[name].numpy(), err_msg=name, **close)
+    # a heading is atan2 of a float32 displacement: its float32 error is ~ulp(position) / |displacement|
+    # (a car creeping by millimetres), so compare the angle scaled by the displacement it comes from
+    ref_angles = ref["rotate_angles"].numpy().astype(np.float64)
+    d_angle = np.angle(np.exp(1j * (scene.rotate_angles.astype(np.float64) - ref_angles)))
+    hist = ~ref["padding_mask"].numpy()[:, :20]
+    steps = np.arange(20)
+    last = np.where(hist, steps, -1).max(1)
+    second = np.where(hist & (steps != last[:, None]), steps, -1).max(1)
+    pos = ref["positions"].numpy()
+    ar = np.arange(len(last))
+    length = np.where(second >= 0, np.linalg.norm(pos[ar, last] - pos[ar, np.maximum(second, 0)], axis=-1), 0)
+    assert np.all(np.abs(d_angle) * length <= 5e-4), "rotate_angles"
+    assert np.all(((scene.rotate_angles == 0) == (ref_angles == 0)) | (length < 1e-3)), "rotate_angles zeros"
     if ref["y"] is None:
         assert scene.y is None
     else:
@@ -349,3 +392,49 @@ def test_av_without_20_rows_is_a_user_error():
     rows = interleave(track(AV_TRACK_ID, "AV", range(10)), AGENT)
     with pytest.raises(AdmbenchError, match="1.csv"):
         build_scene(raw_from_rows(rows), ROAD, "train")
+
+
+def real_rows(data: bytes) -> tuple[list[Row], str]:
+    """A real CSV's rows in file order, parsed with the csv module (independent of csv_reader)."""
+    import csv
+    import io
+
+    reader = csv.DictReader(io.StringIO(data.decode()))
+    rows, city = [], None
+    for r in reader:
+        rows.append(Row(float(r["TIMESTAMP"]), r["TRACK_ID"], r["OBJECT_TYPE"], float(r["X"]), float(r["Y"])))
+        city = city or r["CITY_NAME"]
+    return rows, city
+
+
+@pytest.mark.realdata
+def test_real_scenes_match_reference_and_csv_reader(real_root):
+    import tarfile
+
+    from admbench.converters.csv_reader import read_scenario
+    from admbench.converters.hdmap import HDMap
+
+    hd = HDMap(real_root / "map_files")
+    checked = 0
+    with tarfile.open(real_root / "forecasting_val_mini.tar.gz") as tar:
+        for member in tar:
+            if not member.name.endswith(".csv"):
+                continue
+            data = tar.extractfile(member).read()
+            rows, city = real_rows(data)
+            mine = raw_from_rows(rows, seq_id=int(member.name.rsplit("/", 1)[1][:-4]), city=city)
+            amap = RealMap(hd.city(city))
+            scene = build_scene(mine, amap, "val")
+            assert_matches(scene, hivt_reference(rows, amap, "val"))
+            assert scene.num_lanes > 0 and scene.lane_actor_index.shape[1] > 0
+            theirs = read_scenario(data, name=member.name, split="val")
+            assert theirs.track_ids[:theirs.num_observed] == mine.track_ids[:mine.num_observed]
+            for name in ("positions", "valid", "timestamps", "object_types"):
+                np.testing.assert_array_equal(getattr(theirs, name)[:mine.num_observed],
+                                              getattr(mine, name)[:mine.num_observed], err_msg=name)
+            assert (theirs.av_index, theirs.agent_index) == (mine.av_index, mine.agent_index)
+            if theirs.rows_at_19 is not None:
+                np.testing.assert_array_equal(theirs.rows_at_19, mine.rows_at_19)
+            checked += 1
+            if checked == 3:
+                break
