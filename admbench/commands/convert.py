@@ -51,7 +51,7 @@ class _ConvertGroup(click.Group):
 @click.option("--split", "splits", default=None,
               help="Comma-separated splits (train,val,test_obs,forecasting_sample or test,sample); default: all found.")
 @click.option("--workers", type=int, default=1, show_default=True, help="Worker processes.")
-@click.option("--shard-size", type=int, default=1024, show_default=True, help="Scenes per shard.")
+@click.option("--shard-size", type=int, default=512, show_default=True, help="Scenes per shard (worker memory grows with it).")
 @click.option("--num-partitions", type=int, default=1, show_default=True,
               help="Split the shards over this many independent runs (e.g. machines).")
 @click.option("--partition", type=int, default=0, show_default=True, help="Which partition this run converts.")

@@ -58,8 +58,8 @@ SPLIT_ORDER = ("train", "val", "test", "sample")
 SPLIT_ALIASES = {"train": "train", "val": "val", "test": "test", "test_obs": "test", "sample": "sample",
                  "forecasting_sample": "sample"}
 FORMATS = ("parquet", "mcap")
-BUFFER_BYTES = 256 << 20  # raw CSV bytes held for shards still waiting for files
-DEFAULT_SHARD_SIZE = 1024
+BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
+DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,10 @@ since real Argoverse sampling is not uniform):
   timestamp with a box per present actor (optional);
 - one MCAP metadata record ``admbench.scene`` (seq_id, city, split, source, counts, times).
 
-Chunks are LZ4-compressed (half the CPU of zstd for ~13% more bytes: this is the replay path, written
-beside Parquet on every conversion). Each scene's messages form their own chunk (the writer is flushed at every scene boundary), so a
-reader seeking to one scene decompresses only that scene.
+Chunks are LZ4-compressed (half the CPU of zstd for ~13% more bytes: this is the replay path,
+written beside Parquet on every conversion). Each scene's messages form their own chunk (the
+writer is flushed at every scene boundary), so a reader seeking to one scene decompresses only
+that scene.
 
 The Foxglove messages are built with numpy: every box, point and colour is a fixed-size
 protobuf record, so whole arrays of them are laid out as structured numpy records and
