@@ -160,3 +160,18 @@ def test_corrupt_listed_shard_is_a_user_error(shards, tmp_path: Path):
     (tmp_path / "train" / "train-00000.parquet").unlink()
     with pytest.raises(AdmbenchError, match="missing"):
         SceneLoader(tmp_path, "train", batch_size=2)
+
+
+def test_bench_loader_command(shards, tmp_path: Path):
+    from click.testing import CliRunner
+
+    from admbench.bench.loader import command
+
+    root, ordered = shards
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(command, ["--shards", str(root), "--batch-size", "8", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "floor: pyarrow read_table" in result.output and "cached, later epoch" in result.output
+    report = json.loads(out.read_text())
+    assert report["num_scenes"] == len(ordered) and report["peak_rss_mb"] > 0 and "cpu" in report["machine"]
+    assert all(r["scenes"] == len(ordered) for r in report["results"].values())
