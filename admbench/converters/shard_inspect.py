@@ -127,10 +127,18 @@ def inspect_shards(path: Path, verify: bool = False, scene: int | None = None) -
         out.append(row)
         totals["scenes"] += split["num_scenes"]
     out.append(f"total: {totals['scenes']} scenes, " + ", ".join(f"{f} {totals[f] / 1e6:.2f} MB" for f in formats))
+    from admbench.schemas.arrow import SCHEMA_VERSION
+
+    if (verify or scene is not None) and manifest["schema_version"] != SCHEMA_VERSION:
+        raise AdmbenchError(f"shards written with scene schema version {manifest['schema_version']}; this admbench "
+                            f"reads version {SCHEMA_VERSION}: convert the data again (admbench convert --overwrite)",
+                            root / "manifest.json")
     if verify:
         checked, problems = verify_shards(root, manifest)
         if problems:
-            raise AdmbenchError(f"{len(problems)} of {checked} shard files failed verification: " + "; ".join(problems))
+            more = f"; and {len(problems) - 5} more" if len(problems) > 5 else ""
+            raise AdmbenchError(f"{len(problems)} of {checked} shard files failed verification: "
+                                + "; ".join(problems[:5]) + more)
         out.append(f"verify: {checked} files OK (size, sha256, every scene decoded and validated)")
     if scene is not None:
         found = []
