@@ -123,3 +123,15 @@ def test_output_shapes_and_gradients() -> None:
     assert out.local.shape == (b.num_actors, 16) and out.global_.shape == (b.num_actors, 16)
     (out.local.sum() + out.global_.sum()).backward()
     assert all(p.grad is not None for p in enc.parameters())
+
+
+def test_targets_only_pass_equals_full_pass(encoder: HiVTEncoder) -> None:
+    """The inference shortcut (embed only what the AGENTs depend on) changes no computed row."""
+    scenes = random_scenes(10, 3, num_actors=9, num_lanes=40)
+    b = collate(scenes)
+    with torch.no_grad():
+        full = encoder(b)
+        for targets in (b.agent_index, torch.tensor([2, 5]), torch.arange(b.num_actors)):
+            part = encoder(b, targets)
+            assert torch.allclose(part.local[targets], full.local[targets], atol=1e-5)
+            assert torch.allclose(part.global_[targets], full.global_[targets], atol=1e-5)

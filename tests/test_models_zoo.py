@@ -199,3 +199,11 @@ def test_overfit_one_batch(batch, name: str, stage: int) -> None:
         opt.step()
     after = _fixed_loss(model, batch, stage)
     assert after < before - 0.5 * abs(before) or after < before - 2.0, (before, after)
+
+
+def test_predict_for_agents_matches_all_actors(batch) -> None:
+    model = small("hivt")
+    every = model.predict(batch, actor_index=torch.arange(batch.num_actors))
+    agents = model.predict(batch)
+    assert torch.allclose(every.trajectories[batch.agent_index], agents.trajectories, atol=1e-5)
+    assert torch.allclose(every.probabilities[batch.agent_index], agents.probabilities, atol=1e-6)

@@ -99,10 +99,14 @@ class DiffusionForecaster(ForecastModel):
         return self
 
     # ------------------------------------------------------------------ pieces
-    def encode(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(local, global, phi_agg), each [N, D]."""
-        out = self.encoder(batch)
-        return out.local, out.global_, self.aggregator(out.local, out.global_)
+    def encode(self, batch: Batch, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(local, global, phi_agg) of all actors [N, D], or of ``targets`` only [A, D] (the encoder
+        then computes just what those actors depend on)."""
+        out = self.encoder(batch, targets)
+        if targets is None:
+            return out.local, out.global_, self.aggregator(out.local, out.global_)
+        local, glob = out.local[targets], out.global_[targets]
+        return local, glob, self.aggregator(local, glob)
 
     def denoise_fn(self, phi: torch.Tensor, k: int):  # noqa: ANN201 - closure for run_sampler
         """model_fn(x_t [A*K, 30, 2], t) for actors with context phi [A, D], K samples each."""
@@ -208,8 +212,7 @@ class DiffusionForecaster(ForecastModel):
         was_training = self.training
         self.eval()
         try:
-            local, global_, phi = self.encode(batch)
-            local, global_, phi = local[idx], global_[idx], phi[idx]
+            local, global_, phi = self.encode(batch, idx)
             if smp.name == "adm":
                 start = self.estimator(phi).prior  # type: ignore[misc]
                 traj = self.run(smp, phi, k, start=start, generator=generator)

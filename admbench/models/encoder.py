@@ -138,59 +138,106 @@ class HiVTEncoder(nn.Module):
         for p in (self.bos_token, self.padding_token, self.cls_token, self.pos_embed):
             nn.init.normal_(p, mean=0.0, std=0.02)
 
-    def forward(self, batch: Batch) -> EncoderOutput:
+    def forward(self, batch: Batch, targets: torch.Tensor | None = None) -> EncoderOutput:
+        """Embeddings of all actors, or (``targets`` given, e.g. the AGENTs at inference) only of the
+        actors the targets depend on: those of the targets' scenes valid at step 19 (the global
+        graph) plus the targets. Rows outside that set are zero; computed rows are identical to a
+        full pass (agent-agent neighbours enter through raw inputs only, so they need no embedding)."""
         cos, sin = torch.cos(batch.rotate_angles), torch.sin(batch.rotate_angles)
-        local = self.local(batch, cos, sin)
-        return EncoderOutput(local=local, global_=self.global_(batch, local, cos, sin))
+        n = batch.num_actors
+        if targets is None:
+            need = None
+        else:
+            scene_on = torch.zeros(batch.num_scenes, dtype=torch.bool, device=cos.device)
+            scene_on[batch.actor_scene[targets]] = True
+            mask = scene_on[batch.actor_scene] & ~batch.padding_mask[:, NUM_HISTORY - 1]
+            mask[targets] = True
+            need = mask.nonzero(as_tuple=True)[0]
+        local = self.local(batch, cos, sin, need)
+        glob = self.global_(batch, local, cos, sin, need)
+        if need is None:
+            return EncoderOutput(local=local, global_=glob)
+        full_l = local.new_zeros((n, self.dim)).index_copy_(0, need, local)
+        full_g = glob.new_zeros((n, self.dim)).index_copy_(0, need, glob)
+        return EncoderOutput(local=full_l, global_=full_g)
 
-    def local(self, batch: Batch, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
-        n, t_obs = batch.num_actors, NUM_HISTORY
-        valid = ~batch.padding_mask[:, :t_obs]  # [N, 20]
+    @staticmethod
+    def _positions(need: torch.Tensor | None, n: int, device: torch.device) -> torch.Tensor | None:
+        """Row of each actor among ``need`` (-1 if absent), None for all actors."""
+        if need is None:
+            return None
+        inv = torch.full((n,), -1, dtype=torch.long, device=device)
+        inv[need] = torch.arange(need.shape[0], device=device)
+        return inv
+
+    def local(self, batch: Batch, cos: torch.Tensor, sin: torch.Tensor,
+              need: torch.Tensor | None = None) -> torch.Tensor:
+        """[N, D] local embeddings ([len(need), D] for the actors ``need`` when given)."""
+        n_all, t_obs = batch.num_actors, NUM_HISTORY
+        inv = self._positions(need, n_all, cos.device)
+        rows = slice(None) if need is None else need
+        n = n_all if need is None else need.shape[0]
+        valid_all = ~batch.padding_mask[:, :t_obs]  # [N, 20]
+        valid = valid_all[rows]
         # centre embeddings of every (t, i), time-major
-        x_rot = rotate(batch.x, cos[:, None], sin[:, None])  # [N, 20, 2]
+        x_rot = rotate(batch.x[rows], cos[rows, None], sin[rows, None])  # [n, 20, 2]
         center = self.center_embed(x_rot.transpose(0, 1).reshape(t_obs * n, 2)).view(t_obs, n, self.dim)
-        center = torch.where(batch.bos_mask.t()[..., None], self.bos_token[:, None, :], center)
+        center = torch.where(batch.bos_mask[rows].t()[..., None], self.bos_token[:, None, :], center)
         center = center.reshape(t_obs * n, self.dim)
         # AA edges of all steps: same-scene pairs, both valid at t, closer than the radius
         src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
+        if inv is not None:
+            on = inv[dst] >= 0
+            src, dst = src[on], dst[on]
         pos = batch.positions[:, :t_obs]
         rel = pos.index_select(0, src) - pos.index_select(0, dst)  # [P, 20, 2]
-        keep = valid.index_select(0, src) & valid.index_select(0, dst) & (rel.square().sum(-1) < self.radius ** 2)
+        keep = (valid_all.index_select(0, src) & valid_all.index_select(0, dst)
+                & (rel.square().sum(-1) < self.radius ** 2))
         p_idx, t_idx = keep.nonzero(as_tuple=True)
         e_src, e_dst = src[p_idx], dst[p_idx]
         c, s = cos[e_dst], sin[e_dst]
         nbr_inputs = [rotate(batch.x[e_src, t_idx], c, s), rotate(rel[p_idx, t_idx], c, s)]
-        node_dst = t_idx * n + e_dst
+        node_dst = t_idx * n + (e_dst if inv is None else inv[e_dst])
         h = center
         for layer in self.aa_layers:
             h = layer(h, nbr_inputs, node_dst)
         # temporal: padded steps -> padding token, CLS appended, causal transformer, CLS out
-        h = h.view(t_obs, n, self.dim).transpose(0, 1)  # [N, 20, D]
+        h = h.view(t_obs, n, self.dim).transpose(0, 1)  # [n, 20, D]
         h = torch.where(valid[..., None], h, self.padding_token[None])
         h = torch.cat([h, self.cls_token.expand(n, 1, self.dim)], dim=1) + self.pos_embed[None]
-        h = self.temporal(h, mask=self.causal_mask, is_causal=True)[:, -1]  # [N, D]
+        h = self.temporal(h, mask=self.causal_mask, is_causal=True)[:, -1]  # [n, D]
         # AL interaction over lane_actor_index (within the radius)
         lane, actor = batch.lane_actor_index[0], batch.lane_actor_index[1]
         vec = batch.lane_actor_vectors
         near = vec.square().sum(-1) < self.radius ** 2
+        if inv is not None:
+            near &= inv[actor] >= 0
         if not bool(near.all()):
             lane, actor, vec = lane[near], actor[near], vec[near]
         c, s = cos[actor], sin[actor]
         lane_inputs = [rotate(batch.lane_vectors[lane], c, s), rotate(vec, c, s)]
         cats = [batch.is_intersections[lane], batch.turn_directions[lane], batch.traffic_controls[lane]]
+        dst_al = actor if inv is None else inv[actor]
         for layer in self.al_layers:
-            h = layer(h, lane_inputs, cats, actor)
+            h = layer(h, lane_inputs, cats, dst_al)
         return h
 
-    def global_(self, batch: Batch, local: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    def global_(self, batch: Batch, local: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor,
+                need: torch.Tensor | None = None) -> torch.Tensor:
+        """Global embeddings for the rows of ``local`` (all actors, or ``need``)."""
         valid19 = ~batch.padding_mask[:, NUM_HISTORY - 1]
         src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
         keep = valid19[src] & valid19[dst]
+        inv = self._positions(need, batch.num_actors, cos.device)
+        if inv is not None:
+            keep &= inv[dst] >= 0  # then src (same scene, valid at 19) is needed too
         src, dst = src[keep], dst[keep]
         pos = batch.positions[:, NUM_HISTORY - 1]
         rel_pos = rotate(pos[src] - pos[dst], cos[dst], sin[dst])
         dtheta = batch.rotate_angles[src] - batch.rotate_angles[dst]
         edge = self.rel_embed([rel_pos, torch.stack([torch.cos(dtheta), torch.sin(dtheta)], -1)])
+        if inv is not None:
+            src, dst = inv[src], inv[dst]
         h = local
         for layer in self.global_layers:
             h = layer(h, edge, src, dst)

@@ -33,9 +33,12 @@ class HiVTModel(ForecastModel):
         self.requires_grad_(True)
         return list(self.parameters())
 
-    def forward(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        out = self.encoder(batch)
-        return self.decoder(out.local, out.global_)
+    def forward(self, batch: Batch, targets: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """loc, scale [N, K, 30, 2] and pi [N, K] for all actors, or for ``targets`` only ([A, ...])."""
+        out = self.encoder(batch, targets)
+        if targets is None:
+            return self.decoder(out.local, out.global_)
+        return self.decoder(out.local[targets], out.global_[targets])
 
     def losses(self, batch: Batch, stage: int = 1) -> dict[str, torch.Tensor]:
         if stage != 1:
@@ -61,7 +64,7 @@ class HiVTModel(ForecastModel):
         was_training = self.training
         self.eval()
         try:
-            loc, _, pi = self(batch)
+            loc, _, pi = self(batch, idx)
         finally:
             self.train(was_training)
-        return Forecast(actor_index=idx, trajectories=loc[idx].float(), probabilities=F.softmax(pi[idx], -1).float())
+        return Forecast(actor_index=idx, trajectories=loc.float(), probabilities=F.softmax(pi, -1).float())
