@@ -57,6 +57,16 @@ def _prepare_target(out: Path, overwrite: bool) -> None:
         raise AdmbenchError("directory is not empty (pass --overwrite to replace it)", out)
 
 
+def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int]) -> tuple[str, int, int, int]:
+    """Simulate and write one batch; returns (city, scenes, rows, bytes). Runs in a worker too."""
+    folder, seed, city, split_index, chunk, seq_ids, steps = task
+    city_index = CITIES.index(city)
+    batch_rng = np.random.default_rng([seed, split_index, city_index, chunk])
+    batch = simulate_batch(route_library(city), batch_rng, len(seq_ids))
+    written = write_scene_files(folder, seq_ids, batch_csv_texts(batch, steps))
+    return city, len(seq_ids), int(batch.valid[:, :steps].sum()), written
+
+
 def write_synthetic_root(
     out: Path,
     scenes: int,
@@ -65,13 +75,16 @@ def write_synthetic_root(
     *,
     overwrite: bool = False,
     progress: bool = False,
+    workers: int = 1,
 ) -> dict:
     """Write a complete synthetic Argoverse 1 root at ``out``; returns what was written.
 
-    ``split_fractions`` are the train / val / test_obs shares. Everything is written into a
-    temporary sibling directory that is renamed to ``out`` only when complete, so an interrupted
-    run leaves nothing half-written. Returns ``{"root", "seed", "scenes", "splits": {split: n},
-    "cities": {city: n}, "rows", "bytes", "map_files": [names]}``.
+    ``split_fractions`` are the train / val / test_obs shares (normalised). The files depend only
+    on (scenes, seed, split_fractions), not on ``workers``. Everything is written into a temporary
+    sibling directory that is renamed to ``out`` only when complete, so an interrupted run leaves
+    nothing half-written; a non-empty ``out`` is refused unless ``overwrite``. Returns
+    ``{"root", "seed", "scenes", "splits": {split: n}, "cities": {city: n}, "rows", "bytes",
+    "map_files": [names]}``.
     """
     out = Path(out)
     counts = split_counts(scenes, split_fractions)
@@ -85,6 +98,16 @@ def write_synthetic_root(
     city_of = rng.random(scenes) < 0.46  # True = PIT, about the real PIT / MIA mix
     summary: dict = {"root": str(out), "seed": seed, "scenes": scenes, "splits": counts,
                      "cities": dict.fromkeys(CITIES, 0), "rows": 0, "bytes": 0, "map_files": []}
+    tasks = []
+    start = 0
+    for split_index, split in enumerate(SPLITS):
+        ids, pit = seq_ids[start : start + counts[split]], city_of[start : start + counts[split]]
+        start += counts[split]
+        steps = OBS_STEPS if split == "test_obs" else NUM_STEPS
+        for city in CITIES:
+            city_ids = ids[pit] if city == "PIT" else ids[~pit]
+            for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
+                tasks.append((tmp / split / "data", seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -94,27 +117,17 @@ def write_synthetic_root(
         map_dir = tmp / "map_files"
         for city in CITIES:
             summary["map_files"] += [p.name for p in write_map_files(build_network(city), map_dir)]
-        start = 0
-        for split_index, split in enumerate(SPLITS):
-            ids = seq_ids[start : start + counts[split]]
-            pit = city_of[start : start + counts[split]]
-            start += counts[split]
-            folder = tmp / split / "data"
-            folder.mkdir(parents=True, exist_ok=True)
-            steps = OBS_STEPS if split == "test_obs" else NUM_STEPS
-            for city_index, city in enumerate(CITIES):
-                city_ids = ids[pit] if city == "PIT" else ids[~pit]
-                lib = route_library(city)
-                for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
-                    part = city_ids[lo : lo + BATCH]
-                    batch_rng = np.random.default_rng([seed, split_index, city_index, chunk])
-                    batch = simulate_batch(lib, batch_rng, len(part))
-                    texts = batch_csv_texts(batch, steps)
-                    summary["bytes"] += write_scene_files(folder, part, texts)
-                    summary["rows"] += int(batch.valid[:, :steps].sum())
-                    summary["cities"][city] += len(part)
-                    if bar is not None:
-                        bar.update(len(part))
+        for split in SPLITS:
+            (tmp / split / "data").mkdir(parents=True, exist_ok=True)
+        if workers > 1 and len(tasks) > 1:
+            import multiprocessing
+
+            # spawn, not fork: polars keeps a thread pool, and forked children of it can deadlock
+            with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+                results = pool.imap(_write_batch, tasks)
+                _collect(results, summary, bar)
+        else:
+            _collect(map(_write_batch, tasks), summary, bar)
         _publish(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -123,6 +136,15 @@ def write_synthetic_root(
         if bar is not None:
             bar.close()
     return summary
+
+
+def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, tqdm
+    for city, n, rows, written in results:
+        summary["cities"][city] += n
+        summary["rows"] += rows
+        summary["bytes"] += written
+        if bar is not None:
+            bar.update(n)
 
 
 def _publish(tmp: Path, out: Path) -> None:

@@ -8,6 +8,7 @@ into per-scene files at newline offsets, so no Python loop touches a row.
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -22,8 +23,8 @@ _TYPE_NAMES = pl.Series("OBJECT_TYPE", ["AV", "AGENT", "OTHERS"], dtype=pl.Strin
 _ID_PREFIX = AV_TRACK_ID[:24]  # "00000000-0000-0000-0000-"
 
 
-def batch_csv_texts(batch: SceneBatch, steps: int = NUM_STEPS) -> list[bytes]:
-    """The CSV bytes of every scene of ``batch``, keeping only rows of the first ``steps`` stamps."""
+def batch_csv_texts(batch: SceneBatch, steps: int = NUM_STEPS) -> list[memoryview]:
+    """The CSV rows (no header) of every scene of ``batch``, only rows of the first ``steps`` stamps."""
     b = batch.num_scenes
     n_slots = int(batch.slot.max()) + 1
     grid = np.zeros((b, steps, n_slots), dtype=bool)
@@ -42,20 +43,26 @@ def batch_csv_texts(batch: SceneBatch, steps: int = NUM_STEPS) -> list[bytes]:
             "Y": batch.positions[ra, rt, 1],
         }
     ).with_columns(pl.lit(batch.city).alias("CITY_NAME"))
-    text = frame.write_csv(include_header=False).encode("ascii")
+    sink = io.BytesIO()
+    frame.write_csv(sink, include_header=False)
+    text = sink.getvalue()
     ends = np.flatnonzero(np.frombuffer(text, dtype=np.uint8) == 10) + 1
     cut = np.concatenate([[0], ends[np.cumsum(np.bincount(rb, minlength=b)) - 1]])
-    return [HEADER + text[cut[i] : cut[i + 1]] for i in range(b)]
+    view = memoryview(text)
+    return [view[cut[i] : cut[i + 1]] for i in range(b)]
 
 
-def write_scene_files(folder: Path, seq_ids: np.ndarray, texts: list[bytes]) -> int:
-    """Write ``<seq_id>.csv`` files into ``folder`` (a temporary tree renamed whole when done)."""
+def write_scene_files(folder: Path, seq_ids: np.ndarray, texts: list[memoryview]) -> int:
+    """Write ``<seq_id>.csv`` files (header + rows) into ``folder``; returns the bytes written.
+
+    The caller writes into a temporary tree that is renamed whole when complete.
+    """
     folder.mkdir(parents=True, exist_ok=True)
     total = 0
     for sid, text in zip(seq_ids.tolist(), texts):
         fd = os.open(folder / f"{sid}.csv", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
-            total += os.write(fd, text)
+            total += os.write(fd, HEADER) + os.write(fd, text)
         finally:
             os.close(fd)
     return total

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from admbench.converters.hdmap import map_filenames
 from admbench.converters.synth.network import RoadNetwork
 
 _TURN_NAMES = ("NONE", "LEFT", "RIGHT")
@@ -23,36 +24,11 @@ HALLUC_HALF_WIDTH = 1.9  # m: half of the 3.8 m lane polygon
 RASTER_MARGIN = 100  # m of raster around the centerline bounds
 DRIVABLE_RADIUS = 2.5  # m: a pixel is drivable within this distance of a centerline
 
-try:  # the map reader names the files; use its names when it is there
-    from admbench.converters import hdmap as _hdmap  # type: ignore[attr-defined]
-
-    _READER_IDS = getattr(_hdmap, "CITY_IDS", None)
-except ImportError:  # pragma: no cover - depends on another module being present
-    _READER_IDS = None
-
-CITY_IDS: dict[str, int] = {"PIT": 10314, "MIA": 10316}
-if isinstance(_READER_IDS, dict):
-    for _k, _v in _READER_IDS.items():
-        if isinstance(_v, int):
-            CITY_IDS[str(_k)] = _v
-
-
-def city_tag(city: str) -> str:
-    """``PIT`` -> ``PIT_10314``: the prefix of every map file name of a city."""
-    return f"{city}_{CITY_IDS[city]}"
 
 
 def map_file_names(city: str) -> dict[str, str]:
-    """The six official file names of one city, keyed by role."""
-    c = city_tag(city)
-    return {
-        "xml": f"pruned_argoverse_{c}_vector_map.xml",
-        "bbox": f"{c}_halluc_bbox_table.npy",
-        "table": f"{c}_tableidx_to_laneid_map.json",
-        "drivable": f"{c}_driveable_area_mat_2019_05_28.npy",
-        "se2": f"{c}_npyimage_to_city_se2_2019_05_28.npy",
-        "ground": f"{c}_ground_height_mat_2019_05_28.npy",
-    }
+    """The six official file names of one city, keyed by the map reader's file kinds."""
+    return map_filenames(city)
 
 
 def vector_map_xml(net: RoadNetwork) -> str:
@@ -149,10 +125,10 @@ def write_map_files(net: RoadNetwork, map_dir: Path) -> list[Path]:
     names = map_file_names(net.city)
     se2, shape = raster_transform(net)
     paths = {k: map_dir / v for k, v in names.items()}
-    _save_text(paths["xml"], vector_map_xml(net))
-    _save_npy(paths["bbox"], bbox_table(net))
-    _save_text(paths["table"], json.dumps({str(i): int(v) for i, v in enumerate(net.lane_ids.tolist())}))
-    _save_npy(paths["drivable"], drivable_raster(net, se2, shape))
-    _save_npy(paths["se2"], se2)
-    _save_npy(paths["ground"], np.zeros(shape, dtype=np.uint8))
+    _save_text(paths["vector_map"], vector_map_xml(net))
+    _save_npy(paths["bbox_table"], bbox_table(net))
+    _save_text(paths["table_index"], json.dumps({str(i): int(v) for i, v in enumerate(net.lane_ids.tolist())}))
+    _save_npy(paths["driveable_area"], drivable_raster(net, se2, shape))
+    _save_npy(paths["city_se2"], se2)
+    _save_npy(paths["ground_height"], np.zeros(shape, dtype=np.uint8))
     return list(paths.values())

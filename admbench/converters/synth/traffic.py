@@ -272,24 +272,32 @@ def _integrate(
     v^2 per metre, the capped speed changes by at most ~A_LONG per second, as a driver's would.
     Trapezoid steps over the scene's real timestamps.
     """
-    na, nt = vd.shape
-    s = np.zeros((na, nt))
-    v = np.zeros((na, nt))
-    rows = np.arange(na)
-    s[rows, anchor] = base
-    v[rows, anchor] = np.minimum(vd[rows, anchor], lib.speed_cap(route, base))
-    for k in range(nt - 1):  # forward from the anchor
-        dt = tau[:, k + 1] - tau[:, k]
-        guess = np.minimum(vd[:, k + 1], lib.speed_cap(route, s[:, k] + v[:, k] * dt))
+    s = base[:, None] + _travel(vd, tau, anchor)
+    v = vd.copy()
+    binds = (lib.speed_cap(route[:, None], s) < vd).any(axis=1)
+    idx = np.flatnonzero(binds)
+    if len(idx) == 0:
+        return v, s
+    route, base, anchor, vdt, taut = route[idx], base[idx], anchor[idx], vd[idx].T.copy(), tau[idx].T.copy()
+    nt, na = vdt.shape
+    st = np.zeros((nt, na))
+    vt = np.zeros((nt, na))
+    cols = np.arange(na)
+    st[anchor, cols] = base
+    vt[anchor, cols] = np.minimum(vdt[anchor, cols], lib.speed_cap(route, base))
+    for k in range(int(anchor.min()), nt - 1):  # forward from the anchor
+        dt = taut[k + 1] - taut[k]
+        guess = np.minimum(vdt[k + 1], lib.speed_cap(route, st[k] + vt[k] * dt))
         go = k >= anchor
-        s[:, k + 1] = np.where(go, s[:, k] + 0.5 * (v[:, k] + guess) * dt, s[:, k + 1])
-        v[:, k + 1] = np.where(go, guess, v[:, k + 1])
-    for k in range(nt - 1, 0, -1):  # backward from the anchor
-        dt = tau[:, k] - tau[:, k - 1]
-        guess = np.minimum(vd[:, k - 1], lib.speed_cap(route, s[:, k] - v[:, k] * dt))
+        st[k + 1] = np.where(go, st[k] + 0.5 * (vt[k] + guess) * dt, st[k + 1])
+        vt[k + 1] = np.where(go, guess, vt[k + 1])
+    for k in range(int(anchor.max()), 0, -1):  # backward from the anchor
+        dt = taut[k] - taut[k - 1]
+        guess = np.minimum(vdt[k - 1], lib.speed_cap(route, st[k] - vt[k] * dt))
         back = k <= anchor
-        s[:, k - 1] = np.where(back, s[:, k] - 0.5 * (v[:, k] + guess) * dt, s[:, k - 1])
-        v[:, k - 1] = np.where(back, guess, v[:, k - 1])
+        st[k - 1] = np.where(back, st[k] - 0.5 * (vt[k] + guess) * dt, st[k - 1])
+        vt[k - 1] = np.where(back, guess, vt[k - 1])
+    v[idx], s[idx] = vt.T, st.T
     return v, s
 
 
@@ -389,16 +397,16 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     # like real logs, most OTHERS are tracked for part of the scene only: enter late, leave early, or both
     cut = rng.random(na)[:, None]
     k_in = rng.integers(1, 45, na)[:, None]
-    k_len = rng.integers(3, NUM_STEPS, na)[:, None]
-    window = np.where(cut < 0.3, True, (steps >= np.where(cut < 0.55, 0, k_in)) & (steps < np.where(cut < 0.8, k_in + k_len, NUM_STEPS)))
+    k_len = (2 + 46 * rng.random(na) ** 2).astype(np.int64)[:, None]  # skewed short, like real tracks
+    window = np.where(cut < 0.22, True, (steps >= np.where(cut < 0.5, 0, k_in)) & (steps < np.where(cut < 0.5, k_len, np.where(cut < 0.78, k_in + k_len, NUM_STEPS))))
     h0 = rng.integers(0, NUM_STEPS - 6, na)[:, None]
     holes = (rng.random(na) < 0.05)[:, None] & (steps >= h0) & (steps < h0 + rng.integers(2, 7, na)[:, None])
     valid = on_route & seen & window & ~holes
     valid[kind != OTHERS] = True
     keep = valid.sum(axis=1) >= 3
 
-    sigma = np.where(kind == AV, 0.004, np.where(mode == M_PARKED, 0.05, noise))
-    positions = clean + rng.normal(0.0, 1.0, clean.shape) * sigma[:, None, None]
+    sigma = np.where(kind == AV, 0.004, np.where(mode == M_PARKED, 0.05, noise)).astype(np.float32)
+    positions = clean + rng.standard_normal(clean.shape, dtype=np.float32) * sigma[:, None, None]
 
     # track ids: per-scene counters like the real logs (AV is 0)
     num = rng.integers(1_000, 900_000, b)[scene] + 3 * slot + rng.integers(1, 4, na)

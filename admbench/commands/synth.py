@@ -1,0 +1,44 @@
+"""``admbench synth``: write a synthetic Argoverse 1 root (logic in admbench.converters.synth)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.option("--out", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Root to create: map_files/, train/data, val/data, test_obs/data.")
+@click.option("--scenes", default=2000, show_default=True, type=click.IntRange(min=1),
+              help="Scenes over all splits.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Same seed, same bytes.")
+@click.option("--val-fraction", default=0.2, show_default=True, type=click.FloatRange(0.0, 1.0),
+              help="Share of scenes in val/data.")
+@click.option("--test-fraction", default=0.1, show_default=True, type=click.FloatRange(0.0, 1.0),
+              help="Share of scenes in test_obs/data (first 20 timestamps only).")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Processes simulating and writing batches (output does not depend on it).")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty --out (only once the new root is complete).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
+def synth(out: Path, scenes: int, seed: int, val_fraction: float, test_fraction: float, workers: int,
+          overwrite: bool, as_json: bool) -> None:
+    """Write a synthetic city in the exact Argoverse 1 on-disk formats."""
+    from admbench.converters.synth import write_synthetic_root
+    from admbench.errors import AdmbenchError
+
+    train = 1.0 - val_fraction - test_fraction
+    if train < -1e-9:
+        raise AdmbenchError(f"--val-fraction + --test-fraction = {val_fraction + test_fraction:g} exceeds 1")
+    t0 = time.perf_counter()
+    summary = write_synthetic_root(out, scenes, seed, (max(train, 0.0), val_fraction, test_fraction),
+                                   overwrite=overwrite, progress=not as_json, workers=workers)
+    seconds = time.perf_counter() - t0
+    if as_json:
+        click.echo(json.dumps(summary | {"seconds": round(seconds, 3)}))
+        return
+    splits = ", ".join(f"{k} {v}" for k, v in summary["splits"].items())
+    click.echo(f"wrote {summary['root']}: {scenes} scenes ({splits}), {len(summary['map_files'])} map files, "
+               f"{summary['rows']:,} rows, {summary['bytes'] / 1e6:.1f} MB in {seconds:.1f} s")
