@@ -199,8 +199,8 @@ def _collect(parts: dict[str, list], clean: Sequence[Scene], batch: Batch, idx: 
     local = idx - ptr[scene_of]
     agent = batch.agent_index.cpu().numpy()
     parts["seq"].append(batch.seq_id.cpu().numpy()[scene_of])
-    parts["city"].append([batch.city[s] for s in scene_of])
-    parts["track"].append([clean[s].track_ids[i] for s, i in zip(scene_of, local)])
+    parts["city"].append(np.asarray(batch.city)[scene_of].tolist())
+    parts["track"].append(np.concatenate([np.asarray(s.track_ids, dtype=object) for s in clean])[idx].tolist())
     parts["actor"].append(local.astype(np.int64))
     parts["focal"].append(idx == agent[scene_of])
     parts["traj"].append(city)
