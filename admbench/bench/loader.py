@@ -12,12 +12,14 @@ sets both pyarrow's and torch's thread pools), so the figures are per core:
 4. **cached, later epoch** -- batches from the cache only: what every training epoch after the
    first costs.
 
-Scenes/s and MB/s (Parquet bytes on disk per second) for each, peak RSS of this process
+Each row is the best of ``--repeat`` runs (timing noise on a shared machine only ever slows a run
+down). Scenes/s and MB/s (Parquet bytes on disk per second) for each, peak RSS of this process
 (``resource.getrusage``), and the machine (``admbench.provenance.machine_description()``).
 """
 
 from __future__ import annotations
 
+import os
 import resource
 import time
 from pathlib import Path
@@ -25,14 +27,18 @@ from pathlib import Path
 import click
 
 
-def _timed(fn) -> tuple[float, int]:
-    start = time.perf_counter()
-    n = fn()
-    return time.perf_counter() - start, n
+def _timed(fn, repeat: int = 1) -> tuple[float, int]:
+    """Best wall time of ``repeat`` calls of ``fn`` (which returns a scene count)."""
+    best, n = float("inf"), 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        n = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, n
 
 
 def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, threads: int = 1,
-                     shuffle: bool = True) -> dict:
+                     shuffle: bool = True, repeat: int = 3) -> dict:
     """Run the four measurements and return them as a dict (see the module docstring)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -63,17 +69,23 @@ def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, t
                       "mb_per_s": nbytes / 1e6 / seconds}
 
     total = SceneLoader(shards, split, batch_size, cache=False).num_scenes_total
-    record("floor: pyarrow read_table", *_timed(floor))
-    record("(read_table, all columns)", *_timed(lambda: floor(None)))
+    record("floor: pyarrow read_table", *_timed(floor, repeat))
+    record("(read_table, all columns)", *_timed(lambda: floor(None), repeat))
     streaming = SceneLoader(shards, split, batch_size, shuffle=shuffle, cache=False)
-    record("streaming (cache off)", *_timed(lambda: epoch(streaming, 0)))
-    cached = SceneLoader(shards, split, batch_size, shuffle=shuffle, cache=True)
-    record("cached, first epoch", *_timed(lambda: epoch(cached, 0)))
-    record("cached, later epoch", *_timed(lambda: epoch(cached, 1)))
+    record("streaming (cache off)", *_timed(lambda: epoch(streaming, 0), repeat))
+    loaders: list[SceneLoader] = []
+
+    def first_epoch() -> int:
+        loaders[:] = [SceneLoader(shards, split, batch_size, shuffle=shuffle, cache=True)]
+        return epoch(loaders[0], 0)
+
+    record("cached, first epoch", *_timed(first_epoch, repeat))
+    record("cached, later epoch", *_timed(lambda: epoch(loaders[0], 1), repeat))
     return {
         "shards": str(shards), "split": split, "num_shards": len(paths), "num_scenes": total,
         "parquet_bytes": nbytes, "bytes_per_scene": nbytes / max(total, 1), "batch_size": batch_size,
-        "threads": threads, "shuffle": shuffle, "results": rows,
+        "threads": threads, "shuffle": shuffle, "repeat": repeat, "results": rows,
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         "machine": machine_description(), **provenance(),
     }
@@ -83,7 +95,8 @@ def format_report(report: dict) -> str:
     lines = [f"loader benchmark: {report['num_scenes']} {report['split']} scenes in {report['num_shards']} "
              f"shard(s), {report['parquet_bytes'] / 1e6:.1f} MB Parquet "
              f"({report['bytes_per_scene'] / 1e3:.1f} kB/scene), batch {report['batch_size']}, "
-             f"{report['threads']} thread(s)"]
+             f"{report['threads']} thread(s), best of {report['repeat']}"
+             + (f", load average {report['load_average'][0]:.1f}" if report.get("load_average") else "")]
     floor = report["results"]["floor: pyarrow read_table"]["scenes_per_s"]
     for name, r in report["results"].items():
         lines.append(f"  {name:28s} {r['scenes_per_s']:9.0f} scenes/s  {r['mb_per_s']:8.1f} MB/s  "
@@ -101,11 +114,13 @@ def format_report(report: dict) -> str:
 @click.option("--batch-size", type=int, default=32, show_default=True)
 @click.option("--threads", type=int, default=1, show_default=True, help="pyarrow + torch threads.")
 @click.option("--shuffle/--no-shuffle", default=True, show_default=True)
+@click.option("--repeat", type=int, default=3, show_default=True, help="Best of this many runs per row.")
 @click.option("--json", "json_out", type=click.Path(path_type=Path), default=None,
               help="Also write the report as JSON here.")
-def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bool, json_out: Path | None) -> None:
+def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bool, repeat: int,
+            json_out: Path | None) -> None:
     """Parquet -> Batch throughput (streaming and cached) beside the raw Parquet read floor."""
-    report = run_loader_bench(shards, split, batch_size, threads, shuffle)
+    report = run_loader_bench(shards, split, batch_size, threads, shuffle, max(1, repeat))
     click.echo(format_report(report))
     if json_out is not None:
         from admbench.converters.manifest import atomic_write_json
