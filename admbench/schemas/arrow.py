@@ -63,29 +63,29 @@ _COLUMNS: list[pa.Field] = [
     pa.field("city", pa.string(), nullable=False),
     pa.field("split", pa.string(), nullable=False),
     pa.field("source", pa.string(), nullable=False),
-    pa.field("timestamps", pa.list_(pa.float64()), nullable=False),  # [T] seconds
-    pa.field("track_ids", pa.list_(pa.string()), nullable=False),  # [N]
-    pa.field("object_types", pa.list_(pa.int8()), nullable=False),  # [N]
+    _arr("timestamps", pa.float64(), "T"),  # [T] seconds
+    _arr("track_ids", pa.string(), "N"),  # [N]
+    _arr("object_types", pa.int8(), "N"),  # [N]
     pa.field("av_index", pa.int32(), nullable=False),
     pa.field("agent_index", pa.int32(), nullable=False),
-    pa.field("valid", pa.list_(pa.bool_()), nullable=False),  # [N*T]
+    _arr("valid", pa.bool_(), "N,T"),  # [N*T]
     _arr("city_positions", pa.float64(), "N,T,2"),
-    pa.field("rows_at_19", pa.list_(pa.int32()), nullable=True),  # [K] or null
+    pa.field("rows_at_19", pa.list_(pa.int32()), nullable=True, metadata={b"shape": b"K"}),  # or null
     pa.field("origin", _xy(pa.float64()), nullable=False),
     pa.field("theta", pa.float64(), nullable=False),
     _arr("positions", pa.float32(), "N,50,2"),
     _arr("padding_mask", pa.bool_(), "N,50"),
     _arr("bos_mask", pa.bool_(), "N,20"),
-    pa.field("rotate_angles", pa.list_(pa.float32()), nullable=False),  # [N]
+    _arr("rotate_angles", pa.float32(), "N"),  # [N]
     pa.field("has_future", pa.bool_(), nullable=False),  # y stored implicitly (reconstructed)
     _arr("lane_positions", pa.float32(), "L,2"),
-    pa.field("lane_vector_implicit", pa.list_(pa.bool_()), nullable=False),  # [L]
+    _arr("lane_vector_implicit", pa.bool_(), "L"),  # [L]
     _arr("lane_vector_rest", pa.float32(), "L_rest,2"),  # lane_vectors[~lane_vector_implicit]
-    pa.field("is_intersections", pa.list_(pa.bool_()), nullable=False),  # [L]
-    pa.field("turn_directions", pa.list_(pa.int8()), nullable=False),  # [L]
-    pa.field("traffic_controls", pa.list_(pa.bool_()), nullable=False),  # [L]
-    pa.field("lane_actor_lane", pa.list_(pa.int32()), nullable=False),  # [E] lane_actor_index[0]
-    pa.field("lane_actor_actor", pa.list_(pa.int16()), nullable=False),  # [E] lane_actor_index[1]
+    _arr("is_intersections", pa.bool_(), "L"),  # [L]
+    _arr("turn_directions", pa.int8(), "L"),  # [L]
+    _arr("traffic_controls", pa.bool_(), "L"),  # [L]
+    _arr("lane_actor_lane", pa.int32(), "E"),  # [E] lane_actor_index[0]
+    _arr("lane_actor_actor", pa.int16(), "E"),  # [E] lane_actor_index[1]
 ]
 
 SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
