@@ -349,3 +349,19 @@ def test_real_archive_scenes_match_plain_python(real_root: Path) -> None:
         assert scene.valid.sum() == len(cells) and not scene.positions[~scene.valid].any()
         seen.append(f.seq_id)
     assert sorted(seen) == source_ids
+
+
+def test_track_hash_collisions_fall_back_to_exact_grouping(monkeypatch: pytest.MonkeyPatch) -> None:
+    import admbench.converters.csv_reader as reader
+
+    rows = rows_rich()
+    expected = read(to_csv(rows))
+    monkeypatch.setattr(reader, "_MIX", np.zeros_like(reader._MIX))  # every id of a length collides
+    got = read(to_csv(rows))
+    assert got.track_ids == expected.track_ids and np.array_equal(got.positions, expected.positions)
+
+
+def test_non_ascii_and_unequal_length_track_ids() -> None:
+    rows = [(t, {AGENT: "agent-é", OTHER: "o"}.get(tid, tid), *rest) for t, tid, *rest in rows_0csv_like()]
+    scene = read(to_csv(rows))
+    assert scene.track_ids == [AV, "o", "agent-é"] and scene.agent_index == 2

@@ -5,10 +5,11 @@ one row per observed (track, timestamp). A general CSV parser spends most of its
 generality (quoting, type inference, per-column builders), so this reader tokenises the bytes
 itself with NumPy: one pass finds every separator, a reshape checks that every line has exactly
 six fields, and the field boundaries become an Arrow binary array laid over the file's own
-buffer (no copy). Arrow then parses the three numeric columns (correctly rounded, so values are
-bit-identical to Python's ``float``) and hashes the track ids; the short OBJECT_TYPE and
-CITY_NAME fields are packed into 8-byte integers and compared as numbers. Everything after that
-is dense NumPy indexing. There is no per-row Python anywhere on the success path.
+buffer (no copy). Arrow parses the three numeric columns (correctly rounded, so values are
+bit-identical to Python's ``float``); track ids are read as 8-byte words, hashed and grouped by
+one sort (with an exact check against collisions); the short OBJECT_TYPE and CITY_NAME fields
+are packed into 8-byte integers and looked up by value. Everything after that is dense NumPy
+indexing. There is no per-row Python anywhere on the success path.
 
 Every problem a user's file can have becomes an :class:`~admbench.errors.AdmbenchError` that
 names the file and, where there is one, the line: the fuzz test in tests/test_csv_reader.py holds
@@ -52,6 +53,20 @@ _MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
 _MIX = (np.arange(1, _MAX_ID // 8 + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)) | np.uint64(1)
 # _LOW_BYTES[n] keeps the low n bytes of a little-endian word; n = 9 stands for "longer than 8"
 _LOW_BYTES = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [0], dtype=np.uint64)
+
+
+def _group(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dense group codes for equal keys (one sort), and the first row of each group."""
+    order = np.argsort(keys)
+    ranked = keys[order]
+    new_group = np.empty(keys.size, dtype=bool)
+    new_group[0] = True
+    np.not_equal(ranked[1:], ranked[:-1], out=new_group[1:])
+    codes = np.empty(keys.size, dtype=np.int64)
+    codes[order] = np.cumsum(new_group) - 1
+    first = np.full(int(new_group.sum()), keys.size, dtype=np.int64)
+    np.minimum.at(first, codes, np.arange(keys.size))
+    return codes, first
 
 
 def _pack(word: str) -> int:
@@ -197,8 +212,8 @@ class _Parser:
 
     def _slots(self, out: pa.Array, dtype: type, column: str) -> np.ndarray:
         """One column's slots of a 12-per-row Arrow result (a strided view of its value buffer)."""
-        values = np.frombuffer(out.buffers()[1], dtype=dtype, count=12 * self.n)
-        return values.reshape(self.n, 12)[:, 2 * self.col[column]]
+        values = np.frombuffer(out.buffers()[1], dtype=dtype, count=out.offset + 12 * self.n)
+        return values[out.offset :].reshape(self.n, 12)[:, 2 * self.col[column]]
 
     def numbers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """TIMESTAMP, X, Y as float64, all finite (Arrow's parser: correctly rounded, strict syntax)."""
@@ -263,8 +278,9 @@ class _Parser:
         """Per-row track code, each code's first row, and the distinct TRACK_ID strings.
 
         Each id is read as zero-padded 8-byte words, hashed to one uint64 (a dot product with odd
-        constants, plus the length) and grouped by a sort of the hashes; an exact
-        comparison of every row's words with its group's first row then rules out collisions.
+        constants, plus the length) and grouped by a sort of the hashes; an exact comparison of
+        every row's words with its group's first row catches collisions, which fall back to
+        grouping by the bytes themselves.
         """
         starts, ends = self.starts[:, self.col["TRACK_ID"]], self.ends[:, self.col["TRACK_ID"]]
         lengths = ends - starts
@@ -284,23 +300,19 @@ class _Parser:
             chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
         words = chars.view("<u8")
         digest = words @ _MIX[: words.shape[1]] + lengths.astype(np.uint64)
-        order = np.argsort(digest)
-        ranked = digest[order]
-        new_group = np.empty(self.n, dtype=bool)
-        new_group[0] = True
-        np.not_equal(ranked[1:], ranked[:-1], out=new_group[1:])
-        codes = np.empty(self.n, dtype=np.int64)
-        codes[order] = np.cumsum(new_group) - 1
-        first = np.full(int(new_group.sum()), self.n, dtype=np.int64)
-        np.minimum.at(first, codes, np.arange(self.n))  # the first row of each group
+        codes, first = _group(digest)
         if not (np.array_equal(words, words[first[codes]]) and np.array_equal(lengths, lengths[first[codes]])):
-            self.fail("two different TRACK_IDs have equal 64-bit hashes; cannot group the rows")
+            # two different ids share a hash (astronomically rare): group by the exact bytes instead
+            exact = np.ascontiguousarray(np.concatenate([words, lengths[:, None].astype(np.uint64)], axis=1))
+            _, codes = np.unique(exact.view(np.dtype((np.void, exact.shape[1] * 8))).reshape(-1), return_inverse=True)
+            codes, first = _group(codes.reshape(-1))
         head = chars[first]
         try:
             if (head < 128).all():  # ASCII, as official ids are: decode all in one NumPy cast
                 ids = head.view(f"S{width}").reshape(-1).astype(f"U{width}").tolist()
             else:
-                ids = [self.data[a : a + n].decode("utf-8") for a, n in zip(starts[first].tolist(), lengths[first].tolist())]
+                spans = zip(starts[first].tolist(), lengths[first].tolist())
+                ids = [self.data[a : a + n].decode("utf-8") for a, n in spans]
         except UnicodeDecodeError:
             self.fail("a TRACK_ID is not valid UTF-8 text")
         return codes, first, ids
