@@ -128,6 +128,12 @@ def _init_worker(hdmap: Any) -> None:
     _HDMAP = hdmap
 
 
+def _load_maps() -> None:
+    """Load every city of the worker's map now (the warm-up task), so the first shard does not wait."""
+    for city in _HDMAP.available_cities():
+        _HDMAP.city(city)
+
+
 def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float) -> Any:
     """One CSV's bytes -> a validated Scene (the per-scene path every worker runs)."""
     from admbench.converters.csv_reader import read_scenario
@@ -246,15 +252,23 @@ def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
 class _Runner:
     """Submits shard tasks (inline, or to a process pool) with a bound on shards in flight."""
 
-    def __init__(self, workers: int, hdmap: Any, out: Path, options: ConvertOptions,
-                 on_done: Callable[[dict[str, Any]], None]) -> None:
-        self.out, self.options, self.on_done, self.hdmap = out, options, on_done, hdmap
+    def __init__(self, workers: int, hdmap: Any) -> None:
+        self.hdmap = hdmap
+        self.out: Path | None = None
+        self.options: ConvertOptions | None = None
+        self.on_done: Callable[[dict[str, Any]], None] = lambda record: None
         self.pool: ProcessPoolExecutor | None = None
         self.pending: set[Future] = set()
         self.limit = workers + 1
         if workers > 1:
             ctx = _mp_context()
             self.pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(hdmap,))
+            # one warm-up per worker: the pool starts now and each worker loads the map while the
+            # parent is still listing the inputs (an archive listing is a full decompression pass)
+            self.pending = {self.pool.submit(_load_maps) for _ in range(workers)}
+
+    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None]) -> None:
+        self.out, self.options, self.on_done = out, options, on_done
 
     def submit(self, task: ShardTask) -> None:
         if self.pool is None:
@@ -271,7 +285,8 @@ class _Runner:
                 record = fut.result()  # re-raises a worker's AdmbenchError
             except BrokenProcessPool as exc:
                 raise AdmbenchError("a conversion worker died (killed, or out of memory); rerun to resume") from exc
-            self.on_done(record)
+            if record is not None:  # None: a warm-up
+                self.on_done(record)
 
     def finish(self) -> None:
         if self.pool is not None:
@@ -399,60 +414,62 @@ def convert(
     options = ConvertOptions(splits=tuple(s for s in SPLIT_ORDER if s in by_split), shard_size=shard_size,
                              formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit)
     inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
-    seq_ids = {}
-    for split, source in by_split.items():
-        ids = list(source.seq_ids())
-        if len(set(ids)) != len(ids):
-            raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
-        seq_ids[split] = ids
-    if limit is not None:
-        left = limit
-        for split in list(seq_ids):
-            seq_ids[split] = sorted(seq_ids[split])[:max(left, 0)]
-            left -= len(seq_ids[split])
-        seq_ids = {k: v for k, v in seq_ids.items() if v}
-        options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
-    _prepare_out(out, options, inputs, overwrite)
-    planned, mine = plan_shards(seq_ids, shard_size, partition)
-
-    done: dict[tuple[str, int], dict[str, Any]] = {}
-    todo: list[ShardTask] = []
-    for task in mine:
-        side = sidecar_path(out, task.split, task.index)
-        record = read_json(side) if side.is_file() else None
-        if (record is not None and record.get("seq_ids") is not None
-                and sorted(record["seq_ids"] + [e["seq_id"] for e in record.get("errors", [])]) == task.seq_ids
-                and not (on_error == "fail" and record.get("errors"))
-                and sidecar_is_valid(out, record, formats)):
-            done[(task.split, task.index)] = record
-        else:
-            todo.append(task)
-    _clean_tmp(out, todo)
-
-    from tqdm import tqdm
-
-    total = sum(len(t.seq_ids) for t in todo)
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = tqdm(total=total, unit="scene", desc="convert", disable=not show, dynamic_ncols=True)
-
-    def on_done(record: dict[str, Any]) -> None:
-        done[(record["split"], record["index"])] = record
-        bar.update(record["num_scenes"] + len(record["errors"]))
-
-    hdmap = hdmap if hdmap is not None else HDMap(maps)
-    runner = _Runner(workers, hdmap, out, options, on_done)
     started = time.perf_counter()
+    runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
     try:
-        for split in options.splits:
-            split_tasks = [t for t in todo if t.split == split]
-            if split_tasks:
-                _stream_split(by_split[split], split_tasks, runner, buffer_bytes)
-        runner.finish()
+        seq_ids = {}
+        for split, source in by_split.items():
+            ids = list(source.seq_ids())
+            if len(set(ids)) != len(ids):
+                raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
+            seq_ids[split] = ids
+        if limit is not None:
+            left = limit
+            for split in list(seq_ids):
+                seq_ids[split] = sorted(seq_ids[split])[:max(left, 0)]
+                left -= len(seq_ids[split])
+            seq_ids = {k: v for k, v in seq_ids.items() if v}
+            options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
+        _prepare_out(out, options, inputs, overwrite)
+        planned, mine = plan_shards(seq_ids, shard_size, partition)
+
+        done: dict[tuple[str, int], dict[str, Any]] = {}
+        todo: list[ShardTask] = []
+        for task in mine:
+            side = sidecar_path(out, task.split, task.index)
+            record = read_json(side) if side.is_file() else None
+            if (record is not None and record.get("seq_ids") is not None
+                    and sorted(record["seq_ids"] + [e["seq_id"] for e in record.get("errors", [])]) == task.seq_ids
+                    and not (on_error == "fail" and record.get("errors"))
+                    and sidecar_is_valid(out, record, formats)):
+                done[(task.split, task.index)] = record
+            else:
+                todo.append(task)
+        _clean_tmp(out, todo)
+
+        from tqdm import tqdm
+
+        total = sum(len(t.seq_ids) for t in todo)
+        show = sys.stderr.isatty() if progress is None else progress
+        bar = tqdm(total=total, unit="scene", desc="convert", disable=not show, dynamic_ncols=True)
+
+        def on_done(record: dict[str, Any]) -> None:
+            done[(record["split"], record["index"])] = record
+            bar.update(record["num_scenes"] + len(record["errors"]))
+
+        runner.bind(out, options, on_done)
+        try:
+            for split in options.splits:
+                split_tasks = [t for t in todo if t.split == split]
+                if split_tasks:
+                    _stream_split(by_split[split], split_tasks, runner, buffer_bytes)
+            runner.finish()
+        finally:
+            bar.close()
+        elapsed = time.perf_counter() - started
+        return _write_manifest(out, options, inputs, planned, mine, done, partition, workers, elapsed)
     finally:
         runner.close()
-        bar.close()
-    elapsed = time.perf_counter() - started
-    return _write_manifest(out, options, inputs, planned, mine, done, partition, workers, elapsed)
 
 
 def _write_manifest(out: Path, options: ConvertOptions, inputs: dict[str, Any], planned: dict[str, int],
