@@ -301,7 +301,7 @@ def _integrate(
     return v, s
 
 
-def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: float = 0.03) -> SceneBatch:
+def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: float = 0.06) -> SceneBatch:
     """Simulate ``b`` scenes of ``lib``'s city: AGENT at a fork, AV nearby, OTHERS around the AV."""
     ts = _timestamps(rng, b)
     tau_s = ts - ts[:, PRESENT : PRESENT + 1]  # [B, T], 0 at the present
@@ -324,7 +324,7 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     mode[first] = np.where(mode[first] == M_PARKED, M_CRUISE, mode[first])
     mode = mode.astype(np.int8)
     v0 = rng.uniform(1.0, 15.0, na)
-    v0[agent] = rng.uniform(2.5, 13.0, b)
+    v0[agent] = rng.uniform(2.5, 16.0, b)
     a0 = rng.uniform(-0.5, 0.5, na)
     amp = rng.uniform(0.0, 0.8, na)
     omega = 2 * np.pi / rng.uniform(4.0, 10.0, na)
@@ -405,8 +405,12 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     valid[kind != OTHERS] = True
     keep = valid.sum(axis=1) >= 3
 
-    sigma = np.where(kind == AV, 0.004, np.where(mode == M_PARKED, 0.05, noise)).astype(np.float32)
-    positions = clean + rng.standard_normal(clean.shape, dtype=np.float32) * sigma[:, None, None]
+    # tracking noise like the real logs: a few cm for everyone but the (well-localised) AV, with
+    # occasional larger detector jumps
+    sigma = np.where(kind == AV, 0.004, noise).astype(np.float32)[:, None, None]
+    jump = rng.random((na, NUM_STEPS, 1), dtype=np.float32) < 0.03
+    sigma = np.where(jump & (kind != AV)[:, None, None], np.float32(5 * noise), sigma)
+    positions = clean + rng.standard_normal(clean.shape, dtype=np.float32) * sigma
 
     # track ids: per-scene counters like the real logs (AV is 0)
     num = rng.integers(1_000, 900_000, b)[scene] + 3 * slot + rng.integers(1, 4, na)

@@ -1,0 +1,124 @@
+"""``admbench bench synth``: scenes per second of ``admbench synth``, beside a per-row baseline.
+
+What is timed: ``write_synthetic_root`` end to end (simulation, CSV text, file writes, the map
+files and the final rename) into a fresh temporary directory, ``--repeat`` times after one
+untimed warm-up that builds the per-city road networks and route libraries (a one-off per process,
+reported separately). Figures are wall-clock scenes/s and scenes per CPU-second (this process
+plus its workers), because the CPU figure is the one that survives a busy shared machine; the
+load average is printed beside them.
+
+Baseline, measured in the same run on the same simulated batch: writing the CSV text the
+straightforward way, one Python f-string per row with ``repr`` floats, against the batched polars
+writer the synth uses.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+
+
+def _cpu_seconds() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _python_rows(batch, steps: int) -> list[str]:  # noqa: ANN001 - SceneBatch
+    """The baseline: the same files' text, formatted row by row in Python."""
+    names = ("AV", "AGENT", "OTHERS")
+    texts = []
+    for b in range(batch.num_scenes):
+        actors = np.flatnonzero(batch.scene == b)
+        actors = actors[np.argsort(batch.slot[actors])]
+        lines = ["TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"]
+        for t in range(steps):
+            stamp = float(batch.timestamps[b, t])
+            for a in actors:
+                if batch.valid[a, t]:
+                    x, y = batch.positions[a, t]
+                    tid = f"00000000-0000-0000-0000-{int(batch.track_num[a]):012d}"
+                    lines.append(f"{stamp!r},{tid},{names[batch.kind[a]]},{float(x)!r},{float(y)!r},{batch.city}\n")
+        texts.append("".join(lines))
+    return texts
+
+
+def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers: int = 1,
+                    baseline_scenes: int = 256) -> dict:
+    """Time ``write_synthetic_root`` and the CSV baseline; returns figures + machine."""
+    from admbench.converters.synth import write_synthetic_root
+    from admbench.converters.synth.csvfiles import batch_csv_texts
+    from admbench.converters.synth.traffic import route_library, simulate_batch
+    from admbench.provenance import machine_description
+
+    t0 = time.perf_counter()
+    libs = [route_library(c) for c in ("PIT", "MIA")]
+    setup_s = time.perf_counter() - t0
+    work = Path(tempfile.mkdtemp(prefix="admbench-bench-synth-"))
+    try:
+        write_synthetic_root(work / "warmup", min(scenes, 64), seed, workers=1)
+        walls, cpus = [], []
+        for i in range(repeat):
+            w0, c0 = time.perf_counter(), _cpu_seconds()
+            write_synthetic_root(work / f"run{i}", scenes, seed, workers=workers)
+            walls.append(time.perf_counter() - w0)
+            cpus.append(_cpu_seconds() - c0)
+            shutil.rmtree(work / f"run{i}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    batch = simulate_batch(libs[0], np.random.default_rng(seed), baseline_scenes)
+    t0 = time.perf_counter()
+    fast = batch_csv_texts(batch)
+    fast_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    slow = _python_rows(batch, 50)
+    slow_s = time.perf_counter() - t0
+    same = all(bytes(f) == s.encode()[len("TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"):] for f, s in zip(fast, slow))
+    best = int(np.argmin(walls))
+    return {
+        "scenes": scenes,
+        "workers": workers,
+        "repeat": repeat,
+        "setup_seconds": round(setup_s, 3),
+        "wall_seconds": [round(w, 3) for w in walls],
+        "scenes_per_s_best": round(scenes / walls[best], 1),
+        "scenes_per_s_median": round(scenes / float(np.median(walls)), 1),
+        "scenes_per_cpu_s_median": round(scenes / float(np.median(cpus)), 1),
+        "csv_text_scenes_per_s": {"polars_batched": round(baseline_scenes / fast_s, 1),
+                                  "python_per_row_baseline": round(baseline_scenes / slow_s, 1)},
+        "baseline_text_identical": same,
+        "load_average_1m": round(os.getloadavg()[0], 2),
+        "machine": machine_description(),
+    }
+
+
+@click.command()
+@click.option("--scenes", default=2000, show_default=True, type=click.IntRange(min=1))
+@click.option("--repeat", default=3, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(min=1))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def command(scenes: int, repeat: int, seed: int, workers: int, as_json: bool) -> None:
+    """Scenes/s of admbench synth (end to end) beside a per-row CSV baseline, with the machine."""
+    r = run_synth_bench(scenes, repeat, seed, workers)
+    if as_json:
+        click.echo(json.dumps(r))
+        return
+    m = r["machine"]
+    click.echo(f"machine: {m['cpu']}, {m['cores']} cores, torch threads {m['torch_threads']}, "
+               f"python {m['python']}; load average {r['load_average_1m']}")
+    click.echo(f"admbench synth --scenes {scenes} (workers {workers}): best {r['scenes_per_s_best']} scenes/s, "
+               f"median {r['scenes_per_s_median']} scenes/s, {r['scenes_per_cpu_s_median']} scenes per CPU-second "
+               f"(walls {r['wall_seconds']} s; one-off network + routes {r['setup_seconds']} s)")
+    c = r["csv_text_scenes_per_s"]
+    click.echo(f"CSV text only: polars batched {c['polars_batched']} scenes/s vs per-row Python baseline "
+               f"{c['python_per_row_baseline']} scenes/s (x{c['polars_batched'] / c['python_per_row_baseline']:.1f}; "
+               f"identical text: {r['baseline_text_identical']})")
