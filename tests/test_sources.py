@@ -133,6 +133,15 @@ def test_archive_refuses_bad_members(tmp_path: Path, member, match: str) -> None
         ArchiveSource(path).seq_ids()
 
 
+def test_archive_refuses_huge_members(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import admbench.converters.sources as sources
+
+    monkeypatch.setattr(sources, "MAX_MEMBER_BYTES", 100)
+    path = make_archive(tmp_path / "a.tar.gz", official_layout("val", [1]))
+    with pytest.raises(AdmbenchError, match=r"member 'val/data/1.csv' holds 711 bytes, more than a scenario CSV can \(100\)"):
+        ArchiveSource(path).seq_ids()
+
+
 def test_archive_split_from_first_member(tmp_path: Path) -> None:
     with pytest.raises(AdmbenchError, match="member 'data/1.csv' is not under a split folder"):
         ArchiveSource(make_archive(tmp_path / "a.tar.gz", [("data/1.csv", b"x")]))

@@ -39,6 +39,7 @@ SHARD_SPLIT_NAMES: dict[str, str] = {
 FOLDER_NAMES: dict[str, str] = {v: k for k, v in SHARD_SPLIT_NAMES.items()}
 
 _CSV_NAME = re.compile(r"([0-9]+)\.csv")
+MAX_MEMBER_BYTES = 64 << 20  # real scenario CSVs are well under 1 MB; refuse anything absurd unread
 _ARCHIVE_ERRORS = (tarfile.TarError, EOFError, zlib.error, OSError)
 
 
@@ -222,6 +223,12 @@ class ArchiveSource(SplitSource):
         if not match:
             raise AdmbenchError(
                 f"member {member.name!r} is not {self.split}/data/<integer id>.csv", self.location
+            )
+        if member.size > MAX_MEMBER_BYTES:
+            raise AdmbenchError(
+                f"member {member.name!r} holds {member.size} bytes, more than a scenario CSV can "
+                f"({MAX_MEMBER_BYTES})",
+                self.location,
             )
         return int(match.group(1))
 
