@@ -23,7 +23,7 @@ import numpy as np
 
 from admbench.converters.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.converters.synth.mapfiles import write_map_files
-from admbench.converters.synth.network import LAYOUTS, build_network
+from admbench.converters.synth.network import LAYOUTS
 from admbench.converters.synth.traffic import NUM_STEPS, route_library, simulate_batch
 from admbench.errors import AdmbenchError
 
@@ -116,7 +116,7 @@ def write_synthetic_root(
     try:
         map_dir = tmp / "map_files"
         for city in CITIES:
-            summary["map_files"] += [p.name for p in write_map_files(build_network(city), map_dir)]
+            summary["map_files"] += [p.name for p in write_map_files(city, map_dir)]
         for split in SPLITS:
             (tmp / split / "data").mkdir(parents=True, exist_ok=True)
         if workers > 1 and len(tasks) > 1:

@@ -11,13 +11,15 @@ positive; and a zero ground-height raster on the same grid (uint8, as the test p
 
 from __future__ import annotations
 
+import io
 import json
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from admbench.converters.hdmap import map_filenames
-from admbench.converters.synth.network import RoadNetwork
+from admbench.converters.synth.network import RoadNetwork, build_network
 
 _TURN_NAMES = ("NONE", "LEFT", "RIGHT")
 HALLUC_HALF_WIDTH = 1.9  # m: half of the 3.8 m lane polygon
@@ -106,29 +108,37 @@ def drivable_raster(net: RoadNetwork, se2: np.ndarray, shape: tuple[int, int]) -
     return raster
 
 
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.save(fh, array, allow_pickle=False)
-    tmp.replace(path)
+def _npy_bytes(array: np.ndarray) -> bytes:
+    sink = io.BytesIO()
+    np.save(sink, array, allow_pickle=False)
+    return sink.getvalue()
 
 
-def _save_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
-
-
-def write_map_files(net: RoadNetwork, map_dir: Path) -> list[Path]:
-    """Write the six files of ``net``'s city into ``map_dir``; returns their paths."""
-    map_dir.mkdir(parents=True, exist_ok=True)
-    names = map_file_names(net.city)
+@lru_cache(maxsize=4)
+def map_file_bytes(city: str) -> dict[str, bytes]:
+    """The six files of a synthetic city as bytes, by file name (built once per process)."""
+    net = build_network(city)
+    names = map_file_names(city)
     se2, shape = raster_transform(net)
-    paths = {k: map_dir / v for k, v in names.items()}
-    _save_text(paths["vector_map"], vector_map_xml(net))
-    _save_npy(paths["bbox_table"], bbox_table(net))
-    _save_text(paths["table_index"], json.dumps({str(i): int(v) for i, v in enumerate(net.lane_ids.tolist())}))
-    _save_npy(paths["driveable_area"], drivable_raster(net, se2, shape))
-    _save_npy(paths["city_se2"], se2)
-    _save_npy(paths["ground_height"], np.zeros(shape, dtype=np.uint8))
-    return list(paths.values())
+    table = json.dumps({str(i): int(v) for i, v in enumerate(net.lane_ids.tolist())})
+    return {
+        names["vector_map"]: vector_map_xml(net).encode("ascii"),
+        names["bbox_table"]: _npy_bytes(bbox_table(net)),
+        names["table_index"]: table.encode("ascii"),
+        names["driveable_area"]: _npy_bytes(drivable_raster(net, se2, shape)),
+        names["city_se2"]: _npy_bytes(se2),
+        names["ground_height"]: _npy_bytes(np.zeros(shape, dtype=np.uint8)),
+    }
+
+
+def write_map_files(city: str, map_dir: Path) -> list[Path]:
+    """Write the six files of synthetic ``city`` into ``map_dir`` (temp name, then rename)."""
+    map_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, data in map_file_bytes(city).items():
+        path = map_dir / name
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_bytes(data)
+        tmp.replace(path)
+        paths.append(path)
+    return paths

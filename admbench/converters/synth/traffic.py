@@ -52,13 +52,11 @@ class RouteLibrary:
     cell_start: np.ndarray  # int64 [nx*ny + 1] CSR offsets into cand_*
     grid_origin: np.ndarray  # float64 [2]
     grid_shape: tuple[int, int]  # (nx, ny)
-    flat_x: np.ndarray = field(init=False)  # xy[..., 0].ravel(), contiguous for np.take
-    flat_y: np.ndarray = field(init=False)
+    flat_xy: np.ndarray = field(init=False)  # xy as [R * P, 2], contiguous for np.take
     flat_vlim: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        self.flat_x = np.ascontiguousarray(self.xy[..., 0]).ravel()
-        self.flat_y = np.ascontiguousarray(self.xy[..., 1]).ravel()
+        self.flat_xy = np.ascontiguousarray(self.xy).reshape(-1, 2)
         self.flat_vlim = np.ascontiguousarray(self.vlim).ravel()
 
     def position(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -71,11 +69,12 @@ class RouteLibrary:
         i0 = u.astype(np.int64)
         f = u - i0
         idx = route * p + i0
-        out = np.empty(idx.shape + (2,))
-        x0, y0 = np.take(self.flat_x, idx), np.take(self.flat_y, idx)
-        out[..., 0] = x0 + (np.take(self.flat_x, idx + 1) - x0) * f
-        out[..., 1] = y0 + (np.take(self.flat_y, idx + 1) - y0) * f
-        return out
+        a = np.take(self.flat_xy, idx, axis=0)
+        b = np.take(self.flat_xy, idx + 1, axis=0)
+        b -= a
+        b *= f[..., None]
+        b += a
+        return b
 
     def speed_cap(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
         """The curvature speed limit at arc ``s`` of ``route``."""
@@ -405,12 +404,15 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     valid[kind != OTHERS] = True
     keep = valid.sum(axis=1) >= 3
 
-    # tracking noise like the real logs: a few cm for everyone but the (well-localised) AV, with
-    # occasional larger detector jumps
-    sigma = np.where(kind == AV, 0.004, noise).astype(np.float32)[:, None, None]
-    jump = rng.random((na, NUM_STEPS, 1), dtype=np.float32) < 0.03
-    sigma = np.where(jump & (kind != AV)[:, None, None], np.float32(5 * noise), sigma)
-    positions = clean + rng.standard_normal(clean.shape, dtype=np.float32) * sigma
+    # tracking noise like the real logs, drawn for the written rows only: a few cm for everyone but
+    # the (well-localised) AV, with occasional larger detector jumps
+    valid &= keep[:, None]
+    per_actor = valid.sum(axis=1)
+    sigma = np.repeat(np.where(kind == AV, 0.004, noise), per_actor)  # boolean-mask order is actor-major
+    sigma = np.where((rng.random(len(sigma)) < 0.03) & (np.repeat(kind, per_actor) != AV), 5 * noise, sigma)
+    jitter = np.zeros_like(clean)
+    jitter[valid] = rng.standard_normal((len(sigma), 2)) * sigma[:, None]
+    positions = clean + jitter
 
     # track ids: per-scene counters like the real logs (AV is 0)
     num = rng.integers(1_000, 900_000, b)[scene] + 3 * slot + rng.integers(1, 4, na)
