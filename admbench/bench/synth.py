@@ -52,8 +52,12 @@ def _python_rows(batch, steps: int) -> list[str]:  # noqa: ANN001 - SceneBatch
 
 
 def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers: int = 1,
-                    baseline_scenes: int = 256) -> dict:
-    """Time ``write_synthetic_root`` and the CSV baseline; returns figures + machine."""
+                    baseline_scenes: int = 256, measure: bool = True) -> dict:
+    """Time ``write_synthetic_root`` and the CSV baseline; returns figures + machine.
+
+    With ``measure``, the val split of the first run is read back (CSV reader + map reader) for
+    the AGENT's constant-velocity FDE and the share of AGENT futures that pass a fork.
+    """
     from admbench.converters.synth import write_synthetic_root
     from admbench.converters.synth.csvfiles import batch_csv_texts
     from admbench.converters.synth.traffic import route_library, simulate_batch
@@ -66,11 +70,16 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
     try:
         write_synthetic_root(work / "warmup", min(scenes, 64), seed, workers=1)
         walls, cpus = [], []
+        world = None
         for i in range(repeat):
             w0, c0 = time.perf_counter(), _cpu_seconds()
             write_synthetic_root(work / f"run{i}", scenes, seed, workers=workers)
             walls.append(time.perf_counter() - w0)
             cpus.append(_cpu_seconds() - c0)
+            if i == 0 and measure:
+                from admbench.converters.synth.stats import measure_root
+
+                world = measure_root(work / "run0", "val")
             shutil.rmtree(work / f"run{i}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -95,6 +104,7 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
         "csv_text_scenes_per_s": {"polars_batched": round(baseline_scenes / fast_s, 1),
                                   "python_per_row_baseline": round(baseline_scenes / slow_s, 1)},
         "baseline_text_identical": same,
+        "world_val": world,
         "load_average_1m": round(os.getloadavg()[0], 2),
         "machine": machine_description(),
     }
@@ -105,10 +115,12 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
 @click.option("--repeat", default=3, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--workers", default=1, show_default=True, type=click.IntRange(min=1))
+@click.option("--measure/--no-measure", default=True, show_default=True,
+              help="Read the val split back: AGENT constant-velocity FDE and fork share.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
-def command(scenes: int, repeat: int, seed: int, workers: int, as_json: bool) -> None:
+def command(scenes: int, repeat: int, seed: int, workers: int, measure: bool, as_json: bool) -> None:
     """Scenes/s of admbench synth (end to end) beside a per-row CSV baseline, with the machine."""
-    r = run_synth_bench(scenes, repeat, seed, workers)
+    r = run_synth_bench(scenes, repeat, seed, workers, measure=measure)
     if as_json:
         click.echo(json.dumps(r))
         return
@@ -122,3 +134,8 @@ def command(scenes: int, repeat: int, seed: int, workers: int, as_json: bool) ->
     click.echo(f"CSV text only: polars batched {c['polars_batched']} scenes/s vs per-row Python baseline "
                f"{c['python_per_row_baseline']} scenes/s (x{c['polars_batched'] / c['python_per_row_baseline']:.1f}; "
                f"identical text: {r['baseline_text_identical']})")
+    w = r["world_val"]
+    if w:
+        click.echo(f"val split read back ({w['scenes']} scenes): AGENT constant-velocity FDE (K=1 minFDE) "
+                   f"mean {w['cv_fde_mean']:.2f} m, median {w['cv_fde_median']:.2f} m, p90 {w['cv_fde_p90']:.2f} m; "
+                   f"AGENT futures through a junction with >= 2 exits: {100 * w['fork_share']:.1f}%")
