@@ -15,7 +15,7 @@ from test_frames import ToyMap, lane, random_map, random_rows, raw_from_rows
 from admbench.converters.frames import build_scene
 from admbench.converters.parquet_shard import read_parquet_shard, write_parquet_shard
 from admbench.errors import AdmbenchError
-from admbench.schemas.arrow import SCHEMA, SCHEMA_VERSION, scenes_to_table, table_to_scenes
+from admbench.schemas.arrow import FLAG_IMPLICIT, SCHEMA, SCHEMA_VERSION, scenes_to_table, table_to_scenes
 from admbench.schemas.scene import Scene
 
 
@@ -62,9 +62,9 @@ def test_reconstructed_fields_are_not_stored(scenes):
     names = set(SCHEMA.names)
     assert not {"x", "y", "lane_actor_vectors", "lane_vectors"} & names
     table = scenes_to_table(scenes)
-    implicit = table.column("lane_vector_implicit").combine_chunks().flatten().to_numpy(zero_copy_only=False)
-    assert implicit.mean() > 0.5  # most vectors are implied by the next segment's start
-    assert SCHEMA.field("lane_actor_actor").type == pa.list_(pa.int16())
+    flags = table.column("lane_flags").combine_chunks().flatten().to_numpy()
+    assert (flags & FLAG_IMPLICIT).astype(bool).mean() > 0.5  # most vectors follow from the next start
+    assert SCHEMA.field("lane_actor_actor").type == pa.binary()
 
 
 def test_shard_sorted_row_groups_stats_encodings(tmp_path: Path, scenes):

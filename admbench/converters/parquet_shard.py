@@ -53,7 +53,6 @@ def write_parquet_table(table: pa.Table, path: Path, row_group_size: int = 1024)
             compression_level=ZSTD_LEVEL,
             use_dictionary=["city", "split"],
             use_byte_stream_split=_leaf_paths(table.schema, FLOAT_COLUMNS),
-            column_encoding={"lane_actor_lane.list.element": "DELTA_BINARY_PACKED"},
             write_statistics=["seq_id"],
             store_schema=True,
         )

@@ -9,16 +9,28 @@ functions of stored fields and are rebuilt bit for bit by the same code that bui
 * ``x``, ``y``  = :func:`admbench.converters.frames.local_frames` of ``positions`` and
   ``padding_mask`` (HiVT's rewrite: ``x[t] = p[t] - p[t-1]``, ``y[t] = p[t] - p[19]``, 0 where padded);
 * ``lane_actor_vectors[e] = lane_positions[lane] - positions[actor, 19]`` (HiVT subtracts the same
-  two float32 values), for the pairs ``lane_actor_index`` = (``lane_actor_lane``, ``lane_actor_actor``).
+  two float32 values), for the pairs ``lane_actor_index`` (``lane_actor_lane``, ``lane_actor_actor``).
 
 and ``lane_vectors`` is stored only where it is not implied: HiVT's vector of segment i is
 ``c[i+1] - c[i]`` of the framed centerline, and ``c[i+1]`` is the next segment's start inside a
-lane, so ``lane_vector_implicit[i]`` (checked bitwise by the writer) says
+lane, so the ``implicit`` bit of ``lane_flags[i]`` (checked bitwise by the writer) says
 ``lane_vectors[i] == lane_positions[i+1] - lane_positions[i]``; the others (each lane's last
 segment) are in ``lane_vector_rest``. Together this keeps shards under half the CSV bytes even for
-the 20-step test split, whose map part is as large as a full scene's. Indices are stored narrow
-(int32 lane, sorted, delta-encoded in Parquet; int16 actor) and widened to int64 on read. ``y`` is
-absent (``has_future`` false) for test scenes.
+the 20-step test split, whose map part is as large as a full scene's. ``y`` is absent
+(``has_future`` false) for test scenes.
+
+Two layouts trade Arrow nesting for read speed, because Parquet decodes repetition/definition
+levels for every value of a list column (~40 ns per value here):
+
+* the per-segment lane attributes are one ``lane_flags`` uint8 list (bit 0 is_intersection, bits
+  1-2 turn direction, bit 3 traffic control, bit 4 implicit vector) instead of four lists;
+* the E ~ 4,000 lane-actor pairs per scene are two ``binary`` values per scene holding
+  little-endian uint16 arrays (no per-value levels): ``lane_actor_lane`` the sorted lane indices
+  as differences (the first absolute), ``lane_actor_actor`` the actor indices. On a real train
+  shard this read 7x faster than ``list<int32>``/``list<int16>`` and is 26% smaller.
+
+Both are widened to Scene's dtypes on read. Scenes with >= 65,536 lane segments or actors are
+refused by the writer.
 
 Layout. Every per-scene array is one flat list column in row-major (C) order; its shape is in the
 field's metadata (``shape``, e.g. ``N,50,2``) and is checked against the other columns on read.
@@ -44,7 +56,7 @@ from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.schemas.scene import NUM_HISTORY, NUM_STEPS, Scene
 
-SCHEMA_VERSION: int = 3
+SCHEMA_VERSION: int = 4
 VERSION_KEY = b"admbench.schema_version"
 ADMBENCH_VERSION_KEY = b"admbench.version"
 
@@ -79,13 +91,11 @@ _COLUMNS: list[pa.Field] = [
     _arr("rotate_angles", pa.float32(), "N"),  # [N]
     pa.field("has_future", pa.bool_(), nullable=False),  # y stored implicitly (reconstructed)
     _arr("lane_positions", pa.float32(), "L,2"),
-    _arr("lane_vector_implicit", pa.bool_(), "L"),  # [L]
-    _arr("lane_vector_rest", pa.float32(), "L_rest,2"),  # lane_vectors[~lane_vector_implicit]
-    _arr("is_intersections", pa.bool_(), "L"),  # [L]
-    _arr("turn_directions", pa.int8(), "L"),  # [L]
-    _arr("traffic_controls", pa.bool_(), "L"),  # [L]
-    _arr("lane_actor_lane", pa.int32(), "E"),  # [E] lane_actor_index[0]
-    _arr("lane_actor_actor", pa.int16(), "E"),  # [E] lane_actor_index[1]
+    _arr("lane_flags", pa.uint8(), "L"),  # FLAG_* bits
+    _arr("lane_vector_rest", pa.float32(), "L_rest,2"),  # lane_vectors where not FLAG_IMPLICIT
+    pa.field("lane_actor_lane", pa.binary(), nullable=False,
+             metadata={b"shape": b"E", b"dtype": b"<u2", b"coding": b"first value, then differences"}),
+    pa.field("lane_actor_actor", pa.binary(), nullable=False, metadata={b"shape": b"E", b"dtype": b"<u2"}),
 ]
 
 SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
@@ -93,9 +103,9 @@ SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
 )
 # what SceneLoader reads: everything a Batch needs (no raw tracks, ids, timestamps)
 BATCH_COLUMNS = ["seq_id", "city", "av_index", "agent_index", "origin", "theta", "positions", "padding_mask",
-                 "bos_mask", "rotate_angles", "has_future", "lane_positions", "lane_vector_implicit",
-                 "lane_vector_rest", "is_intersections", "turn_directions", "traffic_controls",
-                 "lane_actor_lane", "lane_actor_actor"]
+                 "bos_mask", "rotate_angles", "has_future", "lane_positions", "lane_flags",
+                 "lane_vector_rest", "lane_actor_lane", "lane_actor_actor"]
+FLAG_INTERSECTION, FLAG_TURN_SHIFT, FLAG_TRAFFIC_CONTROL, FLAG_IMPLICIT = 1, 1, 8, 16
 FLOAT_COLUMNS = ["timestamps", "city_positions", "origin", "theta", "positions", "rotate_angles",
                  "lane_positions", "lane_vector_rest"]
 
@@ -145,16 +155,46 @@ def _expand_vectors(lane_positions: np.ndarray, implicit: np.ndarray, rest: np.n
     return vectors
 
 
+def _flags(scene: Scene, implicit: np.ndarray) -> np.ndarray:
+    return (scene.is_intersections.astype(np.uint8) * FLAG_INTERSECTION
+            | (scene.turn_directions.astype(np.uint8) << FLAG_TURN_SHIFT)
+            | scene.traffic_controls.astype(np.uint8) * FLAG_TRAFFIC_CONTROL
+            | implicit.astype(np.uint8) * FLAG_IMPLICIT)
+
+
+def _u16_blobs(arrays: list[np.ndarray]) -> pa.Array:
+    """One binary value per scene: the little-endian uint16 bytes of its array."""
+    counts = np.array([len(a) for a in arrays], dtype=np.int64)
+    data = _cat(arrays, np.int64)
+    if data.size and (data.min() < 0 or data.max() >= 2**16):
+        raise ValueError("pair index outside uint16")
+    offsets = (2 * _offsets(counts)).astype(np.int32)
+    return pa.Array.from_buffers(pa.binary(), len(arrays), [None, pa.py_buffer(offsets),
+                                                             pa.py_buffer(data.astype("<u2").tobytes())])
+
+
+def _u16_values(arr: pa.Array) -> tuple[np.ndarray, np.ndarray]:
+    """Offsets (in elements, from 0) and the concatenated uint16 values of a binary column."""
+    raw = np.frombuffer(arr.buffers()[1], dtype=np.int32, count=len(arr) + 1 + arr.offset)[arr.offset:]
+    off = raw.astype(np.int64)
+    if ((off - off[0]) % 2).any():
+        raise ValueError("a uint16 blob has an odd byte length")
+    data = arr.buffers()[2]
+    values = (np.frombuffer(data, dtype="<u2", count=int(off[-1] - off[0]) // 2, offset=int(off[0]))
+              if data is not None and off[-1] > off[0] else np.zeros(0, dtype="<u2"))
+    return (off - off[0]) // 2, values
+
+
 def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
     """One row per scene, in the given order, conforming to ``SCHEMA`` (metadata included)."""
     for s in scenes:
         s.validate()
-        if s.num_actors >= 2**15:
-            raise AdmbenchError(f"scene {s.seq_id} ({s.source}): {s.num_actors} actors exceed the int16 index")
+        if s.num_actors >= 2**16 or s.num_lanes >= 2**16:
+            raise AdmbenchError(f"scene {s.seq_id} ({s.source}): {s.num_actors} actors / {s.num_lanes} lane "
+                                "segments exceed the uint16 pair index")
     n = np.array([s.num_actors for s in scenes], dtype=np.int64)
     nt = np.array([s.num_actors * len(s.timestamps) for s in scenes], dtype=np.int64)
     lanes = np.array([s.num_lanes for s in scenes], dtype=np.int64)
-    pairs = np.array([s.lane_actor_index.shape[1] for s in scenes], dtype=np.int64)
     implicit = [implicit_vectors(np.asarray(s.lane_positions, np.float32), np.asarray(s.lane_vectors, np.float32))
                 for s in scenes]
     rest = [s.lane_vectors[~m] for s, m in zip(scenes, implicit)]
@@ -190,13 +230,10 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "has_future": pa.array([s.y is not None for s in scenes], pa.bool_()),
         "lane_positions": _list(pa.array(_cat([s.lane_positions for s in scenes], np.float32, (2,)).ravel()),
                                 2 * lanes),
-        "lane_vector_implicit": _list(pa.array(_cat(implicit, bool)), lanes),
+        "lane_flags": _list(pa.array(_cat([_flags(s, m) for s, m in zip(scenes, implicit)], np.uint8)), lanes),
         "lane_vector_rest": _list(pa.array(_cat(rest, np.float32, (2,)).ravel()), [2 * len(r) for r in rest]),
-        "is_intersections": _list(pa.array(_cat([s.is_intersections for s in scenes], bool)), lanes),
-        "turn_directions": _list(pa.array(_cat([s.turn_directions for s in scenes], np.int8)), lanes),
-        "traffic_controls": _list(pa.array(_cat([s.traffic_controls for s in scenes], bool)), lanes),
-        "lane_actor_lane": _list(pa.array(_cat([s.lane_actor_index[0] for s in scenes], np.int32)), pairs),
-        "lane_actor_actor": _list(pa.array(_cat([s.lane_actor_index[1] for s in scenes], np.int16)), pairs),
+        "lane_actor_lane": _u16_blobs([np.diff(s.lane_actor_index[0], prepend=0) for s in scenes]),
+        "lane_actor_actor": _u16_blobs([s.lane_actor_index[1] for s in scenes]),
     }
     return pa.Table.from_arrays([cols[f.name] for f in _COLUMNS], schema=SCHEMA)
 
@@ -294,14 +331,15 @@ def _check_offsets(table: pa.Table, where: str, actor_ptr, lane_ptr, step_ptr, t
     have = set(table.column_names)
     expect = {"object_types": ("N", 1), "track_ids": ("N", 1), "positions": ("N", 2 * NUM_STEPS),
               "padding_mask": ("N", NUM_STEPS), "bos_mask": ("N", NUM_HISTORY), "valid": ("NT", 1),
-              "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_vector_implicit": ("L", 1),
-              "turn_directions": ("L", 1), "traffic_controls": ("L", 1), "lane_actor_actor": ("E", 1)}
+              "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_flags": ("L", 1)}
     for name, (axis, width) in expect.items():
         if name not in have or axes[axis] is None:
             continue
         off = _list_parts(_column(table, name))[0]
         if not np.array_equal(off, width * axes[axis]):
             raise AdmbenchError(f"column {name} does not match the scene's {axis} count", where)
+    if not np.array_equal(_u16_values(_column(table, "lane_actor_actor"))[0], pair_ptr):
+        raise AdmbenchError("column lane_actor_actor does not match the scene's pair count", where)
     if step_ptr is None or time_ptr is None:
         return
     n, t = np.diff(actor_ptr), np.diff(time_ptr)
@@ -314,6 +352,13 @@ def _take_rows(values: np.ndarray, index: np.ndarray) -> np.ndarray:
     row gather of 2-float rows is several times slower than a 1-D take)."""
     flat = np.ascontiguousarray(values, dtype=np.float32).view(np.float64).reshape(-1)
     return np.take(flat, index).view(np.float32).reshape(-1, 2)
+
+
+def _undelta(delta: np.ndarray, ptr: np.ndarray) -> np.ndarray:
+    """Per-scene cumulative sums of ``delta`` (each scene's first value is absolute), int32."""
+    total = np.cumsum(delta, dtype=np.int64)
+    before = np.concatenate([[0], total])[ptr[:-1]]  # running sum before each scene's first pair
+    return (total - np.repeat(before, np.diff(ptr))).astype(np.int32)
 
 
 def pair_vectors(lane_positions: np.ndarray, lane_ptr: np.ndarray, positions19: np.ndarray,
@@ -342,8 +387,8 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
         return fn(_column(table, name)) if name in have else None
 
     actor_ptr, angles = _list_parts(_column(table, "rotate_angles"))
-    lane_ptr, inter = _list_parts(_column(table, "is_intersections"))
-    pair_ptr, plane = _list_parts(_column(table, "lane_actor_lane"))
+    lane_ptr, flags = _list_parts(_column(table, "lane_flags"))
+    pair_ptr, lane_delta = _u16_values(_column(table, "lane_actor_lane"))
     time_ptr, ts = _list_parts(_column(table, "timestamps")) if "timestamps" in have else (None, None)
     step_ptr, valid = _list_parts(_column(table, "valid")) if "valid" in have else (None, None)
     _check_offsets(table, where, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
@@ -354,11 +399,14 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
     padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (NUM_STEPS,))
     x, y = local_frames(positions, padding)
     lane_positions = _np(_list_parts(_column(table, "lane_positions"))[1], np.float32, (2,))
-    lane_vectors = _expand_vectors(lane_positions,
-                                   _np(_list_parts(_column(table, "lane_vector_implicit"))[1], bool),
+    flags = _np(flags, np.uint8)
+    turn = ((flags >> FLAG_TURN_SHIFT) & 3).astype(np.int8)
+    if (turn > 2).any():
+        raise AdmbenchError("lane_flags holds a turn direction outside 0..2", where)
+    lane_vectors = _expand_vectors(lane_positions, (flags & FLAG_IMPLICIT).astype(bool),
                                    _np(_list_parts(_column(table, "lane_vector_rest"))[1], np.float32, (2,)))
-    pair_lane = _np(plane, np.int32)
-    pair_actor = _np(_list_parts(_column(table, "lane_actor_actor"))[1], np.int32)
+    pair_lane = _undelta(lane_delta, pair_ptr)
+    pair_actor = _u16_values(_column(table, "lane_actor_actor"))[1].astype(np.int32)
     lane_actor_vectors = pair_vectors(lane_positions, lane_ptr, positions[:, 19], actor_ptr, pair_ptr,
                                       pair_lane, pair_actor)
     return SceneColumns(
@@ -387,9 +435,9 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
         lane_ptr=lane_ptr,
         lane_positions=lane_positions,
         lane_vectors=lane_vectors,
-        is_intersections=_np(inter, bool),
-        turn_directions=_np(_list_parts(_column(table, "turn_directions"))[1], np.int8),
-        traffic_controls=_np(_list_parts(_column(table, "traffic_controls"))[1], bool),
+        is_intersections=(flags & FLAG_INTERSECTION).astype(bool),
+        turn_directions=turn,
+        traffic_controls=(flags & FLAG_TRAFFIC_CONTROL).astype(bool),
         pair_ptr=pair_ptr,
         pair_lane=pair_lane,
         pair_actor=pair_actor,
