@@ -178,3 +178,12 @@ def test_bad_inputs_are_one_line_errors(run, tmp_path: Path, capsys: pytest.Capt
     assert "NAME=PATH" in fails("table", "accuracy", "--checkpoint", "=x", "--shards", run["shards"], "--out", tmp_path)
     assert "needs --checkpoint" in fails("submit")
     assert "no such file" in fails("submit", "score", tmp_path / "none.h5", "--shards", run["shards"])
+
+
+@pytest.mark.realdata
+def test_robustness_command_with_real_maps(run, real_maps: Path) -> None:
+    out = run["root"] / "tables-real"
+    invoke("table", "robustness", "--checkpoint", "CV=cv", "--maps", real_maps, "--stds", "0,1", "--shards",
+           run["shards"], "--out", out, "--device", "cpu", "--max-scenes", "4")
+    _, rows, _ = _table_files(out, "robustness")
+    assert [r["noise_std"] for r in rows] == ["0.0", "1.0"] and (out / "robustness.png").is_file()
