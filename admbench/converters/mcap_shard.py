@@ -25,7 +25,7 @@ per scene. The result is ordinary protobuf that the generated Foxglove classes p
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -243,11 +243,16 @@ def _frame_transform(scene: Scene, t_ns: int) -> bytes:
 # --- files -----------------------------------------------------------------------------------------
 
 
-def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True) -> None:
+def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True,
+                     overlays: Mapping[str, Callable[[int, Scene, int], bytes | None]] | None = None) -> None:
     """Write ``scenes`` to one MCAP file at ``path`` (temporary name, then rename).
 
     With ``visualise=False`` only ``/tf`` and ``/admbench/scene`` are written (the replay data
     without the Foxglove drawing), which is several times faster.
+
+    ``overlays`` adds channels drawn over the scenes (e.g. model predictions): topic ->
+    ``f(index, scene, t0_ns)`` returning a serialised ``foxglove.SceneUpdate`` (scene frame) or None,
+    written once at the scene's start time.
     """
     path = Path(path)
     tmp = tmp_name(path)
@@ -261,10 +266,13 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
             )
             ch_scene = writer.register_channel(SCENE_TOPIC, MessageEncoding.Protobuf, scene_schema)
             ch_tf = writer.register_channel(TF_TOPIC, MessageEncoding.Protobuf, tf_schema)
-            if visualise:
+            if visualise or overlays:
                 su_schema = writer.register_schema(
                     "foxglove.SceneUpdate", SchemaEncoding.Protobuf, file_descriptor_set(SceneUpdate.DESCRIPTOR.file)
                 )
+            ch_overlays = {topic: (writer.register_channel(topic, MessageEncoding.Protobuf, su_schema), make)
+                           for topic, make in (overlays or {}).items()}
+            if visualise:
                 ch_lanes = writer.register_channel(LANES_TOPIC, MessageEncoding.Protobuf, su_schema)
                 ch_actors = writer.register_channel(ACTORS_TOPIC, MessageEncoding.Protobuf, su_schema)
             t0 = TIMELINE_START_NS
@@ -273,6 +281,10 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
                 steps = t0 + rel
                 writer.add_message(ch_tf, t0, _frame_transform(scene, t0), t0)
                 writer.add_message(ch_scene, t0, encode_scene(scene), t0)
+                for ch_overlay, make in ch_overlays.values():
+                    update = make(index, scene, t0)
+                    if update is not None:
+                        writer.add_message(ch_overlay, t0, update, t0)
                 if visualise:
                     writer.add_message(ch_lanes, t0, _lanes_update(scene, t0), t0)
                     writer.add_message(ch_actors, t0, _scene_update(_tracks_entity(scene, t0)), t0)
