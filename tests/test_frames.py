@@ -388,10 +388,13 @@ def test_raw_from_scene_reframes_identically_and_perturb_touches_history_only():
     build_scene(noisy, amap, "val").validate()
 
 
-def test_av_without_20_rows_is_a_user_error():
+def test_av_without_20_rows_or_odd_step_count_is_a_user_error():
     rows = interleave(track(AV_TRACK_ID, "AV", range(10)), AGENT)
-    with pytest.raises(AdmbenchError, match="1.csv"):
+    with pytest.raises(AdmbenchError, match="1.csv.*AV has 10 rows"):
         build_scene(raw_from_rows(rows), ROAD, "train")
+    rows = [r for r in interleave(AV, AGENT) if r.ts in set(STAMPS[:30])]
+    with pytest.raises(AdmbenchError, match="1.csv.*30 unique timestamps"):
+        build_scene(raw_from_rows(rows), ROAD, "test")
 
 
 def real_rows(data: bytes) -> tuple[list[Row], str]:

@@ -149,8 +149,8 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
     """
     n = int(raw.num_observed)
     t = len(raw.timestamps)
-    if t < NUM_HISTORY:
-        raise AdmbenchError(f"{t} unique timestamps; HiVT needs at least 20", raw.source)
+    if t not in (NUM_HISTORY, NUM_STEPS):
+        raise AdmbenchError(f"{t} unique timestamps; a scene has 50 (20 for the test split)", raw.source)
     if not (0 <= raw.av_index < n and 0 <= raw.agent_index < n):
         raise AdmbenchError("the AV or the AGENT has no row in the first 20 timestamps", raw.source)
     valid = np.ascontiguousarray(raw.valid[:n, :NUM_STEPS])
