@@ -230,7 +230,7 @@ class SceneBatch:
 def _timestamps(rng: np.random.Generator, b: int) -> np.ndarray:
     """Log-like float seconds: ~10 Hz with +-12 ms jitter and, in some scenes, dropped frames."""
     dt = 0.1 + rng.uniform(-0.012, 0.012, (b, NUM_STEPS - 1))
-    gappy = rng.random(b) < 0.12
+    gappy = rng.random(b) < 0.2  # about the real share of scenes with a gap over 0.15 s
     where = rng.integers(0, NUM_STEPS - 1, b)
     dt[np.arange(b), where] += np.where(gappy, 0.1 * rng.integers(1, 4, b), 0.0)
     t0 = rng.uniform(315_966_000.0, 315_985_000.0, b)
