@@ -77,10 +77,11 @@ def split_shards(shard_dir: str | Path, split: str) -> list[Path]:
     return paths
 
 
-def _decode(path: Path, seq_ids: Iterable[int] | None = None, columns: list[str] | None = None) -> SceneColumns:
+def _decode(path: Path, seq_ids: Iterable[int] | None = None, columns: list[str] | None = None,
+            with_pair_vectors: bool = True) -> SceneColumns:
     table = read_parquet_table(path, seq_ids, columns)
     try:
-        return decode_table(table, str(path))
+        return decode_table(table, str(path), with_pair_vectors)
     except (pa.ArrowException, ValueError, IndexError) as exc:
         raise AdmbenchError(f"corrupt Parquet shard ({exc})", path) from exc
 
@@ -167,7 +168,8 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
             put(name, _gather(getattr(cols, name), lanes))
         put("pair_lane", np.take(cols.pair_lane, e))
         put("pair_actor", np.take(cols.pair_actor, e))
-        put("lane_actor_vectors", _gather(cols.lane_actor_vectors, e))
+        if cols.lane_actor_vectors is not None:
+            put("lane_actor_vectors", _gather(cols.lane_actor_vectors, e))
         put("agent_index", cols.agent_index[idx])
         put("av_index", cols.av_index[idx])
         put("origin", cols.origin[idx])
@@ -186,13 +188,20 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
     lane_actor_index = np.empty((2, len(pair_scene)), dtype=np.int64)
     np.add(cat("pair_lane"), lane_ptr[pair_scene], out=lane_actor_index[0])
     np.add(cat("pair_actor"), actor_ptr[pair_scene], out=lane_actor_index[1])
+    positions = cat("positions")
+    lane_positions = cat("lane_positions")
+    if "lane_actor_vectors" in parts:
+        lane_actor_vectors = cat("lane_actor_vectors")
+    else:  # HiVT's subtraction, on the batch's own arrays
+        lane_actor_vectors = (_gather(lane_positions, lane_actor_index[0])
+                              - _gather(np.ascontiguousarray(positions[:, 19]), lane_actor_index[1]))
     t = torch.from_numpy
     return Batch(
         num_scenes=s,
         actor_ptr=t(actor_ptr),
         actor_scene=t(np.repeat(np.arange(s, dtype=np.int64), n_act)),
         x=t(cat("x")),
-        positions=t(cat("positions")),
+        positions=t(positions),
         padding_mask=t(cat("padding_mask")),
         bos_mask=t(cat("bos_mask")),
         rotate_angles=t(cat("rotate_angles")),
@@ -200,13 +209,13 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
         agent_index=t(cat("agent_index") + actor_ptr[:-1]),
         av_index=t(cat("av_index") + actor_ptr[:-1]),
         lane_ptr=t(lane_ptr),
-        lane_positions=t(cat("lane_positions")),
+        lane_positions=t(lane_positions),
         lane_vectors=t(cat("lane_vectors")),
         is_intersections=t(cat("is_intersections").astype(np.int64)),
         turn_directions=t(cat("turn_directions").astype(np.int64)),
         traffic_controls=t(cat("traffic_controls").astype(np.int64)),
         lane_actor_index=t(lane_actor_index),
-        lane_actor_vectors=t(cat("lane_actor_vectors")),
+        lane_actor_vectors=t(lane_actor_vectors),
         origin=t(np.ascontiguousarray(cat("origin"), dtype=np.float64)),
         theta=t(np.ascontiguousarray(cat("theta"), dtype=np.float64)),
         seq_id=t(cat("seq_id")),
@@ -255,7 +264,8 @@ class SceneLoader:
 
     def columns(self, shard: int) -> SceneColumns:
         """The batch columns of one shard, decoded and checked."""
-        cols = _decode(self.paths[shard], columns=BATCH_COLUMNS)
+        # the cache keeps pair vectors (computed once); streaming computes them per batch
+        cols = _decode(self.paths[shard], columns=BATCH_COLUMNS, with_pair_vectors=self.cache)
         if len(cols.seq_id) != self.shard_sizes[shard]:
             raise AdmbenchError("shard changed while reading", self.paths[shard])
         _check_shapes(cols, self.paths[shard])

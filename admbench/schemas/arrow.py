@@ -314,7 +314,7 @@ class SceneColumns:
     pair_ptr: np.ndarray  # int64 [S+1]
     pair_lane: np.ndarray  # int32 [E], scene-local lane segment (widened to int64 in Scene/Batch)
     pair_actor: np.ndarray  # int32 [E], scene-local actor
-    lane_actor_vectors: np.ndarray  # float32 [E, 2]
+    lane_actor_vectors: np.ndarray | None  # float32 [E, 2]; None if decoded with pair_vectors=False
     rows19_ptr: np.ndarray | None  # int64 [S+1]
     rows_at_19: np.ndarray | None  # int64 [K]
     rows19_null: np.ndarray | None  # bool [S]
@@ -371,10 +371,12 @@ def pair_vectors(lane_positions: np.ndarray, lane_ptr: np.ndarray, positions19: 
     return _take_rows(lane_positions, lane_global) - _take_rows(positions19, actor_global)
 
 
-def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
+def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool = True) -> SceneColumns:
     """The rows of a scene table as :class:`SceneColumns` (vectorised; x, y, lane vectors and
     lane-actor vectors reconstructed as described in the module docstring). ``table`` may hold
-    only a subset of the columns (at least :data:`BATCH_COLUMNS`); the missing ones are None."""
+    only a subset of the columns (at least :data:`BATCH_COLUMNS`); the missing ones are None.
+    ``with_pair_vectors=False`` leaves ``lane_actor_vectors`` None for a consumer that computes them
+    for the pairs it gathers (the streaming loader: the same subtraction, on batch-sized arrays)."""
     from admbench.converters.frames import local_frames  # the one definition of HiVT's rewrite
 
     check_schema(table.schema, where)
@@ -408,7 +410,7 @@ def decode_table(table: pa.Table, where: str = "table") -> SceneColumns:
     pair_lane = _undelta(lane_delta, pair_ptr)
     pair_actor = _u16_values(_column(table, "lane_actor_actor"))[1].astype(np.int32)
     lane_actor_vectors = pair_vectors(lane_positions, lane_ptr, positions[:, 19], actor_ptr, pair_ptr,
-                                      pair_lane, pair_actor)
+                                      pair_lane, pair_actor) if with_pair_vectors else None
     return SceneColumns(
         seq_id=_np(_column(table, "seq_id"), np.int64),
         city=_column(table, "city").to_pylist(),
@@ -476,7 +478,8 @@ def concat_columns(parts: Sequence[SceneColumns]) -> SceneColumns:
 
 def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
     """Slice decoded columns (all columns present) into Scene objects, each owning its arrays."""
-    if cols.track_ids is None or cols.city_positions is None or cols.rows19_null is None:
+    if (cols.track_ids is None or cols.city_positions is None or cols.rows19_null is None
+            or cols.lane_actor_vectors is None):
         raise ValueError("columns_to_scenes needs a table read with all columns")
     tracks = cols.track_ids.to_pylist()
     out = []
