@@ -23,7 +23,6 @@ import numpy as np
 
 from admbench.converters.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.converters.synth.mapfiles import write_map_files
-from admbench.converters.synth.network import LAYOUTS
 from admbench.converters.synth.traffic import NUM_STEPS, route_library, simulate_batch
 from admbench.errors import AdmbenchError
 
@@ -159,5 +158,3 @@ def _publish(tmp: Path, out: Path) -> None:
     else:
         tmp.rename(out)
 
-
-assert set(LAYOUTS) == set(CITIES)

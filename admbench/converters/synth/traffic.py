@@ -130,33 +130,52 @@ def route_library(city: str, num_routes: int = NUM_ROUTES, seed: int = 0) -> Rou
     lane = np.empty((num_routes, n_pts), dtype=np.int32)
     stops = np.full((num_routes, MAX_STOPS), np.inf)
     is_fork = np.zeros((num_routes, MAX_STOPS), dtype=bool)
+    # plain Python views of the graph and pre-drawn randomness: the walk below is a scalar loop
+    l_nb, r_nb = net.l_neighbor.tolist(), net.r_neighbor.tolist()
+    in_junction = (net.lane_junction >= 0).tolist()
+    entry = (net.lane_junction >= 0) & net.is_intersection
+    entry_l = entry.tolist()
+    length_l = lengths.tolist()
+    succ = net.successors
+    blends: dict[tuple[int, int], tuple[np.ndarray, float]] = {}
+    w = np.linspace(0.0, 1.0, cl.shape[1])
+    w = (w * w * (3 - 2 * w))[:, None]
+    starts = rng.choice(road_lanes, num_routes).tolist()
+    draws = rng.random((num_routes, 256, 3)).tolist()
     for r in range(num_routes):
-        cur = int(rng.choice(road_lanes))
+        cur = starts[r]
         pieces, owners, entries = [cl[cur]], [cur], []
-        total = float(lengths[cur])
+        total = length_l[cur]
+        u = draws[r]
+        step = 0
         while total < ROUTE_LEN + 2 * DS:
-            nb = [n for n in (net.l_neighbor[cur], net.r_neighbor[cur]) if n >= 0]
-            nxt_options = net.successors[cur]
-            if nb and net.lane_junction[cur] < 0 and rng.random() < 0.12:
+            u_change, u_side, u_exit = u[step % 256]
+            step += 1
+            nb = [n for n in (l_nb[cur], r_nb[cur]) if n >= 0]
+            options = succ[cur]
+            if not options:  # a dead end (none in these layouts): the route stops, positions clamp
+                break
+            if nb and not in_junction[cur] and u_change < 0.12:
                 # lane change over the next segment: blend station by station into the neighbour's twin
-                side = int(rng.choice(nb))
-                if net.successors[cur] and net.successors[side]:
-                    a, b = net.successors[cur][0], net.successors[side][0]
-                    if b in (net.l_neighbor[a], net.r_neighbor[a]):
-                        w = np.linspace(0.0, 1.0, len(cl[a]))
-                        w = (w * w * (3 - 2 * w))[:, None]
-                        pts = (1 - w) * cl[a] + w * cl[b]
-                        pieces.append(pts[1:])
+                side = nb[int(u_side * len(nb))]
+                if succ[side]:
+                    a, b = options[0], succ[side][0]
+                    if b in (l_nb[a], r_nb[a]):
+                        if (a, b) not in blends:
+                            pts = (1 - w) * cl[a] + w * cl[b]
+                            blends[(a, b)] = (pts[1:], float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()))
+                        pts, blend_len = blends[(a, b)]
+                        pieces.append(pts)
                         owners.append(b)
-                        total += float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+                        total += blend_len
                         cur = b
                         continue
-            nxt = int(nxt_options[rng.integers(len(nxt_options))])
-            if net.lane_junction[nxt] >= 0 and net.is_intersection[nxt]:
-                entries.append((total, len(nxt_options) >= 2))
+            nxt = options[int(u_exit * len(options))]
+            if entry_l[nxt]:
+                entries.append((total, len(options) >= 2))
             pieces.append(cl[nxt][1:])
             owners.append(nxt)
-            total += float(lengths[nxt])
+            total += length_l[nxt]
             cur = nxt
         sizes = [len(p) for p in pieces]
         poly = np.concatenate(pieces)
