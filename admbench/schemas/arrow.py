@@ -356,9 +356,11 @@ def _take_rows(values: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 def _undelta(delta: np.ndarray, ptr: np.ndarray) -> np.ndarray:
     """Per-scene cumulative sums of ``delta`` (each scene's first value is absolute), int32."""
-    total = np.cumsum(delta, dtype=np.int64)
-    before = np.concatenate([[0], total])[ptr[:-1]]  # running sum before each scene's first pair
-    return (total - np.repeat(before, np.diff(ptr))).astype(np.int32)
+    # the running sum never exceeds the table's segment count (each scene adds at most its last
+    # lane index), far below 2**31 for any shard
+    total = np.cumsum(delta, dtype=np.int32)
+    before = np.concatenate([np.zeros(1, np.int32), total])[ptr[:-1]]  # sum before each scene's first pair
+    return total - np.repeat(before, np.diff(ptr))
 
 
 def pair_vectors(lane_positions: np.ndarray, lane_ptr: np.ndarray, positions19: np.ndarray,
