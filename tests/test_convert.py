@@ -247,3 +247,19 @@ def test_cli_errors_are_one_line(tmp_path: Path) -> None:
     proc = _cli("--root", str(tmp_path / "nope"), "--maps", str(tmp_path), "--out", str(tmp_path / "o"))
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 2 and stderr.count("\n") == 1 and "nope" in stderr
+
+
+def test_cli_several_roots_partitions_and_merge(synth: Path, tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    common = ["--root", str(synth / "val"), str(synth / "test_obs"), "--maps", str(synth / "map_files"),
+              "--out", str(out), "--shard-size", "3", "--format", "parquet", "--num-partitions", "2"]
+    for i in range(2):
+        proc = _cli(*common, "--partition", str(i))
+        stdout, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == 0, stderr
+        assert f"manifest.part-{i}-of-2.json" in stdout
+    proc = _cli("merge", str(out), "--out", str(out))
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert "val: 8 scenes in 3 shard(s); test: 4 scenes in 2 shard(s)" in stdout
+    assert "verify: 5 files OK" in inspect_shards(out, verify=True)
