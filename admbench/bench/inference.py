@@ -60,7 +60,9 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
                         warmup: int = 3, slow_repeats: int = 3, samplers: tuple[str, ...] = DEFAULT_SAMPLERS,
                         shards: Path | None = None, split: str = "val", device: str = "cpu",
                         threads: int | None = None, seed: int = 0) -> dict[str, object]:
-    """Time each sampler; returns {"machine", "scene", "results": {name: {median_ms, p90_ms, steps}}}."""
+    """Time each sampler; returns {"machine", "scene", "results": {name: {median_ms, p90_ms, min_ms,
+    steps, repeats}}}. The minimum is printed too: on a shared machine it is the figure least
+    disturbed by other processes."""
     import torch
 
     from admbench.data.batch import collate
@@ -93,6 +95,7 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
         slow = steps > 100
         ms = time_call(call, 1 if slow else warmup, slow_repeats if slow else repeats)
         results[spec] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
+                         "min_ms": float(ms.min()),
                          "steps": steps, "repeats": int(ms.size)}
     return {"machine": machine_description(), "device": device,
             "scene": {"seq_id": int(scene.seq_id), "actors": scene.num_actors, "lanes": scene.num_lanes,
@@ -135,7 +138,9 @@ def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: 
                f"{sc['lane_actor_pairs']} lane-actor pairs; hidden {out['hidden']}, K {out['k']}, AGENT only")
     res = out["results"]
     base = res.get("adm-5", {}).get("median_ms")
-    click.echo(f"{'sampler':>10s} {'steps':>6s} {'median ms':>10s} {'p90 ms':>9s} {'x ADM':>8s} {'n':>4s}")
+    click.echo(f"{'sampler':>10s} {'steps':>6s} {'median ms':>10s} {'p90 ms':>9s} {'min ms':>8s} {'x ADM':>8s} "
+               f"{'n':>4s}")
     for spec, r in res.items():
         ratio = f"{r['median_ms'] / base:8.2f}" if base else f"{'-':>8s}"
-        click.echo(f"{spec:>10s} {r['steps']:>6d} {r['median_ms']:>10.1f} {r['p90_ms']:>9.1f} {ratio} {r['repeats']:>4d}")
+        click.echo(f"{spec:>10s} {r['steps']:>6d} {r['median_ms']:>10.1f} {r['p90_ms']:>9.1f} {r['min_ms']:>8.1f} "
+                   f"{ratio} {r['repeats']:>4d}")
