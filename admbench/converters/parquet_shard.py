@@ -25,7 +25,7 @@ ZSTD_LEVEL = 3
 
 
 def _leaf_paths(schema: pa.Schema, names: Iterable[str]) -> list[str]:
-    """Parquet leaf column paths (e.g. ``positions.list.element.list.element``) of top-level columns."""
+    """Parquet leaf column paths (e.g. ``positions.list.element``) of top-level columns."""
     wanted = set(names)
     out = []
     for field in schema:
