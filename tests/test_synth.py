@@ -330,6 +330,10 @@ def test_atomic_write(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(KeyboardInterrupt):
         synth.write_synthetic_root(tmp_path / "out", 30, seed=0)
     assert list(tmp_path.iterdir()) == []  # neither the root nor its temporary tree
+    stale = tmp_path / ".out.synth-tmp-999999999"  # a killed run's leftovers (no such process)
+    (stale / "train").mkdir(parents=True)
+    synth.write_synthetic_root(tmp_path / "out", 3, seed=0)
+    assert not stale.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     monkeypatch.setattr(synth, "write_scene_files", real)
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("x")

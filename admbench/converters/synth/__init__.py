@@ -89,6 +89,7 @@ def write_synthetic_root(
     counts = split_counts(scenes, split_fractions)
     _prepare_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(out)
     tmp = out.parent / f".{out.name}.synth-tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -144,6 +145,20 @@ def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, t
         summary["bytes"] += written
         if bar is not None:
             bar.update(n)
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    """Delete temporary trees left by killed runs (their process id is no longer alive)."""
+    for old in out.parent.glob(f".{out.name}.synth-*-*"):
+        pid = old.name.rsplit("-", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(old, ignore_errors=True)
+        except PermissionError:  # alive, someone else's
+            continue
 
 
 def _publish(tmp: Path, out: Path) -> None:

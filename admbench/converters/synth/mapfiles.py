@@ -114,11 +114,9 @@ def _npy_bytes(array: np.ndarray) -> bytes:
     return sink.getvalue()
 
 
-@lru_cache(maxsize=4)
-def map_file_bytes(city: str) -> dict[str, bytes]:
-    """The six files of a synthetic city as bytes, by file name (built once per process)."""
-    net = build_network(city)
-    names = map_file_names(city)
+def network_map_bytes(net: RoadNetwork) -> dict[str, bytes]:
+    """The six files of ``net``'s city as bytes, keyed by file name."""
+    names = map_file_names(net.city)
     se2, shape = raster_transform(net)
     table = json.dumps({str(i): int(v) for i, v in enumerate(net.lane_ids.tolist())})
     return {
@@ -131,11 +129,25 @@ def map_file_bytes(city: str) -> dict[str, bytes]:
     }
 
 
-def write_map_files(city: str, map_dir: Path) -> list[Path]:
-    """Write the six files of synthetic ``city`` into ``map_dir`` (temp name, then rename)."""
+@lru_cache(maxsize=4)
+def map_file_bytes(city: str) -> dict[str, bytes]:
+    """The six files of the synthetic ``city`` as bytes (built once per process)."""
+    return network_map_bytes(build_network(city))
+
+
+def write_map_files(city: str | RoadNetwork, map_dir: Path) -> list[Path]:
+    """Write the six files of a synthetic city (a name, or a network) into ``map_dir``.
+
+    Each file goes to a temporary name first and is renamed when complete.
+    """
+    map_dir = Path(map_dir)
     map_dir.mkdir(parents=True, exist_ok=True)
+    if isinstance(city, RoadNetwork):
+        payload = map_file_bytes(city.city) if city is build_network(city.city) else network_map_bytes(city)
+    else:
+        payload = map_file_bytes(city)
     paths = []
-    for name, data in map_file_bytes(city).items():
+    for name, data in payload.items():
         path = map_dir / name
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_bytes(data)
