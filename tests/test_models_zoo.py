@@ -207,3 +207,15 @@ def test_predict_for_agents_matches_all_actors(batch) -> None:
     agents = model.predict(batch)
     assert torch.allclose(every.trajectories[batch.agent_index], agents.trajectories, atol=1e-5)
     assert torch.allclose(every.probabilities[batch.agent_index], agents.probabilities, atol=1e-6)
+
+
+@pytest.mark.parametrize("name,stage", [("adm", 1), ("adm", 2), ("hivt", 1)])
+def test_padded_future_does_not_enter_losses(name: str, stage: int) -> None:
+    scenes = random_scenes(12, 2, num_actors=8, num_lanes=30)
+    b = collate(scenes)
+    assert b.padding_mask[:, 20:].any()
+    noisy = collate(scenes)
+    noisy.y = b.y.clone()
+    noisy.y[b.padding_mask[:, 20:]] = 1e3
+    model = small(name)
+    assert _fixed_loss(model, b, stage) == pytest.approx(_fixed_loss(model, noisy, stage), rel=1e-5)

@@ -151,7 +151,9 @@ class DiffusionForecaster(ForecastModel):
             raise AdmbenchError(f"model {self.name} has stages {self.stages}, not {stage}")
         y, mask = local_future(batch)
         sel = mask.any(-1).nonzero(as_tuple=True)[0]
-        y, mask = y[sel], mask[sel]
+        # padded future steps are zeroed (HiVT stores 0 there already): the denoiser attends over all
+        # 30 steps, so whatever a padded step holds must not reach the valid ones
+        y, mask = y[sel].masked_fill(~mask[sel][..., None], 0.0), mask[sel]
         return self._stage1(batch, sel, y, mask) if stage == 1 else self._stage2(batch, sel, y, mask)
 
     def _stage1(self, batch: Batch, sel: torch.Tensor, y: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
