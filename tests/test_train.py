@@ -229,3 +229,13 @@ def test_cli_trains_zoo_models_on_shards(tmp_path: Path, zoo_shards: Path, monke
 def test_bf16_autocast_trains(tmp_path: Path) -> None:
     result = _run(tmp_path, epochs=1, bf16=True)
     assert len(result.losses) == 5 and all(torch.isfinite(torch.tensor(result.losses)))
+
+
+def test_a_second_training_of_the_same_stage_is_refused(tmp_path: Path) -> None:
+    import fcntl
+
+    with open(tmp_path / ".stage1.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        with pytest.raises(AdmbenchError, match="lock held"):
+            _run(tmp_path, epochs=1)
+    assert _run(tmp_path, epochs=1).step == 5

@@ -105,6 +105,7 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
             batch_size: int, device: str, num_threads: int | None, out: Path | None) -> None:
     """Training throughput in scenes/s per (model, hidden), with the data-loading share."""
     import json
+    import os
 
     import torch
 
@@ -122,7 +123,8 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
     rows = [measure(shards, m.strip(), h, stage=stage, steps=steps, warmup=warmup, batch_size=batch_size,
                     split=split, device=device)
             for m in models.split(",") if m.strip() for h in sizes]
-    machine = {**machine_description(), "device": device}
+    machine = {**machine_description(), "device": device,
+               "load_avg_1m": round(os.getloadavg()[0], 2)}  # other processes sharing the cores skew figures
     click.echo(markdown(rows, machine), nl=False)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

@@ -145,6 +145,25 @@ def _has_split(shards: str | Path, split: str) -> bool:
         return False
 
 
+@contextlib.contextmanager
+def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
+    """Hold RUN/.stage{k}.lock (flock) so two trainings never write the same stage's files at once."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not on POSIX: no lock
+        yield
+        return
+    with open(run_dir / f".stage{stage}.lock", "w") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            raise AdmbenchError(f"another training is writing stage {stage} here (lock held)", run_dir) from exc
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def _write_json_atomic(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
@@ -333,8 +352,6 @@ class _Run:
             restore_rng(states[self.ctx.rank])
         else:  # a different number of ranks: the old streams cannot be continued; reseed deterministically
             seed_everything(self.cfg.seed + self.ctx.rank + 7919 * self.step)
-        if self.ctx.is_main:
-            self.log.truncate_from(self.epoch)
 
     def _write_run_config(self) -> None:
         path = self.run_dir / "config.json"
@@ -415,10 +432,17 @@ class _Run:
         return it
 
     def run(self) -> TrainResult:
-        cfg, ctx = self.cfg, self.ctx
-        if ctx.is_main:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+        if not self.ctx.is_main:
+            return self._loop()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with _run_lock(self.run_dir, self.stage):
+            if self.stored is not None:  # rows a killed run logged after its last checkpoint go
+                self.log.truncate_from(self.epoch)
             self._write_run_config()
+            return self._loop()
+
+    def _loop(self) -> TrainResult:
+        cfg, ctx = self.cfg, self.ctx
         result = TrainResult(self.run_dir, self.stage, None, None, self.step, self.epoch)
         stop = cfg.max_steps is not None and self.step >= cfg.max_steps
         bar = self._progress()

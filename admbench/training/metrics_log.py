@@ -28,6 +28,8 @@ class MetricsLog:
 
     def truncate_from(self, epoch: int) -> None:
         """Keep only rows of epochs before ``epoch`` (0-based)."""
+        if not self.jsonl.exists():
+            return
         rows = [r for r in self.rows() if int(r["epoch"]) < epoch]
         _write_atomic(self.jsonl, "".join(json.dumps(r) + "\n" for r in rows))
         self._write_csv(rows)
