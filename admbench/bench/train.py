@@ -19,8 +19,10 @@ import click
 
 
 def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps: int = 10, warmup: int = 2,
-            batch_size: int = 32, split: str = "train", device: str = "cpu", seed: int = 0) -> dict[str, Any]:
-    """Time ``steps`` training steps of ``model_name`` at ``hidden`` after ``warmup`` untimed ones."""
+            batch_size: int = 32, split: str = "train", device: str = "cpu", seed: int = 0,
+            model_config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Time ``steps`` training steps of ``model_name`` at ``hidden`` after ``warmup`` untimed ones
+    (``model_config``: further zoo config keys, e.g. the pipeline's small models)."""
     import torch
 
     from admbench.checkpoint import build_model_from_dict
@@ -31,7 +33,7 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
 
     dev = resolve_device(device)
     torch.manual_seed(seed)
-    model = build_model_from_dict(model_name, {"hidden": hidden})
+    model = build_model_from_dict(model_name, {**(model_config or {}), "hidden": hidden})
     if stage not in model.stages:
         raise AdmbenchError(f"model {model_name!r} has no stage {stage}")
     params = model.configure_stage(stage)
