@@ -161,6 +161,23 @@ class HiVTEncoder(nn.Module):
         full_g = glob.new_zeros((n, self.dim)).index_copy_(0, need, glob)
         return EncoderOutput(local=full_l, global_=full_g)
 
+    def temporal_cls(self, h: torch.Tensor) -> torch.Tensor:
+        """The CLS output of the causal temporal transformer for tokens h [n, 21, D].
+
+        Only the CLS token of the last layer is read, so that layer runs its query, output
+        projection and MLP for the CLS row alone (keys/values still cover all 21 positions; under
+        the causal mask the last position sees them all): the same numbers as the full layer."""
+        layers = self.temporal.layers
+        for layer in layers[:-1]:
+            h = layer(h, src_mask=self.causal_mask, is_causal=True)
+        last = layers[-1]
+        hn = last.norm1(h)
+        cls = h[:, -1:]
+        attn = last.self_attn(hn[:, -1:], hn, hn, need_weights=False)[0]
+        cls = cls + last.dropout1(attn)
+        cls = cls + last.dropout2(last.linear2(last.dropout(last.activation(last.linear1(last.norm2(cls))))))
+        return self.temporal.norm(cls[:, 0])
+
     @staticmethod
     def _positions(need: torch.Tensor | None, n: int, device: torch.device) -> torch.Tensor | None:
         """Row of each actor among ``need`` (-1 if absent), None for all actors."""
@@ -205,7 +222,7 @@ class HiVTEncoder(nn.Module):
         h = h.view(t_obs, n, self.dim).transpose(0, 1)  # [n, 20, D]
         h = torch.where(valid[..., None], h, self.padding_token[None])
         h = torch.cat([h, self.cls_token.expand(n, 1, self.dim)], dim=1) + self.pos_embed[None]
-        h = self.temporal(h, mask=self.causal_mask, is_causal=True)[:, -1]  # [n, D]
+        h = self.temporal_cls(h)  # [n, D]
         # AL interaction over lane_actor_index (within the radius)
         lane, actor = batch.lane_actor_index[0], batch.lane_actor_index[1]
         vec = batch.lane_actor_vectors
