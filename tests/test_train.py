@@ -239,3 +239,34 @@ def test_a_second_training_of_the_same_stage_is_refused(tmp_path: Path) -> None:
         with pytest.raises(AdmbenchError, match="lock held"):
             _run(tmp_path, epochs=1)
     assert _run(tmp_path, epochs=1).step == 5
+
+
+def test_bench_train_reports_throughput(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from click.testing import CliRunner
+
+    from admbench.cli import cli
+
+    _real_zoo(monkeypatch)
+    res = CliRunner().invoke(cli, ["bench", "train", "--shards", str(zoo_shards), "--hidden", "8,16", "--steps", "1",
+                                   "--warmup", "0", "--batch-size", "3", "--out", str(tmp_path / "b.json")])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert "| adm | 8 |" in res.output and "| adm | 16 |" in res.output and "machine: cpu" in res.output
+    rows = json.loads((tmp_path / "b.json").read_text())["results"]
+    assert all(r["scenes_per_s"] > 0 and 0 <= r["data_share"] < 1 for r in rows)
+
+
+def test_non_finite_loss_stops_before_the_update(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from tests.train_fixtures import TinyModel
+
+    calls = {"n": 0}
+    original = TinyModel.losses
+
+    def losses(self, batch, stage):  # noqa: ANN001, ANN202
+        calls["n"] += 1
+        out = original(self, batch, stage)
+        return {**out, "loss": out["loss"] * float("nan")} if calls["n"] == 4 else out
+
+    monkeypatch.setattr(TinyModel, "losses", losses)
+    with pytest.raises(AdmbenchError, match="loss became nan at step 4"):
+        _run(tmp_path, checkpoint_every=3)
+    assert ckpt.load_checkpoint(tmp_path / "stage1.pt")["step"] == 3

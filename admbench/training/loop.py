@@ -459,9 +459,9 @@ class _Run:
                         break
                     batch = batch.to(ctx.device, non_blocking=True)
                     t1 = time.perf_counter()
-                    loss_value = self._step(batch)
+                    loss_value, terms = self._step(batch)
                     t2 = time.perf_counter()
-                    self.stats.add(self._last_terms, batch.num_scenes, t1 - t0, t2 - t0)
+                    self.stats.add(terms, batch.num_scenes, t1 - t0, t2 - t0)
                     result.losses.append(loss_value)
                     bar.update(1)
                     if self.step % 10 == 0 or self.position == self.steps_per_epoch:
@@ -487,24 +487,23 @@ class _Run:
             result.best_checkpoint = self.best_path if self.best_path.exists() else None
         return result
 
-    def _step(self, batch: Batch) -> float:
+    def _step(self, batch: Batch) -> tuple[float, dict[str, torch.Tensor]]:
         with self.autocast:
             terms = self.module(batch)
         if "loss" not in terms:
             raise RuntimeError(f"{self.model_name}.losses() returned {sorted(terms)} without 'loss'")
         loss = terms["loss"]
+        value = float(loss.detach())
+        if not math.isfinite(value):  # before the update: the last checkpoint stays the last good state
+            raise AdmbenchError(f"loss became {value} at step {self.step + 1} (epoch {self.epoch}); "
+                                f"lower --lr or check the data", self.run_dir)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
         self.scheduler.step()
         self.step += 1
         self.position += 1
-        self._last_terms = terms
-        value = float(loss.detach())
-        if not math.isfinite(value):
-            raise AdmbenchError(f"loss became {value} at step {self.step} (epoch {self.epoch}); "
-                                f"lower --lr or check the data", self.run_dir)
-        return value
+        return value, {k: v.detach() for k, v in terms.items()}
 
     def _end_epoch(self, wall: float) -> dict[str, Any]:
         cfg, ctx = self.cfg, self.ctx
