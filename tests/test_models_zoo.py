@@ -219,3 +219,19 @@ def test_padded_future_does_not_enter_losses(name: str, stage: int) -> None:
     noisy.y[b.padding_mask[:, 20:]] = 1e3
     model = small(name)
     assert _fixed_loss(model, b, stage) == pytest.approx(_fixed_loss(model, noisy, stage), rel=1e-5)
+
+
+@pytest.mark.parametrize("name,stage", [("adm", 1), ("adm", 2), ("hivt", 1)])
+def test_bf16_autocast_losses_and_predict(batch, name: str, stage: int) -> None:
+    """The trainer may run under torch.autocast(bfloat16): the sparse ops must accept mixed dtypes."""
+    model = small(name)
+    model.configure_stage(1)
+    model.configure_stage(stage)
+    model.train()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = model.losses(batch, stage)
+    out["loss"].backward()
+    assert bool(torch.isfinite(out["loss"]))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        f = model.predict(batch)
+    assert f.trajectories.dtype == torch.float32 and bool(torch.isfinite(f.trajectories).all())

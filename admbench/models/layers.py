@@ -118,7 +118,8 @@ class GatedGraphAttention(nn.Module):
         k, v = key.view(-1, h, dh), value.view(-1, h, dh)
         scores = (q.index_select(0, dst) * k).sum(-1) / math.sqrt(dh)  # [E, H]
         alpha = self.attn_drop(scatter_softmax(scores, dst, m))
-        msg = center.new_zeros((m, h, dh)).index_add_(0, dst, v * alpha[..., None]).view(m, self.dim)
+        weighted = v * alpha[..., None]
+        msg = weighted.new_zeros((m, h, dh)).index_add_(0, dst, weighted).view(m, self.dim)
         gate = torch.sigmoid(self.lin_ih(msg) + self.lin_hh(center))
         out = msg + gate * (self.lin_self(center) - msg)
         return self.proj_drop(self.out_proj(out))
