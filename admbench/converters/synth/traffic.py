@@ -31,6 +31,7 @@ A_LONG = 2.5  # m/s^2 braking allowed into a curve
 NUM_ROUTES = 1400
 MAX_STOPS = 12
 CELL = 40.0  # m, spatial index cell
+MIN_GAP = 3.0  # m between the centres of two tracked actors
 AV, AGENT, OTHERS = 0, 1, 2  # object type codes (index into admbench.schemas.OBJECT_TYPES)
 M_CRUISE, M_STOP, M_START, M_PARKED = 0, 1, 2, 3
 
@@ -263,10 +264,13 @@ def _smoothstep(u: np.ndarray) -> np.ndarray:
 
 def _travel(v: np.ndarray, tau: np.ndarray, anchor: np.ndarray) -> np.ndarray:
     """Arc travelled since step ``anchor`` (negative before it), trapezoid over real timestamps."""
-    dt = np.diff(tau, axis=-1)
-    seg = 0.5 * (v[..., 1:] + v[..., :-1]) * dt
-    cum = np.concatenate([np.zeros(v.shape[:-1] + (1,)), np.cumsum(seg, axis=-1)], axis=-1)
-    return cum - np.take_along_axis(cum, anchor[..., None], axis=-1)
+    seg = v[:, 1:] + v[:, :-1]
+    seg *= 0.5 * np.diff(tau, axis=-1)
+    cum = np.empty_like(v)
+    cum[:, 0] = 0.0
+    np.cumsum(seg, axis=1, out=cum[:, 1:])
+    cum -= cum[np.arange(len(v)), anchor][:, None]
+    return cum
 
 
 def _stop_remaining(u: np.ndarray) -> np.ndarray:
@@ -319,11 +323,55 @@ def _integrate(
     return v, s
 
 
+def _conflicts(clean: np.ndarray, valid: np.ndarray, kind: np.ndarray, slot: np.ndarray,
+               scene: np.ndarray) -> np.ndarray:
+    """OTHERS that would pass through a higher-priority actor of their scene: bool [A].
+
+    There is no interaction model, so two routes can put two cars in one place; such an actor is
+    dropped instead. It is dropped when it comes within MIN_GAP of the AV, the AGENT or an
+    OTHERS of a lower slot, at one of 16 evenly spread steps where both are tracked.
+
+    Candidate pairs come from a sort-and-sweep over the x extents of the tracks (scenes kept
+    apart by a large x offset), are pruned by y extents and by boxes over four windows,
+    and only the survivors are compared step by step.
+    """
+    na = len(kind)
+    sub = np.round(np.linspace(0, NUM_STEPS - 1, 16)).astype(np.int64)  # every ~0.33 s
+    x = clean[:, sub, 0].astype(np.float32)  # [A, 16]; float32 is ample for a 3 m test
+    y = clean[:, sub, 1].astype(np.float32)
+    seen = np.ascontiguousarray(valid[:, sub])
+    big = np.float32(1e9)
+    wx, wy, wv = x.reshape(na, 4, 4), y.reshape(na, 4, 4), seen.reshape(na, 4, 4)
+    lo_x, hi_x = np.where(wv, wx, big).min(2) - MIN_GAP, np.where(wv, wx, -big).max(2)
+    lo_y, hi_y = np.where(wv, wy, big).min(2) - MIN_GAP, np.where(wv, wy, -big).max(2)
+    gx0, gx1, gy0, gy1 = lo_x.min(1), hi_x.max(1), lo_y.min(1), hi_y.max(1)
+    shift = scene * 1e5  # city x is well below 1e5 m; float64 sums keep scenes apart
+    order = np.argsort(gx0 + shift, kind="stable")
+    start = (gx0 + shift)[order]
+    end = np.searchsorted(start, (gx1 + shift)[order], side="right")  # overlaps in x: ranks (r, end)
+    count = np.maximum(end - np.arange(na) - 1, 0)
+    r = np.repeat(np.arange(na), count)
+    q = r + 1 + (np.arange(len(r)) - np.repeat(np.cumsum(count) - count, count))
+    i, j = order[r], order[q]
+    near = (gy0[i] <= gy1[j]) & (gy0[j] <= gy1[i])
+    i, j = i[near], j[near]
+    near = ((lo_x[i] <= hi_x[j]) & (lo_x[j] <= hi_x[i]) & (lo_y[i] <= hi_y[j]) & (lo_y[j] <= hi_y[i])).any(axis=1)
+    i, j = i[near], j[near]
+    prio = np.where(kind == OTHERS, slot, -1)  # AV and AGENT first, then OTHERS by slot
+    out = np.zeros(na, dtype=bool)
+    for lo in range(0, len(i), 200_000):  # bounded memory
+        a, b = i[lo : lo + 200_000], j[lo : lo + 200_000]
+        dx, dy = x[a] - x[b], y[a] - y[b]
+        hit = ((dx * dx + dy * dy < MIN_GAP**2) & seen[a] & seen[b]).any(axis=1)
+        out[np.where(prio[a] > prio[b], a, b)[hit]] = True
+    return out & (kind == OTHERS)
+
+
 def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: float = 0.06) -> SceneBatch:
     """Simulate ``b`` scenes of ``lib``'s city: AGENT at a fork, AV nearby, OTHERS around the AV."""
     ts = _timestamps(rng, b)
     tau_s = ts - ts[:, PRESENT : PRESENT + 1]  # [B, T], 0 at the present
-    n_tracks = np.clip(np.round(rng.lognormal(np.log(40.0), 0.5, b)), 6, 130).astype(np.int64)
+    n_tracks = np.clip(np.round(rng.lognormal(np.log(54.0), 0.6, b)), 6, 200).astype(np.int64)
     first = np.concatenate([[0], np.cumsum(n_tracks)[:-1]])
     na = int(n_tracks.sum())
     scene = np.repeat(np.arange(b), n_tracks)
@@ -399,13 +447,13 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     v, s = _integrate(lib, route, base_arc, anchor, v, tau)
     clean = lib.position(route[:, None], s)
 
-    # parked cars stand at the kerb, 2.6-3.4 m right of the lane
+    # parked cars stand at the kerb, 3.0-3.6 m right of the lane
     parked = np.flatnonzero(mode == M_PARKED)
     if len(parked):
         tangent = lib.position(route[parked, None], s[parked] + DS) - clean[parked]
         tangent /= np.maximum(np.linalg.norm(tangent, axis=-1, keepdims=True), 1e-9)
         right = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
-        clean[parked] += right * rng.uniform(2.6, 3.4, len(parked))[:, None, None]
+        clean[parked] += right * rng.uniform(3.0, 3.6, len(parked))[:, None, None]
 
     # --- which rows exist -------------------------------------------------------------------------
     on_route = (s >= 0.0) & (s <= ROUTE_LEN)
@@ -422,6 +470,8 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     valid = on_route & seen & window & ~holes
     valid[kind != OTHERS] = True
     keep = valid.sum(axis=1) >= 3
+    cand = np.flatnonzero(keep)
+    keep[cand[_conflicts(clean[cand], valid[cand], kind[cand], slot[cand], scene[cand])]] = False
 
     # tracking noise like the real logs, drawn for the written rows only: a few cm for everyone but
     # the (well-localised) AV, with occasional larger detector jumps
