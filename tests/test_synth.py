@@ -353,3 +353,16 @@ def test_cli(tmp_path: Path) -> None:
     bad = subprocess.run(cmd[:5] + [str(tmp_path / "s"), "--val-fraction", "0.8", "--test-fraction", "0.5"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "exceeds 1" in bad.stderr
+
+
+def test_actors_do_not_drive_through_each_other() -> None:
+    batch = simulate_batch(route_library("MIA"), np.random.default_rng(2), 120)
+    overlapping = 0
+    for s in range(120):
+        idx = np.flatnonzero(batch.scene == s)
+        p, v = batch.clean[idx], batch.valid[idx]
+        d = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        close = ((d < 2.0) & v[:, None] & v[None]).any(-1)
+        np.fill_diagonal(close, False)
+        overlapping += int(close.any(1).sum())
+    assert overlapping / len(batch.scene) < 0.05  # without the drop rule it is ~40%
