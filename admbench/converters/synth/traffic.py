@@ -32,6 +32,7 @@ NUM_ROUTES = 1400
 MAX_STOPS = 12
 CELL = 40.0  # m, spatial index cell
 MIN_GAP = 3.0  # m between the centres of two tracked actors
+AV_TRIES = 8  # candidate places tried for the AV
 AV, AGENT, OTHERS = 0, 1, 2  # object type codes (index into admbench.schemas.OBJECT_TYPES)
 M_CRUISE, M_STOP, M_START, M_PARKED = 0, 1, 2, 3
 
@@ -434,9 +435,23 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     agent_arc = np.where(am == M_START, fork_arc - gap + done, agent_arc)
     base_arc[agent] = agent_arc
     anchor[agent] = np.where(am == M_STOP, NUM_STEPS - 1, np.where(am == M_START, 0, PRESENT))
-    agent_now = lib.position(route[agent], agent_arc + _travel(v[agent], tau_s, anchor[agent])[:, PRESENT])
+    agent_xy = lib.position(route[agent][:, None], agent_arc[:, None] + _travel(v[agent], tau_s, anchor[agent]))
+    agent_now = agent_xy[:, PRESENT]
 
-    _, av_r, av_s = lib.sample_near(rng, agent_now, np.ones(b, dtype=np.int64))
+    # the AV: one of AV_TRIES candidate places near the AGENT whose (uncapped) track keeps 5 m
+    # from the AGENT's; the AV and the AGENT are never dropped, so they must not collide
+    _, cand_r, cand_s = lib.sample_near(rng, np.repeat(agent_now, AV_TRIES, axis=0), np.ones(b * AV_TRIES, np.int64))
+    cand_r, cand_s = cand_r.reshape(b, AV_TRIES), cand_s.reshape(b, AV_TRIES)
+    av_travel = _travel(v[first], tau_s, np.full(b, PRESENT))
+    cand_xy = lib.position(cand_r[..., None], cand_s[..., None] + av_travel[:, None, :])  # [B, K, T, 2]
+    clearance = np.linalg.norm(cand_xy - agent_xy[:, None], axis=-1).min(axis=-1)  # [B, K]
+    clear = clearance > 5.0
+    # among the clear ones, the one nearest a log-normal target distance (real median ~24 m)
+    target = rng.lognormal(np.log(24.0), 0.6, b)
+    now_gap = np.linalg.norm(cand_xy[:, :, PRESENT] - agent_now[:, None], axis=-1)
+    score = np.where(clear, np.abs(now_gap - target[:, None]), np.inf)
+    pick = np.where(clear.any(axis=1), score.argmin(axis=1), clearance.argmax(axis=1))
+    av_r, av_s = cand_r[np.arange(b), pick], cand_s[np.arange(b), pick]
     route[first], base_arc[first] = av_r, av_s
     av_now = lib.position(av_r, av_s)
     others = kind == OTHERS
