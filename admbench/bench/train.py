@@ -84,7 +84,7 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['model']} | {r['hidden']} | {r['stage']} | {r['batch_size']} | {r['parameters']:,} | "
-                     f"{r['scenes_per_s']:.2f} | {r['ms_per_step']:.0f} | {100 * r['data_share']:.1f}% | "
+                     f"{r['scenes_per_s']:.2f} | {r['ms_per_step']:.0f} | {100 * r['data_share']:.2f}% | "
                      f"{r['scenes_per_s'] / base:.2f}x |")
     lines.append("")
     lines.append("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
