@@ -1,0 +1,247 @@
+"""Look at predictions: one scene with a model's K forecasts, as a PNG or as an MCAP for Foxglove.
+
+The PNG is the paper's qualitative figure: lane segments in grey, every actor's observed history,
+the AGENT's history and ground-truth future, and the K predicted futures shaded by probability
+(the most likely one darkest), with a legend, cropped around the AGENT, axes equal. It is drawn in
+the HiVT scene frame (AV at step 19, x along its heading) or in the city frame.
+
+The MCAP is the converter's own scene file (:func:`admbench.converters.mcap_shard.write_mcap_shard`,
+lanes, tracks, per-step boxes, the exact scene message) with one more channel,
+:data:`PREDICTIONS_TOPIC`: a ``foxglove.SceneUpdate`` whose entity holds one line strip per
+predicted trajectory (from the AGENT's position at step 19), alpha and width by probability, the
+probability in the entity metadata.
+
+Frame algebra is the model base's (:func:`~admbench.models.base.local_to_scene`,
+:func:`~admbench.models.base.scene_to_city`): nothing here re-derives a frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from admbench.data.batch import collate
+from admbench.errors import AdmbenchError
+from admbench.models.base import ForecastModel, local_to_scene, scene_to_city
+from admbench.schemas.scene import NUM_HISTORY, Scene
+
+PREDICTIONS_TOPIC = "/predictions"
+FRAMES = ("scene", "city")
+FORMATS = (".png", ".mcap")
+_PRED_COLOR = (0.05, 0.6, 0.25)  # green, as the paper's figure
+_AGENT_HISTORY_COLOR = (0.9, 0.55, 0.0)
+_GT_COLOR = (0.85, 0.1, 0.1)
+_OTHER_COLOR = (0.35, 0.45, 0.7)
+_LANE_COLOR = (0.72, 0.72, 0.72)
+
+
+@dataclass
+class ScenePrediction:
+    """A scene and the AGENT's K forecasts, in the scene frame, by descending probability."""
+
+    scene: Scene
+    trajectories: np.ndarray  # float64 [K, 30, 2], scene frame
+    probabilities: np.ndarray  # float64 [K], sums to 1
+    model: str
+    sampler: str | None = None
+
+
+def predict_scene(model: ForecastModel, scene: Scene, k: int = 6, sampler: str | None = None,
+                  steps: int | None = None, seed: int = 2022, device: str = "cpu") -> ScenePrediction:
+    """The AGENT's K forecasts for one scene (seeded), brought to the scene frame and sorted."""
+    dev = torch.device(device)
+    model.eval().to(dev)
+    batch = collate([scene]).to(dev)
+    gen = torch.Generator(device=dev)
+    gen.manual_seed(seed)
+    fc = model.predict(batch, k=k, actor_index=batch.agent_index, sampler=sampler, steps=steps, generator=gen)
+    traj = local_to_scene(fc, batch)[0].detach().double().cpu().numpy()
+    k_out = traj.shape[0]
+    probs = (np.full(k_out, 1.0 / k_out) if fc.probabilities is None
+             else fc.probabilities[0].detach().double().cpu().numpy())
+    probs = probs / probs.sum()
+    order = np.argsort(-probs, kind="stable")
+    return ScenePrediction(scene, traj[order], probs[order], getattr(model, "name", type(model).__name__), sampler)
+
+
+# --- geometry in the chosen frame ----------------------------------------------------------------
+
+
+def _to_city(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Scene-frame points [..., 2] -> city frame, via the model base's transform."""
+    batch = collate([scene])
+    flat = torch.from_numpy(np.ascontiguousarray(points, dtype=np.float64).reshape(1, -1, 2))
+    return scene_to_city(flat, batch, batch.agent_index[:1]).numpy().reshape(points.shape)
+
+
+@dataclass
+class _Drawing:
+    lanes: np.ndarray  # [L, 2, 2] segment end points
+    tracks: np.ndarray  # [N, 50, 2] positions
+    valid: np.ndarray  # bool [N, 50]
+    predictions: np.ndarray  # [K, 31, 2]: the AGENT at step 19, then the forecast
+
+
+def _drawing(pred: ScenePrediction, frame: str) -> _Drawing:
+    s = pred.scene
+    lanes = np.stack([s.lane_positions, s.lane_positions + s.lane_vectors], axis=1).astype(np.float64)
+    tracks = s.positions.astype(np.float64)
+    start = np.broadcast_to(tracks[s.agent_index, NUM_HISTORY - 1], (len(pred.trajectories), 1, 2))
+    preds = np.concatenate([start, pred.trajectories], axis=1)
+    if frame == "city":
+        lanes, tracks, preds = (_to_city(s, a) for a in (lanes, tracks, preds))
+    return _Drawing(lanes, tracks, ~s.padding_mask, preds)
+
+
+def _crop(d: _Drawing, agent: int, margin: float = 12.0, min_size: float = 40.0) -> tuple[float, float, float, float]:
+    """A square window around the AGENT's track and forecasts, at least ``min_size`` metres wide."""
+    pts = np.concatenate([d.tracks[agent][d.valid[agent]], d.predictions.reshape(-1, 2)])
+    lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+    centre, half = (lo + hi) / 2, max(float((hi - lo).max()), min_size) / 2
+    return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
+
+
+# --- PNG -----------------------------------------------------------------------------------------
+
+
+def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", title: str | None = None,
+               dpi: int = 120) -> Path:
+    """Draw the qualitative figure to ``path`` (matplotlib Agg; temporary name, then rename)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    from admbench.evaluation import write_atomic
+
+    if frame not in FRAMES:
+        raise AdmbenchError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
+    s, d = pred.scene, _drawing(pred, frame)
+    agent, hist = s.agent_index, slice(0, NUM_HISTORY)
+    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    ax.add_collection(LineCollection(d.lanes, colors=[_LANE_COLOR], linewidths=1.0, zorder=1, label="lanes"))
+    # every other actor's observed history (segments between consecutive valid steps)
+    both = d.valid[:, 1:NUM_HISTORY] & d.valid[:, : NUM_HISTORY - 1]
+    both[agent] = False
+    actor, step = np.nonzero(both)
+    segs = np.stack([d.tracks[actor, step], d.tracks[actor, step + 1]], axis=1)
+    ax.add_collection(LineCollection(segs, colors=[_OTHER_COLOR], linewidths=1.2, alpha=0.8, zorder=2,
+                                     label="other actors (history)"))
+    last = d.valid[:, NUM_HISTORY - 1].copy()
+    last[agent] = False
+    ax.scatter(d.tracks[last, NUM_HISTORY - 1, 0], d.tracks[last, NUM_HISTORY - 1, 1], s=10, color=_OTHER_COLOR,
+               zorder=2)
+    h = d.valid[agent, hist]
+    ax.plot(d.tracks[agent, hist][h, 0], d.tracks[agent, hist][h, 1], color=_AGENT_HISTORY_COLOR, lw=2.5,
+            zorder=4, label="AGENT history")
+    if s.y is not None:
+        fut = d.valid[agent, NUM_HISTORY - 1:]
+        gt = d.tracks[agent, NUM_HISTORY - 1:][fut]
+        ax.plot(gt[:, 0], gt[:, 1], color=_GT_COLOR, lw=2.5, zorder=5, label="AGENT ground truth")
+        ax.scatter(gt[-1:, 0], gt[-1:, 1], color=_GT_COLOR, marker="*", s=90, zorder=6)
+    pmax = float(pred.probabilities.max())
+    for i, (traj, p) in enumerate(zip(d.predictions, pred.probabilities)):
+        shade = 0.2 + 0.8 * float(p) / pmax
+        ax.plot(traj[:, 0], traj[:, 1], color=_PRED_COLOR, alpha=shade, lw=1.0 + 1.5 * shade, zorder=3,
+                label=f"prediction {i + 1} (p={p:.2f})")
+        ax.scatter(traj[-1, 0], traj[-1, 1], color=_PRED_COLOR, alpha=shade, s=18, zorder=3)
+    ax.scatter(*d.tracks[agent, NUM_HISTORY - 1], color=_AGENT_HISTORY_COLOR, s=40, zorder=6)
+    x0, x1, y0, y1 = _crop(d, agent)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x (m, {frame} frame)")
+    ax.set_ylabel(f"y (m, {frame} frame)")
+    ax.grid(alpha=0.2)
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.set_title(title or f"scene {s.seq_id} ({s.city}, {s.split}): {pred.model}, K={len(pred.probabilities)}",
+                 fontsize=10)
+    fig.tight_layout()
+
+    def write(tmp: Path) -> None:
+        fig.savefig(tmp, format="png", dpi=dpi)
+
+    try:
+        return write_atomic(Path(path), write)
+    finally:
+        plt.close(fig)
+
+
+# --- MCAP ----------------------------------------------------------------------------------------
+
+
+def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
+    """A serialised ``foxglove.SceneUpdate``: one entity ``predictions`` with K line strips (scene frame)."""
+    from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+    from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from admbench.schemas.mcap import SCENE_FRAME
+
+    d = _drawing(pred, "scene")
+    update = SceneUpdate()
+    entity = update.entities.add()
+    entity.timestamp.seconds, entity.timestamp.nanos = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+    entity.frame_id, entity.id, entity.frame_locked = SCENE_FRAME, "predictions", True
+    meta = {"seq_id": str(pred.scene.seq_id), "model": pred.model, "sampler": str(pred.sampler or "default"),
+            "probabilities": ",".join(f"{p:.4f}" for p in pred.probabilities)}
+    entity.metadata.extend(KeyValuePair(key=k, value=v) for k, v in meta.items())
+    pmax = float(pred.probabilities.max())
+    for traj, p in zip(d.predictions, pred.probabilities):
+        shade = 0.2 + 0.8 * float(p) / pmax
+        line = entity.lines.add(type=LinePrimitive.LINE_STRIP, thickness=0.15 + 0.25 * shade)
+        line.pose.orientation.w = 1.0
+        line.color.r, line.color.g, line.color.b = _PRED_COLOR
+        line.color.a = shade
+        for x, y in traj:
+            point = line.points.add()
+            point.x, point.y = float(x), float(y)
+    return update.SerializeToString()
+
+
+def render_mcap(pred: ScenePrediction, path: str | Path) -> Path:
+    """The scene as the converter writes it, plus :data:`PREDICTIONS_TOPIC` (temporary name, then rename)."""
+    from admbench.converters.mcap_shard import write_mcap_shard
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_mcap_shard([pred.scene], path, visualise=True,
+                     overlays={PREDICTIONS_TOPIC: lambda _i, _scene, t0: predictions_update(pred, t0)})
+    return path
+
+
+# --- the command's library form --------------------------------------------------------------------
+
+
+def render(pred: ScenePrediction, out: str | Path, frame: str = "scene") -> Path:
+    """Write ``out`` as PNG or MCAP, chosen by its suffix."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if suffix == ".png":
+        return render_png(pred, out, frame=frame)
+    if suffix == ".mcap":
+        if frame != "scene":
+            raise AdmbenchError("MCAP output is always in the scene frame (Foxglove has /tf to the map)", out)
+        return render_mcap(pred, out)
+    raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
+
+
+def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, out: str | Path, *,
+                      split: str = "val", k: int = 6, sampler: str | None = None, steps: int | None = None,
+                      frame: str = "scene", seed: int = 2022, device: str = "cpu") -> Path:
+    """``admbench render``: load the checkpoint (or ``cv``), read scene ``seq_id`` of ``shards/<split>``,
+    predict and write ``out`` (.png or .mcap)."""
+    from admbench.data.reader import load_scenes
+    from admbench.evaluation import load_model_or_baseline, resolve_device
+
+    if Path(out).suffix.lower() not in FORMATS:
+        raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
+    device = resolve_device(device)
+    model, _ = load_model_or_baseline(checkpoint, device)
+    (scene,) = load_scenes(shards, split, [int(seq_id)])
+    return render(predict_scene(model, scene, k=k, sampler=sampler, steps=steps, seed=seed, device=device), out,
+                  frame=frame)
