@@ -43,7 +43,7 @@ def test_ddp_two_ranks_stage1_stage2_and_resume(tmp_path: Path, monkeypatch: pyt
     full = [_losses(straight, 1, r)[0] for r in (0, 1)]
     assert all(len(x) == 4 and all(math.isfinite(v) for v in x) for x in full)
     assert full[0] != full[1]  # each rank trained on its own shard
-    written = {p.name for p in straight.iterdir() if not p.name.startswith("losses-")}
+    written = {p.name for p in straight.iterdir() if not p.name.startswith(("losses-", ".stage"))}  # not locks
     assert written == {"config.json"} | {f"stage{k}{s}" for k in (1, 2) for s in (".pt", "-best.pt")} | {
         f"metrics-stage{k}.{e}" for k in (1, 2) for e in ("jsonl", "csv")}  # rank 0 alone wrote, nothing half-done
 
