@@ -270,3 +270,10 @@ def test_non_finite_loss_stops_before_the_update(tmp_path: Path, monkeypatch: py
     with pytest.raises(AdmbenchError, match="loss became nan at step 4"):
         _run(tmp_path, checkpoint_every=3)
     assert ckpt.load_checkpoint(tmp_path / "stage1.pt")["step"] == 3
+
+
+def test_a_fresh_run_replaces_the_stage_record(tmp_path: Path) -> None:
+    _run(tmp_path, epochs=1)
+    again = _run(tmp_path, epochs=2, max_steps=2)  # not resumed: starts over, never reaches an epoch end
+    assert again.step == 2 and not (tmp_path / "stage1-best.pt").exists()
+    assert (tmp_path / "metrics-stage1.jsonl").read_text() == ""

@@ -436,8 +436,11 @@ class _Run:
             return self._loop()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with _run_lock(self.run_dir, self.stage):
-            if self.stored is not None:  # rows a killed run logged after its last checkpoint go
-                self.log.truncate_from(self.epoch)
+            # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
+            # existing RUN replaces that stage's record and its stale -best checkpoint
+            self.log.truncate_from(self.epoch)
+            if self.stored is None and self.best_path.exists():
+                self.best_path.unlink()
             self._write_run_config()
             return self._loop()
 
