@@ -511,7 +511,7 @@ class _Run:
     def _end_epoch(self, wall: float) -> dict[str, Any]:
         cfg, ctx = self.cfg, self.ctx
         st = self.stats.state()
-        keys = sorted(st["terms"])
+        keys = sorted(st["terms"], key=lambda k: (k != "loss", k))  # total first, then the terms
         sums = ctx.sum_floats([st["terms"][k] for k in keys] + [st["steps"], st["scenes"]])
         steps = max(sums[-2], 1.0)
         row: dict[str, Any] = {"epoch": self.epoch, "step": self.step,
