@@ -11,7 +11,7 @@ Runs, on the same inputs and in the same process:
    off/on, ms per scene) naming where the time goes.
 
 Peak memory is the largest sum of resident set sizes over this process and all its descendants
-(workers, the fork server), sampled every 50 ms from /proc.
+(workers, the fork server), sampled every 100 ms from /proc.
 """
 
 from __future__ import annotations
@@ -34,40 +34,41 @@ class TreeRSS:
     CPU seconds each of them used (the last sample of a process that exits is at most one
     interval old), so that a figure taken on a busy machine can be read as CPU cost too."""
 
-    def __init__(self, interval: float = 0.05) -> None:
+    def __init__(self, interval: float = 0.1) -> None:
         self.interval, self.peak = interval, 0
         self.cpu: dict[int, float] = {}
         self._cpu0 = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def _tree_rss(self) -> int:
-        me = os.getpid()
-        cpu: dict[int, float] = {}
-        tick = os.sysconf("SC_CLK_TCK")
-        parent: dict[int, int] = {}
-        rss: dict[int, int] = {}
-        page = os.sysconf("SC_PAGE_SIZE")
-        for d in os.listdir("/proc"):
-            if not d.isdigit():
-                continue
+    @staticmethod
+    def _descendants(root: int) -> list[int]:
+        """This process and its descendants, from /proc/<pid>/task/<tid>/children (cheap: no /proc scan)."""
+        out, stack = [], [root]
+        while stack:
+            pid = stack.pop()
+            out.append(pid)
             try:
-                with open(f"/proc/{d}/stat") as f:
+                for tid in os.listdir(f"/proc/{pid}/task"):
+                    with open(f"/proc/{pid}/task/{tid}/children") as f:
+                        stack += [int(c) for c in f.read().split()]
+            except OSError:
+                continue
+        return out
+
+    def _tree_rss(self) -> int:
+        page, tick = os.sysconf("SC_PAGE_SIZE"), os.sysconf("SC_CLK_TCK")
+        total = 0
+        for pid in self._descendants(os.getpid()):
+            try:
+                with open(f"/proc/{pid}/statm") as f:
+                    rss = int(f.read().split()[1]) * page
+                with open(f"/proc/{pid}/stat") as f:
                     fields = f.read().rsplit(")", 1)[1].split()
-                with open(f"/proc/{d}/statm") as f:
-                    rss[int(d)] = int(f.read().split()[1]) * page
-                parent[int(d)] = int(fields[1])
-                cpu[int(d)] = (int(fields[11]) + int(fields[12])) / tick
             except (OSError, IndexError, ValueError):
                 continue
-        total = 0
-        for pid in rss:
-            p, hops = pid, 0
-            while p not in (0, 1) and p != me and hops < 64:
-                p, hops = parent.get(p, 0), hops + 1
-            if p == me:
-                total += rss[pid]
-                self.cpu[pid] = cpu.get(pid, 0.0)
+            total += rss
+            self.cpu[pid] = (int(fields[11]) + int(fields[12])) / tick
         return total
 
     @property
