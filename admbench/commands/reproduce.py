@@ -1,0 +1,36 @@
+"""``admbench reproduce``: the reference results on real Argoverse 1 scenes (logic in admbench.pipeline)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+@click.command()
+@click.option("--root", required=True, type=click.Path(path_type=Path, exists=True),
+              help="Argoverse 1 root: train/val/test_obs archives or folders, and map_files/.")
+@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (default: ROOT/map_files).")
+@click.option("--out", default="reports/real-mini", show_default=True, type=click.Path(path_type=Path, file_okay=False),
+              help="report.md and the tables (Markdown, CSV, plots): what may be committed.")
+@click.option("--work", type=click.Path(path_type=Path, file_okay=False),
+              help="Shards, checkpoints, full tables, submission, renders (default: work/<name of --out>).")
+@click.option("--budget-minutes", default=35.0, show_default=True, type=float, help="Wall-clock target.")
+@click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
+@click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")
+@click.option("--workers", default=2, show_default=True, type=int, help="Conversion worker processes.")
+@click.option("--fresh", is_flag=True, help="Redo every step (default: reuse finished steps in --work).")
+def reproduce(root: Path, maps: Path | None, out: Path, work: Path | None, budget_minutes: float, device: str,
+              num_threads: int | None, workers: int, fresh: bool) -> None:
+    """Regenerate the reference results on real Argoverse 1 scenes."""
+    from admbench.commands.eval import command_line
+    from admbench.pipeline import run_pipeline
+
+    work = work if work is not None else Path("work") / out.name
+    result = run_pipeline(root, maps, out, work=work, profile="real-mini", budget_minutes=budget_minutes,
+                          device=device, num_threads=num_threads, workers=workers, resume=not fresh,
+                          command=command_line())
+    h = result.headline
+    if h:
+        click.echo(f"ADM minFDE {h['adm_minFDE']:.3f} m vs constant velocity {h['cv_minFDE']:.3f} m (val, K=6)")
+    click.echo(f"wrote {result.report} in {result.total_seconds:.0f} s (work files under {result.work})")

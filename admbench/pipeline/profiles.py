@@ -1,0 +1,79 @@
+"""The fixed settings of the three pipeline runs (demo --quick, demo, reproduce): model sizes, batch size,
+how many scenes each table evaluates, and how the time budget is shared between the models.
+
+Nothing here is tuned on a reported split of real data: the settings are fixed before any run (small
+HiVT-style encoders so that CPU training fits minutes, the paper's optimiser and schedule), and the
+checkpoints the tables use are the *last* of each run, never the best on val. The one departure from
+the paper, the learning rate, was chosen on synthetic data: with a few hundred steps instead of the
+paper's ~400k, HiVT at 5e-4 had barely moved after 12 epochs of a 252-scene synthetic city (val
+minFDE 18.2 -> 17.5 m, constant velocity 7.5 m) while 5e-3 passed constant velocity at epoch 12 (6.4 m).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+# A small encoder/denoiser shared by the diffusion models and HiVT (CPU budgets of minutes).
+_SMALL: dict[str, Any] = {
+    "hidden": 32, "num_heads": 4, "num_temporal_layers": 2, "num_global_layers": 1, "dropout": 0.0,
+}
+_DIFFUSION: dict[str, Any] = {
+    "denoiser_layers": 2, "denoiser_heads": 4, "estimator_enc_width": 64, "estimator_dec_width": 128,
+    "mlp_estimator_width": 48,
+}
+_MEDIUM: dict[str, Any] = {**_SMALL, "hidden": 64}
+_DIFFUSION_MEDIUM: dict[str, Any] = {**_DIFFUSION, "estimator_enc_width": 128, "estimator_dec_width": 256,
+                                     "mlp_estimator_width": 96}
+
+# Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).
+TRAIN_SHARES: dict[str, float] = {"adm-stage1": 0.40, "adm-stage2": 0.25, "adm-mlp-stage2": 0.10, "hivt": 0.25}
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Everything about a pipeline run except the data and the budget."""
+
+    name: str
+    budget_minutes: float  # default wall-clock budget of the whole run
+    synth_scenes: int | None  # scenes of the synthetic city (None: real data)
+    adm_config: dict[str, Any]
+    hivt_config: dict[str, Any]
+    batch_size: int = 16
+    lr: float = 5e-3  # 10x the paper's 5e-4, for schedules of a few hundred steps (see the module docstring)
+    seed: int = 2022
+    eval_scenes: int = 64  # val scenes every table evaluates (fewer if the split is smaller)
+    eval_share: float = 0.30  # at most this share of the time left after calibration goes to the tables
+    ddpm_scenes: int = 2  # DDPM-1000 runs 1000 denoiser calls per scene
+    timing_scenes: int = 5  # scenes timed one by one in the inference-time table
+    timing_warmup: int = 1
+    ddim_steps: tuple[int, ...] = (50, 30, 20, 5)
+    ablation_ks: tuple[int, ...] = (6, 20, 40)
+    robustness_stds: tuple[float, ...] = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+    render_scenes: int = 3
+    render_mcap: bool = True  # also write one scene as MCAP (Foxglove) beside the PNGs
+    min_steps: int = 4  # every model trains at least this many optimiser steps
+    shares: dict[str, float] = field(default_factory=lambda: dict(TRAIN_SHARES))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+QUICK = Profile(
+    name="demo-quick", budget_minutes=2.0, synth_scenes=360,
+    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
+    render_scenes=2, min_steps=3,
+)
+DEMO = Profile(
+    name="demo", budget_minutes=8.0, synth_scenes=1000,
+    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3,
+)
+REAL = Profile(
+    name="real-mini", budget_minutes=35.0, synth_scenes=None,
+    adm_config={**_MEDIUM, **_DIFFUSION_MEDIUM}, hivt_config=dict(_MEDIUM),
+    eval_scenes=200, ddpm_scenes=3, timing_scenes=10, render_scenes=4, render_mcap=False,
+)
+PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}

@@ -1,0 +1,341 @@
+"""The end-to-end run shared by ``admbench demo`` and ``admbench reproduce``.
+
+(synthetic city) -> convert train/val/test -> calibrate and plan the budget -> ADM stage 1 -> ADM
+stage 2 -> ADM-MLP stage 2 (same stage-1 denoiser) -> HiVT -> the four tables -> a validated
+test-split submission -> rendered val scenes -> ``report.md``.
+
+Every step calls the library of the piece it runs (converter, training loop, table builders,
+submission writer, renderer) and is timed. A step writes a marker ``<work>/.pipeline/<step>.json``
+(its wall-clock seconds and details) only when it finished, so running the same command again skips
+finished steps whose outputs are all there (``resume``) and redoes the rest; the budget plan is
+stored too, so a resumed run trains exactly the run it started (the training loop resumes
+mid-run from its own checkpoints).
+
+Two directories: ``work`` holds everything (data, shards, checkpoints, full tables, the submission,
+renders); ``out`` gets ``report.md`` and the tables' Markdown, CSV and plots. For the demo they are
+the same folder; for real data ``out`` is what may be committed (no data, no images of real scenes).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from admbench.errors import AdmbenchError
+from admbench.pipeline.budget import Plan, calibrate, make_plan
+from admbench.pipeline.profiles import PROFILES, Profile
+
+MARKERS = ".pipeline"
+TABLE_NAMES = ("inference-time", "accuracy", "ablation", "robustness")
+PUBLISHED_SUFFIXES = (".md", ".csv", ".png")  # what goes from work/tables to out/tables
+
+
+@dataclass
+class StepRecord:
+    name: str
+    seconds: float
+    status: str  # "ran" | "reused"
+    outputs: list[str] = field(default_factory=list)
+    detail: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PipelineResult:
+    report: Path
+    out: Path
+    work: Path
+    steps: list[StepRecord]
+    plan: Plan
+    total_seconds: float
+    headline: dict[str, Any]
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    os.replace(tmp, path)
+
+
+class _Steps:
+    """Timed steps with completion markers (see the module docstring)."""
+
+    def __init__(self, work: Path, resume: bool, log: Callable[[str], None]) -> None:
+        self.dir = work / MARKERS
+        self.resume, self.log = resume, log
+        self.records: list[StepRecord] = []
+
+    def run(self, name: str, outputs: list[Path], fn: Callable[[], dict[str, Any] | None]) -> StepRecord:
+        marker = self.dir / f"{name}.json"
+        if self.resume and marker.is_file() and all(p.exists() for p in outputs):
+            rec = StepRecord(**{**json.loads(marker.read_text()), "status": "reused"})
+            self.log(f"[{name}] reused ({rec.seconds:.1f} s when it ran)")
+            self.records.append(rec)
+            return rec
+        self.log(f"[{name}] ...")
+        t0 = time.perf_counter()
+        detail = fn() or {}
+        rec = StepRecord(name, time.perf_counter() - t0, "ran", [str(p) for p in outputs], detail)
+        _write_json(marker, {k: v for k, v in rec.__dict__.items() if k != "status"})
+        self.log(f"[{name}] done in {rec.seconds:.1f} s")
+        self.records.append(rec)
+        return rec
+
+
+def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) -> Path:
+    """A stage-1 checkpoint of zoo model ``name`` holding the trained weights of ``src``.
+
+    Stage 1 trains the encoder, denoiser and heads but never the estimator, so ADM-MLP's stage 1 *is*
+    ADM's stage 1 with an (untrained) MLP estimator in place of ADM's: Table III then compares the two
+    estimators on the same frozen denoiser, as the paper does. Every non-estimator weight must carry
+    over with its shape; the estimator keeps its fresh seeded initialisation."""
+    import torch
+
+    from admbench.checkpoint import build_model_from_dict, load_checkpoint, model_config_dict, save_checkpoint
+
+    data = load_checkpoint(src, expect_stage=1)
+    torch.manual_seed(int(data.get("train_config", {}).get("seed", 0) or 0))
+    model = build_model_from_dict(name, {**data["model_config"], **overrides}, where=src)
+    state = model.state_dict()
+    shared = {k: v for k, v in data["model_state"].items() if not k.startswith("estimator.")}
+    bad = [k for k in state if not k.startswith("estimator.") and
+           (k not in shared or tuple(shared[k].shape) != tuple(state[k].shape))]
+    if bad:
+        raise AdmbenchError(f"cannot derive a {name} stage-1 checkpoint: weights differ at {', '.join(bad[:5])}", src)
+    state.update(shared)
+    model.load_state_dict(state, strict=True)
+    return save_checkpoint(dst, {
+        "model_name": name, "model_config": model_config_dict(model),
+        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "stage": 1, "step": int(data.get("step", 0)), "epoch": int(data.get("epoch", 0)),
+        "train_config": data.get("train_config", {}), "derived_from": str(src),
+    })
+
+
+def default_threads() -> int:
+    """torch threads for the run: all cores on an idle machine, one when others are busy.
+
+    Small models on a shared CPU: with more threads than free cores, OpenMP's threads wait for each
+    other and a step was measured 5-8x slower with 2 threads than with 1 on the loaded 2-core VM."""
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return cores
+    return max(1, min(cores, int(cores - load + 0.5)))
+
+
+def _split_sizes(shards: Path) -> dict[str, int]:
+    from admbench.evaluation import split_size
+
+    return {s: int(split_size(shards, s) or 0) for s in ("train", "val", "test")}
+
+
+def run_pipeline(
+    root: str | Path,
+    maps: str | Path | None,
+    out: str | Path,
+    *,
+    work: str | Path | None = None,
+    profile: str | Profile = "demo",
+    budget_minutes: float | None = None,
+    synth_seed: int = 0,
+    device: str = "cpu",
+    num_threads: int | None = None,
+    workers: int = 2,
+    resume: bool = True,
+    command: str | None = None,
+    log: Callable[[str], None] | None = None,
+) -> PipelineResult:
+    """Run everything (see the module docstring); return where the report is and what each step took.
+
+    ``root``: an Argoverse 1 root (train/val/test_obs folders or the official archives), or, for a
+    profile with ``synth_scenes``, where the synthetic city is written. ``maps``: its map_files
+    (default ``root/map_files``). ``budget_minutes``: the wall-clock target of the whole run
+    (default: the profile's); training epochs are planned to fit it. ``num_threads``: torch threads
+    (default :func:`default_threads`)."""
+    import torch
+
+    from admbench.evaluation import resolve_device
+
+    prof = PROFILES[profile] if isinstance(profile, str) else profile
+    if isinstance(profile, str) and profile not in PROFILES:
+        raise AdmbenchError(f"unknown pipeline profile {profile!r} (have {', '.join(PROFILES)})")
+    started = time.perf_counter()
+    root, out = Path(root), Path(out)
+    work = Path(work) if work is not None else out
+    maps = Path(maps) if maps is not None else root / "map_files"
+    budget_s = 60.0 * (budget_minutes if budget_minutes is not None else prof.budget_minutes)
+    if budget_s <= 0:
+        raise AdmbenchError(f"--budget-minutes must be > 0, got {budget_minutes}")
+    device = resolve_device(device)
+    say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    out.mkdir(parents=True, exist_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(num_threads or default_threads())
+    try:
+        return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
+                    started)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s: float, synth_seed: int,
+         device: str, workers: int, resume: bool, command: str | None, say: Callable[[str], None],
+         started: float) -> PipelineResult:
+    steps = _Steps(work, resume, say)
+    shards = work / "shards"
+    runs = work / "runs"
+    tables = work / "tables"
+    adm1, adm2 = runs / "adm" / "stage1.pt", runs / "adm" / "stage2.pt"
+    mlp1, mlp2 = runs / "adm-mlp" / "stage1.pt", runs / "adm-mlp" / "stage2.pt"
+    hivt = runs / "hivt" / "stage1.pt"
+
+    # 1. data ------------------------------------------------------------------------------------
+    if prof.synth_scenes is not None:
+        def synth() -> dict[str, Any]:
+            from admbench.converters.synth import write_synthetic_root
+
+            s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers)
+            return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
+
+        steps.run("synth", [root / "map_files", root / "train", root / "val", root / "test_obs"], synth)
+    elif not maps.is_dir():
+        raise AdmbenchError("map directory not found (expected <root>/map_files or --maps)", maps)
+
+    def convert() -> dict[str, Any]:
+        from admbench.converters.convert import convert as run_convert
+
+        man = run_convert([root], maps, shards, splits=("train", "val", "test"), workers=workers,
+                          formats=("parquet",), mcap_viz=False, progress=False)
+        return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()}}
+
+    steps.run("convert", [shards / "manifest.json"], convert)
+    sizes = _split_sizes(shards)
+    if min(sizes.values()) < 1:
+        raise AdmbenchError(f"the pipeline needs train, val and test scenes; the shards have {sizes}", shards)
+
+    # 2. budget ----------------------------------------------------------------------------------
+    plan_path = work / MARKERS / "plan.json"
+
+    def plan_step() -> dict[str, Any]:
+        costs = calibrate(shards, maps, prof, device)
+        plan = make_plan(costs, prof, budget_s, time.perf_counter() - started, sizes["train"], sizes["val"],
+                         sizes["test"])
+        _write_json(plan_path, plan.to_dict())
+        return {"eval_scenes": plan.eval_scenes}
+
+    steps.run("calibrate", [plan_path], plan_step)
+    plan = Plan.from_dict(json.loads(plan_path.read_text()))
+    n_eval = plan.eval_scenes
+
+    # 3. training --------------------------------------------------------------------------------
+    from admbench.training import train
+
+    def tcfg(key: str) -> dict[str, Any]:
+        tp = plan.train[key]
+        return {"epochs": tp.epochs, "max_steps": tp.max_steps, "batch_size": prof.batch_size, "lr": prof.lr,
+                "seed": prof.seed, "device": device, "val_split": None, "checkpoint_every": 0,
+                "progress": False}
+
+    def trained(result: Any) -> dict[str, Any]:
+        return {"steps": result.step, "epochs": result.epoch,
+                "final_loss": result.losses[-1] if result.losses else None}
+
+    steps.run("train adm stage 1", [adm1], lambda: trained(train(
+        shards, adm1.parent, stage=1, model="adm", model_config=prof.adm_config, config=tcfg("adm-stage1"),
+        resume=True)))
+    steps.run("train adm stage 2", [adm2], lambda: trained(train(
+        shards, adm2.parent, stage=2, init_from=adm1, config=tcfg("adm-stage2"), resume=True)))
+
+    def mlp() -> dict[str, Any]:
+        derive_stage1(adm1, "adm-mlp", {"estimator": "mlp"}, mlp1)
+        return trained(train(shards, mlp2.parent, stage=2, init_from=mlp1, config=tcfg("adm-mlp-stage2"),
+                             resume=True))
+
+    steps.run("train adm-mlp stage 2", [mlp1, mlp2], mlp)
+    steps.run("train hivt", [hivt], lambda: trained(train(
+        shards, hivt.parent, stage=1, model="hivt", model_config=prof.hivt_config, config=tcfg("hivt"),
+        resume=True)))
+
+    # 4. tables ----------------------------------------------------------------------------------
+    from admbench.reports import make_table
+
+    cmd = command or "(library call: admbench.pipeline.run_pipeline)"
+    common = {"shards": shards, "split": "val", "max_scenes": n_eval, "device": device, "seed": prof.seed}
+    specs: dict[str, dict[str, Any]] = {
+        "inference-time": {"stage1": adm1, "stage2": adm2, "hivt": hivt, "ddpm_max_scenes": prof.ddpm_scenes,
+                           "ddim_steps": prof.ddim_steps, "timing_scenes": prof.timing_scenes,
+                           "warmup": prof.timing_warmup},
+        "accuracy": {"checkpoints": [("ADM", adm2), ("ADM-MLP", mlp2), ("HiVT", hivt)], "include_cv": True},
+        "ablation": {"stage1": adm1, "mlp": mlp2, "adm": adm2, "ks": prof.ablation_ks},
+        "robustness": {"checkpoints": [("ADM", adm2), ("HiVT", hivt), ("constant velocity", "cv")], "maps": maps,
+                       "stds": prof.robustness_stds},
+    }
+    for name, kwargs in specs.items():
+        def table(name: str = name, kwargs: dict[str, Any] = kwargs) -> dict[str, Any]:
+            t, paths = make_table(name, out=tables, paper=True, command=cmd, **common, **kwargs)
+            return {"rows": t.rows, "files": {k: str(v) for k, v in paths.items()}}
+
+        outputs = [tables / f"{name}.md", tables / f"{name}.csv"] + ([tables / "robustness.png"]
+                                                                     if name == "robustness" else [])
+        steps.run(f"table {name}", outputs, table)
+    if tables.resolve() != (out / "tables").resolve():
+        (out / "tables").mkdir(parents=True, exist_ok=True)
+        for p in sorted(tables.iterdir()):
+            if p.suffix in PUBLISHED_SUFFIXES and p.is_file():
+                shutil.copyfile(p, out / "tables" / p.name)
+
+    # 5. submission ------------------------------------------------------------------------------
+    h5 = work / "submission" / "test.h5"
+
+    def submission() -> dict[str, Any]:
+        from admbench.evaluation import EvalOptions, manifest_seq_ids, write_submission_for_checkpoint
+        from admbench.submission import validate_submission
+
+        write_submission_for_checkpoint(adm2, shards, h5, split="test",
+                                        opts=EvalOptions(device=device, seed=prof.seed))
+        expected = manifest_seq_ids(shards, "test")
+        problems = validate_submission(h5, expected, num_modes=6)
+        return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
+                "valid": not problems}
+
+    sub = steps.run("submission", [h5], submission)
+    if not sub.detail.get("valid"):
+        raise AdmbenchError(f"the submission failed validation: {'; '.join(sub.detail.get('problems', []))}", h5)
+
+    # 6. renders ---------------------------------------------------------------------------------
+    from admbench.evaluation import manifest_seq_ids
+
+    renders = work / "renders"
+    ids = sorted(manifest_seq_ids(shards, "val"))[: prof.render_scenes]
+    files = [renders / f"val-{i}.png" for i in ids] + ([renders / f"val-{ids[0]}.mcap"] if prof.render_mcap else [])
+
+    def render_all() -> dict[str, Any]:
+        from admbench.render import render_checkpoint
+
+        for f in files:
+            render_checkpoint(adm2, shards, int(f.stem.split("-", 1)[1]), f, split="val", seed=prof.seed,
+                              device=device)
+        return {"files": [str(f) for f in files]}
+
+    steps.run("render", files, render_all)
+
+    # 7. report ----------------------------------------------------------------------------------
+    from admbench.pipeline.report import headline, write_report
+
+    total = time.perf_counter() - started
+    head = headline(tables)
+    report = write_report(out=out, work=work, profile=prof, plan=plan, steps=steps.records, total_s=total,
+                          command=cmd, device=device, root=root, maps=maps, shards=shards, submission=sub,
+                          renders=files, head=head)
+    say(f"report: {report} ({total:.0f} s in all)")
+    return PipelineResult(report, out, work, steps.records, plan, total, head)
