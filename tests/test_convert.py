@@ -187,6 +187,18 @@ def test_truncated_archive_is_named(synth: Path, synth_map: HDMap, tmp_path: Pat
     cut.write_bytes(archive.read_bytes()[: archive.stat().st_size * 2 // 3])
     ok = _convert(archive, synth / "map_files", tmp_path / "ok", hdmap=synth_map, formats=["parquet"])
     assert ok["splits"]["train"]["num_scenes"] == 28
+    # a rerun takes the archive listing saved by the first run (no second listing pass)
+    listing = json.loads((tmp_path / "ok" / ".convert" / "listing-train.json").read_text())
+    assert len(listing["seq_ids"]) == 28 and listing["key"]["bytes"] == archive.stat().st_size
+    from admbench.converters import sources
+
+    original = sources.ArchiveSource.seq_ids
+    sources.ArchiveSource.seq_ids = lambda self: pytest.fail("archive listed again")
+    try:
+        again = _convert(archive, synth / "map_files", tmp_path / "ok", hdmap=synth_map, formats=["parquet"])
+    finally:
+        sources.ArchiveSource.seq_ids = original
+    assert _shard_view(again) == _shard_view(ok)
     with pytest.raises(AdmbenchError, match="forecasting_train_v1.1.tar.gz"):
         _convert(cut, synth / "map_files", tmp_path / "o", hdmap=synth_map, formats=["parquet"])
     assert not (tmp_path / "o" / "manifest.json").exists()

@@ -229,6 +229,30 @@ def _clean_tmp(out: Path, tasks: Sequence[ShardTask]) -> None:
                     p.unlink(missing_ok=True)
 
 
+def _listing_path(out: Path, split: str) -> Path:
+    return out / STATE_DIR / f"listing-{split}.json"
+
+
+def _listing(out: Path, split: str, source: Any) -> tuple[list[int], dict[str, Any]]:
+    """The split's seq ids. Listing an archive is a full decompression pass, so a resumed run reuses
+    the listing saved by the first one while the archive has the same path, size and mtime."""
+    location = Path(source.location)
+    if not location.is_file():  # a folder: listing it is a directory scan
+        return list(source.seq_ids()), {}
+    st = location.stat()
+    key = {"location": str(location.resolve()), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+    path = _listing_path(out, split)
+    if path.is_file():
+        try:
+            cached = read_json(path)
+        except AdmbenchError:
+            cached = None
+        if isinstance(cached, dict) and cached.get("key") == key:
+            return list(cached["seq_ids"]), {}
+    ids = list(source.seq_ids())
+    return ids, {"key": key, "seq_ids": sorted(ids)}
+
+
 def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
                 partition: tuple[int, int] = (0, 1)) -> tuple[dict[str, int], list[ShardTask]]:
     """Deterministic shards: per split sorted ids in chunks; partition I of P takes global shards k % P == I."""
@@ -418,8 +442,9 @@ def convert(
     runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
     try:
         seq_ids = {}
+        listings: dict[str, dict[str, Any]] = {}
         for split, source in by_split.items():
-            ids = list(source.seq_ids())
+            ids, listings[split] = _listing(out, split, source)
             if len(set(ids)) != len(ids):
                 raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
             seq_ids[split] = ids
@@ -431,6 +456,9 @@ def convert(
             seq_ids = {k: v for k, v in seq_ids.items() if v}
             options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
         _prepare_out(out, options, inputs, overwrite)
+        for split, listing in listings.items():
+            if listing:  # a fresh listing (none saved, or the archive changed)
+                atomic_write_json(_listing_path(out, split), listing)
         planned, mine = plan_shards(seq_ids, shard_size, partition)
 
         done: dict[tuple[str, int], dict[str, Any]] = {}
