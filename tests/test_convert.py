@@ -275,3 +275,32 @@ def test_cli_several_roots_partitions_and_merge(synth: Path, tmp_path: Path) -> 
     assert proc.returncode == 0, stderr
     assert "val: 8 scenes in 3 shard(s); test: 4 scenes in 2 shard(s)" in stdout
     assert "verify: 5 files OK" in inspect_shards(out, verify=True)
+
+
+def test_unsorted_archive_with_a_small_buffer_takes_several_passes(synth: Path, synth_map: HDMap,
+                                                                   tmp_path: Path) -> None:
+    archive = tmp_path / "forecasting_val_v1.1.tar.gz"
+    csvs = sorted((synth / "val" / "data").glob("*.csv"), key=lambda p: int(p.stem))
+    with tarfile.open(archive, "w:gz") as tar:  # every shard's two files far apart: 0 2 4 6 1 3 5 7
+        for csv in csvs[0::2] + csvs[1::2]:
+            tar.add(csv, arcname=f"val/data/{csv.name}")
+    from admbench.converters import sources
+
+    passes = []
+    original = sources.ArchiveSource.iter_files
+
+    def counting(self, wanted=None):
+        passes.append(len(wanted or ()))
+        return original(self, wanted)
+
+    sources.ArchiveSource.iter_files = counting
+    try:
+        small = _convert(archive, synth / "map_files", tmp_path / "small", hdmap=synth_map, shard_size=2,
+                         formats=["parquet"], buffer_bytes=1)
+    finally:
+        sources.ArchiveSource.iter_files = original
+    single = _convert(synth / "val", synth / "map_files", tmp_path / "single", hdmap=synth_map, shard_size=2,
+                      formats=["parquet"])
+    assert len(passes) == 4 and passes == [8, 6, 4, 2]  # one shard per pass with a 1-byte buffer
+    assert [sh["seq_ids"] for sh in small["splits"]["val"]["shards"]] == \
+        [sh["seq_ids"] for sh in single["splits"]["val"]["shards"]]
