@@ -111,7 +111,7 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -
     den1 = max(b1 - a1, 0.0) / 10
     enc1 = max(a1 - 5 * den1, 0.0)
     city_map = load_city_maps(maps)
-    reframe = per_scene(build_model_from_dict("cv", {}), repeats=1, noise_std=0.5, city_map=city_map)
+    reframe = per_scene(build_model_from_dict("cv", {}), noise_std=0.5, city_map=city_map)  # 1st loads the map
     return Costs(step_s, enc, den, enc1, den1, reframe, time.perf_counter() - t0)
 
 
