@@ -11,7 +11,8 @@ cost does not depend on their values):
 
 Planning: the time left after calibration, minus the tables' predicted cost (their scene count
 shrinks until it fits ``eval_share`` of it), goes to training, shared by :data:`TRAIN_SHARES`
-and turned into whole epochs (or a step cap when less than one epoch fits).
+and turned into the nearest whole number of epochs (down when rounding up would overshoot a run's
+share by more than 20%), or a step cap when less than one epoch fits.
 """
 
 from __future__ import annotations
@@ -155,7 +156,10 @@ def make_plan(costs: Costs, profile: Profile, budget_s: float, elapsed_s: float,
         if steps < spe:
             plans[key] = TrainPlan(epochs=1, max_steps=steps, steps=steps, predicted_s=steps * per_step)
         else:
-            epochs = steps // spe
+            # the nearest whole number of epochs, unless rounding up overshoots this run's share by > 20%
+            epochs = max(1, round(steps / spe))
+            if epochs * spe > 1.2 * steps:
+                epochs = steps // spe
             plans[key] = TrainPlan(epochs=epochs, max_steps=None, steps=epochs * spe,
                                    predicted_s=epochs * spe * per_step)
     if any(p.max_steps is not None for p in plans.values()):
