@@ -10,8 +10,8 @@ import click
 @click.command()
 @click.option("--out", default="admbench-demo", show_default=True, type=click.Path(path_type=Path, file_okay=False),
               help="Directory for everything: synthetic data, shards, runs, tables, submission, renders, report.md.")
-@click.option("--quick", is_flag=True, help="A smaller city and budget (about 2 minutes on 2 CPU cores; CI).")
-@click.option("--budget-minutes", type=float, help="Wall-clock target (default: 9, or 2 with --quick).")
+@click.option("--quick", is_flag=True, help="A smaller city and budget (about 2 minutes on 2 CPU cores, for CI).")
+@click.option("--budget-minutes", type=float, help="Wall-clock target (default: 9, or 1.5 with --quick).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the synthetic city.")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")

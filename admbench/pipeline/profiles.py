@@ -60,7 +60,7 @@ class Profile:
 
 
 QUICK = Profile(
-    name="demo-quick", budget_minutes=2.0, synth_scenes=360,
+    name="demo-quick", budget_minutes=1.5, synth_scenes=360,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3,
