@@ -456,7 +456,7 @@ def real_map(real_maps: Path) -> HDMap:
     hd["MIA"]
     seconds = time.perf_counter() - t0
     log.warning("real MIA map (12,574 lanes) loaded in %.2f s", seconds)
-    assert seconds < 10.0  # the goal is < 2 s (docs/readme/hdmap.md); this only catches a collapse
+    assert seconds < 10.0  # the goal is < 2 s (docs/hdmap.md); this only catches a collapse
     hd["PIT"]
     return hd
 

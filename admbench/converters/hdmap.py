@@ -8,7 +8,7 @@ features follow.
 
 Semantics follow argoverse-api v1.1 (map_api.py, manhattan_search.py, vector_map_loader.py) where
 it defines them; every file is checked on load and any problem raises
-:class:`~admbench.errors.AdmbenchError` naming the file. See docs/readme/hdmap.md.
+:class:`~admbench.errors.AdmbenchError` naming the file. See docs/hdmap.md.
 """
 
 from __future__ import annotations
