@@ -31,6 +31,8 @@ HiVT's code and tested in ``tests/test_frames.py``:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from admbench.converters.raw import RawScene
@@ -252,17 +254,4 @@ def perturb_history(raw: RawScene, std: float, rng: np.random.Generator) -> RawS
     mask = raw.valid[:, :NUM_HISTORY]
     noise = rng.normal(0.0, std, size=hist.shape)
     hist += np.where(mask[..., None], noise, 0.0)
-    return RawScene(
-        seq_id=raw.seq_id,
-        city=raw.city,
-        source=raw.source,
-        timestamps=raw.timestamps.copy(),
-        track_ids=list(raw.track_ids),
-        object_types=raw.object_types.copy(),
-        positions=positions,
-        valid=raw.valid.copy(),
-        av_index=raw.av_index,
-        agent_index=raw.agent_index,
-        num_observed=raw.num_observed,
-        rows_at_19=None if raw.rows_at_19 is None else raw.rows_at_19.copy(),
-    )
+    return dataclasses.replace(raw, positions=positions)  # everything else is shared, unchanged
