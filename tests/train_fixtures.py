@@ -147,15 +147,22 @@ def make_scenes(count: int, seed: int = 0, actors: int = 4, lanes: int = 6) -> l
 def _ddp_main(out: str, jobs: list[str]) -> None:
     """One torchrun worker: run ``jobs`` ("STAGE:MAX_STEPS[:resume]") in one process group on 16 scenes
     (sharded by rank); append each job's losses to OUT/losses-stage{k}-rank{r}.jsonl."""
-    import json
-
     import torch.distributed as dist
-
-    from admbench.training import train
 
     install_fake_zoo()
     dist.init_process_group("gloo")  # owned by the caller: train() must join it, not re-create it
     rank, world = dist.get_rank(), dist.get_world_size()
+    try:
+        _run_jobs(out, jobs, rank, world)
+    finally:  # an exception must not leave gloo threads alive into interpreter exit (SIGABRT there)
+        dist.destroy_process_group()
+
+
+def _run_jobs(out: str, jobs: list[str], rank: int, world: int) -> None:
+    import json
+
+    from admbench.training import train
+
     for job in jobs:
         stage_s, max_s, *flag = job.split(":")
         stage, resume = int(stage_s), flag == ["resume"]
@@ -168,7 +175,6 @@ def _ddp_main(out: str, jobs: list[str]) -> None:
                        train_loader=loader, val_loader=val)
         with open(Path(out) / f"losses-stage{stage}-rank{rank}.jsonl", "a") as fh:
             fh.write(json.dumps(result.losses) + "\n")
-    dist.destroy_process_group()
 
 
 if __name__ == "__main__":

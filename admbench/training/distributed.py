@@ -94,6 +94,8 @@ class DistContext:
                 dist.barrier()
 
     def close(self) -> None:
+        """Destroy the group we created.  Destroying it explicitly (rather than at interpreter exit)
+        matters: gloo's worker threads outliving the interpreter abort the process (SIGABRT)."""
         if self.owns_group and dist.is_initialized():
             dist.destroy_process_group()
 

@@ -242,8 +242,13 @@ def train(
             torch.set_num_threads(cfg.num_threads)
         if cfg.deterministic and ctx.device.type == "cpu":
             torch.use_deterministic_algorithms(True, warn_only=True)
-        return _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
-                    train_loader, val_loader, argv).run()
+        result = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
+                      train_loader, val_loader, argv).run()
+        # every rank leaves together, after rank 0 has written its last checkpoint: a caller that
+        # chains stage 2 onto stage 1 in the same group reads a finished stage1.pt on every rank, and
+        # no rank tears its process group down while another still talks to it
+        ctx.barrier()
+        return result
     finally:
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic[0], warn_only=deterministic[1])
