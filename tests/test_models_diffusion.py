@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
@@ -151,3 +153,25 @@ def test_adm_sampler_runs_exactly_gamma_steps_from_prior() -> None:
         make_sampler("ddpm", s, steps=10)
     with pytest.raises(ValueError):
         make_sampler("euler", s)
+
+
+def test_samplers_recover_gaussian_data_with_the_closed_form_denoiser() -> None:
+    """x0 ~ N(mu, sd^2) has an exact optimal eps(x_t, t); DDPM-1000 must return that distribution, and
+    DDIM must converge to it as its steps grow (few deterministic steps under-disperse)."""
+    s = NoiseSchedule(1000)
+    mu, sd = 1.5, 0.3
+
+    def eps_opt(x: torch.Tensor, t: int) -> torch.Tensor:
+        ab = float(s.alpha_bar[t])
+        return math.sqrt(1 - ab) * (x - math.sqrt(ab) * mu) / (ab * sd**2 + 1 - ab)
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(20000, dtype=torch.float64, generator=g)
+    ddpm = run_sampler(make_sampler("ddpm", s), eps_opt, x.clone(), g)
+    assert abs(ddpm.mean().item() - mu) < 0.01 and abs(ddpm.std().item() - sd) < 0.01
+    errors = []
+    for steps in (5, 20, 50, 250):
+        out = run_sampler(make_sampler("ddim", s, steps=steps), eps_opt, x.clone(), g)
+        assert abs(out.mean().item() - mu) < 0.02
+        errors.append(abs(out.std().item() - sd))
+    assert errors == sorted(errors, reverse=True) and errors[0] > 0.1 and errors[-1] < 0.01

@@ -15,19 +15,22 @@ import click
               help="report.md and the tables (Markdown, CSV, plots): what may be committed.")
 @click.option("--work", type=click.Path(path_type=Path, file_okay=False),
               help="Shards, checkpoints, full tables, submission, renders (default: work/<name of --out>).")
-@click.option("--budget-minutes", default=35.0, show_default=True, type=float, help="Wall-clock target.")
+@click.option("--budget-minutes", type=float,
+              help="Fit the epochs to this wall-clock target on this machine (default: the pinned epochs of "
+                   "the real-mini profile, the same on every machine; about an hour on a 2-core CPU).")
+@click.option("--seed", type=int, help="Training and evaluation seed (default 2022, the committed run's).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")
 @click.option("--workers", default=2, show_default=True, type=int, help="Conversion worker processes.")
 @click.option("--fresh", is_flag=True, help="Redo every step (default: reuse finished steps in --work).")
-def reproduce(root: Path, maps: Path | None, out: Path, work: Path | None, budget_minutes: float, device: str,
-              num_threads: int | None, workers: int, fresh: bool) -> None:
+def reproduce(root: Path, maps: Path | None, out: Path, work: Path | None, budget_minutes: float | None,
+              seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool) -> None:
     """Regenerate the reference results on real Argoverse 1 scenes."""
     from admbench.commands.eval import command_line
     from admbench.pipeline import run_pipeline
 
     work = work if work is not None else Path("work") / out.name
-    result = run_pipeline(root, maps, out, work=work, profile="real-mini", budget_minutes=budget_minutes,
+    result = run_pipeline(root, maps, out, work=work, profile="real-mini", budget_minutes=budget_minutes, seed=seed,
                           device=device, num_threads=num_threads, workers=workers, resume=not fresh,
                           command=command_line())
     h = result.headline

@@ -9,7 +9,10 @@ cost does not depend on their values):
   evaluations (ADM-5 and DDIM-15, best of two), the same at batch 1 for the one-by-one timing rows, and the
   cost of re-framing a noisy scene (constant velocity with noise, no network).
 
-Planning: the time left after calibration, minus the tables' predicted cost (their scene count
+Two modes. *Pinned* (the default of a profile with ``pinned_epochs``, e.g. ``reproduce``): the epochs and
+the table sizes are the profile's, whatever the machine, so a clean clone on a faster or slower machine
+trains exactly the same runs and reproduces the committed tables (the calibration then only predicts the
+run time for the report). *Budget* (``--budget-minutes``): the time left after calibration, minus the tables' predicted cost (their scene count
 shrinks until it fits ``eval_share`` of it), goes to training, shared by :data:`TRAIN_SHARES`
 and turned into the nearest whole number of epochs (down when rounding up would overshoot a run's
 share by more than 20%), or a step cap when less than one epoch fits.
@@ -55,7 +58,7 @@ class TrainPlan:
 
 @dataclass
 class Plan:
-    budget_s: float
+    budget_s: float  # the stated budget ('budget' mode), or the predicted run time ('pinned' mode)
     left_s: float  # when planning (after data preparation and calibration)
     eval_scenes: int
     eval_predicted_s: float
@@ -63,6 +66,8 @@ class Plan:
     steps_per_epoch: int
     costs: Costs
     notes: list[str] = field(default_factory=list)
+    mode: str = "budget"  # 'budget': epochs fitted to budget_s; 'pinned': the profile's fixed epochs
+    seed: int | None = None  # the training seed the plan was made for (a resumed run must match it)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -135,6 +140,22 @@ def eval_cost(c: Costs, p: Profile, n: int, n_test: int) -> float:
     return infer + accuracy + ablation + robust + submission + render
 
 
+def pinned_plan(costs: Costs, profile: Profile, elapsed_s: float, n_train: int, n_val: int, n_test: int) -> Plan:
+    """The profile's fixed epochs and table sizes; predicted times from ``costs`` (informational)."""
+    if not profile.pinned_epochs:
+        raise ValueError(f"profile {profile.name} pins no epochs")
+    n = max(min(profile.eval_scenes, n_val), 1)
+    ev = eval_cost(costs, profile, n, n_test)
+    spe = max(1, math.ceil(n_train / profile.batch_size))
+    plans = {}
+    for key in profile.shares:
+        per_step = costs.step_s["adm-stage2" if key == "adm-mlp-stage2" else key]
+        epochs = profile.pinned_epochs[key]
+        plans[key] = TrainPlan(epochs=epochs, max_steps=None, steps=epochs * spe, predicted_s=epochs * spe * per_step)
+    predicted = elapsed_s + ev + sum(tp.predicted_s for tp in plans.values())
+    return Plan(predicted, predicted - elapsed_s, n, ev, plans, spe, costs, mode="pinned", seed=profile.seed)
+
+
 def make_plan(costs: Costs, profile: Profile, budget_s: float, elapsed_s: float, n_train: int, n_val: int,
               n_test: int) -> Plan:
     """Share the time left between the tables and the four trainings (see the module docstring)."""
@@ -164,4 +185,4 @@ def make_plan(costs: Costs, profile: Profile, budget_s: float, elapsed_s: float,
                                    predicted_s=epochs * spe * per_step)
     if any(p.max_steps is not None for p in plans.values()):
         notes.append("some runs get less than one epoch (a step cap; the cosine schedule is planned for one epoch)")
-    return Plan(budget_s, left / MARGIN, n, ev, plans, spe, costs, notes)
+    return Plan(budget_s, left / MARGIN, n, ev, plans, spe, costs, notes, mode="budget", seed=profile.seed)

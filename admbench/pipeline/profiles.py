@@ -9,6 +9,16 @@ paper's ~400k, HiVT at 5e-4 had barely moved after 12 epochs of a 252-scene synt
 minFDE 18.2 -> 17.5 m, constant velocity 7.5 m) while 5e-3 passed constant velocity at epoch 12 (6.4 m). Checked for ADM on an independent synthetic city
 (seed 99, 840 train scenes): 6 stage-1 + 2 stage-2 epochs at 5e-3 gave val minFDE 3.58 m against
 constant velocity's 6.53 m.
+
+``reproduce`` pins its epochs (:data:`PINNED_REAL_EPOCHS`) instead of fitting them to a budget, so that a
+clean clone on another machine trains the same runs. Why these: the first real-data run (a 35-minute
+budget: 5 stage-1 epochs, 3 stage-2 epochs, 95 steps of ADM-MLP) left the stage-1 denoiser undertrained,
+judged on train alone: its training loss still fell 15% in the last epoch, and on 40 *train* scenes
+DDPM-1000 from it scored minFDE 9.7 m while DDIM got worse with more steps (5: 7.7 m, 50: 10.8 m), the
+signature of a learned distribution wider than the data (the samplers themselves are checked exactly on
+Gaussian data with the closed-form denoiser, tests/test_models_diffusion.py). So stage 1 gets 10 epochs;
+HiVT the same 10 (same encoder size, same passes over the data); ADM-MLP the same 3 stage-2 epochs as ADM
+(the ablation compares estimators, not budgets). About an hour on the 2-core CPU.
 """
 
 from __future__ import annotations
@@ -54,6 +64,9 @@ class Profile:
     render_mcap: bool = True  # also write one scene as MCAP (Foxglove) beside the PNGs
     min_steps: int = 4  # every model trains at least this many optimiser steps
     shares: dict[str, float] = field(default_factory=lambda: dict(TRAIN_SHARES))
+    # fixed epochs per run (keys of TRAIN_SHARES): used unless a budget is given, so that the run does
+    # not depend on the speed of the machine at hand (None: always fit epochs to the budget)
+    pinned_epochs: dict[str, int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -70,9 +83,13 @@ DEMO = Profile(
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3,
 )
+# reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
+# that give none, i.e. never by default.
+PINNED_REAL_EPOCHS: dict[str, int] = {"adm-stage1": 10, "adm-stage2": 3, "adm-mlp-stage2": 3, "hivt": 10}
 REAL = Profile(
-    name="real-mini", budget_minutes=35.0, synth_scenes=None,
+    name="real-mini", budget_minutes=60.0, synth_scenes=None,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
-    eval_scenes=200, ddpm_scenes=3, timing_scenes=10, render_scenes=4, render_mcap=False,
+    eval_scenes=200, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
+    pinned_epochs=dict(PINNED_REAL_EPOCHS),
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}

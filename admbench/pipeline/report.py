@@ -63,7 +63,9 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}",
         f"- data: `{root}` (maps `{maps}`), shards `{_rel(shards, out)}`"
         + ("" if same else " (in the work directory, not committed)"),
-        f"- budget {_fmt_s(plan.budget_s)}; this run took **{_fmt_s(total_s)}** of wall clock "
+        (f"- pinned epochs (machine-independent), predicted {_fmt_s(plan.budget_s)}"
+         if plan.mode == "pinned" else f"- budget {_fmt_s(plan.budget_s)}")
+        + f"; this run took **{_fmt_s(total_s)}** of wall clock "
         "(steps reused from an earlier run count with the time they took then; the total is this invocation's)",
         "",
     ]
@@ -84,7 +86,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
     c = plan.costs
     lines += [
         "",
-        "## Budget plan",
+        "## Training plan" if plan.mode == "pinned" else "## Budget plan",
         "",
         f"Calibrated on this machine before training ({_fmt_s(c.seconds)}): seconds per optimiser step "
         + ", ".join(f"{k} {v:.3f}" for k, v in c.step_s.items())
@@ -92,8 +94,11 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"{1e3 * c.den_s:.2f} ms per denoiser call (batched), {1e3 * c.enc1_s:.1f} + {1e3 * c.den1_s:.2f} ms at "
         f"batch 1; re-framing a noisy scene {1e3 * c.reframe_s:.1f} ms.",
         "",
-        f"Time left when planning: {_fmt_s(plan.left_s)}; tables predicted {_fmt_s(plan.eval_predicted_s)} on "
-        f"{plan.eval_scenes} val scenes; training got the rest ({plan.steps_per_epoch} steps per epoch):",
+        (f"Epochs pinned by the profile (not fitted to this machine); predicted from the calibration: tables "
+         f"{_fmt_s(plan.eval_predicted_s)} on {plan.eval_scenes} val scenes, training as below "
+         f"({plan.steps_per_epoch} steps per epoch):" if plan.mode == "pinned" else
+         f"Time left when planning: {_fmt_s(plan.left_s)}; tables predicted {_fmt_s(plan.eval_predicted_s)} on "
+         f"{plan.eval_scenes} val scenes; training got the rest ({plan.steps_per_epoch} steps per epoch):"),
         "",
         "| run | epochs | step cap | steps | predicted |",
         "|---|---|---|---|---|",

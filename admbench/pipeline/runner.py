@@ -18,6 +18,7 @@ the same folder; for real data ``out`` is what may be committed (no data, no ima
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from admbench.errors import AdmbenchError
-from admbench.pipeline.budget import Plan, calibrate, make_plan
+from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
 
 MARKERS = ".pipeline"
@@ -146,6 +147,7 @@ def run_pipeline(
     work: str | Path | None = None,
     profile: str | Profile = "demo",
     budget_minutes: float | None = None,
+    seed: int | None = None,
     synth_seed: int = 0,
     device: str = "cpu",
     num_threads: int | None = None,
@@ -158,9 +160,11 @@ def run_pipeline(
 
     ``root``: an Argoverse 1 root (train/val/test_obs folders or the official archives), or, for a
     profile with ``synth_scenes``, where the synthetic city is written. ``maps``: its map_files
-    (default ``root/map_files``). ``budget_minutes``: the wall-clock target of the whole run
-    (default: the profile's); training epochs are planned to fit it. ``num_threads``: torch threads
-    (default :func:`default_threads`)."""
+    (default ``root/map_files``). ``budget_minutes``: the wall-clock target of the whole run; training
+    epochs are planned to fit it. Without it a profile with ``pinned_epochs`` trains exactly those
+    (machine-independent), any other profile fits its own ``budget_minutes``. ``seed``: the training and
+    evaluation seed (default: the profile's). ``num_threads``: torch threads (default
+    :func:`default_threads`)."""
     import torch
 
     from admbench.evaluation import resolve_device
@@ -168,13 +172,17 @@ def run_pipeline(
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     if isinstance(profile, str) and profile not in PROFILES:
         raise AdmbenchError(f"unknown pipeline profile {profile!r} (have {', '.join(PROFILES)})")
+    if seed is not None:
+        prof = dataclasses.replace(prof, seed=seed)
     started = time.perf_counter()
     root, out = Path(root), Path(out)
     work = Path(work) if work is not None else out
     maps = Path(maps) if maps is not None else root / "map_files"
+    pinned = budget_minutes is None and bool(prof.pinned_epochs)
     budget_s = 60.0 * (budget_minutes if budget_minutes is not None else prof.budget_minutes)
     if budget_s <= 0:
         raise AdmbenchError(f"--budget-minutes must be > 0, got {budget_minutes}")
+    budget_s = None if pinned else budget_s
     device = resolve_device(device)
     say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     out.mkdir(parents=True, exist_ok=True)
@@ -188,7 +196,22 @@ def run_pipeline(
         torch.set_num_threads(threads)
 
 
-def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s: float, synth_seed: int,
+def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None) -> None:
+    """A resumed run continues the plan it started with: refuse one asked for another seed or mode
+    (its checkpoints would silently mix two runs)."""
+    try:
+        stored = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise AdmbenchError(f"unreadable pipeline plan ({exc}); rerun with --fresh", path) from None
+    mode = "pinned" if budget_s is None else "budget"
+    was_mode, was_seed = stored.get("mode", "budget"), stored.get("seed")
+    if was_mode != mode or (was_seed is not None and was_seed != prof.seed):
+        raise AdmbenchError(f"this work directory holds a run planned with seed {was_seed} ({was_mode} epochs), "
+                            f"not seed {prof.seed} ({mode} epochs); use another --work, or --fresh to start over",
+                            path)
+
+
+def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s: float | None, synth_seed: int,
          device: str, workers: int, resume: bool, command: str | None, say: Callable[[str], None],
          started: float) -> PipelineResult:
     steps = _Steps(work, resume, say)
@@ -228,11 +251,14 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
 
     def plan_step() -> dict[str, Any]:
         costs = calibrate(shards, maps, prof, device)
-        plan = make_plan(costs, prof, budget_s, time.perf_counter() - started, sizes["train"], sizes["val"],
-                         sizes["test"])
+        elapsed = time.perf_counter() - started
+        plan = (pinned_plan(costs, prof, elapsed, sizes["train"], sizes["val"], sizes["test"]) if budget_s is None
+                else make_plan(costs, prof, budget_s, elapsed, sizes["train"], sizes["val"], sizes["test"]))
         _write_json(plan_path, plan.to_dict())
-        return {"eval_scenes": plan.eval_scenes}
+        return {"eval_scenes": plan.eval_scenes, "mode": plan.mode}
 
+    if resume and plan_path.is_file():
+        _check_stored_plan(plan_path, prof, budget_s)
     steps.run("calibrate", [plan_path], plan_step)
     plan = Plan.from_dict(json.loads(plan_path.read_text()))
     n_eval = plan.eval_scenes

@@ -1,0 +1,54 @@
+"""The pipeline's training plans: pinned epochs do not depend on the machine's speed, a budget plan
+does, and a resumed run refuses a work directory planned for another seed or mode."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from admbench.errors import AdmbenchError
+from admbench.pipeline.budget import Costs, make_plan, pinned_plan
+from admbench.pipeline.profiles import QUICK, REAL
+from admbench.pipeline.runner import _check_stored_plan
+
+
+def _costs(scale: float) -> Costs:
+    return Costs({"adm-stage1": 0.4 * scale, "adm-stage2": 1.9 * scale, "hivt": 0.4 * scale},
+                 0.009 * scale, 0.0004 * scale, 0.01 * scale, 0.0015 * scale, 0.002 * scale)
+
+
+def test_pinned_plan_is_the_same_on_a_slow_and_a_fast_machine() -> None:
+    slow = pinned_plan(_costs(3.0), REAL, 10.0, n_train=2593, n_val=396, n_test=208)
+    fast = pinned_plan(_costs(0.5), REAL, 10.0, n_train=2593, n_val=396, n_test=208)
+    assert slow.mode == fast.mode == "pinned" and slow.seed == REAL.seed
+    assert {k: (v.epochs, v.max_steps, v.steps) for k, v in slow.train.items()} == \
+           {k: (v.epochs, v.max_steps, v.steps) for k, v in fast.train.items()}
+    assert {k: v.epochs for k, v in slow.train.items()} == REAL.pinned_epochs
+    assert slow.train["adm-stage1"].steps == 10 * 163 and slow.eval_scenes == fast.eval_scenes == 200
+    assert slow.budget_s > 5 * fast.budget_s  # the prediction, not the plan, follows the machine
+    # a budget plan does follow the machine
+    b_slow = make_plan(_costs(3.0), REAL, 3600.0, 10.0, 2593, 396, 208)
+    b_fast = make_plan(_costs(0.5), REAL, 3600.0, 10.0, 2593, 396, 208)
+    assert b_slow.mode == "budget" and b_fast.train["adm-stage1"].steps > b_slow.train["adm-stage1"].steps
+
+
+def test_pinned_plan_needs_pinned_epochs() -> None:
+    with pytest.raises(ValueError, match="pins no epochs"):
+        pinned_plan(_costs(1.0), QUICK, 0.0, 100, 20, 20)
+
+
+def test_resume_refuses_a_plan_of_another_seed_or_mode(tmp_path: Path) -> None:
+    path = tmp_path / "plan.json"
+    plan = pinned_plan(_costs(1.0), REAL, 10.0, 2593, 396, 208)
+    path.write_text(json.dumps(plan.to_dict()))
+    _check_stored_plan(path, REAL, None)  # same seed, same mode: fine
+    with pytest.raises(AdmbenchError, match="seed 2022 .*not seed 7"):
+        _check_stored_plan(path, dataclasses.replace(REAL, seed=7), None)
+    with pytest.raises(AdmbenchError, match="pinned epochs.*budget epochs"):
+        _check_stored_plan(path, REAL, 3600.0)
+    path.write_text("{not json")
+    with pytest.raises(AdmbenchError, match="unreadable pipeline plan"):
+        _check_stored_plan(path, REAL, None)
