@@ -72,14 +72,26 @@ class _Steps:
         self.dir = work / MARKERS
         self.resume, self.log = resume, log
         self.records: list[StepRecord] = []
+        self.redone = False  # a step ran: every later step depends on it, so none may be reused
 
-    def run(self, name: str, outputs: list[Path], fn: Callable[[], dict[str, Any] | None]) -> StepRecord:
+    def run(self, name: str, outputs: list[Path], fn: Callable[[], dict[str, Any] | None],
+            clear: bool = True) -> StepRecord:
+        """Reuse a finished step (resume, marker and outputs there, nothing upstream redone), else run it.
+
+        A step redone from scratch (``--fresh``, or an upstream step ran) first deletes its ``outputs``
+        when ``clear``, so that training does not resume from the checkpoints of the run it replaces;
+        a step that never finished keeps them (the training loop resumes from its last checkpoint)."""
         marker = self.dir / f"{name}.json"
-        if self.resume and marker.is_file() and all(p.exists() for p in outputs):
+        if self.resume and not self.redone and marker.is_file() and all(p.exists() for p in outputs):
             rec = StepRecord(**{**json.loads(marker.read_text()), "status": "reused"})
             self.log(f"[{name}] reused ({rec.seconds:.1f} s when it ran)")
             self.records.append(rec)
             return rec
+        if clear and (not self.resume or self.redone or marker.is_file()):
+            for p in outputs:
+                p.unlink(missing_ok=True)
+        marker.unlink(missing_ok=True)
+        self.redone = True
         self.log(f"[{name}] ...")
         t0 = time.perf_counter()
         detail = fn() or {}
@@ -230,18 +242,21 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
             s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers)
             return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
 
-        steps.run("synth", [root / "map_files", root / "train", root / "val", root / "test_obs"], synth)
+        steps.run("synth", [root / "map_files", root / "train", root / "val", root / "test_obs"], synth, clear=False)
     elif not maps.is_dir():
         raise AdmbenchError("map directory not found (expected <root>/map_files or --maps)", maps)
+
+    redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
 
     def convert() -> dict[str, Any]:
         from admbench.converters.convert import convert as run_convert
 
         man = run_convert([root], maps, shards, splits=("train", "val", "test"), workers=workers,
-                          formats=("parquet",), mcap_viz=False, progress=False)
+                          formats=("parquet",), mcap_viz=False, progress=False,
+                          overwrite=redo_shards and shards.is_dir())
         return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()}}
 
-    steps.run("convert", [shards / "manifest.json"], convert)
+    steps.run("convert", [shards / "manifest.json"], convert, clear=False)
     sizes = _split_sizes(shards)
     if min(sizes.values()) < 1:
         raise AdmbenchError(f"the pipeline needs train, val and test scenes; the shards have {sizes}", shards)
