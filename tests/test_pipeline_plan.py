@@ -52,3 +52,39 @@ def test_resume_refuses_a_plan_of_another_seed_or_mode(tmp_path: Path) -> None:
     path.write_text("{not json")
     with pytest.raises(AdmbenchError, match="unreadable pipeline plan"):
         _check_stored_plan(path, REAL, None)
+
+
+def test_steps_reuse_until_one_reruns_and_fresh_clears_outputs(tmp_path: Path) -> None:
+    from admbench.pipeline.runner import _Steps
+
+    ran: list[str] = []
+
+    def step(name: str, out: Path, keep: list[str]) -> None:
+        def fn() -> dict[str, str]:
+            keep.append(out.read_text() if out.exists() else "")  # what the step found when it started
+            out.write_text(name)
+            ran.append(name)
+            return {}
+        return fn
+
+    a, b = tmp_path / "a.txt", tmp_path / "b.txt"
+    found: list[str] = []
+    first = _Steps(tmp_path, resume=True, log=lambda _: None)
+    first.run("a", [a], step("a", a, found))
+    first.run("b", [b], step("b", b, found))
+    again = _Steps(tmp_path, resume=True, log=lambda _: None)
+    assert [again.run(n, [p], step(n, p, found)).status for n, p in (("a", a), ("b", b))] == ["reused", "reused"]
+    a.unlink()  # a's output lost: a reruns, and b after it, from scratch (b's old output cleared first)
+    third = _Steps(tmp_path, resume=True, log=lambda _: None)
+    assert [third.run(n, [p], step(n, p, found)).status for n, p in (("a", a), ("b", b))] == ["ran", "ran"]
+    assert ran == ["a", "b", "a", "b"] and found[-1] == ""
+    # a step that never finished (no marker) keeps its partial output for the resume
+    (tmp_path / ".pipeline" / "b.json").unlink()
+    b.write_text("partial")
+    fourth = _Steps(tmp_path, resume=True, log=lambda _: None)
+    fourth.run("a", [a], step("a", a, found))
+    fourth.run("b", [b], step("b", b, found))
+    assert found[-1] == "partial"
+    fresh = _Steps(tmp_path, resume=False, log=lambda _: None)
+    fresh.run("a", [a], step("a", a, found))
+    assert found[-1] == ""
