@@ -155,6 +155,9 @@ def _ddp_main(out: str, jobs: list[str]) -> None:
     try:
         _run_jobs(out, jobs, rank, world)
     finally:  # an exception must not leave gloo threads alive into interpreter exit (SIGABRT there)
+        import gc
+
+        gc.collect()
         dist.destroy_process_group()
 
 

@@ -15,6 +15,7 @@ same random numbers as the uninterrupted run, hence (on CPU) the same losses.
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import math
 import os
@@ -237,19 +238,26 @@ def train(
     threads = torch.get_num_threads()
     deterministic = (torch.are_deterministic_algorithms_enabled(),
                      torch.is_deterministic_algorithms_warn_only_enabled())
+    run: _Run | None = None
     try:
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         if cfg.deterministic and ctx.device.type == "cpu":
             torch.use_deterministic_algorithms(True, warn_only=True)
-        result = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
-                      train_loader, val_loader, argv).run()
+        run = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
+                   train_loader, val_loader, argv)
+        result = run.run()
         # every rank leaves together, after rank 0 has written its last checkpoint: a caller that
         # chains stage 2 onto stage 1 in the same group reads a finished stage1.pt on every rank, and
         # no rank tears its process group down while another still talks to it
         ctx.barrier()
         return result
     finally:
+        if ctx.distributed:
+            # free the DDP wrapper (its reducer keeps gloo work objects holding tensors) now, while the
+            # group and the interpreter are alive: freed at interpreter exit they abort the process
+            run = None
+            gc.collect()
         torch.set_num_threads(threads)
         torch.use_deterministic_algorithms(deterministic[0], warn_only=deterministic[1])
         ctx.close()
