@@ -32,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "bench": ("admbench.commands.bench", "bench", "Benchmarks: convert, loader, inference, train."),
     "demo": ("admbench.commands.demo", "demo", "Run the whole pipeline on a synthetic city."),
     "reproduce": ("admbench.commands.reproduce", "reproduce", "Regenerate the reference results on real Argoverse 1 scenes."),
+    "spread": ("admbench.commands.spread", "spread", "Run-to-run spread of the tables of several pipeline runs."),
 }
 
 
