@@ -175,3 +175,23 @@ def test_samplers_recover_gaussian_data_with_the_closed_form_denoiser() -> None:
         assert abs(out.mean().item() - mu) < 0.02
         errors.append(abs(out.std().item() - sd))
     assert errors == sorted(errors, reverse=True) and errors[0] > 0.1 and errors[-1] < 0.01
+
+
+def test_clip_bounds_the_x0_estimate_and_leaves_in_range_chains_alone() -> None:
+    s = NoiseSchedule(1000)
+    g = torch.Generator().manual_seed(3)
+    x0 = torch.rand(64, 30, 2, generator=g) * 2 - 1  # inside [-1, 1]
+    noise = torch.randn(x0.shape, generator=g)
+    true_eps = lambda x, t: s.x0_to_eps(x, t, x0)  # noqa: E731 - the oracle denoiser
+    for name in ("ddpm", "ddim"):
+        free = make_sampler(name, s, steps=None if name == "ddpm" else 20)
+        clipped = make_sampler(name, s, steps=None if name == "ddpm" else 20, clip=1.0)
+        start = s.q_sample(x0, free.timesteps[0], noise)
+        a = run_sampler(free, true_eps, start.clone(), torch.Generator().manual_seed(0))
+        b = run_sampler(clipped, true_eps, start.clone(), torch.Generator().manual_seed(0))
+        assert torch.allclose(a, b, atol=1e-5)  # the oracle's x0 is in range: clipping changes nothing
+    wild = lambda x, t: torch.full_like(x, -50.0)  # noqa: E731 - an x0 estimate far outside the data
+    out = DDIMSampler(s, 10, clip=2.0).step(wild(noise, 900), 900, noise)
+    assert out.pred_x0.abs().max() <= 2.0
+    with pytest.raises(ValueError, match="clip must be > 0"):
+        DDIMSampler(s, 10, clip=0.0)

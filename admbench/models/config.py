@@ -56,6 +56,7 @@ class DiffusionConfig(EncoderConfig):
     ddim_eta: float = 0.0
     ddim_spacing: str = "uniform"
     ddpm_variance: str = "beta"
+    clip_sample_range: float | None = None  # clip every sampler's x0 estimate to +-this (normalised units)
     stage1_eps_weight: float = 1.0
     stage1_nll_weight: float = 1.0
     stage1_nll_max_t: int = 250

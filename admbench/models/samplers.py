@@ -8,7 +8,12 @@ network is called once per step on everything at once (all K modes of all actors
   paper's choice, adm-paper.md §7) or the posterior variance beta_tilde_t; no noise at t = 0.
 - :class:`DDIMSampler`: any number of steps, eta, 'uniform' (t = i * T // S), 'quadratic' (DDIM
   paper) or 'trailing' spacing; the last step always goes to alpha_bar = 1, i.e. it returns the
-  x0 prediction; no clipping anywhere.
+  x0 prediction.
+- Every sampler can clip its x0 estimate to [-clip, clip] (diffusers' ``clip_sample_range``) before
+  using it; DDIM then re-derives eps from the clipped x0, as diffusers does. For the Bayes-optimal
+  denoiser this changes nothing when ``clip`` bounds the training targets (E[x0 | x_t] lies in
+  their convex hull); for an undertrained one it stops a few wild x0 estimates at high t (where they
+  are amplified by 1/sqrt(alpha_bar), ~150 at t = 999) from dragging whole chains to kilometres.
 - :class:`ADMSampler`: DDPM restricted to t = gamma-1 .. 0 (gamma = 5), started from the estimated
   prior instead of noise (adm-paper.md reading 5).
 """
@@ -42,9 +47,19 @@ class Sampler:
     name = "sampler"
     starts_from_noise = True
 
-    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon") -> None:
-        self.schedule, self.prediction_type = schedule, prediction_type
+    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", clip: float | None = None) -> None:
+        if clip is not None and not clip > 0:
+            raise ValueError(f"clip must be > 0 or None, got {clip}")
+        self.schedule, self.prediction_type, self.clip = schedule, prediction_type, clip
         self.timesteps: list[int] = []
+
+    def split(self, model_output: torch.Tensor, sample: torch.Tensor, t: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(eps, x0) from the network output, x0 clipped (and eps re-derived) when ``clip`` is set."""
+        eps, x0 = self.schedule.split_output(model_output, sample, t, self.prediction_type)
+        if self.clip is not None:
+            x0 = x0.clamp(-self.clip, self.clip)
+            eps = self.schedule.x0_to_eps(sample, t, x0)
+        return eps, x0
 
     def initial_sample(self, shape: tuple[int, ...], generator: torch.Generator | None = None,
                        device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -66,8 +81,8 @@ class DDPMSampler(Sampler):
     name = "ddpm"
 
     def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", variance: str = "beta",
-                 timesteps: list[int] | None = None) -> None:
-        super().__init__(schedule, prediction_type)
+                 timesteps: list[int] | None = None, clip: float | None = None) -> None:
+        super().__init__(schedule, prediction_type, clip)
         if variance not in ("beta", "posterior"):
             raise ValueError(f"unknown DDPM variance {variance!r} (beta or posterior)")
         self.variance = variance
@@ -76,7 +91,7 @@ class DDPMSampler(Sampler):
     def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
              generator: torch.Generator | None = None) -> StepOutput:
         s = self.schedule
-        _, x0 = s.split_output(model_output, sample, t, self.prediction_type)
+        _, x0 = self.split(model_output, sample, t)
         mean = s.posterior_mean(x0, sample, t)
         if t == 0:
             return StepOutput(mean, x0)
@@ -91,10 +106,10 @@ class ADMSampler(DDPMSampler):
     starts_from_noise = False
 
     def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", gamma: int = 5,
-                 variance: str = "beta") -> None:
+                 variance: str = "beta", clip: float | None = None) -> None:
         if not 1 <= gamma <= schedule.num_steps:
             raise ValueError(f"gamma must be in 1..{schedule.num_steps}")
-        super().__init__(schedule, prediction_type, variance, list(range(gamma - 1, -1, -1)))
+        super().__init__(schedule, prediction_type, variance, list(range(gamma - 1, -1, -1)), clip)
         self.gamma = gamma
 
 
@@ -121,8 +136,8 @@ class DDIMSampler(Sampler):
     name = "ddim"
 
     def __init__(self, schedule: NoiseSchedule, num_steps: int = 50, prediction_type: str = "epsilon",
-                 eta: float = 0.0, spacing: str = "uniform") -> None:
-        super().__init__(schedule, prediction_type)
+                 eta: float = 0.0, spacing: str = "uniform", clip: float | None = None) -> None:
+        super().__init__(schedule, prediction_type, clip)
         self.eta, self.spacing = eta, spacing
         self.timesteps = ddim_timesteps(schedule.num_steps, num_steps, spacing)
         self._prev = {t: p for t, p in zip(self.timesteps, self.timesteps[1:] + [-1])}
@@ -130,7 +145,7 @@ class DDIMSampler(Sampler):
     def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
              generator: torch.Generator | None = None) -> StepOutput:
         s = self.schedule
-        eps, x0 = s.split_output(model_output, sample, t, self.prediction_type)
+        eps, x0 = self.split(model_output, sample, t)
         prev = self._prev[t]
         ab = float(s.alpha_bar[t])
         ab_prev = float(s.alpha_bar[prev]) if prev >= 0 else 1.0
@@ -151,17 +166,18 @@ def run_sampler(sampler: Sampler, model_fn: Callable[[torch.Tensor, int], torch.
 
 
 def make_sampler(name: str, schedule: NoiseSchedule, prediction_type: str = "epsilon", steps: int | None = None,
-                 gamma: int = 5, eta: float = 0.0, spacing: str = "uniform", variance: str = "beta") -> Sampler:
+                 gamma: int = 5, eta: float = 0.0, spacing: str = "uniform", variance: str = "beta",
+                 clip: float | None = None) -> Sampler:
     """Build a sampler by name: 'ddpm' (steps must be None or T), 'ddim' (steps default 50), 'adm'
     (steps must be None or gamma)."""
     if name == "ddpm":
         if steps not in (None, schedule.num_steps):
             raise ValueError(f"DDPM runs all {schedule.num_steps} steps (got steps={steps}); use ddim for fewer")
-        return DDPMSampler(schedule, prediction_type, variance)
+        return DDPMSampler(schedule, prediction_type, variance, clip=clip)
     if name == "ddim":
-        return DDIMSampler(schedule, 50 if steps is None else steps, prediction_type, eta, spacing)
+        return DDIMSampler(schedule, 50 if steps is None else steps, prediction_type, eta, spacing, clip)
     if name == "adm":
         if steps not in (None, gamma):
             raise ValueError(f"the ADM sampler runs exactly gamma={gamma} steps (got steps={steps})")
-        return ADMSampler(schedule, prediction_type, gamma, variance)
+        return ADMSampler(schedule, prediction_type, gamma, variance, clip)
     raise ValueError(f"unknown sampler {name!r} (ddpm, ddim or adm)")
