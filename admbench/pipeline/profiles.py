@@ -52,6 +52,7 @@ class Profile:
     batch_size: int = 16
     lr: float = 5e-3  # 10x the paper's 5e-4, for schedules of a few hundred steps (see the module docstring)
     seed: int = 2022
+    stage1_lr: float | None = None  # ADM stage 1 only (None: ``lr``)
     eval_scenes: int = 64  # val scenes every table evaluates (fewer if the split is smaller)
     eval_share: float = 0.30  # at most this share of the time left after calibration goes to the tables
     ddpm_scenes: int = 2  # DDPM-1000 runs 1000 denoiser calls per scene

@@ -283,7 +283,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
 
     def tcfg(key: str) -> dict[str, Any]:
         tp = plan.train[key]
-        return {"epochs": tp.epochs, "max_steps": tp.max_steps, "batch_size": prof.batch_size, "lr": prof.lr,
+        lr = prof.stage1_lr if key == "adm-stage1" and prof.stage1_lr is not None else prof.lr
+        return {"epochs": tp.epochs, "max_steps": tp.max_steps, "batch_size": prof.batch_size, "lr": lr,
                 "seed": prof.seed, "device": device, "val_split": None, "checkpoint_every": 0,
                 "progress": False}
 
