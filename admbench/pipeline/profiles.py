@@ -19,6 +19,12 @@ signature of a learned distribution wider than the data (the samplers themselves
 Gaussian data with the closed-form denoiser, tests/test_models_diffusion.py). So stage 1 gets 10 epochs;
 HiVT the same 10 (same encoder size, same passes over the data); ADM-MLP the same 3 stage-2 epochs as ADM
 (the ablation compares estimators, not budgets). About an hour on the 2-core CPU.
+
+ADM stage 1 of ``reproduce`` trains at 1e-3, not 5e-3 (``stage1_lr``): with 5e-3 the stage-1 denoiser
+of seed 2023 collapsed (eps-MSE stayed at 1.0, i.e. it predicted zero noise, for all 10 epochs) while
+seed 2022's learned. Checked on train only: the first 163 steps at 5e-3 reproduce the collapse to every
+digit of the logged loss, and at 1e-3 the same seed learns (eps-MSE 0.40 after one epoch, seed 2022 at
+5e-3: 0.47). Stage 2 and HiVT keep 5e-3 (neither collapsed in either seed).
 """
 
 from __future__ import annotations
@@ -91,6 +97,6 @@ REAL = Profile(
     name="real-mini", budget_minutes=60.0, synth_scenes=None,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=200, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
-    pinned_epochs=dict(PINNED_REAL_EPOCHS),
+    pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}

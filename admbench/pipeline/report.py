@@ -118,7 +118,9 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"- ADM / ADM-MLP model config overrides (zoo `config_from_dict`): `{json.dumps(profile.adm_config)}`; "
         "ADM-MLP adds `estimator = mlp` and starts stage 2 from ADM's stage-1 weights",
         f"- HiVT model config overrides: `{json.dumps(profile.hivt_config)}`",
-        f"- training: batch {profile.batch_size}, lr {profile.lr}, seed {profile.seed}, device {device}",
+        f"- training: batch {profile.batch_size}, lr {profile.lr}"
+        + (f" (ADM stage 1: {profile.stage1_lr})" if profile.stage1_lr is not None else "")
+        + f", seed {profile.seed}, device {device}",
         f"- tables: {plan.eval_scenes} val scenes, K=6 (ablation K={list(profile.ablation_ks)}), DDIM steps "
         f"{list(profile.ddim_steps)}, DDPM-1000 on {profile.ddpm_scenes} scene(s), {profile.timing_scenes} scenes "
         f"timed one by one, noise std {list(profile.robustness_stds)} m",
