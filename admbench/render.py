@@ -145,7 +145,7 @@ def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", ti
         ax.scatter(gt[-1:, 0], gt[-1:, 1], color=_GT_COLOR, marker="*", s=90, zorder=6)
     pmax = float(pred.probabilities.max())
     for i, (traj, p) in enumerate(zip(d.predictions, pred.probabilities)):
-        shade = 0.2 + 0.8 * float(p) / pmax
+        shade = min(1.0, 0.2 + 0.8 * float(p) / pmax)  # rounding can exceed 1, which matplotlib refuses
         ax.plot(traj[:, 0], traj[:, 1], color=_PRED_COLOR, alpha=shade, lw=1.0 + 1.5 * shade, zorder=3,
                 label=f"prediction {i + 1} (p={p:.2f})")
         ax.scatter(traj[-1, 0], traj[-1, 1], color=_PRED_COLOR, alpha=shade, s=18, zorder=3)
@@ -192,7 +192,7 @@ def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
     entity.metadata.extend(KeyValuePair(key=k, value=v) for k, v in meta.items())
     pmax = float(pred.probabilities.max())
     for traj, p in zip(d.predictions, pred.probabilities):
-        shade = 0.2 + 0.8 * float(p) / pmax
+        shade = min(1.0, 0.2 + 0.8 * float(p) / pmax)  # rounding can exceed 1, which matplotlib refuses
         line = entity.lines.add(type=LinePrimitive.LINE_STRIP, thickness=0.15 + 0.25 * shade)
         line.pose.orientation.w = 1.0
         line.color.r, line.color.g, line.color.b = _PRED_COLOR

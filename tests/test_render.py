@@ -112,3 +112,21 @@ def test_bad_output_and_missing_scene(tiny: dict[str, Path], tmp_path: Path) -> 
                                    str(_val_ids(tiny["shards"])[0]), "--out", str(tmp_path / "cv.png")])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "cv.png").is_file()
+
+
+def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path) -> None:
+    """0.2 + 0.8 * p / p_max rounds to 1.0000000000000002 for some p_max (near-uniform modes, as an
+    undertrained model gives): matplotlib refuses alpha > 1."""
+    import dataclasses
+
+    from admbench.checkpoint import load_model
+    from admbench.data.reader import load_scenes
+    from admbench.render import predict_scene, render_png
+
+    model, _ = load_model(tiny["ckpt"])
+    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    pred = predict_scene(model, scene, k=6, seed=7)
+    top = 0.1884592296148074
+    pred = dataclasses.replace(pred, probabilities=np.array([top] + [(1 - top) / 5] * 5))
+    assert 0.2 + 0.8 * top / top > 1.0  # the rounding this guards against
+    assert render_png(pred, tmp_path / "p.png").stat().st_size > 0
