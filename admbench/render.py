@@ -107,6 +107,12 @@ def _crop(d: _Drawing, agent: int, margin: float = 12.0, min_size: float = 40.0)
 # --- PNG -----------------------------------------------------------------------------------------
 
 
+def _shade(p: float, pmax: float) -> float:
+    """Opacity of a forecast, 0.2 .. 1 by probability relative to the best; clamped, because the
+    rounding of 0.2 + 0.8 p / p_max can exceed 1 and matplotlib refuses alpha > 1."""
+    return min(1.0, 0.2 + 0.8 * p / pmax)
+
+
 def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", title: str | None = None,
                dpi: int = 120) -> Path:
     """Draw the qualitative figure to ``path`` (matplotlib Agg; temporary name, then rename)."""
@@ -145,7 +151,7 @@ def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", ti
         ax.scatter(gt[-1:, 0], gt[-1:, 1], color=_GT_COLOR, marker="*", s=90, zorder=6)
     pmax = float(pred.probabilities.max())
     for i, (traj, p) in enumerate(zip(d.predictions, pred.probabilities)):
-        shade = min(1.0, 0.2 + 0.8 * float(p) / pmax)  # rounding can exceed 1, which matplotlib refuses
+        shade = _shade(float(p), pmax)
         ax.plot(traj[:, 0], traj[:, 1], color=_PRED_COLOR, alpha=shade, lw=1.0 + 1.5 * shade, zorder=3,
                 label=f"prediction {i + 1} (p={p:.2f})")
         ax.scatter(traj[-1, 0], traj[-1, 1], color=_PRED_COLOR, alpha=shade, s=18, zorder=3)
@@ -192,7 +198,7 @@ def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
     entity.metadata.extend(KeyValuePair(key=k, value=v) for k, v in meta.items())
     pmax = float(pred.probabilities.max())
     for traj, p in zip(d.predictions, pred.probabilities):
-        shade = min(1.0, 0.2 + 0.8 * float(p) / pmax)  # rounding can exceed 1, which matplotlib refuses
+        shade = _shade(float(p), pmax)
         line = entity.lines.add(type=LinePrimitive.LINE_STRIP, thickness=0.15 + 0.25 * shade)
         line.pose.orientation.w = 1.0
         line.color.r, line.color.g, line.color.b = _PRED_COLOR

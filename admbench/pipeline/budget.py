@@ -140,6 +140,11 @@ def eval_cost(c: Costs, p: Profile, n: int, n_test: int) -> float:
     return infer + accuracy + ablation + robust + submission + render
 
 
+def _step_cost(costs: Costs, key: str) -> float:
+    """Seconds per optimiser step of a run (ADM-MLP's stage 2 costs what ADM's does: same denoiser)."""
+    return costs.step_s["adm-stage2" if key == "adm-mlp-stage2" else key]
+
+
 def pinned_plan(costs: Costs, profile: Profile, elapsed_s: float, n_train: int, n_val: int, n_test: int) -> Plan:
     """The profile's fixed epochs and table sizes; predicted times from ``costs`` (informational)."""
     if not profile.pinned_epochs:
@@ -149,7 +154,7 @@ def pinned_plan(costs: Costs, profile: Profile, elapsed_s: float, n_train: int, 
     spe = max(1, math.ceil(n_train / profile.batch_size))
     plans = {}
     for key in profile.shares:
-        per_step = costs.step_s["adm-stage2" if key == "adm-mlp-stage2" else key]
+        per_step = _step_cost(costs, key)
         epochs = profile.pinned_epochs[key]
         plans[key] = TrainPlan(epochs=epochs, max_steps=None, steps=epochs * spe, predicted_s=epochs * spe * per_step)
     predicted = elapsed_s + ev + sum(tp.predicted_s for tp in plans.values())
@@ -172,7 +177,7 @@ def make_plan(costs: Costs, profile: Profile, budget_s: float, elapsed_s: float,
     spe = max(1, math.ceil(n_train / profile.batch_size))
     plans = {}
     for key, share in profile.shares.items():
-        per_step = costs.step_s["adm-stage2" if key == "adm-mlp-stage2" else key]
+        per_step = _step_cost(costs, key)
         steps = max(profile.min_steps, int(share * train_s / per_step))
         if steps < spe:
             plans[key] = TrainPlan(epochs=1, max_steps=steps, steps=steps, predicted_s=steps * per_step)

@@ -14,8 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from admbench.errors import AdmbenchError
+from admbench.reports.common import OURS as MEASURED
 
-MEASURED = "admbench (measured)"
 # table -> (columns that identify a row, metrics compared)
 TABLE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "accuracy": (("method",), ("minADE", "minFDE", "MR", "brier-minFDE")),
