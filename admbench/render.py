@@ -5,7 +5,7 @@ the AGENT's history and ground-truth future, and the K predicted futures shaded 
 (the most likely one darkest), with a legend, cropped around the AGENT, axes equal. It is drawn in
 the HiVT scene frame (AV at step 19, x along its heading) or in the city frame.
 
-The MCAP is the converter's own scene file (:func:`admbench.converters.mcap_shard.write_mcap_shard`,
+The MCAP is the converter's own scene file (:func:`admbench.shards.mcap.write_mcap_shard`,
 lanes, tracks, per-step boxes, the exact scene message) with one more channel,
 :data:`PREDICTIONS_TOPIC`: a ``foxglove.SceneUpdate`` whose entity holds one line strip per
 predicted trajectory (from the AGENT's position at step 19), alpha and width by probability, the
@@ -26,7 +26,7 @@ import torch
 from admbench.data.batch import collate
 from admbench.errors import AdmbenchError
 from admbench.models.base import ForecastModel, local_to_scene, scene_to_city
-from admbench.schemas.scene import NUM_HISTORY, Scene
+from admbench.scene.contract import NUM_HISTORY, Scene
 
 PREDICTIONS_TOPIC = "/predictions"
 FRAMES = ("scene", "city")
@@ -122,7 +122,7 @@ def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", ti
     from matplotlib import pyplot as plt
     from matplotlib.collections import LineCollection
 
-    from admbench.evaluation import write_atomic
+    from admbench.core.atomic import write_atomic
 
     if frame not in FRAMES:
         raise AdmbenchError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
@@ -186,7 +186,7 @@ def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
     from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-    from admbench.schemas.mcap import SCENE_FRAME
+    from admbench.shards.mcap_schema import SCENE_FRAME
 
     d = _drawing(pred, "scene")
     update = SceneUpdate()
@@ -211,7 +211,7 @@ def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
 
 def render_mcap(pred: ScenePrediction, path: str | Path) -> Path:
     """The scene as the converter writes it, plus :data:`PREDICTIONS_TOPIC` (temporary name, then rename)."""
-    from admbench.converters.mcap_shard import write_mcap_shard
+    from admbench.shards.mcap import write_mcap_shard
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -241,8 +241,9 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
                       frame: str = "scene", seed: int = 2022, device: str = "cpu") -> Path:
     """``admbench render``: load the checkpoint (or ``cv``), read scene ``seq_id`` of ``shards/<split>``,
     predict and write ``out`` (.png or .mcap)."""
+    from admbench.core.device import resolve_device
     from admbench.data.reader import load_scenes
-    from admbench.evaluation import load_model_or_baseline, resolve_device
+    from admbench.evaluation.evaluate import load_model_or_baseline
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)

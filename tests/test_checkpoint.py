@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import admbench.checkpoint as ckpt
+import admbench.models.checkpoint as ckpt
 from admbench.errors import AdmbenchError
 from tests.train_fixtures import FAKE_ZOO, TinyConfig, TinyModel
 

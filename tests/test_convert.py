@@ -18,12 +18,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from admbench.converters.convert import convert, merge, plan_shards
-from admbench.converters.hdmap import HDMap
-from admbench.converters.mcap_shard import read_mcap_scenes
-from admbench.converters.parquet_shard import read_parquet_shard
-from admbench.converters.shard_inspect import inspect_shards
+from admbench.convert.convert import convert, merge, plan_shards
 from admbench.errors import AdmbenchError
+from admbench.maps.hdmap import HDMap
+from admbench.shards.inspect import inspect_shards
+from admbench.shards.mcap import read_mcap_scenes
+from admbench.shards.parquet import read_parquet_shard
 from tests.test_mcap import assert_same_scene
 
 REPO = Path(__file__).resolve().parent.parent
@@ -32,7 +32,7 @@ REPO = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def synth(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A synthetic Argoverse root (train 28 / val 8 / test_obs 4 scenes) with its own maps."""
-    from admbench.converters.synth import write_synthetic_root
+    from admbench.datasets.synth import write_synthetic_root
 
     root = tmp_path_factory.mktemp("synth") / "root"
     write_synthetic_root(root, 40, seed=7)
@@ -190,7 +190,7 @@ def test_truncated_archive_is_named(synth: Path, synth_map: HDMap, tmp_path: Pat
     # a rerun takes the archive listing saved by the first run (no second listing pass)
     listing = json.loads((tmp_path / "ok" / ".convert" / "listing-train.json").read_text())
     assert len(listing["seq_ids"]) == 28 and listing["key"]["bytes"] == archive.stat().st_size
-    from admbench.converters import sources
+    from admbench.datasets.argoverse1 import sources
 
     original = sources.ArchiveSource.seq_ids
     sources.ArchiveSource.seq_ids = lambda self: pytest.fail("archive listed again")
@@ -284,7 +284,7 @@ def test_unsorted_archive_with_a_small_buffer_takes_several_passes(synth: Path, 
     with tarfile.open(archive, "w:gz") as tar:  # every shard's two files far apart: 0 2 4 6 1 3 5 7
         for csv in csvs[0::2] + csvs[1::2]:
             tar.add(csv, arcname=f"val/data/{csv.name}")
-    from admbench.converters import sources
+    from admbench.datasets.argoverse1 import sources
 
     passes = []
     original = sources.ArchiveSource.iter_files

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from admbench.converters.csv_reader import read_scenario, seq_id_from_name
-from admbench.converters.raw import AV_TRACK_ID, RawScene
+from admbench.datasets.argoverse1.csv_reader import read_scenario, seq_id_from_name
 from admbench.errors import AdmbenchError
-from admbench.schemas import OBJECT_TYPES
+from admbench.scene import OBJECT_TYPES
+from admbench.scene.raw import AV_TRACK_ID, RawScene
 
 HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME"
 AV = AV_TRACK_ID
@@ -334,7 +334,7 @@ def test_real_sample_scenes_match_plain_python(real_root: Path) -> None:
 
 @pytest.mark.realdata
 def test_real_archive_scenes_match_plain_python(real_root: Path) -> None:
-    from admbench.converters.sources import ArchiveSource
+    from admbench.datasets.argoverse1.sources import ArchiveSource
 
     source = ArchiveSource(real_root / "forecasting_val_mini.tar.gz")
     wanted = set(source_ids := [9, 21, 47, 50, 56, 101, 1011, 1019, 3997])
@@ -352,7 +352,7 @@ def test_real_archive_scenes_match_plain_python(real_root: Path) -> None:
 
 
 def test_track_hash_collisions_fall_back_to_exact_grouping(monkeypatch: pytest.MonkeyPatch) -> None:
-    import admbench.converters.csv_reader as reader
+    import admbench.datasets.argoverse1.csv_reader as reader
 
     rows = rows_rich()
     expected = read(to_csv(rows))

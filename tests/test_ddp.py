@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import admbench.checkpoint as ckpt
+import admbench.models.checkpoint as ckpt
 
 REPO = Path(__file__).resolve().parent.parent
 WORKER = REPO / "tests" / "train_fixtures.py"

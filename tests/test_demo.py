@@ -45,8 +45,8 @@ def test_demo_quick_writes_everything(demo_dir: tuple[Path, float, str]) -> None
         assert f"| {step} | ran |" in report, step
     assert "Intel" in report or "cores" in report
     assert "validation: **valid**" in report
-    from admbench.evaluation import manifest_seq_ids
-    from admbench.submission import validate_submission
+    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.submission.argoverse1_h5 import validate_submission
 
     h5 = out / "submission" / "test.h5"
     assert validate_submission(h5, manifest_seq_ids(out / "shards", "test")) == []

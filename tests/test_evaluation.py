@@ -13,7 +13,7 @@ import torch
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.evaluation import EvalOptions, evaluate, predict, score, write_eval_outputs
+from admbench.evaluation.evaluate import EvalOptions, evaluate, predict, score, write_eval_outputs
 from admbench.models.base import Forecast, ForecastModel, rotation_matrices
 from admbench.models.random_scene import random_scenes
 
@@ -160,13 +160,13 @@ def test_zoo_model_end_to_end(scenes) -> None:
 def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real_maps: Path, tmp_path: Path) -> None:
     """On the five real sample scenes: city-frame metrics equal scene-frame ones (HiVT's y), DAC runs on
     the real raster, and noise through the real map's framing is seeded and leaves the truth clean."""
-    from admbench.converters.convert import convert
-    from admbench.converters.hdmap import HDMap
+    from admbench.convert.convert import convert
     from admbench.data.batch import collate
-    from admbench.evaluation import iter_shard_scenes
-    from admbench.metrics import forecasting_metrics
+    from admbench.maps.hdmap import HDMap
+    from admbench.metrics.argoverse1 import forecasting_metrics
     from admbench.models.base import local_to_scene
     from admbench.models.zoo import build_model
+    from admbench.shards.catalog import iter_shard_scenes
 
     convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards", formats=("parquet",), progress=False)
     scenes = list(iter_shard_scenes(tmp_path / "shards", "sample"))

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import torch
 
-from admbench.converters.frames import build_scene, perturb_history, raw_from_scene
-from admbench.converters.raw import AV_TRACK_ID, RawScene
 from admbench.errors import AdmbenchError
-from admbench.schemas.scene import OBJECT_TYPES, TURN_DIRECTIONS
+from admbench.scene.contract import OBJECT_TYPES, TURN_DIRECTIONS
+from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
+from admbench.scene.raw import AV_TRACK_ID, RawScene
 
 
 @dataclass
@@ -414,8 +414,8 @@ def real_rows(data: bytes) -> tuple[list[Row], str]:
 def test_real_scenes_match_reference_and_csv_reader(real_root):
     import tarfile
 
-    from admbench.converters.csv_reader import read_scenario
-    from admbench.converters.hdmap import HDMap
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+    from admbench.maps.hdmap import HDMap
 
     hd = HDMap(real_root / "map_files")
     checked = 0

@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from admbench.commands.maps import maps as maps_cli
-from admbench.converters import hdmap
-from admbench.converters.hdmap import CITY_IDS, HDMap, city_summary, load_city, map_filenames
-from admbench.converters.hdmap_index import LaneBoxIndex
 from admbench.errors import AdmbenchError
+from admbench.maps import hdmap
+from admbench.maps.hdmap import CITY_IDS, HDMap, city_summary, load_city, map_filenames
+from admbench.maps.lane_index import LaneBoxIndex
 
 log = logging.getLogger(__name__)
 
@@ -93,7 +93,7 @@ def test_grid_index_equals_official_rule(boxes, queries, radius, cell) -> None:
 @pytest.mark.parametrize("chunk", [7, 1 << 18])
 def test_grid_index_wide_queries_and_chunks(monkeypatch: pytest.MonkeyPatch, chunk: int) -> None:
     """Wide squares take the all-boxes path, narrow ones the grid; tiny chunks split both."""
-    from admbench.converters import hdmap_index
+    from admbench.maps import lane_index as hdmap_index
 
     monkeypatch.setattr(hdmap_index, "_MAX_PAIRS_PER_CHUNK", chunk)
     rng = np.random.default_rng(5)
@@ -522,8 +522,8 @@ def test_real_cli_query(real_maps: Path) -> None:
 
 
 def test_synthetic_generator_map_reads_and_queries_exactly(tmp_path: Path) -> None:
-    network = pytest.importorskip("admbench.converters.synth.network")
-    mapfiles = pytest.importorskip("admbench.converters.synth.mapfiles")
+    network = pytest.importorskip("admbench.datasets.synth.network")
+    mapfiles = pytest.importorskip("admbench.datasets.synth.mapfiles")
     if not (hasattr(network, "build_network") and hasattr(mapfiles, "write_map_files")):
         pytest.skip("synthetic map writer not available")
     mapfiles.write_map_files(network.build_network("MIA"), tmp_path)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from admbench.cli import main
-from admbench.converters.inspect_raw import inspect_raw
+from admbench.datasets.argoverse1.inspect_raw import inspect_raw
 
 AV = "00000000-0000-0000-0000-000000000000"
 AGENT = "00000000-0000-0000-0000-000000000001"
@@ -131,7 +131,7 @@ def test_subprocess_exit_status(tmp_path: Path) -> None:
 
 def test_manifest_directory_is_delegated(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                                          monkeypatch: pytest.MonkeyPatch) -> None:
-    import admbench.converters.shard_inspect as shard_inspect
+    import admbench.shards.inspect as shard_inspect
 
     calls = []
 

@@ -12,9 +12,10 @@ from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
-from admbench.converters.mcap_shard import SCENE_GAP_S, read_mcap_scenes, write_mcap_shard
 from admbench.errors import AdmbenchError
-from admbench.schemas.mcap import (
+from admbench.scene.contract import OBJECT_TYPES, Scene
+from admbench.shards.mcap import SCENE_GAP_S, read_mcap_scenes, write_mcap_shard
+from admbench.shards.mcap_schema import (
     ACTORS_TOPIC,
     LANES_TOPIC,
     METADATA_NAME,
@@ -24,7 +25,6 @@ from admbench.schemas.mcap import (
     encode_scene,
     message_class_from_schema,
 )
-from admbench.schemas.scene import OBJECT_TYPES, Scene
 from tests.scene_factory import random_scenes
 
 

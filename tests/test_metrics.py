@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from admbench.errors import AdmbenchError
-from admbench.metrics import (
+from admbench.metrics.argoverse1 import (
     drivable_area_compliance,
     forecasting_metrics,
     leaderboard_metrics,

@@ -16,8 +16,8 @@ pytestmark = pytest.mark.realdata
 
 @pytest.fixture(scope="module")
 def real_batch(real_root):
-    from admbench.converters.convert import convert_scene
-    from admbench.converters.hdmap import HDMap
+    from admbench.convert.convert import convert_scene
+    from admbench.maps.hdmap import HDMap
 
     hd = HDMap(real_root / "map_files")
     files = sorted((real_root / "forecasting_sample" / "data").glob("*.csv"))

@@ -12,11 +12,17 @@ import pyarrow.parquet as pq
 import pytest
 from test_frames import ToyMap, lane, random_map, random_rows, raw_from_rows
 
-from admbench.converters.frames import build_scene
-from admbench.converters.parquet_shard import read_parquet_shard, write_parquet_shard
 from admbench.errors import AdmbenchError
-from admbench.schemas.arrow import FLAG_IMPLICIT, SCHEMA, SCHEMA_VERSION, scenes_to_table, table_to_scenes
-from admbench.schemas.scene import Scene
+from admbench.scene.contract import Scene
+from admbench.scene.frames import build_scene
+from admbench.shards.arrow_schema import (
+    FLAG_IMPLICIT,
+    SCHEMA,
+    SCHEMA_VERSION,
+    scenes_to_table,
+    table_to_scenes,
+)
+from admbench.shards.parquet import read_parquet_shard, write_parquet_shard
 
 
 def make_scenes(n: int, seed: int = 0, split_of=lambda i: "train") -> list[Scene]:
@@ -143,8 +149,8 @@ def test_failed_write_leaves_nothing(tmp_path: Path, scenes):
 
 def real_scenes(root: Path, archive: str, limit: int):
     """Real scenes via the project's CSV reader and HD map, and their CSV byte count."""
-    from admbench.converters.csv_reader import read_scenario
-    from admbench.converters.hdmap import HDMap
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+    from admbench.maps.hdmap import HDMap
 
     hd = HDMap(root / "map_files")
     scenes, csv_bytes = [], 0

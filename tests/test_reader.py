@@ -10,11 +10,11 @@ import pytest
 import torch
 from test_parquet import assert_same, make_scenes
 
-from admbench.converters.parquet_shard import write_parquet_shard
 from admbench.data.batch import Batch, collate
 from admbench.data.reader import SceneLoader, load_scenes, split_shards
 from admbench.errors import AdmbenchError
-from admbench.schemas.arrow import SCHEMA_VERSION
+from admbench.shards.arrow_schema import SCHEMA_VERSION
+from admbench.shards.parquet import write_parquet_shard
 
 SHARD_SIZES = (13, 9, 11)
 

@@ -12,7 +12,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
 from admbench.errors import AdmbenchError
-from admbench.schemas.mcap import LANES_TOPIC, SCENE_FRAME, SCENE_TOPIC
+from admbench.shards.mcap_schema import LANES_TOPIC, SCENE_FRAME, SCENE_TOPIC
 
 TINY = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_layers": 1, "denoiser_layers": 1,
         "denoiser_heads": 2, "estimator_enc_width": 16, "estimator_dec_width": 32, "radius": 20.0}
@@ -21,8 +21,8 @@ TINY = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_laye
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A 24-scene synthetic city, converted, and a two-stage tiny ADM trained for 1 + 1 steps."""
-    from admbench.converters.convert import convert
-    from admbench.converters.synth import write_synthetic_root
+    from admbench.convert.convert import convert
+    from admbench.datasets.synth import write_synthetic_root
     from admbench.training import train
 
     base = tmp_path_factory.mktemp("render")
@@ -38,7 +38,7 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _val_ids(shards: Path) -> list[int]:
-    from admbench.evaluation import manifest_seq_ids
+    from admbench.shards.catalog import manifest_seq_ids
 
     return sorted(manifest_seq_ids(shards, "val"))
 
@@ -55,9 +55,9 @@ def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None
 
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
-    from admbench.checkpoint import load_model
     from admbench.data.reader import load_scenes
-    from admbench.evaluation import EvalOptions, predict
+    from admbench.evaluation.evaluate import EvalOptions, predict
+    from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
 
     model, _ = load_model(tiny["ckpt"])
@@ -119,8 +119,8 @@ def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path:
     undertrained model gives): matplotlib refuses alpha > 1."""
     import dataclasses
 
-    from admbench.checkpoint import load_model
     from admbench.data.reader import load_scenes
+    from admbench.models.checkpoint import load_model
     from admbench.render import predict_scene, render_png
 
     model, _ = load_model(tiny["ckpt"])

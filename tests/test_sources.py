@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from admbench.converters.csv_reader import read_scenario
-from admbench.converters.sources import (
+from admbench.datasets.argoverse1.csv_reader import read_scenario
+from admbench.datasets.argoverse1.sources import (
     SHARD_SPLIT_NAMES,
     ArchiveSource,
     FolderSource,
@@ -134,7 +134,7 @@ def test_archive_refuses_bad_members(tmp_path: Path, member, match: str) -> None
 
 
 def test_archive_refuses_huge_members(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import admbench.converters.sources as sources
+    import admbench.datasets.argoverse1.sources as sources
 
     monkeypatch.setattr(sources, "MAX_MEMBER_BYTES", 100)
     path = make_archive(tmp_path / "a.tar.gz", official_layout("val", [1]))

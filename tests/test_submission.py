@@ -9,10 +9,15 @@ import h5py
 import numpy as np
 import pytest
 
-from admbench import submission
 from admbench.errors import AdmbenchError
-from admbench.metrics import leaderboard_metrics
-from admbench.submission import read_submission, score_submission, validate_submission, write_submission_h5
+from admbench.metrics.argoverse1 import leaderboard_metrics
+from admbench.submission import argoverse1_h5 as submission
+from admbench.submission.argoverse1_h5 import (
+    read_submission,
+    score_submission,
+    validate_submission,
+    write_submission_h5,
+)
 
 
 def official_style_rows(data, probabilities):

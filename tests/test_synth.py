@@ -13,9 +13,9 @@ import numpy as np
 import polars as pl
 import pytest
 
-from admbench.converters.synth import split_counts, write_synthetic_root
-from admbench.converters.synth.network import LANE_WIDTH, build_network
-from admbench.converters.synth.traffic import AGENT, AV, route_library, simulate_batch
+from admbench.datasets.synth import split_counts, write_synthetic_root
+from admbench.datasets.synth.network import LANE_WIDTH, build_network
+from admbench.datasets.synth.traffic import AGENT, AV, route_library, simulate_batch
 from admbench.errors import AdmbenchError
 
 CITIES = {"PIT": "PIT_10314", "MIA": "MIA_10316"}
@@ -278,7 +278,7 @@ def test_agent_futures_fork() -> None:
 
 
 def test_measured_from_files(root: Path) -> None:
-    from admbench.converters.synth.stats import measure_root
+    from admbench.datasets.synth.stats import measure_root
 
     m = measure_root(root, "train")
     assert m["scenes"] == 56
@@ -287,7 +287,7 @@ def test_measured_from_files(root: Path) -> None:
 
 
 def test_map_loads_through_reader(root: Path) -> None:
-    from admbench.converters.hdmap import HDMap
+    from admbench.maps.hdmap import HDMap
 
     hd = HDMap(root / "map_files")
     assert sorted(hd.available_cities()) == ["MIA", "PIT"]
@@ -305,7 +305,7 @@ def test_map_loads_through_reader(root: Path) -> None:
 
 
 def test_every_csv_passes_the_reader(root: Path) -> None:
-    from admbench.converters.csv_reader import read_scenario
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
 
     for split, reader_split, steps in (("train", "train", 50), ("val", "val", 50), ("test_obs", "test", 20)):
         for path in _csvs(root, split):
@@ -315,7 +315,7 @@ def test_every_csv_passes_the_reader(root: Path) -> None:
 
 
 def test_atomic_write(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import admbench.converters.synth as synth
+    import admbench.datasets.synth as synth
 
     calls = {"n": 0}
     real = synth.write_scene_files

@@ -20,9 +20,9 @@ TINY = dict(hidden=16, num_heads=2, num_temporal_layers=1, num_global_layers=1, 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from admbench.checkpoint import model_config_dict, save_checkpoint
-    from admbench.converters.parquet_shard import write_parquet_shard
+    from admbench.models.checkpoint import model_config_dict, save_checkpoint
     from admbench.models.zoo import build_model
+    from admbench.shards.parquet import write_parquet_shard
     from admbench.training.loop import train
 
     root = tmp_path_factory.mktemp("tables")
@@ -84,8 +84,8 @@ def test_submit_validate_score(run) -> None:
     table = invoke("submit", "score", val_h5, "--shards", run["shards"], "--split", "val")
     assert "brier-minFDE" in table and "| 6 |" in table
     # the file scores as evaluate() does on the same predictions (same seed, same scenes)
-    from admbench.evaluation import EvalOptions, evaluate_checkpoint
-    from admbench.submission import score_submission
+    from admbench.evaluation.evaluate import EvalOptions, evaluate_checkpoint
+    from admbench.submission.argoverse1_h5 import score_submission
 
     got = score_submission(val_h5, run["shards"], "val")
     want = evaluate_checkpoint(run["stage2"], run["shards"], "val", EvalOptions(device="cpu")).summary["metrics"]
@@ -135,7 +135,7 @@ def test_ablation_table(run) -> None:
     assert [(r["estimator"], r["K"]) for r in ours] == [("none (DDIM from i.i.d. noise)", "6"),
                                                          ("none (DDIM from i.i.d. noise)", "20"), ("MLP", "6"),
                                                          ("ADM", "6")]
-    from admbench.checkpoint import load_model
+    from admbench.models.checkpoint import load_model
 
     model, _ = load_model(run["stage2"])
     assert int(ours[3]["params"].replace(",", "")) == sum(p.numel() for p in model.estimator.parameters())

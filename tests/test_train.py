@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-import admbench.checkpoint as ckpt
+import admbench.models.checkpoint as ckpt
 from admbench.errors import AdmbenchError
 from admbench.training import TrainConfig, read_config_file, train
 from admbench.training.optim import CosineDecay, parameter_groups
@@ -165,7 +165,7 @@ num_threads = 1
 @pytest.fixture(scope="module")
 def zoo_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Six train and three val scenes in a glob-discovered shard directory."""
-    from admbench.converters.parquet_shard import write_parquet_shard
+    from admbench.shards.parquet import write_parquet_shard
 
     shards = tmp_path_factory.mktemp("shards")
     for split, scenes in (("train", make_scenes(6, seed=2)), ("val", make_scenes(3, seed=3))):

@@ -101,10 +101,10 @@ FAKE_ZOO = SimpleNamespace(MODEL_NAMES=("tiny",), default_config=lambda name: Ti
 
 
 def install_fake_zoo() -> None:
-    """Point admbench.checkpoint's zoo lookup at the tiny model (tests use monkeypatch instead)."""
-    import admbench.checkpoint
+    """Point admbench.models.checkpoint's zoo lookup at the tiny model (tests use monkeypatch instead)."""
+    import admbench.models.checkpoint
 
-    admbench.checkpoint._zoo = lambda: FAKE_ZOO
+    admbench.models.checkpoint._zoo = lambda: FAKE_ZOO
 
 
 class MemoryLoader:

@@ -96,7 +96,7 @@ class TreeRSS:
 
 
 def _parse_only(files: list[Any], split: str) -> tuple[int, int]:
-    from admbench.converters.csv_reader import read_scenario
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
 
     nbytes = 0
     for f in files:
@@ -109,8 +109,8 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
     """CSV parse alone over the same stream: scenes, raw bytes, seconds."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from admbench.converters.convert import _mp_context
-    from admbench.converters.sources import discover_sources
+    from admbench.convert.convert import _mp_context
+    from admbench.datasets.argoverse1.sources import discover_sources
 
     sources = discover_sources(list(roots))
     start = time.perf_counter()
@@ -158,12 +158,12 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
 
 def stage_profile(roots: Sequence[Path], maps: Path, count: int) -> dict[str, float]:
     """Milliseconds per scene of each stage, in this process, over the first ``count`` scenes."""
-    from admbench.converters.csv_reader import read_scenario
-    from admbench.converters.frames import build_scene
-    from admbench.converters.hdmap import HDMap
-    from admbench.converters.mcap_shard import write_mcap_shard
-    from admbench.converters.parquet_shard import write_parquet_shard
-    from admbench.converters.sources import discover_sources
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+    from admbench.datasets.argoverse1.sources import discover_sources
+    from admbench.maps.hdmap import HDMap
+    from admbench.scene.frames import build_scene
+    from admbench.shards.mcap import write_mcap_shard
+    from admbench.shards.parquet import write_parquet_shard
 
     files = []
     for split, source in discover_sources(list(roots)).items():
@@ -205,8 +205,8 @@ def _bytes(manifest: dict[str, Any], fmt: str) -> int:
 
 def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None, shard_size: int,
               profile_scenes: int = 200) -> dict[str, Any]:
-    from admbench.converters.convert import convert
-    from admbench.provenance import machine_description
+    from admbench.convert.convert import convert
+    from admbench.core.provenance import machine_description
 
     result: dict[str, Any] = {"workers": workers, "shard_size": shard_size, "load_average_before": os.getloadavg()}
     with TreeRSS() as mem:

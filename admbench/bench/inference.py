@@ -26,8 +26,8 @@ def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):
         from admbench.models.random_scene import random_scene
 
         return random_scene(np.random.default_rng(seed), num_actors=actors, num_lanes=lanes, extent=60.0)
-    from admbench.converters.parquet_shard import read_parquet_shard
     from admbench.errors import AdmbenchError
+    from admbench.shards.parquet import read_parquet_shard
 
     files = sorted((shards / split).glob(f"{split}-*.parquet"))
     if not files:
@@ -65,10 +65,10 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
     disturbed by other processes."""
     import torch
 
+    from admbench.core.provenance import machine_description
     from admbench.data.batch import collate
     from admbench.errors import AdmbenchError
     from admbench.models.zoo import build_model
-    from admbench.provenance import machine_description
 
     if threads is not None:
         torch.set_num_threads(threads)

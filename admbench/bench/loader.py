@@ -14,7 +14,7 @@ sets both pyarrow's and torch's thread pools), so the figures are per core:
 
 Each row is the best of ``--repeat`` runs (timing noise on a shared machine only ever slows a run
 down). Scenes/s and MB/s (Parquet bytes on disk per second) for each, peak RSS of this process
-(``resource.getrusage``), and the machine (``admbench.provenance.machine_description()``).
+(``resource.getrusage``), and the machine (``admbench.core.provenance.machine_description()``).
 """
 
 from __future__ import annotations
@@ -44,9 +44,9 @@ def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, t
     import pyarrow.parquet as pq
     import torch
 
+    from admbench.core.provenance import machine_description, provenance
     from admbench.data.reader import SceneLoader, split_shards
-    from admbench.provenance import machine_description, provenance
-    from admbench.schemas.arrow import BATCH_COLUMNS
+    from admbench.shards.arrow_schema import BATCH_COLUMNS
 
     pa.set_cpu_count(threads)
     pa.set_io_thread_count(threads)
@@ -123,6 +123,6 @@ def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bo
     report = run_loader_bench(shards, split, batch_size, threads, shuffle, max(1, repeat))
     click.echo(format_report(report))
     if json_out is not None:
-        from admbench.converters.manifest import atomic_write_json
+        from admbench.shards.manifest import atomic_write_json
 
         atomic_write_json(json_out, report)

@@ -58,10 +58,10 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
     With ``measure``, the val split of the first run is read back (CSV reader + map reader) for
     the AGENT's constant-velocity FDE and the share of AGENT futures that pass a fork.
     """
-    from admbench.converters.synth import write_synthetic_root
-    from admbench.converters.synth.csvfiles import batch_csv_texts
-    from admbench.converters.synth.traffic import route_library, simulate_batch
-    from admbench.provenance import machine_description
+    from admbench.core.provenance import machine_description
+    from admbench.datasets.synth import write_synthetic_root
+    from admbench.datasets.synth.csvfiles import batch_csv_texts
+    from admbench.datasets.synth.traffic import route_library, simulate_batch
 
     t0 = time.perf_counter()
     libs = [route_library(c) for c in ("PIT", "MIA")]
@@ -77,7 +77,7 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
             walls.append(time.perf_counter() - w0)
             cpus.append(_cpu_seconds() - c0)
             if i == 0 and measure:
-                from admbench.converters.synth.stats import measure_root
+                from admbench.datasets.synth.stats import measure_root
 
                 world = measure_root(work / "run0", "val")
             shutil.rmtree(work / f"run{i}")

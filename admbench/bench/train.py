@@ -25,8 +25,8 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     (``model_config``: further zoo config keys, e.g. the pipeline's small models)."""
     import torch
 
-    from admbench.checkpoint import build_model_from_dict
     from admbench.errors import AdmbenchError
+    from admbench.models.checkpoint import build_model_from_dict
     from admbench.training.distributed import resolve_device
     from admbench.training.loop import open_loader
     from admbench.training.optim import build_optimizer
@@ -111,8 +111,8 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
 
     import torch
 
+    from admbench.core.provenance import machine_description, provenance
     from admbench.errors import AdmbenchError
-    from admbench.provenance import machine_description, provenance
 
     if num_threads:
         torch.set_num_threads(num_threads)

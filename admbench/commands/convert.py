@@ -75,7 +75,7 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
     roots = roots + tuple(Path(a) for a in ctx.meta.get("convert_extra_roots", []))
     if not roots or maps is None or out is None:
         raise click.UsageError("convert needs --root, --maps and --out (or the subcommand: merge)")
-    from admbench.converters.convert import convert as run
+    from admbench.convert.convert import convert as run
 
     manifest = run(roots, maps, out, splits=_csv_list(splits), workers=workers, shard_size=shard_size,
                    partition=(partition, num_partitions), formats=_csv_list(formats) or [], mcap_viz=mcap_viz,
@@ -89,7 +89,7 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Directory for the merged manifest.json.")
 def merge(inputs: tuple[Path, ...], out: Path) -> None:
     """Combine partial manifests (dirs or manifest.part-I-of-P.json files) into OUT/manifest.json."""
-    from admbench.converters.convert import merge as run
+    from admbench.convert.convert import merge as run
 
     if not inputs:
         raise AdmbenchError("merge needs at least one partial manifest")

@@ -17,11 +17,11 @@ import click
 def inspect(path: Path, verify: bool, scene: int | None) -> None:
     """Summarise a CSV, a split folder, a .tar.gz archive, an Argoverse root, or a shard directory."""
     if path.is_dir() and (path / "manifest.json").is_file():
-        from admbench.converters.shard_inspect import inspect_shards
+        from admbench.shards.inspect import inspect_shards
 
         click.echo(inspect_shards(path, verify, scene))
         return
-    from admbench.converters.inspect_raw import inspect_raw
+    from admbench.datasets.argoverse1.inspect_raw import inspect_raw
 
     report = inspect_raw(path, verify=verify, scene=scene)
     click.echo(report.text)

@@ -24,8 +24,8 @@ def maps() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per city instead of text.")
 def info(maps_dir: Path, city: tuple[str, ...], as_json: bool) -> None:
     """Per city: lanes, extent, attribute counts, drivable pixels and load time."""
-    from admbench.converters.hdmap import HDMap, city_summary, format_summary
     from admbench.errors import AdmbenchError
+    from admbench.maps.hdmap import HDMap, city_summary, format_summary
 
     hd = HDMap(maps_dir)
     cities = list(city) or hd.available_cities()
@@ -52,7 +52,7 @@ def query(maps_dir: Path, city: str, x: float, y: float, radius: float) -> None:
     """Lane ids whose halluc bbox overlaps [x-r, x+r] x [y-r, y+r], one per line, ascending."""
     import numpy as np
 
-    from admbench.converters.hdmap import HDMap
+    from admbench.maps.hdmap import HDMap
 
     ids = np.sort(HDMap(maps_dir)[city].lane_ids_in_xy_bbox(x, y, radius))
     click.echo("\n".join(str(i) for i in ids.tolist()))
@@ -65,7 +65,7 @@ def query(maps_dir: Path, city: str, x: float, y: float, radius: float) -> None:
 @click.option("--quick", is_flag=True, help="1/20 of the timing loops (a smoke run, noisier figures).")
 def bench(maps_dir: Path, city: str, radius: float, quick: bool) -> None:
     """Time loading, the lane box query (beside the official per-point rule) and the drivable-area test."""
-    from admbench.converters.hdmap_bench import run
+    from admbench.bench.maps import run
 
     for line in run(maps_dir, city, radius, quick=quick):
         click.echo(line)

@@ -1,5 +1,5 @@
 """``admbench submit``: write an Argoverse 1 leaderboard h5 from a checkpoint; ``validate`` and ``score``
-check one (logic in admbench.submission and admbench.evaluation).
+check one (logic in admbench.submission.argoverse1_h5 and admbench.evaluation.evaluate).
 
 The EvalAI server that scored these files is gone; the file remains the format Argoverse 1 code
 exchanges, and ``score`` scores one locally against a split that has futures."""
@@ -31,8 +31,9 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     if ctx.invoked_subcommand is not None:
         return
     from admbench.errors import AdmbenchError
-    from admbench.evaluation import EvalOptions, manifest_seq_ids, write_submission_for_checkpoint
-    from admbench.submission import validate_submission
+    from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
+    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.submission.argoverse1_h5 import validate_submission
 
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
@@ -55,8 +56,8 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
 @click.option("--allow-no-probabilities", is_flag=True, help="Accept a 3-column file without probabilities.")
 def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_probabilities: bool) -> None:
     """Check a submission file; print each problem (exit status 1 when there are any)."""
-    from admbench.evaluation import manifest_seq_ids
-    from admbench.submission import validate_submission
+    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.submission.argoverse1_h5 import validate_submission
 
     expected = manifest_seq_ids(shards, split) if shards is not None else None
     problems = validate_submission(file, expected, num_modes=modes, require_probabilities=not allow_no_probabilities)
@@ -76,8 +77,8 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
 @click.option("--modes", default=6, show_default=True, type=int)
 def score(file: Path, shards: Path, split: str, maps: Path | None, modes: int) -> None:
     """Score a submission file locally against the focal agents' futures of a split."""
-    from admbench.evaluation import load_city_maps
-    from admbench.submission import score_submission
+    from admbench.maps.load import load_city_maps
+    from admbench.submission.argoverse1_h5 import score_submission
 
     results = score_submission(file, shards, split, city_maps=load_city_maps(maps), num_modes=modes)
     names = list(next(iter(results.values())))

@@ -1,4 +1,4 @@
-"""``admbench synth``: write a synthetic Argoverse 1 root (logic in admbench.converters.synth)."""
+"""``admbench synth``: write a synthetic Argoverse 1 root (logic in admbench.datasets.synth)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ import click
 def synth(out: Path, scenes: int, seed: int, val_fraction: float, test_fraction: float, workers: int,
           overwrite: bool, as_json: bool) -> None:
     """Write a synthetic city in the exact Argoverse 1 on-disk formats."""
-    from admbench.converters.synth import write_synthetic_root
+    from admbench.datasets.synth import write_synthetic_root
     from admbench.errors import AdmbenchError
 
     train = 1.0 - val_fraction - test_fraction

@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from admbench.schemas.scene import Scene
+from admbench.scene.contract import Scene
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """Shard reader: a split's Parquet shards -> Scenes, or -> Batches straight from Arrow columns.
 
 ``SceneLoader`` never builds per-scene Python objects: each shard is decoded once into flat numpy
-columns with offsets (:class:`admbench.schemas.arrow.SceneColumns`), and a batch is a handful of
+columns with offsets (:class:`admbench.shards.arrow_schema.SceneColumns`), and a batch is a handful of
 vectorised gathers over them plus offset arithmetic. The result equals
 ``admbench.data.batch.collate`` of the same scenes (tested).
 
@@ -26,17 +26,17 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from admbench.converters.parquet_shard import open_parquet_shard, read_parquet_table
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.schemas.arrow import (
+from admbench.scene.contract import Scene
+from admbench.shards.arrow_schema import (
     BATCH_COLUMNS,
     SceneColumns,
     columns_to_scenes,
     concat_columns,
     decode_table,
 )
-from admbench.schemas.scene import Scene
+from admbench.shards.parquet import open_parquet_shard, read_parquet_table
 
 SPLIT_ALIASES = {"test_obs": "test", "forecasting_sample": "sample"}
 # decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes)
@@ -53,7 +53,7 @@ def split_shards(shard_dir: str | Path, split: str) -> list[Path]:
     split = canonical_split(split)
     manifest = root / "manifest.json"
     if manifest.is_file():
-        from admbench.converters.manifest import read_json
+        from admbench.shards.manifest import read_json
 
         doc = read_json(manifest)
         splits = doc.get("splits", {}) if isinstance(doc, dict) else {}

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from admbench.schemas.scene import Scene
+from admbench.scene.contract import Scene
 
 
 def random_scene(rng: np.random.Generator, num_actors: int = 12, num_lanes: int = 80, seq_id: int = 0,

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from admbench.evaluation import write_atomic
+from admbench.core.atomic import write_atomic
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
 
@@ -47,7 +47,7 @@ def _fmt_s(seconds: float) -> str:
 def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: Sequence[Any], total_s: float,
                  command: str, device: str, root: Path, maps: Path, shards: Path, submission: Any,
                  renders: Sequence[Path], head: dict[str, Any]) -> Path:
-    from admbench.provenance import machine_description, provenance
+    from admbench.core.provenance import machine_description, provenance
 
     machine = machine_description()
     prov = provenance()

@@ -111,7 +111,12 @@ def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) ->
     over with its shape; the estimator keeps its fresh seeded initialisation."""
     import torch
 
-    from admbench.checkpoint import build_model_from_dict, load_checkpoint, model_config_dict, save_checkpoint
+    from admbench.models.checkpoint import (
+        build_model_from_dict,
+        load_checkpoint,
+        model_config_dict,
+        save_checkpoint,
+    )
 
     data = load_checkpoint(src, expect_stage=1)
     torch.manual_seed(int(data.get("train_config", {}).get("seed", 0) or 0))
@@ -146,7 +151,7 @@ def default_threads() -> int:
 
 
 def _split_sizes(shards: Path) -> dict[str, int]:
-    from admbench.evaluation import split_size
+    from admbench.shards.catalog import split_size
 
     return {s: int(split_size(shards, s) or 0) for s in ("train", "val", "test")}
 
@@ -179,7 +184,7 @@ def run_pipeline(
     :func:`default_threads`)."""
     import torch
 
-    from admbench.evaluation import resolve_device
+    from admbench.core.device import resolve_device
 
     prof = PROFILES[profile] if isinstance(profile, str) else profile
     if isinstance(profile, str) and profile not in PROFILES:
@@ -237,7 +242,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     # 1. data ------------------------------------------------------------------------------------
     if prof.synth_scenes is not None:
         def synth() -> dict[str, Any]:
-            from admbench.converters.synth import write_synthetic_root
+            from admbench.datasets.synth import write_synthetic_root
 
             s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers)
             return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
@@ -249,7 +254,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
 
     def convert() -> dict[str, Any]:
-        from admbench.converters.convert import convert as run_convert
+        from admbench.convert.convert import convert as run_convert
 
         man = run_convert([root], maps, shards, splits=("train", "val", "test"), workers=workers,
                           formats=("parquet",), mcap_viz=False, progress=False,
@@ -340,8 +345,9 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     h5 = work / "submission" / "test.h5"
 
     def submission() -> dict[str, Any]:
-        from admbench.evaluation import EvalOptions, manifest_seq_ids, write_submission_for_checkpoint
-        from admbench.submission import validate_submission
+        from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
+        from admbench.shards.catalog import manifest_seq_ids
+        from admbench.submission.argoverse1_h5 import validate_submission
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
                                         opts=EvalOptions(device=device, seed=prof.seed))
@@ -355,7 +361,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         raise AdmbenchError(f"the submission failed validation: {'; '.join(sub.detail.get('problems', []))}", h5)
 
     # 6. renders ---------------------------------------------------------------------------------
-    from admbench.evaluation import manifest_seq_ids
+    from admbench.shards.catalog import manifest_seq_ids
 
     renders = work / "renders"
     ids = sorted(manifest_seq_ids(shards, "val"))[: prof.render_scenes]

@@ -30,7 +30,7 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
     table = getattr(importlib.import_module(module), attr)(**kwargs)
     paths = {}
     if out is not None:
-        from admbench.evaluation import resolve_device
+        from admbench.core.device import resolve_device
         from admbench.reports.common import write_table
 
         paths = write_table(table, out, with_paper=paper, command=command,

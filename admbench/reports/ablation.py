@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from admbench.evaluation import resolve_device
+from admbench.core.device import resolve_device
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics

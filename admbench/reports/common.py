@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from admbench.core.atomic import write_atomic
 from admbench.data.batch import collate
-from admbench.evaluation import write_atomic
 from admbench.models.base import ForecastModel
-from admbench.schemas.scene import Scene
+from admbench.scene.contract import Scene
 
 OURS = "admbench (measured)"
 
@@ -101,7 +101,7 @@ def csv_text(table: Table, with_paper: bool) -> str:
 def write_table(table: Table, out: str | Path, with_paper: bool = False, command: str | None = None,
                 device: str | None = None) -> dict[str, Path]:
     """Write ``<out>/<name>.md``, ``.csv``, ``.json`` (and ``.png``); returns the paths."""
-    from admbench.provenance import machine_description, provenance
+    from admbench.core.provenance import machine_description, provenance
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

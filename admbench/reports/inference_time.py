@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from admbench.evaluation import resolve_device
+from admbench.core.device import resolve_device
 from admbench.reports import paper
 from admbench.reports.common import Table, time_predict
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics

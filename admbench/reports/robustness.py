@@ -7,8 +7,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from admbench.core.device import resolve_device
 from admbench.errors import AdmbenchError
-from admbench.evaluation import load_city_maps, resolve_device
+from admbench.maps.load import load_city_maps
 from admbench.reports import paper
 from admbench.reports.common import Table
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics

@@ -7,9 +7,10 @@ from pathlib import Path
 from typing import Any
 
 from admbench.errors import AdmbenchError
-from admbench.evaluation import EvalOptions, evaluate, iter_shard_scenes, load_model_or_baseline
+from admbench.evaluation.evaluate import EvalOptions, evaluate, load_model_or_baseline
 from admbench.models.base import ForecastModel
-from admbench.schemas.scene import Scene
+from admbench.scene.contract import Scene
+from admbench.shards.catalog import iter_shard_scenes
 
 
 def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> list[Scene]:

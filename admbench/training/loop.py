@@ -29,17 +29,17 @@ from typing import Any, Protocol
 import torch
 from torch import nn
 
-from admbench.checkpoint import (
+from admbench.core.provenance import machine_description, provenance
+from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
+from admbench.models.base import ForecastModel
+from admbench.models.checkpoint import (
     build_model_from_dict,
     load_checkpoint,
     load_state,
     model_config_dict,
     save_checkpoint,
 )
-from admbench.data.batch import Batch
-from admbench.errors import AdmbenchError
-from admbench.models.base import ForecastModel
-from admbench.provenance import machine_description, provenance
 from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
 from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog

@@ -1,0 +1,1 @@
+"""The conversion job: raw scenes -> HiVT local frames -> shards, parallel, partitioned and resumable."""

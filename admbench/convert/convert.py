@@ -1,0 +1,618 @@
+"""``admbench convert``: Argoverse 1 CSVs (folders or official archives) -> scene shards + manifest.
+
+How the work is cut and why:
+
+* **Shards are fixed by the data, not by the run.** Per split the seq ids are sorted and cut into
+  chunks of ``shard_size``; shard ``k`` of the run's global list (splits in order train, val,
+  test, sample) belongs to partition ``k % P``. A rerun, a resumed run and ``P`` partitions merged
+  therefore produce the same files, and no scene can land in two shards.
+* **A shard is the unit of work.** The parent streams member bytes out of each source (an
+  archive is read once per pass, in place) and hands a shard's files to a worker as soon as all
+  of them have arrived; at most ``workers + 1`` shards are in flight and the bytes buffered for
+  incomplete shards are capped (:data:`BUFFER_BYTES`), so memory does not grow with the dataset.
+  A shard whose first file arrives when the buffer is full is left for another pass over the
+  source (an archive sorted by id, as the official ones are, needs one pass).
+* **Workers** load the HD map lazily, once per city each, and write each shard's files under a
+  temporary name, rename them, then write a sidecar ``O/.convert/<split>-<NNNNN>.json`` with
+  sizes and sha256. A shard is done exactly when its sidecar checks out, so a run killed at any
+  moment (``kill -9`` included) and started again redoes only unfinished shards.
+* ``on_error="fail"`` stops at the first bad scene, naming it, and never writes that shard;
+  ``"skip"`` writes the shard without it and lists it in ``<split>/errors.jsonl``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import shutil
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from admbench.core.provenance import provenance
+from admbench.errors import AdmbenchError
+from admbench.shards.manifest import (
+    FORMAT_SUFFIX,
+    MANIFEST,
+    RUN_FILE,
+    STATE_DIR,
+    atomic_write_json,
+    errors_name,
+    file_entry,
+    load_manifest,
+    manifest_name,
+    read_errors,
+    read_json,
+    shard_path,
+    shard_stem,
+    sidecar_is_valid,
+    sidecar_path,
+    write_errors,
+)
+
+SPLIT_ORDER = ("train", "val", "test", "sample")
+SPLIT_ALIASES = {"train": "train", "val": "val", "test": "test", "test_obs": "test", "sample": "sample",
+                 "forecasting_sample": "sample"}
+FORMATS = ("parquet", "mcap")
+BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
+DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
+
+
+@dataclass(frozen=True)
+class ConvertOptions:
+    """Everything that decides the bytes of the output (recorded in the manifest as ``options``)."""
+
+    splits: tuple[str, ...]
+    shard_size: int = DEFAULT_SHARD_SIZE
+    formats: tuple[str, ...] = FORMATS
+    mcap_viz: bool = True
+    on_error: str = "fail"
+    radius: float = 50.0
+    row_group_size: int = 1024
+    limit: int | None = None  # first N scenes only (benchmarks, quick looks)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["splits"], d["formats"] = list(self.splits), list(self.formats)
+        return d
+
+
+@dataclass
+class ShardTask:
+    split: str
+    index: int
+    seq_ids: list[int]
+    files: list[Any] = field(default_factory=list)  # ScenarioFile, filled while streaming
+    nbytes: int = 0
+
+
+def normalise_splits(names: Iterable[str] | None) -> tuple[str, ...] | None:
+    """Map folder names (test_obs, forecasting_sample) to shard split names; None = every split found."""
+    if names is None:
+        return None
+    out = []
+    for name in names:
+        name = name.strip()
+        if not name:
+            continue
+        if name not in SPLIT_ALIASES:
+            raise AdmbenchError(f"unknown split {name!r} (expected one of {', '.join(SPLIT_ALIASES)})")
+        out.append(SPLIT_ALIASES[name])
+    return tuple(s for s in SPLIT_ORDER if s in out)
+
+
+def _schema_version() -> Any:
+    from admbench.shards.arrow_schema import SCHEMA_VERSION
+
+    return SCHEMA_VERSION
+
+
+def _versions() -> dict[str, Any]:
+    """The on-disk format versions: shards written under other versions are not resumed."""
+    from admbench.shards.mcap_schema import SCENE_MESSAGE_VERSION
+
+    return {"parquet_schema_version": _schema_version(), "mcap_scene_version": SCENE_MESSAGE_VERSION}
+
+
+# --- worker side -----------------------------------------------------------------------------------
+
+_HDMAP: Any = None
+
+
+def _init_worker(hdmap: Any) -> None:
+    global _HDMAP
+    _HDMAP = hdmap
+
+
+def _load_maps() -> None:
+    """Load every city of the worker's map now (the warm-up task), so the first shard does not wait."""
+    for city in _HDMAP.available_cities():
+        _HDMAP.city(city)
+
+
+def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float) -> Any:
+    """One CSV's bytes -> a validated Scene (the per-scene path every worker runs)."""
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+    from admbench.scene.frames import build_scene
+
+    raw = read_scenario(data, name=name, split=split, seq_id=seq_id)
+    scene = build_scene(raw, hdmap, split, radius=radius)
+    scene.validate()
+    return scene
+
+
+def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: Any = None) -> dict[str, Any]:
+    """Convert one shard's files and write its shard files + sidecar; return the sidecar record."""
+    hdmap = hdmap if hdmap is not None else _HDMAP
+    scenes, errors = [], []
+    files, task.files = task.files, []
+    for i in range(len(files)):
+        f, files[i] = files[i], None  # release each CSV's bytes as soon as it is parsed
+        try:
+            scenes.append(convert_scene(f.data, name=f.name, split=task.split, seq_id=f.seq_id, hdmap=hdmap,
+                                        radius=options.radius))
+        except Exception as exc:  # any failure of one file is that file's error, named with it
+            reason = str(exc) if isinstance(exc, AdmbenchError) else f"{type(exc).__name__}: {exc}"
+            if options.on_error == "fail":
+                raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {reason} "
+                                    "(use --on-error skip to convert the rest and list rejected scenes)") from None
+            errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": reason})
+    record: dict[str, Any] = {"split": task.split, "index": task.index, "num_scenes": len(scenes),
+                              "seq_ids": [int(s.seq_id) for s in scenes], "files": {}, "errors": errors}
+    if scenes:
+        for fmt in options.formats:
+            path = shard_path(out, task.split, task.index, fmt)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if fmt == "parquet":
+                from admbench.shards.parquet import write_parquet_shard
+
+                write_parquet_shard(scenes, path, row_group_size=options.row_group_size)
+            else:
+                from admbench.shards.mcap import write_mcap_shard
+
+                write_mcap_shard(scenes, path, visualise=options.mcap_viz)
+            record["files"][fmt] = file_entry(out, path)
+    atomic_write_json(sidecar_path(out, task.split, task.index), record)
+    return record
+
+
+# --- parent side -----------------------------------------------------------------------------------
+
+
+def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool) -> None:
+    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files."""
+    run_file = out / STATE_DIR / RUN_FILE
+    if out.exists() and not out.is_dir():
+        raise AdmbenchError("exists and is not a directory", out)
+    if overwrite and out.is_dir():
+        if not run_file.is_file() and not (out / MANIFEST).is_file() and any(out.iterdir()):
+            raise AdmbenchError("--overwrite refuses to clear a non-empty directory that holds no admbench shards",
+                                out)
+        for child in out.iterdir():
+            if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
+                shutil.rmtree(child)
+            elif child.name.startswith("manifest") and child.suffix == ".json":
+                child.unlink()
+    want = {"options": {**_compatible(options.to_json()), **_versions()}, "inputs": inputs}
+    if run_file.is_file():
+        have = read_json(run_file)
+        if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
+            diff = sorted(k for k in set(want["options"]) | set(have.get("options", {}))
+                          if want["options"].get(k) != have.get("options", {}).get(k))
+            if have.get("inputs") != want["inputs"]:
+                diff.append("inputs (--root/--maps)")
+            raise AdmbenchError(f"holds a conversion run with different options ({', '.join(diff)}); "
+                                "use --overwrite to start over, or another --out", out)
+    elif out.is_dir() and any(p.name != STATE_DIR for p in out.iterdir()):
+        raise AdmbenchError("is not empty and holds no admbench conversion run; choose another --out", out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not run_file.is_file():
+        atomic_write_json(run_file, want)
+
+
+def _compatible(options: dict[str, Any]) -> dict[str, Any]:
+    """The options a resumed run must share (a shard finished under on_error=fail is valid under skip)."""
+    return {k: v for k, v in options.items() if k != "on_error"}
+
+
+def _clean_tmp(out: Path, tasks: Sequence[ShardTask]) -> None:
+    """Remove temporary files left by a killed run for the shards this run is about to (re)do."""
+    for task in tasks:
+        stem = shard_stem(task.split, task.index)
+        for d, pattern in ((out / task.split, f".{stem}.*.tmp-*"), (out / STATE_DIR, f".{stem}.json.tmp-*")):
+            if d.is_dir():
+                for p in d.glob(pattern):
+                    p.unlink(missing_ok=True)
+
+
+def _listing_path(out: Path, split: str) -> Path:
+    return out / STATE_DIR / f"listing-{split}.json"
+
+
+def _listing(out: Path, split: str, source: Any) -> tuple[list[int], dict[str, Any]]:
+    """The split's seq ids. Listing an archive is a full decompression pass, so a resumed run reuses
+    the listing saved by the first one while the archive has the same path, size and mtime."""
+    location = Path(source.location)
+    if not location.is_file():  # a folder: listing it is a directory scan
+        return list(source.seq_ids()), {}
+    st = location.stat()
+    key = {"location": str(location.resolve()), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns}
+    path = _listing_path(out, split)
+    if path.is_file():
+        try:
+            cached = read_json(path)
+        except AdmbenchError:
+            cached = None
+        if isinstance(cached, dict) and cached.get("key") == key:
+            return list(cached["seq_ids"]), {}
+    ids = list(source.seq_ids())
+    return ids, {"key": key, "seq_ids": sorted(ids)}
+
+
+def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
+                partition: tuple[int, int] = (0, 1)) -> tuple[dict[str, int], list[ShardTask]]:
+    """Deterministic shards: per split sorted ids in chunks; partition I of P takes global shards k % P == I."""
+    index, count = partition
+    planned: dict[str, int] = {}
+    mine: list[ShardTask] = []
+    k = 0
+    for split in SPLIT_ORDER:
+        if split not in seq_ids_by_split:
+            continue
+        ids = sorted(seq_ids_by_split[split])
+        chunks = [ids[i:i + shard_size] for i in range(0, len(ids), shard_size)]
+        planned[split] = len(chunks)
+        for j, chunk in enumerate(chunks):
+            if k % count == index:
+                mine.append(ShardTask(split, j, chunk))
+            k += 1
+    return planned, mine
+
+
+class _Runner:
+    """Submits shard tasks (inline, or to a process pool) with a bound on shards in flight."""
+
+    def __init__(self, workers: int, hdmap: Any) -> None:
+        self.hdmap = hdmap
+        self.out: Path | None = None
+        self.options: ConvertOptions | None = None
+        self.on_done: Callable[[dict[str, Any]], None] = lambda record: None
+        self.pool: ProcessPoolExecutor | None = None
+        self.pending: set[Future] = set()
+        self.limit = workers + 1
+        if workers > 1:
+            ctx = _mp_context()
+            self.pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(hdmap,))
+            # one warm-up per worker: the pool starts now and each worker loads the map while the
+            # parent is still listing the inputs (an archive listing is a full decompression pass)
+            self.pending = {self.pool.submit(_load_maps) for _ in range(workers)}
+
+    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None]) -> None:
+        self.out, self.options, self.on_done = out, options, on_done
+
+    def submit(self, task: ShardTask) -> None:
+        if self.pool is None:
+            self.on_done(convert_shard(task, self.out, self.options, self.hdmap))
+            return
+        while len(self.pending) >= self.limit:
+            self._drain(FIRST_COMPLETED)
+        self.pending.add(self.pool.submit(convert_shard, task, self.out, self.options))
+
+    def _drain(self, how: str) -> None:
+        done, self.pending = wait(self.pending, return_when=how)
+        for fut in done:
+            try:
+                record = fut.result()  # re-raises a worker's AdmbenchError
+            except BrokenProcessPool as exc:
+                raise AdmbenchError("a conversion worker died (killed, or out of memory); rerun to resume") from exc
+            if record is not None:  # None: a warm-up
+                self.on_done(record)
+
+    def finish(self) -> None:
+        if self.pool is not None:
+            while self.pending:
+                self._drain(FIRST_COMPLETED)
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+            self.pool = None
+
+
+def _mp_context() -> multiprocessing.context.BaseContext:
+    """forkserver where available (workers fork from a clean, preloaded server: fast, thread-safe), else spawn."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["admbench.convert.convert", "admbench.datasets.argoverse1.csv_reader",
+                                    "admbench.scene.frames", "admbench.shards.parquet",
+                                    "admbench.shards.mcap"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def _stream_split(source: Any, tasks: list[ShardTask], runner: _Runner, buffer_bytes: int) -> None:
+    """Stream one split's files into shard buffers, submitting each shard once complete; loop
+    over passes while some shards had to be left out because the buffer was full."""
+    todo = list(tasks)
+    while todo:
+        shard_of = {sid: t for t in todo for sid in t.seq_ids}
+        active: set[int] = set()  # id() of tasks accepting files this pass
+        tainted: set[int] = set()  # tasks that lost a file this pass
+        submitted: set[int] = set()
+        held = 0
+        for f in source.iter_files(set(shard_of)):
+            task = shard_of.get(f.seq_id)
+            if task is None:
+                continue
+            key = id(task)
+            if key not in active:
+                if key in tainted or (held + len(f.data) > buffer_bytes and active):
+                    tainted.add(key)
+                    continue
+                active.add(key)
+            task.files.append(f)
+            task.nbytes += len(f.data)
+            held += len(f.data)
+            if len(task.files) == len(task.seq_ids):
+                task.files.sort(key=lambda x: x.seq_id)
+                active.discard(key)
+                submitted.add(key)
+                held -= task.nbytes
+                files, task.files, task.nbytes = task.files, [], 0  # the buffer goes with the submitted copy
+                runner.submit(ShardTask(task.split, task.index, task.seq_ids, files))
+        incomplete = [t for t in todo if id(t) not in submitted and id(t) not in tainted]
+        if incomplete:
+            t = incomplete[0]
+            got = {f.seq_id for f in t.files}
+            lost = [s for s in t.seq_ids if s not in got]
+            raise AdmbenchError(f"split {t.split}: scene(s) {lost[:5]} were listed but their files could not be "
+                                "read back (source changed or truncated?)")
+        todo = [t for t in todo if id(t) in tainted]
+        for t in todo:
+            t.files, t.nbytes = [], 0
+
+
+def convert(
+    roots: Sequence[Path],
+    maps: Path,
+    out: Path,
+    *,
+    splits: Iterable[str] | None = None,
+    workers: int = 1,
+    shard_size: int = DEFAULT_SHARD_SIZE,
+    partition: tuple[int, int] = (0, 1),
+    formats: Sequence[str] = FORMATS,
+    mcap_viz: bool = True,
+    on_error: str = "fail",
+    overwrite: bool = False,
+    radius: float = 50.0,
+    progress: bool | None = None,
+    buffer_bytes: int = BUFFER_BYTES,
+    hdmap: Any = None,
+    limit: int | None = None,
+) -> dict[str, Any]:
+    """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
+
+    ``partition=(I, P)`` converts every P-th shard starting at I and writes
+    ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
+    ``progress=None`` shows a bar only on a terminal. ``hdmap`` reuses an already opened
+    :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests, benchmarks). ``limit`` keeps
+    only the first ``limit`` scenes (sorted ids, splits in order), recorded in the options.
+    """
+    from admbench.datasets.argoverse1.sources import discover_sources
+    from admbench.maps.hdmap import HDMap
+
+    if shard_size < 1:
+        raise AdmbenchError(f"--shard-size must be at least 1 (got {shard_size})")
+    if workers < 1:
+        raise AdmbenchError(f"--workers must be at least 1 (got {workers})")
+    pi, pn = partition
+    if pn < 1 or not 0 <= pi < pn:
+        raise AdmbenchError(f"--partition must be in [0, {pn}) with --num-partitions {pn} (got {pi})")
+    formats = tuple(f for f in FORMATS if f in formats)
+    if not formats:
+        raise AdmbenchError(f"--format must name at least one of {', '.join(FORMATS)}")
+    if on_error not in ("fail", "skip"):
+        raise AdmbenchError(f"--on-error must be fail or skip (got {on_error!r})")
+    roots = [Path(r) for r in roots]
+    for r in roots:
+        if not r.exists():
+            raise AdmbenchError("no such file or directory", r)
+    maps = Path(maps)
+    if not maps.is_dir():
+        raise AdmbenchError("map directory not found", maps)
+    out = Path(out)
+    wanted = normalise_splits(splits)
+    sources = discover_sources(roots, wanted)
+    by_split = {SPLIT_ALIASES.get(k, k): v for k, v in sources.items()}
+    if wanted is not None:
+        missing = [s for s in wanted if s not in by_split]
+        if missing:
+            raise AdmbenchError(f"split(s) {', '.join(missing)} not found under {', '.join(map(str, roots))}")
+    if not by_split:
+        raise AdmbenchError(f"no Argoverse 1 split found under {', '.join(map(str, roots))}")
+    options = ConvertOptions(splits=tuple(s for s in SPLIT_ORDER if s in by_split), shard_size=shard_size,
+                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit)
+    inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
+    started = time.perf_counter()
+    runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
+    try:
+        seq_ids = {}
+        listings: dict[str, dict[str, Any]] = {}
+        for split, source in by_split.items():
+            ids, listings[split] = _listing(out, split, source)
+            if len(set(ids)) != len(ids):
+                raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
+            seq_ids[split] = ids
+        if limit is not None:
+            left = limit
+            for split in list(seq_ids):
+                seq_ids[split] = sorted(seq_ids[split])[:max(left, 0)]
+                left -= len(seq_ids[split])
+            seq_ids = {k: v for k, v in seq_ids.items() if v}
+            options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
+        _prepare_out(out, options, inputs, overwrite)
+        for split, listing in listings.items():
+            if listing:  # a fresh listing (none saved, or the archive changed)
+                atomic_write_json(_listing_path(out, split), listing)
+        planned, mine = plan_shards(seq_ids, shard_size, partition)
+
+        done: dict[tuple[str, int], dict[str, Any]] = {}
+        todo: list[ShardTask] = []
+        for task in mine:
+            side = sidecar_path(out, task.split, task.index)
+            record = read_json(side) if side.is_file() else None
+            if (record is not None and record.get("seq_ids") is not None
+                    and sorted(record["seq_ids"] + [e["seq_id"] for e in record.get("errors", [])]) == task.seq_ids
+                    and not (on_error == "fail" and record.get("errors"))
+                    and sidecar_is_valid(out, record, formats)):
+                done[(task.split, task.index)] = record
+            else:
+                todo.append(task)
+        _clean_tmp(out, todo)
+
+        from tqdm import tqdm
+
+        total = sum(len(t.seq_ids) for t in todo)
+        show = sys.stderr.isatty() if progress is None else progress
+        bar = tqdm(total=total, unit="scene", desc="convert", disable=not show, dynamic_ncols=True)
+
+        def on_done(record: dict[str, Any]) -> None:
+            done[(record["split"], record["index"])] = record
+            bar.update(record["num_scenes"] + len(record["errors"]))
+
+        runner.bind(out, options, on_done)
+        try:
+            for split in options.splits:
+                split_tasks = [t for t in todo if t.split == split]
+                if split_tasks:
+                    _stream_split(by_split[split], split_tasks, runner, buffer_bytes)
+            runner.finish()
+        finally:
+            bar.close()
+        elapsed = time.perf_counter() - started
+        return _write_manifest(out, options, inputs, planned, mine, done, partition, workers, elapsed)
+    finally:
+        runner.close()
+
+
+def _write_manifest(out: Path, options: ConvertOptions, inputs: dict[str, Any], planned: dict[str, int],
+                    mine: list[ShardTask], done: dict[tuple[str, int], dict[str, Any]],
+                    partition: tuple[int, int], workers: int, elapsed: float) -> dict[str, Any]:
+    part = None if partition[1] == 1 else partition
+    splits: dict[str, Any] = {}
+    for split in options.splits:
+        records = sorted((done[(t.split, t.index)] for t in mine if t.split == split), key=lambda r: r["index"])
+        errors = [e for r in records for e in r["errors"]]
+        name = errors_name(split, part)
+        write_errors(out, name, errors)
+        splits[split] = {
+            "num_scenes": sum(r["num_scenes"] for r in records),
+            "num_errors": len(errors),
+            "errors": name,
+            "num_shards_planned": planned[split],
+            "shards": [{"index": r["index"], "num_scenes": r["num_scenes"], "seq_ids": r["seq_ids"],
+                        "files": r["files"]} for r in records if r["num_scenes"]],
+        }
+        if part is not None:
+            splits[split]["shard_indices"] = [r["index"] for r in records]
+    manifest = {
+        "schema_version": _schema_version(),
+        **provenance(),
+        "options": options.to_json(),
+        "inputs": inputs,
+        "run": {"workers": workers, "seconds": round(elapsed, 3)},
+        "splits": splits,
+    }
+    if part is not None:
+        manifest["partition"] = {"index": part[0], "count": part[1]}
+    atomic_write_json(out / manifest_name(part), manifest)
+    return manifest
+
+
+def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
+    """Combine partial manifests (``manifest.part-I-of-P.json`` files, or directories holding them)
+    into ``out/manifest.json``, copying shard files into ``out`` when they live elsewhere.
+
+    Checks: same schema version and options, one partition count, every partition once, no shard
+    twice, every planned shard present, and each file's size and sha256.
+    """
+    out = Path(out)
+    parts: list[tuple[Path, dict[str, Any]]] = []
+    for p in inputs:
+        p = Path(p)
+        files = sorted(p.glob("manifest.part-*-of-*.json")) if p.is_dir() else [p]
+        if not files:
+            raise AdmbenchError("holds no partial manifest (manifest.part-I-of-P.json)", p)
+        parts += [(f.parent, load_manifest(f)) for f in files]
+    first = parts[0][1]
+    for root, m in parts:
+        if "partition" not in m:
+            raise AdmbenchError("is a complete manifest, not a partition", root)
+        if m["schema_version"] != first["schema_version"]:
+            raise AdmbenchError(f"schema version {m['schema_version']} differs from {first['schema_version']}", root)
+        if _compatible(m["options"]) != _compatible(first["options"]):
+            raise AdmbenchError("was converted with different options from the other partitions", root)
+        if m["partition"]["count"] != first["partition"]["count"]:
+            raise AdmbenchError("belongs to a run with a different --num-partitions", root)
+    count = first["partition"]["count"]
+    seen = sorted(m["partition"]["index"] for _, m in parts)
+    if seen != list(range(count)):
+        raise AdmbenchError(f"partitions given: {seen}; need each of 0..{count - 1} exactly once")
+    out.mkdir(parents=True, exist_ok=True)
+    splits: dict[str, Any] = {}
+    for split in first["options"]["splits"]:
+        planned = first["splits"][split]["num_shards_planned"]
+        owned: dict[int, Path] = {}
+        shards, errors = [], []
+        for root, m in parts:
+            s = m["splits"][split]
+            if s["num_shards_planned"] != planned:
+                raise AdmbenchError(f"split {split}: planned {s['num_shards_planned']} shards, others {planned}", root)
+            for idx in s["shard_indices"]:
+                if idx in owned:
+                    raise AdmbenchError(f"split {split}: shard {idx} appears in two partitions ({owned[idx]})", root)
+                owned[idx] = root
+            for shard in s["shards"]:
+                for entry in shard["files"].values():
+                    _bring(root, out, entry)
+                shards.append(shard)
+            errors += read_errors(root, s["errors"])
+        absent = sorted(set(range(planned)) - set(owned))
+        if absent:
+            raise AdmbenchError(f"split {split}: shard(s) {absent[:10]} are in no partition given")
+        write_errors(out, errors_name(split, None), errors)
+        splits[split] = {"num_scenes": sum(s["num_scenes"] for s in shards), "num_errors": len(errors),
+                         "errors": errors_name(split, None), "num_shards_planned": planned,
+                         "shards": sorted(shards, key=lambda s: s["index"])}
+    options = dict(first["options"])
+    options["on_error"] = "skip" if any(m["options"]["on_error"] == "skip" for _, m in parts) else "fail"
+    manifest = {"schema_version": first["schema_version"], **provenance(), "options": options,
+                "inputs": first.get("inputs"), "run": {"merged_from": [str(r) for r, _ in parts]},
+                "splits": splits}
+    atomic_write_json(out / MANIFEST, manifest)
+    return manifest
+
+
+def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
+    """Check a partition's file and copy it into ``out`` unless it is already there (same directory)."""
+    from admbench.shards.manifest import check_file, tmp_name
+
+    problem = check_file(root, entry)
+    if problem:
+        raise AdmbenchError(problem)
+    src, dst = root / entry["name"], out / entry["name"]
+    if src.resolve() == dst.resolve():
+        return
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = tmp_name(dst)
+    shutil.copyfile(src, tmp)
+    tmp.replace(dst)
+
+
+__all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_scene", "convert_shard", "merge",
+           "normalise_splits", "plan_shards"]

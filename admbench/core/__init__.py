@@ -1,0 +1,1 @@
+"""Cross-cutting runtime pieces that every room may use: atomic writes, device choice, provenance."""

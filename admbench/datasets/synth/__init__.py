@@ -1,0 +1,175 @@
+"""``admbench synth``: a synthetic Argoverse 1 root (maps + forecasting CSVs) made from a seed.
+
+The embedded default every demo and most tests run on. It is laid out exactly like a real
+Argoverse 1 root, so every reader sees the same files it would see on the real data::
+
+    <out>/map_files/        the six official files of PIT_10314 and of MIA_10316 (12 files)
+    <out>/train/data/<seq_id>.csv     50 timestamps
+    <out>/val/data/<seq_id>.csv       50 timestamps
+    <out>/test_obs/data/<seq_id>.csv  the first 20 timestamps only
+
+Modules: :mod:`.network` (road graph), :mod:`.traffic` (routes and actor kinematics),
+:mod:`.mapfiles` and :mod:`.csvfiles` (the on-disk formats). The output is a pure function of
+(scenes, seed, split fractions): the same arguments give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from admbench.datasets.synth.csvfiles import batch_csv_texts, write_scene_files
+from admbench.datasets.synth.mapfiles import write_map_files
+from admbench.datasets.synth.traffic import NUM_STEPS, route_library, simulate_batch
+from admbench.errors import AdmbenchError
+
+SPLITS = ("train", "val", "test_obs")
+CITIES = ("PIT", "MIA")
+BATCH = 512  # scenes simulated together (fixed: it is part of what the seed means)
+OBS_STEPS = 20  # test_obs keeps the first 20 timestamps
+
+__all__ = ["write_synthetic_root", "split_counts", "CITIES", "SPLITS"]
+
+
+def split_counts(scenes: int, split_fractions: tuple[float, float, float]) -> dict[str, int]:
+    """Scenes per split: val and test_obs are rounded from their fractions, train takes the rest."""
+    if scenes < 1:
+        raise AdmbenchError(f"--scenes must be at least 1, got {scenes}")
+    fr = tuple(float(f) for f in split_fractions)
+    if len(fr) != 3 or min(fr) < 0 or sum(fr) <= 0:
+        raise AdmbenchError(f"split fractions must be three non-negative numbers, got {split_fractions}")
+    total = sum(fr)
+    n_val = int(round(scenes * fr[1] / total))
+    n_test = int(round(scenes * fr[2] / total))
+    n_val = min(n_val, scenes)
+    n_test = min(n_test, scenes - n_val)
+    return {"train": scenes - n_val - n_test, "val": n_val, "test_obs": n_test}
+
+
+def _prepare_target(out: Path, overwrite: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise AdmbenchError("exists and is not a directory", out)
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise AdmbenchError("directory is not empty (pass --overwrite to replace it)", out)
+
+
+def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int]) -> tuple[str, int, int, int]:
+    """Simulate and write one batch; returns (city, scenes, rows, bytes). Runs in a worker too."""
+    folder, seed, city, split_index, chunk, seq_ids, steps = task
+    city_index = CITIES.index(city)
+    batch_rng = np.random.default_rng([seed, split_index, city_index, chunk])
+    batch = simulate_batch(route_library(city), batch_rng, len(seq_ids))
+    written = write_scene_files(folder, seq_ids, batch_csv_texts(batch, steps))
+    return city, len(seq_ids), int(batch.valid[:, :steps].sum()), written
+
+
+def write_synthetic_root(
+    out: Path,
+    scenes: int,
+    seed: int = 0,
+    split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1),
+    *,
+    overwrite: bool = False,
+    progress: bool = False,
+    workers: int = 1,
+) -> dict:
+    """Write a complete synthetic Argoverse 1 root at ``out``; returns what was written.
+
+    ``split_fractions`` are the train / val / test_obs shares (normalised). The files depend only
+    on (scenes, seed, split_fractions), not on ``workers``. Everything is written into a temporary
+    sibling directory that is renamed to ``out`` only when complete, so an interrupted run leaves
+    nothing half-written; a non-empty ``out`` is refused unless ``overwrite``. Returns
+    ``{"root", "seed", "scenes", "splits": {split: n}, "cities": {city: n}, "rows", "bytes",
+    "map_files": [names]}``.
+    """
+    out = Path(out)
+    counts = split_counts(scenes, split_fractions)
+    _prepare_target(out, overwrite)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(out)
+    tmp = out.parent / f".{out.name}.synth-tmp-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    rng = np.random.default_rng([seed, 0x5EED])
+    seq_ids = rng.choice(np.arange(1, max(8 * scenes, 64) + 1), size=scenes, replace=False)
+    city_of = rng.random(scenes) < 0.46  # True = PIT, about the real PIT / MIA mix
+    summary: dict = {"root": str(out), "seed": seed, "scenes": scenes, "splits": counts,
+                     "cities": dict.fromkeys(CITIES, 0), "rows": 0, "bytes": 0, "map_files": []}
+    tasks = []
+    start = 0
+    for split_index, split in enumerate(SPLITS):
+        ids, pit = seq_ids[start : start + counts[split]], city_of[start : start + counts[split]]
+        start += counts[split]
+        steps = OBS_STEPS if split == "test_obs" else NUM_STEPS
+        for city in CITIES:
+            city_ids = ids[pit] if city == "PIT" else ids[~pit]
+            for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
+                tasks.append((tmp / split / "data", seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=scenes, unit="scene", desc="synth", disable=None)
+    try:
+        map_dir = tmp / "map_files"
+        for city in CITIES:
+            summary["map_files"] += [p.name for p in write_map_files(city, map_dir)]
+        for split in SPLITS:
+            (tmp / split / "data").mkdir(parents=True, exist_ok=True)
+        if workers > 1 and len(tasks) > 1:
+            import multiprocessing
+
+            # spawn, not fork: polars keeps a thread pool, and forked children of it can deadlock
+            with multiprocessing.get_context("spawn").Pool(min(workers, len(tasks))) as pool:
+                results = pool.imap(_write_batch, tasks)
+                _collect(results, summary, bar)
+        else:
+            _collect(map(_write_batch, tasks), summary, bar)
+        _publish(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+    return summary
+
+
+def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, tqdm
+    for city, n, rows, written in results:
+        summary["cities"][city] += n
+        summary["rows"] += rows
+        summary["bytes"] += written
+        if bar is not None:
+            bar.update(n)
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    """Delete temporary trees left by killed runs (their process id is no longer alive)."""
+    for old in out.parent.glob(f".{out.name}.synth-*-*"):
+        pid = old.name.rsplit("-", 1)[-1]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(old, ignore_errors=True)
+        except PermissionError:  # alive, someone else's
+            continue
+
+
+def _publish(tmp: Path, out: Path) -> None:
+    """Move the finished tree into place (replacing an old one only after the new one is whole)."""
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+    if out.exists():
+        trash = out.parent / f".{out.name}.synth-old-{os.getpid()}"
+        out.rename(trash)
+        tmp.rename(out)
+        shutil.rmtree(trash, ignore_errors=True)
+    else:
+        tmp.rename(out)
+

@@ -1,0 +1,1 @@
+"""HD maps behind one dataset-neutral API: lanes, the exact lane box query, drivable area."""

@@ -1,0 +1,1 @@
+"""The official forecasting metrics, one module per benchmark definition (numpy, vectorised)."""

@@ -1,0 +1,231 @@
+"""MCAP channel schemas: topic names, frames, and the self-describing scene message.
+
+The scene tensors travel on one channel (:data:`SCENE_TOPIC`) as a protobuf message whose
+descriptor is built here at runtime (no ``.proto`` file, no generated code) and stored in the
+MCAP file as a ``FileDescriptorSet``.  A reader that has only the ``mcap`` package and
+``protobuf`` can rebuild the message class from the schema record and get every array back
+bit-exactly: each array is a ``Tensor`` holding its numpy dtype string (``"<f4"``, ``"|b1"``...),
+its shape and its raw little-endian bytes (integer arrays narrowed to the smallest integer type
+holding their values, with ``as_dtype`` naming the type to widen back to).  Raw bytes rather than packed repeated numbers,
+because encoding and decoding them is a memory copy (the converter writes this channel even
+with visualisation off), and because they keep float32 and int8 arrays exact without
+relying on how each protobuf runtime widens numbers.
+
+Visualisation uses Foxglove's well-known schemas (``foxglove.SceneUpdate``,
+``foxglove.FrameTransform``), also stored as ``FileDescriptorSet``s, so Foxglove needs no plugin.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.descriptor import FileDescriptor
+from google.protobuf.message import DecodeError, Message
+
+from admbench.errors import AdmbenchError
+from admbench.scene.contract import Scene
+
+SCENE_TOPIC = "/admbench/scene"
+LANES_TOPIC = "/scene/lanes"
+ACTORS_TOPIC = "/scene/actors"
+TF_TOPIC = "/tf"
+MAP_FRAME = "map"  # the city frame of Argoverse 1 (x east, y north, metres)
+SCENE_FRAME = "scene"  # HiVT's scene frame: AV at step 19, x along the AV heading
+
+SCENE_MESSAGE = "admbench.Scene"
+SCENE_MESSAGE_VERSION = 1  # bumped when the message's fields change meaning
+SCENE_PROTO_FILE = "admbench/scene.proto"
+METADATA_NAME = "admbench.scene"  # name of the per-scene MCAP metadata record
+
+# (field name, protobuf type) of the scalar fields, then the arrays, in field-number order.
+_SCALARS: tuple[tuple[str, int, int], ...] = (
+    # name, FieldDescriptorProto.Type, label
+    ("version", descriptor_pb2.FieldDescriptorProto.TYPE_UINT32, 1),
+    ("seq_id", descriptor_pb2.FieldDescriptorProto.TYPE_INT64, 1),
+    ("city", descriptor_pb2.FieldDescriptorProto.TYPE_STRING, 1),
+    ("split", descriptor_pb2.FieldDescriptorProto.TYPE_STRING, 1),
+    ("source", descriptor_pb2.FieldDescriptorProto.TYPE_STRING, 1),
+    ("track_ids", descriptor_pb2.FieldDescriptorProto.TYPE_STRING, 3),
+    ("av_index", descriptor_pb2.FieldDescriptorProto.TYPE_INT32, 1),
+    ("agent_index", descriptor_pb2.FieldDescriptorProto.TYPE_INT32, 1),
+    ("theta", descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE, 1),
+)
+ARRAY_FIELDS: tuple[str, ...] = (
+    "timestamps",
+    "object_types",
+    "city_positions",
+    "valid",
+    "origin",
+    "positions",
+    "padding_mask",
+    "bos_mask",
+    "rotate_angles",
+    "x",
+    "y",  # absent (no submessage) for the test split
+    "lane_positions",
+    "lane_vectors",
+    "is_intersections",
+    "turn_directions",
+    "traffic_controls",
+    "lane_actor_index",
+    "lane_actor_vectors",
+    "rows_at_19",  # optional (Scene.rows_at_19 may be None)
+)
+OPTIONAL_ARRAYS = frozenset({"y", "rows_at_19"})
+
+
+def _scene_file_proto() -> descriptor_pb2.FileDescriptorProto:
+    """The descriptor of admbench/scene.proto, written out field by field."""
+    fdp = descriptor_pb2.FileDescriptorProto(name=SCENE_PROTO_FILE, package="admbench", syntax="proto3")
+    t = descriptor_pb2.FieldDescriptorProto
+    tensor = fdp.message_type.add(name="Tensor")
+    tensor.field.add(name="dtype", number=1, type=t.TYPE_STRING, label=t.LABEL_OPTIONAL)
+    tensor.field.add(name="shape", number=2, type=t.TYPE_UINT64, label=t.LABEL_REPEATED)
+    tensor.field.add(name="data", number=3, type=t.TYPE_BYTES, label=t.LABEL_OPTIONAL)
+    # integer arrays are stored in the narrowest type that holds their values; as_dtype is the
+    # array's own dtype to widen back to (exact), empty when data is stored as is
+    tensor.field.add(name="as_dtype", number=4, type=t.TYPE_STRING, label=t.LABEL_OPTIONAL)
+    scene = fdp.message_type.add(name="Scene")
+    number = 0
+    for number, (name, ftype, label) in enumerate(_SCALARS, start=1):
+        scene.field.add(name=name, number=number, type=ftype, label=label)
+    for offset, name in enumerate(ARRAY_FIELDS, start=number + 1):
+        scene.field.add(
+            name=name, number=offset, type=t.TYPE_MESSAGE, type_name=".admbench.Tensor", label=t.LABEL_OPTIONAL
+        )
+    return fdp
+
+
+def file_descriptor_set(file: FileDescriptor) -> bytes:
+    """A serialised FileDescriptorSet holding ``file`` and everything it imports (MCAP schema data)."""
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(f: FileDescriptor) -> None:
+        if f.name in seen:
+            return
+        seen.add(f.name)
+        for dep in f.dependencies:
+            add(dep)
+        f.CopyToProto(fds.file.add())
+
+    add(file)
+    return fds.SerializeToString()
+
+
+@lru_cache(maxsize=1)
+def _scene_pool_file() -> FileDescriptor:
+    pool = descriptor_pool.DescriptorPool()
+    return pool.Add(_scene_file_proto())
+
+
+def scene_schema_data() -> bytes:
+    """The FileDescriptorSet bytes stored as the schema of :data:`SCENE_TOPIC`."""
+    return _scene_schema_bytes()
+
+
+@lru_cache(maxsize=1)
+def _scene_schema_bytes() -> bytes:
+    return file_descriptor_set(_scene_pool_file())
+
+
+@lru_cache(maxsize=8)
+def message_class_from_schema(schema_data: bytes, name: str = SCENE_MESSAGE) -> type[Message]:
+    """Rebuild a message class from a FileDescriptorSet, as any reader of the MCAP file can."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema_data)
+    pool = descriptor_pool.DescriptorPool()
+    for fdp in fds.file:
+        pool.Add(fdp)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
+
+
+def scene_message_class() -> type[Message]:
+    """The message class of :data:`SCENE_MESSAGE`, built from this module's own descriptor."""
+    return message_class_from_schema(scene_schema_data())
+
+
+def _narrow(arr: np.ndarray) -> np.ndarray:
+    """int64/int32 arrays as int16/int32 when every value fits (lane-actor indices are most of a scene)."""
+    if arr.dtype.kind != "i" or arr.dtype.itemsize <= 2 or arr.size == 0:
+        return arr
+    lo, hi = int(arr.min()), int(arr.max())
+    for small in (np.int16, np.int32):
+        info = np.iinfo(small)
+        if np.dtype(small).itemsize < arr.dtype.itemsize and info.min <= lo and hi <= info.max:
+            return arr.astype(small)
+    return arr
+
+
+def encode_scene(scene: Scene) -> bytes:
+    """Serialise a scene to an ``admbench.Scene`` message (arrays as dtype + shape + raw bytes)."""
+    msg = scene_message_class()(
+        version=SCENE_MESSAGE_VERSION,
+        seq_id=int(scene.seq_id),
+        city=scene.city,
+        split=scene.split,
+        source=scene.source,
+        track_ids=list(scene.track_ids),
+        av_index=int(scene.av_index),
+        agent_index=int(scene.agent_index),
+        theta=float(scene.theta),
+    )
+    for name in ARRAY_FIELDS:
+        arr = getattr(scene, name)
+        if arr is None:
+            continue
+        arr = np.ascontiguousarray(arr)
+        if arr.dtype.byteorder == ">":
+            arr = arr.astype(arr.dtype.newbyteorder("<"))
+        tensor = getattr(msg, name)
+        tensor.shape.extend(arr.shape)
+        stored = _narrow(arr)
+        if stored.dtype != arr.dtype:
+            tensor.as_dtype = arr.dtype.str
+        tensor.dtype = stored.dtype.str
+        tensor.data = stored.tobytes()
+    return msg.SerializeToString()
+
+
+def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "scene message") -> Scene:
+    """Parse an ``admbench.Scene`` message back into a validated :class:`Scene`.
+
+    ``schema_data`` is the FileDescriptorSet from the MCAP schema record; without it this
+    module's own descriptor is used.  Raises AdmbenchError naming ``where`` on any mismatch.
+    """
+    cls = message_class_from_schema(schema_data) if schema_data is not None else scene_message_class()
+    try:
+        msg = cls.FromString(data)
+    except DecodeError as exc:
+        raise AdmbenchError(f"{where}: not a valid {SCENE_MESSAGE} message ({exc})") from exc
+    if msg.version != SCENE_MESSAGE_VERSION:
+        raise AdmbenchError(f"{where}: {SCENE_MESSAGE} version {msg.version}, expected {SCENE_MESSAGE_VERSION}")
+    arrays: dict[str, np.ndarray | None] = {}
+    for name in ARRAY_FIELDS:
+        if not msg.HasField(name):
+            arrays[name] = None
+            continue
+        tensor = getattr(msg, name)
+        try:
+            arr = np.frombuffer(tensor.data, dtype=np.dtype(tensor.dtype)).reshape(tuple(tensor.shape))
+            arr = arr.astype(np.dtype(tensor.as_dtype)) if tensor.as_dtype else arr.copy()
+        except (TypeError, ValueError) as exc:
+            raise AdmbenchError(f"{where}: field {name} does not match its dtype/shape ({exc})") from exc
+        arrays[name] = arr
+    missing = [n for n, a in arrays.items() if a is None and n not in OPTIONAL_ARRAYS]
+    if missing:
+        raise AdmbenchError(f"{where}: fields missing: {', '.join(missing)}")
+    scene = Scene(
+        seq_id=int(msg.seq_id),
+        city=msg.city,
+        split=msg.split,
+        source=msg.source,
+        track_ids=list(msg.track_ids),
+        av_index=int(msg.av_index),
+        agent_index=int(msg.agent_index),
+        theta=float(msg.theta),
+        **arrays,  # type: ignore[arg-type]
+    )
+    scene.validate()
+    return scene

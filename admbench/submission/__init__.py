@@ -1,0 +1,1 @@
+"""Benchmark submission files: writers, validators and local scoring."""
