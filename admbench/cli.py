@@ -2,15 +2,25 @@
 
 Each command lives in ``admbench/commands/<name>.py`` as a click command and calls a library
 function; this module holds no logic beyond loading them lazily (so ``admbench --help`` does not
-import torch) and turning :class:`~admbench.errors.AdmbenchError` into one line and exit status 2.
-A command appears only once its module exists: nothing is listed that is not built.
+import torch) and keeping the exit-status contract every command's help relies on:
+
+- 0: the command did what it was asked;
+- 1: a check ran and found problems (``submit validate``, ``inspect --verify`` ...: the command calls
+  ``ctx.exit(1)`` after printing them);
+- 2: a usage error (click's own) or bad input, i.e. an :class:`~admbench.errors.AdmbenchError`,
+  printed as one line on stderr, never a traceback;
+- 130: interrupted (Ctrl-C).
+
+Click runs in standalone mode so that its own exit codes (``ctx.exit(n)``, usage errors) reach the
+process; the group turns AdmbenchError and Ctrl-C into click exits, so the contract also holds
+under click's ``CliRunner``. A command appears only once its module exists: nothing is listed
+that is not built.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
-import sys
 
 import click
 
@@ -52,6 +62,17 @@ class LazyGroup(click.Group):
         module, attr, _ = COMMANDS[cmd_name]
         return getattr(importlib.import_module(module), attr)
 
+    def invoke(self, ctx: click.Context) -> object:
+        """Run the subcommand; a user error becomes one stderr line and exit 2, Ctrl-C exit 130."""
+        try:
+            return super().invoke(ctx)
+        except AdmbenchError as exc:
+            click.echo(f"admbench: error: {exc}", err=True)
+            raise click.exceptions.Exit(2) from None
+        except KeyboardInterrupt:
+            click.echo("admbench: interrupted", err=True)
+            raise click.exceptions.Exit(130) from None
+
     def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
         rows = [(name, COMMANDS[name][2]) for name in self.list_commands(ctx)]
         if rows:
@@ -66,23 +87,11 @@ def cli() -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Console entry point: user errors become one line on stderr and exit status 2."""
-    try:
-        cli.main(args=argv, prog_name="admbench", standalone_mode=False)
-    except AdmbenchError as exc:
-        click.echo(f"admbench: error: {exc}", err=True)
-        sys.exit(2)
-    except click.exceptions.Abort:
-        click.echo("admbench: aborted", err=True)
-        sys.exit(130)
-    except click.ClickException as exc:
-        exc.show()
-        sys.exit(exc.exit_code)
-    except click.exceptions.Exit as exc:
-        sys.exit(exc.exit_code)
-    except KeyboardInterrupt:
-        click.echo("admbench: interrupted", err=True)
-        sys.exit(130)
+    """Console entry point: exits with the status of the command (see the module docstring).
+
+    Click's standalone mode calls ``sys.exit`` itself; before, ``standalone_mode=False`` returned the
+    code of ``ctx.exit(1)`` and this function dropped it, so failed checks exited 0."""
+    cli.main(args=argv, prog_name="admbench")
 
 
 if __name__ == "__main__":  # pragma: no cover
