@@ -1,7 +1,12 @@
-"""Shared fixtures. Real-data tests find the Argoverse pack at ../shared/data and skip without it."""
+"""Shared fixtures. Real-data tests find the Argoverse pack at ../shared/data and skip without it.
+
+Shared helper code (toy maps, rows, scenes, tiny models, the CLI runner) is in :mod:`tests.helpers`;
+test modules never import each other.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -21,3 +26,16 @@ def real_root() -> Path:
 @pytest.fixture(scope="session")
 def real_maps(real_root: Path) -> Path:
     return real_root / "map_files"
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread() -> Iterator[None]:
+    """One torch thread for a module of model tests (``pytestmark = pytest.mark.usefixtures(...)``):
+    tiny tensors gain nothing from two threads, and on a busy 2-core machine spinning OpenMP workers
+    make each step ~20x slower."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

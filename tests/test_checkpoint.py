@@ -9,7 +9,7 @@ import torch
 
 import admbench.models.checkpoint as ckpt
 from admbench.errors import AdmbenchError
-from tests.train_fixtures import FAKE_ZOO, TinyConfig, TinyModel
+from tests.helpers.train import FAKE_ZOO, TinyConfig, TinyModel
 
 
 @pytest.fixture(autouse=True)

@@ -24,7 +24,7 @@ from admbench.maps.hdmap import HDMap
 from admbench.shards.inspect import inspect_shards
 from admbench.shards.mcap import read_mcap_scenes
 from admbench.shards.parquet import read_parquet_shard
-from tests.test_mcap import assert_same_scene
+from tests.helpers.scenes import assert_same_scene
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -15,12 +15,12 @@ import torch
 import admbench.models.checkpoint as ckpt
 
 REPO = Path(__file__).resolve().parent.parent
-WORKER = REPO / "tests" / "train_fixtures.py"
+WORKER = "tests.helpers.ddp_worker"  # run with -m from the repository root
 
 
 def _torchrun(out: Path, *jobs: str) -> None:
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--standalone",
-           str(WORKER), str(out), *jobs]
+           "-m", WORKER, str(out), *jobs]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -33,7 +33,7 @@ def _losses(out: Path, stage: int, rank: int) -> list[list[float]]:
 
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed not built")
 def test_ddp_two_ranks_stage1_stage2_and_resume(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from tests.train_fixtures import FAKE_ZOO
+    from tests.helpers.train import FAKE_ZOO
 
     monkeypatch.setattr(ckpt, "_zoo", lambda: FAKE_ZOO)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"

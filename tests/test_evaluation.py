@@ -16,6 +16,7 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import EvalOptions, evaluate, predict, score, write_eval_outputs
 from admbench.models.base import Forecast, ForecastModel, rotation_matrices
 from admbench.models.random_scene import random_scenes
+from tests.helpers.maps import NoLanes
 
 OFFSETS = torch.tensor([3.0, 0.0, 1.0, 2.0, 4.0, 5.0])  # metres, along the actor's local x axis
 PROBS = torch.tensor([0.4, 0.05, 0.2, 0.15, 0.1, 0.1])  # ranked: 3 m, 1 m, 2 m, 4 m, 5 m, 0 m
@@ -33,22 +34,6 @@ class Oracle(ForecastModel):
         traj = local[:, None].repeat(1, k, 1, 1)
         traj[..., 0] += OFFSETS[:k].view(1, k, 1)
         return Forecast(actor_index=idx, trajectories=traj, probabilities=PROBS[:k].expand(len(idx), k).clone())
-
-
-class NoLanes:
-    """A city map with no lanes (build_scene keeps such a scene) and drivable area where x > limit."""
-
-    def __init__(self, limit: float = -np.inf) -> None:
-        self.limit = limit
-
-    def lane_rows_in_boxes(self, xy, radius):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-
-    def on_drivable_area(self, xy: np.ndarray) -> np.ndarray:
-        return xy[:, 0] > self.limit
-
-    def __getitem__(self, city: str) -> NoLanes:
-        return self
 
 
 @pytest.fixture(scope="module")

@@ -8,61 +8,17 @@ Each HiVT edge case has its own hand-built scene, and random scenes cover the co
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
 import torch
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import OBJECT_TYPES, TURN_DIRECTIONS
+from admbench.scene.contract import TURN_DIRECTIONS
 from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
-from admbench.scene.raw import AV_TRACK_ID, RawScene
-
-
-@dataclass
-class Row:
-    ts: float
-    track: str
-    otype: str
-    x: float
-    y: float
-
-
-class ToyMap:
-    """A CityMap-like lane table: Manhattan box query on each lane's centerline bbox +- 1.9 m."""
-
-    def __init__(self, lanes: list[tuple[int, np.ndarray, bool, str, bool]]) -> None:
-        self.lane_ids = np.array([lane[0] for lane in lanes], dtype=np.int64)
-        self.lines = [np.asarray(lane[1], dtype=np.float64) for lane in lanes]
-        counts = [len(c) for c in self.lines]
-        self.centerline_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        self.centerline_points = np.concatenate(self.lines) if lanes else np.zeros((0, 2))
-        self.is_intersections = np.array([lane[2] for lane in lanes], dtype=bool)
-        self.turn_directions = np.array([TURN_DIRECTIONS.index(lane[3]) for lane in lanes], dtype=np.int8)
-        self.traffic_controls = np.array([lane[4] for lane in lanes], dtype=bool)
-        self.bbox = np.array([[*(c.min(0) - 1.9), *(c.max(0) + 1.9)] for c in self.lines]).reshape(-1, 4)
-        self.attrs = {lane[0]: lane[2:] for lane in lanes}
-        self.line_of = {lane[0]: self.lines[i] for i, lane in enumerate(lanes)}
-
-    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        b = self.bbox
-        hit = ((b[None, :, 0] <= xy[:, None, 0] + radius) & (b[None, :, 2] >= xy[:, None, 0] - radius)
-               & (b[None, :, 1] <= xy[:, None, 1] + radius) & (b[None, :, 3] >= xy[:, None, 1] - radius))
-        q, lane = np.nonzero(hit)
-        return q.astype(np.int64), lane.astype(np.int64)
-
-    # the ArgoverseMap calls HiVT makes, for the reference
-    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
-        _, rows = self.lane_rows_in_boxes(np.array([[x, y]]), radius)
-        return [int(self.lane_ids[r]) for r in rows]
-
-    def centerline_of(self, lane_id: int) -> np.ndarray:
-        return self.line_of[lane_id]
-
-    def attributes_of(self, lane_id: int) -> tuple[bool, str, bool]:
-        return self.attrs[lane_id]
+from admbench.scene.raw import AV_TRACK_ID
+from tests.helpers.maps import ToyMap, lane, random_map
+from tests.helpers.rows import AV, STAMPS, Row, interleave, random_rows, raw_from_rows, track
 
 
 class RealMap:
@@ -87,29 +43,6 @@ class RealMap:
         row = int(self.cm.row_of(lane_id))
         return (bool(self.cm.is_intersections[row]), TURN_DIRECTIONS[int(self.cm.turn_directions[row])],
                 bool(self.cm.traffic_controls[row]))
-
-
-def raw_from_rows(rows: list[Row], seq_id: int = 1, city: str = "PIT") -> RawScene:
-    """What the CSV reader produces (contract of RawScene), by a plain loop over the rows."""
-    stamps = sorted({r.ts for r in rows})
-    hist = set(stamps[:20])
-    observed = list(dict.fromkeys(r.track for r in rows if r.ts in hist))
-    rest = [t for t in dict.fromkeys(r.track for r in rows) if t not in observed]
-    tracks = observed + rest
-    n, t = len(tracks), len(stamps)
-    pos, valid = np.zeros((n, t, 2)), np.zeros((n, t), dtype=bool)
-    types = np.zeros(n, dtype=np.int8)
-    for r in rows:
-        i, s = tracks.index(r.track), stamps.index(r.ts)
-        pos[i, s] = (r.x, r.y)
-        valid[i, s] = True
-        types[i] = OBJECT_TYPES.index(r.otype)
-    rows19 = [tracks.index(r.track) for r in rows if len(stamps) > 19 and r.ts == stamps[19]]
-    return RawScene(seq_id=seq_id, city=city, source=f"{seq_id}.csv", timestamps=np.array(stamps),
-                    track_ids=tracks, object_types=types, positions=pos, valid=valid,
-                    av_index=tracks.index(AV_TRACK_ID),
-                    agent_index=next(i for i, r in enumerate(tracks) if types[i] == 1),
-                    num_observed=len(observed), rows_at_19=np.array(rows19, dtype=np.int64))
 
 
 def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50.0) -> dict:
@@ -219,27 +152,6 @@ def assert_matches(scene, ref: dict) -> None:
 # ----------------------------------------------------------------------------------------------
 # scene builders
 
-BASE = (2500.0, 1300.0)  # city-like magnitudes, so float32 rounding behaves as on real data
-STAMPS = [315975941.5 + 0.1 * i + (0.013 if i % 7 == 0 else 0.0) for i in range(50)]
-
-
-def track(tid: str, otype: str, steps, start=(0.0, 0.0), vel=(1.0, 0.0), stamps=STAMPS) -> list[Row]:
-    return [Row(stamps[s], tid, otype, BASE[0] + start[0] + vel[0] * s, BASE[1] + start[1] + vel[1] * s)
-            for s in steps]
-
-
-def interleave(*tracks: list[Row], rng: np.random.Generator | None = None) -> list[Row]:
-    """Rows sorted by timestamp; within a timestamp in argument order, or shuffled with rng."""
-    rows = [r for t in tracks for r in t]
-    key = {id(r): (r.ts, i if rng is None else rng.random()) for i, r in enumerate(rows)}
-    return sorted(rows, key=lambda r: key[id(r)])
-
-
-def lane(lane_id, *points, inter=False, turn="NONE", tc=False):
-    return (lane_id, np.array([[BASE[0] + px, BASE[1] + py] for px, py in points]), inter, turn, tc)
-
-
-AV = track(AV_TRACK_ID, "AV", range(50), start=(0.0, 0.0), vel=(1.0, 0.0))
 AGENT = track("agent", "AGENT", range(50), start=(5.0, 3.0), vel=(0.5, 0.5))
 ROAD = ToyMap([lane(101, (0, -2), (10, -2), (20, -2), (30, -2)), lane(202, (30, 5), (40, 9), (70, 12)),
                lane(303, (-300, -300), (-290, -300))])
@@ -334,29 +246,6 @@ def test_lane_actor_pairs_strictly_inside_radius_and_only_actors_at_19():
     assert (starts[(50.0, 0.0)], av) not in pairs
     assert (starts[(49.5, 0.0)], av) in pairs
     assert scene.track_ids.index("gone") not in {a for _, a in pairs}
-
-
-def random_rows(rng: np.random.Generator, n_others: int) -> list[Row]:
-    tracks = [AV, track("agent", "AGENT", range(50), start=tuple(rng.uniform(-20, 20, 2)),
-                        vel=tuple(rng.uniform(-1, 1, 2)))]
-    for k in range(n_others):
-        start = int(rng.integers(0, 45))
-        span = np.arange(start, int(rng.integers(start + 1, 51)))
-        span = span[rng.random(span.size) > rng.uniform(0, 0.4)] if span.size > 2 else span
-        if span.size:
-            tracks.append(track(f"t{k}", "OTHERS", span.tolist(), start=tuple(rng.uniform(-60, 60, 2)),
-                                vel=tuple(rng.uniform(-2, 2, 2))))
-    return interleave(*tracks, rng=rng)
-
-
-def random_map(rng: np.random.Generator, n: int = 40) -> ToyMap:
-    lanes = []
-    for k in range(n):
-        p0 = rng.uniform(-150, 150, 2)
-        pts = p0 + np.cumsum(rng.uniform(-6, 6, (int(rng.integers(2, 10)), 2)), axis=0)
-        lanes.append(lane(int(rng.integers(1, 10**7)) * 8 + k, *map(tuple, pts), inter=bool(rng.random() < 0.3),
-                          turn=TURN_DIRECTIONS[int(rng.integers(0, 3))], tc=bool(rng.random() < 0.2)))
-    return ToyMap(lanes)
 
 
 @pytest.mark.parametrize("seed", range(12))

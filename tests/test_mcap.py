@@ -3,7 +3,6 @@ one chunk per scene, a timeline with real relative timing, and errors that name 
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +12,7 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
 from admbench.errors import AdmbenchError
+from admbench.models.random_scene import random_scenes
 from admbench.scene.contract import OBJECT_TYPES, Scene
 from admbench.shards.mcap import SCENE_GAP_S, read_mcap_scenes, write_mcap_shard
 from admbench.shards.mcap_schema import (
@@ -25,17 +25,7 @@ from admbench.shards.mcap_schema import (
     encode_scene,
     message_class_from_schema,
 )
-from tests.scene_factory import random_scenes
-
-
-def assert_same_scene(a: Scene, b: Scene) -> None:
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray):
-            assert isinstance(y, np.ndarray) and x.dtype == y.dtype and x.shape == y.shape, f.name
-            assert np.array_equal(x, y), f.name
-        else:
-            assert x == y, f.name
+from tests.helpers.scenes import assert_same_scene
 
 
 def _scenes() -> list[Scene]:

@@ -6,7 +6,6 @@ import math
 
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
 
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.samplers import (
@@ -17,6 +16,8 @@ from admbench.models.samplers import (
     make_sampler,
     run_sampler,
 )
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_schedule_tables() -> None:

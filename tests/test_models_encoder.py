@@ -8,12 +8,13 @@ import math
 import numpy as np
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
-from scene_factory import random_scenes
 
 from admbench.data.batch import collate
 from admbench.models.encoder import HiVTEncoder, same_scene_pairs
 from admbench.models.layers import scatter_softmax
+from admbench.models.random_scene import random_scenes
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

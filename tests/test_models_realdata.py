@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
-from test_models_zoo import small
 
 from admbench.data.batch import collate
 from admbench.models.zoo import MODEL_NAMES
+from tests.helpers.zoo import small
 
-pytestmark = pytest.mark.realdata
+pytestmark = [pytest.mark.realdata, pytest.mark.usefixtures("one_torch_thread")]
 
 
 @pytest.fixture(scope="module")

@@ -9,24 +9,16 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
-from scene_factory import random_scenes
 
 from admbench.data.batch import collate
 from admbench.errors import AdmbenchError
 from admbench.models.base import local_to_scene
 from admbench.models.losses import best_of_k, laplace_nll, soft_target_ce, summed_l2
+from admbench.models.random_scene import random_scenes
 from admbench.models.zoo import MODEL_NAMES, build_model, config_from_dict, count_parameters, default_config
+from tests.helpers.zoo import SMALL_DIFF, small
 
-SMALL = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_layers": 1}
-SMALL_DIFF = {**SMALL, "denoiser_layers": 1, "denoiser_heads": 2, "estimator_enc_width": 16,
-              "estimator_dec_width": 32, "mlp_estimator_width": 32, "diffusion_steps": 100}
-
-
-def small(name: str):
-    if name == "cv":
-        return build_model("cv")
-    return build_model(name, SMALL if name == "hivt" else SMALL_DIFF)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

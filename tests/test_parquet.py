@@ -10,7 +10,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from test_frames import ToyMap, lane, random_map, random_rows, raw_from_rows
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
@@ -23,32 +22,14 @@ from admbench.shards.arrow_schema import (
     table_to_scenes,
 )
 from admbench.shards.parquet import read_parquet_shard, write_parquet_shard
-
-
-def make_scenes(n: int, seed: int = 0, split_of=lambda i: "train") -> list[Scene]:
-    rng = np.random.default_rng(seed)
-    amap = random_map(rng, 60)
-    out = []
-    for i in range(n):
-        raw = raw_from_rows(random_rows(rng, int(rng.integers(0, 20))), seq_id=int(rng.integers(1, 10**6)) * 10 + i)
-        out.append(build_scene(raw, amap, split_of(i)))
-    return out
-
-
-def assert_same(a: Scene, b: Scene) -> None:
-    for f in dataclasses.fields(Scene):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            assert isinstance(x, np.ndarray) and isinstance(y, np.ndarray), f.name
-            assert x.dtype == y.dtype and x.shape == y.shape, f.name
-            assert np.array_equal(x, y), f.name  # bit-exact (no NaNs in scenes)
-        else:
-            assert x == y, f.name
+from tests.helpers.maps import ToyMap, lane
+from tests.helpers.rows import random_rows, raw_from_rows
+from tests.helpers.scenes import assert_same_scene, framed_scenes
 
 
 @pytest.fixture(scope="module")
 def scenes() -> list[Scene]:
-    out = make_scenes(40, split_of=lambda i: "test" if i % 5 == 0 else "val")
+    out = framed_scenes(40, split_of=lambda i: "test" if i % 5 == 0 else "val")
     out[1].rows_at_19 = None
     # a scene with no lanes (hence no pairs)
     rng = np.random.default_rng(9)
@@ -61,7 +42,7 @@ def test_table_round_trip_is_exact(scenes):
     table = scenes_to_table(scenes)
     assert table.schema.equals(SCHEMA, check_metadata=True) and table.num_rows == len(scenes)
     for a, b in zip(scenes, table_to_scenes(table)):
-        assert_same(a, b)
+        assert_same_scene(a, b)
 
 
 def test_reconstructed_fields_are_not_stored(scenes):
@@ -96,7 +77,7 @@ def test_shard_sorted_row_groups_stats_encodings(tmp_path: Path, scenes):
     back = read_parquet_shard(path)
     by_id = {s.seq_id: s for s in scenes}
     for b in back:
-        assert_same(by_id[b.seq_id], b)
+        assert_same_scene(by_id[b.seq_id], b)
 
 
 def test_read_by_seq_id_touches_only_needed_row_groups(tmp_path: Path, scenes, monkeypatch):
@@ -177,4 +158,4 @@ def test_real_shard_is_under_half_the_csv_bytes(real_root: Path, tmp_path: Path,
     assert path.stat().st_size <= 0.5 * csv_bytes
     back = {s.seq_id: s for s in read_parquet_shard(path)}
     for s in scenes[:20]:
-        assert_same(s, back[s.seq_id])
+        assert_same_scene(s, back[s.seq_id])

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_parquet import assert_same, make_scenes
 
 from admbench.data.batch import Batch, collate
 from admbench.data.reader import SceneLoader, load_scenes, split_shards
 from admbench.errors import AdmbenchError
 from admbench.shards.arrow_schema import SCHEMA_VERSION
 from admbench.shards.parquet import write_parquet_shard
+from tests.helpers.scenes import assert_same_scene, framed_scenes
 
 SHARD_SIZES = (13, 9, 11)
 
@@ -39,14 +39,14 @@ def write_split(root: Path, split: str, scenes, sizes, manifest: bool = True) ->
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory) -> tuple[Path, list]:
     root = tmp_path_factory.mktemp("shards")
-    train = make_scenes(sum(SHARD_SIZES), seed=1)
+    train = framed_scenes(sum(SHARD_SIZES), seed=1)
     # shards hold sorted seq ids; keep the scene list in shard order for reference
     start, ordered = 0, []
     for size in SHARD_SIZES:
         ordered += sorted(train[start:start + size], key=lambda s: s.seq_id)
         start += size
     write_split(root, "train", train, SHARD_SIZES)
-    write_split(root, "test", make_scenes(7, seed=2, split_of=lambda i: "test"), (7,))
+    write_split(root, "test", framed_scenes(7, seed=2, split_of=lambda i: "test"), (7,))
     return root, ordered
 
 
@@ -66,7 +66,7 @@ def test_manifest_and_glob_discovery(shards, tmp_path: Path):
     assert split_shards(root, "test_obs") == split_shards(root, "test")
     with pytest.raises(AdmbenchError, match="manifest.json.*no split 'val'"):
         split_shards(root, "val")
-    write_split(tmp_path, "val", make_scenes(5, seed=4), (2, 3), manifest=False)
+    write_split(tmp_path, "val", framed_scenes(5, seed=4), (2, 3), manifest=False)
     assert len(split_shards(tmp_path, "val")) == 2
     with pytest.raises(AdmbenchError, match="no manifest.json"):
         split_shards(tmp_path, "train")
@@ -77,7 +77,7 @@ def test_load_scenes_all_and_by_seq_id(shards):
     got = load_scenes(root, "train")
     assert [s.seq_id for s in got] == [s.seq_id for s in ordered]
     for a, b in zip(ordered, got):
-        assert_same(a, b)
+        assert_same_scene(a, b)
     pick = [ordered[20].seq_id, ordered[2].seq_id]
     assert sorted(s.seq_id for s in load_scenes(root, "train", pick)) == sorted(pick)
     with pytest.raises(AdmbenchError, match="seq ids not in split"):
@@ -151,7 +151,7 @@ def test_drop_last(shards):
 
 def test_corrupt_listed_shard_is_a_user_error(shards, tmp_path: Path):
     root, _ = shards
-    write_split(tmp_path, "train", make_scenes(4, seed=6), (4,))
+    write_split(tmp_path, "train", framed_scenes(4, seed=6), (4,))
     shard = tmp_path / "train" / "train-00000.parquet"
     data = shard.read_bytes()
     shard.write_bytes(data[:100] + bytes(len(data) - 108) + data[-8:])

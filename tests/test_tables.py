@@ -143,9 +143,8 @@ def test_ablation_table(run) -> None:
 
 
 def test_robustness_table(run, monkeypatch: pytest.MonkeyPatch) -> None:
-    from test_evaluation import NoLanes
-
     from admbench.reports import make_table, robustness
+    from tests.helpers.maps import NoLanes
 
     monkeypatch.setattr(robustness, "load_city_maps", lambda maps: NoLanes())
     out = run["root"] / "tables"

@@ -13,7 +13,7 @@ import admbench.models.checkpoint as ckpt
 from admbench.errors import AdmbenchError
 from admbench.training import TrainConfig, read_config_file, train
 from admbench.training.optim import CosineDecay, parameter_groups
-from tests.train_fixtures import FAKE_ZOO, MemoryLoader, make_scenes
+from tests.helpers.train import FAKE_ZOO, MemoryLoader, make_scenes
 
 TRAIN = make_scenes(10, seed=0)
 VAL = make_scenes(4, seed=1)
@@ -256,7 +256,7 @@ def test_bench_train_reports_throughput(tmp_path: Path, zoo_shards: Path, monkey
 
 
 def test_non_finite_loss_stops_before_the_update(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from tests.train_fixtures import TinyModel
+    from tests.helpers.train import TinyModel
 
     calls = {"n": 0}
     original = TinyModel.losses

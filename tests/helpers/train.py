@@ -1,27 +1,22 @@
 """Tiny stand-ins for the training tests: a two-stage ForecastModel, a zoo that knows it, and an
 in-memory loader with SceneLoader's interface (seeded order per epoch, rank sharding).
 
-Run as a script under torchrun it trains the tiny model for a few steps with DDP
-(``python -m torch.distributed.run --nproc_per_node 2 tests/train_fixtures.py OUT STAGE``).
+The DDP test runs them under torchrun through :mod:`tests.helpers.ddp_worker`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import torch
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from admbench.data.batch import Batch, collate  # noqa: E402
-from admbench.models.base import Forecast, ForecastModel  # noqa: E402
-from admbench.models.random_scene import random_scene  # noqa: E402
+from admbench.data.batch import Batch, collate
+from admbench.models.base import Forecast, ForecastModel
+from admbench.models.random_scene import random_scene
 
 
 @dataclass
@@ -138,47 +133,8 @@ class MemoryLoader:
 
 
 def make_scenes(count: int, seed: int = 0, actors: int = 4, lanes: int = 6) -> list:
+    """``count`` small random scenes (seq ids seed * 1000 + i), the tiny model's training data."""
     import numpy as np
 
     rng = np.random.default_rng(seed)
     return [random_scene(rng, num_actors=actors, num_lanes=lanes, seq_id=seed * 1000 + i) for i in range(count)]
-
-
-def _ddp_main(out: str, jobs: list[str]) -> None:
-    """One torchrun worker: run ``jobs`` ("STAGE:MAX_STEPS[:resume]") in one process group on 16 scenes
-    (sharded by rank); append each job's losses to OUT/losses-stage{k}-rank{r}.jsonl."""
-    import torch.distributed as dist
-
-    install_fake_zoo()
-    dist.init_process_group("gloo")  # owned by the caller: train() must join it, not re-create it
-    rank, world = dist.get_rank(), dist.get_world_size()
-    try:
-        _run_jobs(out, jobs, rank, world)
-    finally:  # an exception must not leave gloo threads alive into interpreter exit (SIGABRT there)
-        import gc
-
-        gc.collect()
-        dist.destroy_process_group()
-
-
-def _run_jobs(out: str, jobs: list[str], rank: int, world: int) -> None:
-    import json
-
-    from admbench.training import train
-
-    for job in jobs:
-        stage_s, max_s, *flag = job.split(":")
-        stage, resume = int(stage_s), flag == ["resume"]
-        loader = MemoryLoader(make_scenes(16), batch_size=2, seed=3, rank=rank, world_size=world)
-        val = MemoryLoader(make_scenes(4, seed=1), batch_size=4, shuffle=False) if rank == 0 else None
-        init = str(Path(out) / "stage1.pt") if stage == 2 and not resume else None
-        result = train(None, out, stage=stage, model="tiny" if stage == 1 else None, init_from=init, resume=resume,
-                       config={"epochs": 1, "max_steps": None if max_s == "none" else int(max_s),
-                               "checkpoint_every": 2, "num_threads": 1},
-                       train_loader=loader, val_loader=val)
-        with open(Path(out) / f"losses-stage{stage}-rank{rank}.jsonl", "a") as fh:
-            fh.write(json.dumps(result.losses) + "\n")
-
-
-if __name__ == "__main__":
-    _ddp_main(sys.argv[1], sys.argv[2:])
