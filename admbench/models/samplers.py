@@ -16,13 +16,22 @@ network is called once per step on everything at once (all K modes of all actors
   are amplified by 1/sqrt(alpha_bar), ~150 at t = 999) from dragging whole chains to kilometres.
 - :class:`ADMSampler`: DDPM restricted to t = gamma-1 .. 0 (gamma = 5), started from the estimated
   prior instead of noise (adm-paper.md reading 5).
+
+A sampler's constructor arguments (all but the schedule, which belongs to the model) are its saved
+config, as diffusers' ``register_to_config`` makes them: ``sampler.config`` holds them as passed,
+defaults filled in, and ``type(sampler)(schedule, **sampler.config)`` rebuilds it. Subclasses get
+this without writing anything (``Sampler.__init_subclass__``); tests/test_contract_samplers.py
+checks it for every sampler.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -41,11 +50,41 @@ def _noise(like: torch.Tensor, generator: torch.Generator | None) -> torch.Tenso
     return torch.randn(like.shape, generator=generator, device=dev, dtype=like.dtype).to(like.device)
 
 
+def _records_config(init: Callable[..., None]) -> Callable[..., None]:
+    """Wrap a sampler ``__init__`` so the outermost call stores its bound arguments as ``self.config``."""
+    signature = inspect.signature(init)
+
+    @functools.wraps(init)
+    def wrapper(self: Sampler, *args: Any, **kwargs: Any) -> None:
+        if "config" not in self.__dict__:  # a subclass's super().__init__ must not overwrite it
+            bound = signature.bind(self, *args, **kwargs)
+            bound.apply_defaults()
+            config: dict[str, Any] = {}
+            for k, v in bound.arguments.items():
+                kind = signature.parameters[k].kind
+                if kind is inspect.Parameter.VAR_KEYWORD:
+                    config.update(v)
+                elif kind is inspect.Parameter.VAR_POSITIONAL:
+                    raise TypeError(f"{type(self).__name__}: *{k} cannot be saved as config; name the arguments")
+                elif k not in ("self", "schedule"):
+                    config[k] = v
+            self.config = config
+        init(self, *args, **kwargs)
+
+    return wrapper
+
+
 class Sampler:
     """Common part: a schedule, the network's parameterisation and the timesteps to visit."""
 
     name = "sampler"
     starts_from_noise = True
+    config: dict[str, Any]  # the constructor's arguments but the schedule (see the module docstring)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "__init__" in cls.__dict__:
+            cls.__init__ = _records_config(cls.__init__)  # type: ignore[method-assign]
 
     def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", clip: float | None = None) -> None:
         if clip is not None and not clip > 0:
