@@ -25,11 +25,13 @@ import torch
 
 from admbench.data.batch import collate
 from admbench.errors import AdmbenchError
-from admbench.models.base import ForecastModel, local_to_scene, scene_to_city
+from admbench.inference.forecast import FRAMES
+from admbench.inference.options import PredictOptions
+from admbench.inference.predict import predict_agent
+from admbench.models.base import ForecastModel, scene_to_city
 from admbench.scene.contract import NUM_HISTORY, Scene
 
 PREDICTIONS_TOPIC = "/predictions"
-FRAMES = ("scene", "city")
 FORMATS = (".png", ".mcap")
 _PRED_COLOR = (0.05, 0.6, 0.25)  # green, as the paper's figure
 _AGENT_HISTORY_COLOR = (0.9, 0.55, 0.0)
@@ -51,20 +53,10 @@ class ScenePrediction:
 
 def predict_scene(model: ForecastModel, scene: Scene, k: int = 6, sampler: str | None = None,
                   steps: int | None = None, seed: int = 2022, device: str = "cpu") -> ScenePrediction:
-    """The AGENT's K forecasts for one scene (seeded), brought to the scene frame and sorted."""
-    dev = torch.device(device)
-    model.eval().to(dev)
-    batch = collate([scene]).to(dev)
-    gen = torch.Generator(device=dev)
-    gen.manual_seed(seed)
-    fc = model.predict(batch, k=k, actor_index=batch.agent_index, sampler=sampler, steps=steps, generator=gen)
-    traj = local_to_scene(fc, batch)[0].detach().double().cpu().numpy()
-    k_out = traj.shape[0]
-    probs = (np.full(k_out, 1.0 / k_out) if fc.probabilities is None
-             else fc.probabilities[0].detach().double().cpu().numpy())
-    probs = probs / probs.sum()
-    order = np.argsort(-probs, kind="stable")
-    return ScenePrediction(scene, traj[order], probs[order], getattr(model, "name", type(model).__name__), sampler)
+    """The AGENT's K forecasts for one scene (seeded), in the scene frame, by descending probability."""
+    opts = PredictOptions(k=k, sampler=sampler, steps=steps, seed=seed, device=device, batch_size=1)
+    traj, probs = predict_agent(model, scene, opts)
+    return ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), sampler)
 
 
 # --- geometry in the chosen frame ----------------------------------------------------------------
@@ -243,7 +235,7 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     predict and write ``out`` (.png or .mcap)."""
     from admbench.core.device import resolve_device
     from admbench.data.reader import load_scenes
-    from admbench.evaluation.evaluate import load_model_or_baseline
+    from admbench.inference.load import load_model_or_baseline
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)

@@ -13,7 +13,10 @@ import torch
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.evaluation.evaluate import EvalOptions, evaluate, predict, score, write_eval_outputs
+from admbench.evaluation.evaluate import EvalOptions, evaluate
+from admbench.evaluation.outputs import write_eval_outputs
+from admbench.evaluation.score import score
+from admbench.inference import predict
 from admbench.models.base import Forecast, ForecastModel, rotation_matrices
 from admbench.models.random_scene import random_scenes
 

@@ -56,7 +56,7 @@ def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
     from admbench.data.reader import load_scenes
-    from admbench.evaluation.evaluate import EvalOptions, predict
+    from admbench.inference import PredictOptions, predict
     from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
 
@@ -66,7 +66,7 @@ def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
     assert pred.trajectories.shape == (6, 30, 2)
     assert np.all(np.diff(pred.probabilities) <= 0) and abs(pred.probabilities.sum() - 1) < 1e-6
     # the same forecasts as evaluation's city-frame ones (same seed, same sampler), once brought to the city
-    ref = predict(model, [scene], EvalOptions(k=6, seed=7, batch_size=1))
+    ref = predict(model, [scene], PredictOptions(k=6, seed=7, batch_size=1))
     np.testing.assert_allclose(_to_city(scene, pred.trajectories), ref.trajectories[0], atol=1e-3)
 
 

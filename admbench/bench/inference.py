@@ -12,7 +12,6 @@ at a converted shard directory, in which case the scene whose actor count is clo
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import click
@@ -38,24 +37,6 @@ def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):
     return min(scenes, key=lambda s: abs(s.num_actors - actors))
 
 
-def time_call(fn, warmup: int, repeats: int) -> np.ndarray:  # noqa: ANN001
-    """Wall-clock ms of ``fn()`` over ``repeats`` calls after ``warmup`` untimed calls."""
-    import torch
-
-    for _ in range(warmup):
-        fn()
-    out = []
-    for _ in range(repeats):
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-        t0 = time.perf_counter()
-        fn()
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-        out.append((time.perf_counter() - t0) * 1000.0)
-    return np.asarray(out)
-
-
 def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: int = 450, repeats: int = 30,
                         warmup: int = 3, slow_repeats: int = 3, samplers: tuple[str, ...] = DEFAULT_SAMPLERS,
                         shards: Path | None = None, split: str = "val", device: str = "cpu",
@@ -68,6 +49,9 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
     from admbench.core.provenance import machine_description
     from admbench.data.batch import collate
     from admbench.errors import AdmbenchError
+    from admbench.inference.forecast import sample
+    from admbench.inference.options import SamplerOptions
+    from admbench.inference.timing import time_calls
     from admbench.models.zoo import build_model
 
     if threads is not None:
@@ -88,12 +72,14 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
         if name == "adm" and steps != model.config.gamma:
             raise AdmbenchError(f"adm runs gamma = {model.config.gamma} steps, not {steps}")
 
-        def call(name: str = name, steps: int = steps) -> None:
+        sampling = SamplerOptions(k=k, sampler=name, steps=steps if name == "ddim" else None)
+
+        def call(_i: int, sampling: SamplerOptions = sampling) -> None:
             with torch.inference_mode():
-                model.predict(batch, k=k, sampler=name, steps=steps if name == "ddim" else None, generator=gen)
+                sample(model, batch, None, sampling, gen)
 
         slow = steps > 100
-        ms = time_call(call, 1 if slow else warmup, slow_repeats if slow else repeats)
+        ms = time_calls(call, slow_repeats if slow else repeats, torch.device(device), warmup=1 if slow else warmup)
         results[spec] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
                          "min_ms": float(ms.min()),
                          "steps": steps, "repeats": int(ms.size)}

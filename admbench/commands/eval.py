@@ -60,7 +60,8 @@ def eval_(checkpoint: str, shards: Path, split: str, sampler: str | None, steps:
           noise_std: float, agents: str, maps: Path | None, out: Path | None, seed: int, batch_size: int,
           device: str, max_scenes: int | None) -> None:
     """Evaluate a checkpoint on a split with the official Argoverse 1 metrics."""
-    from admbench.evaluation.evaluate import EvalOptions, evaluate_checkpoint, summary_markdown
+    from admbench.evaluation.evaluate import EvalOptions, evaluate_checkpoint
+    from admbench.evaluation.outputs import summary_markdown
 
     opts = EvalOptions(k=k, sampler=sampler, steps=steps, agents=agents, noise_std=noise_std,
                        batch_size=batch_size, seed=seed, device=device, max_scenes=max_scenes)

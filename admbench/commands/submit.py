@@ -1,5 +1,5 @@
 """``admbench submit``: write an Argoverse 1 leaderboard h5 from a checkpoint; ``validate`` and ``score``
-check one (logic in admbench.submission.argoverse1_h5 and admbench.evaluation.evaluate).
+check one (logic in admbench.submission).
 
 The EvalAI server that scored these files is gone; the file remains the format Argoverse 1 code
 exchanges, and ``score`` scores one locally against a split that has futures."""
@@ -31,14 +31,15 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     if ctx.invoked_subcommand is not None:
         return
     from admbench.errors import AdmbenchError
-    from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
+    from admbench.inference.options import PredictOptions
     from admbench.shards.catalog import manifest_seq_ids
     from admbench.submission.argoverse1_h5 import validate_submission
+    from admbench.submission.predict import write_submission_for_checkpoint
 
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
-    opts = EvalOptions(k=k, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size, device=device)
+    opts = PredictOptions(k=k, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size, device=device)
     path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
     problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")

@@ -1,1 +1,6 @@
-"""Scoring a model on a split: run the inference path over shards, apply the official metrics, write outputs."""
+"""Scoring a model on a split: the inference path over shards, the official metrics, eval outputs.
+
+- :mod:`.evaluate`: predict + score (:func:`~.evaluate.evaluate`, :func:`~.evaluate.evaluate_checkpoint`);
+- :mod:`.score`: Predictions -> per-actor metrics and their means;
+- :mod:`.outputs`: ``per_actor.parquet``, ``summary.json``, ``summary.md``.
+"""

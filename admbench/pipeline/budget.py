@@ -81,9 +81,9 @@ class Plan:
 def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -> Costs:
     """Measure training and inference costs on ``shards`` (see the module docstring)."""
     from admbench.bench.train import measure
+    from admbench.inference import SamplerOptions, time_predict
     from admbench.maps.load import load_city_maps
     from admbench.models.checkpoint import build_model_from_dict
-    from admbench.reports.common import time_predict
     from admbench.reports.scenes import load_eval_scenes, run_metrics
 
     t0 = time.perf_counter()
@@ -112,8 +112,8 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -
     den = max(b - a, 0.0) / 10
     enc = max(a - 5 * den, 0.0)
     one = scenes[:2]
-    a1 = float(time_predict(adm, one, device, sampler="adm", warmup=1).min()) / 1e3
-    b1 = float(time_predict(adm, one, device, sampler="ddim", steps=15, warmup=0).min()) / 1e3
+    a1 = float(time_predict(adm, one, device, SamplerOptions(sampler="adm"), warmup=1).min()) / 1e3
+    b1 = float(time_predict(adm, one, device, SamplerOptions(sampler="ddim", steps=15), warmup=0).min()) / 1e3
     den1 = max(b1 - a1, 0.0) / 10
     enc1 = max(a1 - 5 * den1, 0.0)
     city_map = load_city_maps(maps)

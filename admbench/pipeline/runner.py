@@ -345,12 +345,13 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     h5 = work / "submission" / "test.h5"
 
     def submission() -> dict[str, Any]:
-        from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
+        from admbench.inference.options import PredictOptions
         from admbench.shards.catalog import manifest_seq_ids
         from admbench.submission.argoverse1_h5 import validate_submission
+        from admbench.submission.predict import write_submission_for_checkpoint
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
-                                        opts=EvalOptions(device=device, seed=prof.seed))
+                                        opts=PredictOptions(device=device, seed=prof.seed))
         expected = manifest_seq_ids(shards, "test")
         problems = validate_submission(h5, expected, num_modes=6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,

@@ -20,9 +20,6 @@ import numpy as np
 import torch
 
 from admbench.core.atomic import write_atomic
-from admbench.data.batch import collate
-from admbench.models.base import ForecastModel
-from admbench.scene.contract import Scene
 
 OURS = "admbench (measured)"
 
@@ -126,34 +123,6 @@ def write_table(table: Table, out: str | Path, with_paper: bool = False, command
     paths["json"] = write_atomic(stem.with_suffix(".json"),
                                  lambda p: p.write_text(json.dumps(record, indent=2, default=str) + "\n"))
     return paths
-
-
-def time_predict(model: ForecastModel, scenes: Sequence[Scene], device: str, k: int = 6,
-                 sampler: str | None = None, steps: int | None = None, warmup: int = 3,
-                 seed: int = 2022) -> np.ndarray:
-    """Milliseconds of ``model.predict`` for each scene's focal AGENT, one scene per call (batch 1,
-    already on the device, encoder included), after ``warmup`` untimed calls; CUDA is synchronised
-    around each call."""
-    dev = torch.device(device)
-    model.eval().to(dev)
-    gen = torch.Generator(device=dev)
-    gen.manual_seed(seed)
-    batches = [collate([s]).to(dev) for s in scenes]
-    if not batches:
-        return np.zeros(0)
-    for i in range(warmup):
-        b = batches[i % len(batches)]
-        model.predict(b, k=k, actor_index=b.agent_index, sampler=sampler, steps=steps, generator=gen)
-    ms = np.empty(len(batches))
-    for i, b in enumerate(batches):
-        if dev.type == "cuda":
-            torch.cuda.synchronize(dev)
-        t0 = time.perf_counter()
-        model.predict(b, k=k, actor_index=b.agent_index, sampler=sampler, steps=steps, generator=gen)
-        if dev.type == "cuda":
-            torch.cuda.synchronize(dev)
-        ms[i] = (time.perf_counter() - t0) * 1e3
-    return ms
 
 
 def parameter_count(module: torch.nn.Module | None) -> int | None:

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.inference import SamplerOptions, time_predict
 from admbench.reports import paper
-from admbench.reports.common import Table, time_predict
+from admbench.reports.common import Table
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics
 
 COLUMNS = ["method", "steps", "model", "scenes", "minADE", "minFDE", "MR", "ms", "ms_p90", "timed_scenes"]
@@ -56,7 +57,8 @@ def inference_time_table(
         met = run_metrics(model, scenes[:n], k=k, sampler=sampler, steps=steps, device=device,
                           batch_size=batch_size, seed=seed)
         t_scenes = timed[: min(len(timed), n)]
-        ms = time_predict(model, t_scenes, device, k=k, sampler=sampler, steps=steps, warmup=warmup, seed=seed)
+        ms = time_predict(model, t_scenes, device, SamplerOptions(k=k, sampler=sampler, steps=steps), warmup=warmup,
+                          seed=seed)
         shown = ddpm_steps if sampler == "ddpm" else steps if steps is not None else _default_steps(model, sampler)
         rows.append({"method": method, "steps": shown,
                      "model": which, "scenes": n, "minADE": met["minADE"], "minFDE": met["minFDE"],

@@ -7,7 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from admbench.errors import AdmbenchError
-from admbench.evaluation.evaluate import EvalOptions, evaluate, load_model_or_baseline
+from admbench.evaluation.evaluate import evaluate
+from admbench.inference.load import load_model_or_baseline
+from admbench.inference.options import PredictOptions
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
 from admbench.shards.catalog import iter_shard_scenes
@@ -27,8 +29,8 @@ def run_metrics(model: ForecastModel, scenes: list[Scene], *, k: int = 6, sample
                 steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = 2022,
                 noise_std: float = 0.0, city_map: Any = None) -> dict[str, float]:
     """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``."""
-    opts = EvalOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed,
-                       noise_std=noise_std)
+    opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed,
+                         noise_std=noise_std)
     result = evaluate(model, scenes, opts, city_map=city_map, ks=(k,))
     return result.summary["metrics"][f"K={k}"]
 

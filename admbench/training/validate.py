@@ -1,42 +1,26 @@
-"""Cheap validation during training: AGENT minADE / minFDE / MR at K=6 from ``model.predict``.
+"""Cheap validation during training: AGENT minADE / minFDE / MR at K from the inference path.
 
-The definitions are the official ones (best of K by final displacement, minADE is that
-trajectory's ADE, miss when FDE > 2 m strictly); this is the per-epoch signal that picks the
-``-best`` checkpoint, not the evaluation that the tables report (``admbench eval`` does that).
-Sampling uses a generator seeded the same way every epoch, so epochs are compared on equal noise.
+The forecasts come from :func:`admbench.inference.forecast_batch` (the call evaluation makes) and
+the numbers from :func:`admbench.metrics.argoverse1.per_scene_metrics` (the package's only
+definitions: best of K by final displacement, minADE is that trajectory's ADE, miss when
+FDE > 2 m strictly), in the scene frame, where the batch's futures already are. This is the
+per-epoch signal that picks the ``-best`` checkpoint, not the evaluation that the tables report
+(``admbench eval`` does that). Sampling uses a generator seeded the same way every epoch, so
+epochs are compared on equal noise.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
+import numpy as np
 import torch
 
 from admbench.data.batch import Batch
-from admbench.models.base import ForecastModel, local_to_scene
-
-MISS_THRESHOLD_M = 2.0
-
-
-def displacement_errors(
-    model: ForecastModel,
-    batch: Batch,
-    k: int,
-    actor_index: torch.Tensor,
-    sampler: str | None,
-    steps: int | None,
-    generator: torch.Generator,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """(ADE, FDE) of the min-FDE forecast of each actor in ``actor_index``, float64 [A] each."""
-    forecast = model.predict(batch, k=k, actor_index=actor_index, sampler=sampler, steps=steps, generator=generator)
-    pred = local_to_scene(forecast, batch).double()  # [A,K,30,2] scene frame
-    idx = forecast.actor_index
-    truth = (batch.y[idx] + batch.positions[idx, 19][:, None, :]).double()  # [A,30,2]
-    err = torch.linalg.vector_norm(pred - truth[:, None], dim=-1)  # [A,K,30]
-    fde = err[..., -1]
-    best = torch.argmin(fde, dim=1)
-    rows = torch.arange(err.shape[0], device=err.device)
-    return err[rows, best].mean(-1), fde[rows, best]
+from admbench.inference.forecast import forecast_batch, scene_frame_truth
+from admbench.inference.options import SamplerOptions
+from admbench.metrics.argoverse1 import per_scene_metrics
+from admbench.models.base import ForecastModel
 
 
 @torch.no_grad()
@@ -55,7 +39,8 @@ def validate(
     was_training = model.training
     model.eval()
     generator = torch.Generator(device=device).manual_seed(seed)
-    ade_sum = fde_sum = misses = 0.0
+    sampling = SamplerOptions(k=k, sampler=sampler, steps=steps)
+    per: dict[str, list[np.ndarray]] = {"minADE": [], "minFDE": [], "MR": []}
     count = 0
     try:
         for batch in batches:
@@ -65,10 +50,11 @@ def validate(
             if take <= 0:
                 break
             batch = batch.to(device)
-            ade, fde = displacement_errors(model, batch, k, batch.agent_index[:take], sampler, steps, generator)
-            ade_sum += float(ade.sum())
-            fde_sum += float(fde.sum())
-            misses += float((fde > MISS_THRESHOLD_M).sum())
+            fc = forecast_batch(model, batch, batch.agent_index[:take], sampling, generator, frame="scene")
+            # the model's K modes, unranked: the official definitions without probabilities
+            metrics = per_scene_metrics(fc.trajectories, scene_frame_truth(batch, fc.actor_index), None, k=k)
+            for name, values in per.items():
+                values.append(metrics[name])
             count += take
             if max_scenes is not None and count >= max_scenes:
                 break
@@ -76,4 +62,5 @@ def validate(
         model.train(was_training)
     if count == 0:
         return {}
-    return {"val_minADE": ade_sum / count, "val_minFDE": fde_sum / count, "val_MR": misses / count, "val_scenes": count}
+    means = {name: float(np.concatenate(values).mean()) for name, values in per.items()}
+    return {"val_minADE": means["minADE"], "val_minFDE": means["minFDE"], "val_MR": means["MR"], "val_scenes": count}

@@ -1,0 +1,53 @@
+"""What ``admbench eval --out`` writes: ``per_actor.parquet``, ``summary.json`` and ``summary.md``."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from admbench.core.atomic import write_atomic
+
+if TYPE_CHECKING:
+    from admbench.evaluation.evaluate import EvalResult
+
+
+def summary_markdown(summary: Mapping[str, Any]) -> str:
+    """The summary as a small Markdown report (metrics by K, then how they were produced)."""
+    metrics: Mapping[str, Mapping[str, float]] = summary["metrics"]
+    names = list(next(iter(metrics.values())))
+    opts = summary.get("options", {})
+    lines = [
+        f"# Evaluation: {summary.get('model')} on {summary.get('split', '?')}",
+        "",
+        f"{summary['num_scenes']} scenes, {summary['num_scored']} actors scored "
+        f"(agents: {opts.get('agents')}, sampler: {opts.get('sampler') or 'model default'}, "
+        f"steps: {opts.get('steps') or 'default'}, noise std: {opts.get('noise_std')} m). "
+        "Official Argoverse 1 definitions; K = top-K by probability.",
+        "",
+        "| K | " + " | ".join(names) + " |",
+        "|---|" + "---|" * len(names),
+    ]
+    for key, vals in metrics.items():
+        lines.append(f"| {key[2:]} | " + " | ".join(f"{vals[n]:.4f}" for n in names) + " |")
+    machine = summary.get("machine", {})
+    lines += [
+        "",
+        f"- checkpoint: `{summary.get('checkpoint')}`",
+        f"- device: {summary.get('device')} ({machine.get('cuda_device') or machine.get('cpu')})",
+        f"- command: `{summary.get('command')}`",
+        f"- admbench {summary.get('admbench_version')} at {summary.get('git_revision')}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_eval_outputs(result: EvalResult, out: Path) -> dict[str, Path]:
+    """``per_actor.parquet``, ``summary.json`` and ``summary.md`` under ``out`` (each atomically)."""
+    out.mkdir(parents=True, exist_ok=True)
+    return {
+        "parquet": write_atomic(out / "per_actor.parquet", lambda p: result.per_actor.write_parquet(p)),
+        "json": write_atomic(out / "summary.json",
+                             lambda p: p.write_text(json.dumps(result.summary, indent=2, default=str) + "\n")),
+        "markdown": write_atomic(out / "summary.md", lambda p: p.write_text(summary_markdown(result.summary))),
+    }
