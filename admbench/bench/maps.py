@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from admbench.maps.hdmap import load_city
+from admbench.scene.contract import RADIUS
 
 
 def _best(fn, repeats: int, inner: int) -> float:
@@ -46,7 +47,7 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, load average {load:.2f}, numpy {np.__version__}"
 
 
-def run(root: str | Path, city: str, radius: float = 50.0, seed: int = 0, quick: bool = False) -> list[str]:
+def run(root: str | Path, city: str, radius: float = RADIUS, seed: int = 0, quick: bool = False) -> list[str]:
     """Measure and return report lines (best of several repeats, single thread; ``quick``: 1/20 the loops)."""
     scale = 20 if quick else 1
     loads = []

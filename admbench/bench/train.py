@@ -25,13 +25,13 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     (``model_config``: further zoo config keys, e.g. the pipeline's small models)."""
     import torch
 
+    from admbench.core.device import resolve_device
     from admbench.errors import AdmbenchError
     from admbench.models.checkpoint import build_model_from_dict
-    from admbench.training.distributed import resolve_device
     from admbench.training.loop import open_loader
     from admbench.training.optim import build_optimizer
 
-    dev = resolve_device(device)
+    dev = torch.device(resolve_device(device))
     torch.manual_seed(seed)
     model = build_model_from_dict(model_name, {**(model_config or {}), "hidden": hidden})
     if stage not in model.stages:
@@ -129,7 +129,6 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
                "load_avg_1m": round(os.getloadavg()[0], 2)}  # other processes sharing the cores skew figures
     click.echo(markdown(rows, machine), nl=False)
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.tmp")
-        tmp.write_text(json.dumps({"results": rows, "machine": machine, **provenance()}, indent=2) + "\n")
-        tmp.replace(out)
+        from admbench.core.atomic import write_text_atomic
+
+        write_text_atomic(out, json.dumps({"results": rows, "machine": machine, **provenance()}, indent=2) + "\n")

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import click
 
+from admbench.scene.contract import RADIUS
+
 _MAPS = click.option("--maps", "maps_dir", required=True, type=click.Path(path_type=Path),
                      help="Directory holding the map files (e.g. <argoverse1>/map_files).")
 
@@ -46,7 +48,7 @@ def info(maps_dir: Path, city: tuple[str, ...], as_json: bool) -> None:
 @click.option("--city", required=True, type=click.Choice(["PIT", "MIA"]))
 @click.option("--x", "x", required=True, type=float, help="Query x, city frame (m).")
 @click.option("--y", "y", required=True, type=float, help="Query y, city frame (m).")
-@click.option("--radius", default=50.0, show_default=True, type=float,
+@click.option("--radius", default=RADIUS, show_default=True, type=float,
               help="Half side of the query square (query_search_range_manhattan).")
 def query(maps_dir: Path, city: str, x: float, y: float, radius: float) -> None:
     """Lane ids whose halluc bbox overlaps [x-r, x+r] x [y-r, y+r], one per line, ascending."""
@@ -61,7 +63,7 @@ def query(maps_dir: Path, city: str, x: float, y: float, radius: float) -> None:
 @maps.command()
 @_MAPS
 @click.option("--city", type=click.Choice(["PIT", "MIA"]), default="MIA", show_default=True)
-@click.option("--radius", default=50.0, show_default=True, type=float)
+@click.option("--radius", default=RADIUS, show_default=True, type=float)
 @click.option("--quick", is_flag=True, help="1/20 of the timing loops (a smoke run, noisier figures).")
 def bench(maps_dir: Path, city: str, radius: float, quick: bool) -> None:
     """Time loading, the lane box query (beside the official per-point rule) and the drivable-area test."""

@@ -35,6 +35,8 @@ from typing import Any
 
 from admbench.core.provenance import provenance
 from admbench.errors import AdmbenchError
+from admbench.scene.contract import RADIUS
+from admbench.scene.splits import SPLITS, canonical_split, split_name
 from admbench.shards.manifest import (
     FORMAT_SUFFIX,
     MANIFEST,
@@ -54,9 +56,7 @@ from admbench.shards.manifest import (
     write_errors,
 )
 
-SPLIT_ORDER = ("train", "val", "test", "sample")
-SPLIT_ALIASES = {"train": "train", "val": "val", "test": "test", "test_obs": "test", "sample": "sample",
-                 "forecasting_sample": "sample"}
+SPLIT_ORDER = SPLITS
 FORMATS = ("parquet", "mcap")
 BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
 DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
@@ -71,7 +71,7 @@ class ConvertOptions:
     formats: tuple[str, ...] = FORMATS
     mcap_viz: bool = True
     on_error: str = "fail"
-    radius: float = 50.0
+    radius: float = RADIUS
     row_group_size: int = 1024
     limit: int | None = None  # first N scenes only (benchmarks, quick looks)
 
@@ -99,9 +99,7 @@ def normalise_splits(names: Iterable[str] | None) -> tuple[str, ...] | None:
         name = name.strip()
         if not name:
             continue
-        if name not in SPLIT_ALIASES:
-            raise AdmbenchError(f"unknown split {name!r} (expected one of {', '.join(SPLIT_ALIASES)})")
-        out.append(SPLIT_ALIASES[name])
+        out.append(split_name(name))
     return tuple(s for s in SPLIT_ORDER if s in out)
 
 
@@ -428,7 +426,7 @@ def convert(
     out = Path(out)
     wanted = normalise_splits(splits)
     sources = discover_sources(roots, wanted)
-    by_split = {SPLIT_ALIASES.get(k, k): v for k, v in sources.items()}
+    by_split = {canonical_split(k): v for k, v in sources.items()}
     if wanted is not None:
         missing = [s for s in wanted if s not in by_split]
         if missing:
@@ -600,7 +598,8 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
 
 def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
     """Check a partition's file and copy it into ``out`` unless it is already there (same directory)."""
-    from admbench.shards.manifest import check_file, tmp_name
+    from admbench.core.atomic import copy_atomic
+    from admbench.shards.manifest import check_file
 
     problem = check_file(root, entry)
     if problem:
@@ -608,10 +607,7 @@ def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
     src, dst = root / entry["name"], out / entry["name"]
     if src.resolve() == dst.resolve():
         return
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_name(dst)
-    shutil.copyfile(src, tmp)
-    tmp.replace(dst)
+    copy_atomic(src, dst)
 
 
 __all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_scene", "convert_shard", "merge",

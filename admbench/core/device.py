@@ -1,4 +1,8 @@
-"""The one device resolver: what ``--device auto|cpu|cuda[:N]`` means."""
+"""The one device resolver: what ``--device auto|cpu|cuda[:N]`` means, for every command.
+
+Training under torchrun passes its ``LOCAL_RANK`` so that a plain ``cuda`` means this rank's GPU;
+everything else (eval, tables, render, submit, benchmarks) resolves the same spec the same way.
+"""
 
 from __future__ import annotations
 
@@ -7,10 +11,21 @@ import torch
 from admbench.errors import AdmbenchError
 
 
-def resolve_device(spec: str) -> str:
-    """``auto`` -> cuda when available, else cpu; anything else is checked by torch."""
+def resolve_device(spec: str, local_rank: int | None = None) -> str:
+    """``auto`` -> ``cuda`` when available, else ``cpu``; ``cuda`` -> ``cuda:<local_rank>`` when a rank
+    is given; a CUDA device that is not there, or a spec torch cannot parse, is an AdmbenchError."""
     if spec == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if spec.startswith("cuda") and not torch.cuda.is_available():
-        raise AdmbenchError(f"device {spec!r}: CUDA is not available")
+        spec = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(spec)
+    except (RuntimeError, TypeError) as exc:
+        raise AdmbenchError(f"device must be auto, cpu or cuda[:N], got {spec!r}") from exc
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise AdmbenchError(f"device {spec!r}: CUDA is not available (torch {torch.__version__})")
+        if device.index is None and local_rank is not None:
+            device = torch.device("cuda", local_rank)
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise AdmbenchError(f"device {spec!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+        return str(device)
     return spec

@@ -29,6 +29,7 @@ import torch
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
+from admbench.scene.splits import canonical_split
 from admbench.shards.arrow_schema import (
     BATCH_COLUMNS,
     SceneColumns,
@@ -38,13 +39,8 @@ from admbench.shards.arrow_schema import (
 )
 from admbench.shards.parquet import open_parquet_shard, read_parquet_table
 
-SPLIT_ALIASES = {"test_obs": "test", "forecasting_sample": "sample"}
 # decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes)
 CACHE_LIMIT_BYTES = 1 << 30
-
-
-def canonical_split(split: str) -> str:
-    return SPLIT_ALIASES.get(split, split)
 
 
 def split_shards(shard_dir: str | Path, split: str) -> list[Path]:

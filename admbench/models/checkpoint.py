@@ -10,7 +10,6 @@ what it is; ``format`` marks the file as ours.
 
 from __future__ import annotations
 
-import os
 import pickle
 import zipfile
 from collections.abc import Mapping
@@ -64,24 +63,14 @@ def model_config_dict(model: ForecastModel) -> dict[str, Any]:
 
 
 def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write ``payload`` to ``path`` atomically (temp file in the same folder, fsync, ``os.replace``).
+    """Write ``payload`` to ``path`` atomically (:func:`admbench.core.atomic.write_atomic`).
 
     ``format``/``format_version`` are added; a reader never sees a half-written file, and a crash
     mid-write leaves the previous checkpoint intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from admbench.core.atomic import write_atomic
+
     data = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            torch.save(data, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
 
 
 def load_checkpoint(

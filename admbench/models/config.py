@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from admbench.scene.contract import RADIUS
+
 
 @dataclass
 class EncoderConfig:
@@ -19,7 +21,7 @@ class EncoderConfig:
     num_temporal_layers: int = 4
     num_al_layers: int = 1
     num_global_layers: int = 3
-    radius: float = 50.0
+    radius: float = RADIUS
     dropout: float = 0.1
     num_modes: int = 6
 

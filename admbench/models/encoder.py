@@ -25,6 +25,7 @@ from admbench.models.layers import (
     SingleInputEmbedding,
     init_weights,
 )
+from admbench.scene.contract import RADIUS
 
 NUM_HISTORY = 20
 
@@ -115,7 +116,7 @@ class HiVTEncoder(nn.Module):
     """Local encoder (AA per step -> causal temporal transformer -> AL) + global interactor."""
 
     def __init__(self, dim: int = 128, heads: int = 8, num_aa_layers: int = 1, num_temporal_layers: int = 4,
-                 num_al_layers: int = 1, num_global_layers: int = 3, radius: float = 50.0,
+                 num_al_layers: int = 1, num_global_layers: int = 3, radius: float = RADIUS,
                  dropout: float = 0.1) -> None:
         super().__init__()
         self.dim, self.radius = dim, radius

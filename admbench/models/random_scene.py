@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from admbench.scene.contract import Scene
+from admbench.scene.contract import RADIUS, Scene
 
 
 def random_scene(rng: np.random.Generator, num_actors: int = 12, num_lanes: int = 80, seq_id: int = 0,
-                 extent: float = 75.0, with_future: bool = True, radius: float = 50.0) -> Scene:
+                 extent: float = 75.0, with_future: bool = True, radius: float = RADIUS) -> Scene:
     n, steps = num_actors, 50
     start = rng.uniform(-extent, extent, size=(n, 2))
     heading = rng.uniform(-np.pi, np.pi, size=n) + np.cumsum(rng.normal(0, 0.01, size=(n, steps)), 1).T

@@ -36,7 +36,7 @@ import dataclasses
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, NUM_STEPS, Scene
+from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, NUM_STEPS, RADIUS, Scene
 from admbench.scene.raw import RawScene
 
 _F32 = np.float32
@@ -141,7 +141,7 @@ def local_frames(positions: np.ndarray, padding_mask: np.ndarray) -> tuple[np.nd
     return hist, fut.astype(_F32, copy=False)
 
 
-def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Scene:
+def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> Scene:
     """Frame one raw scene as HiVT's ``process_argoverse`` does (see the module docstring).
 
     ``city_map`` is the map of ``raw.city`` (or a container indexable by city) exposing

@@ -12,7 +12,7 @@ from admbench.scene.contract import Scene
 def manifest_seq_ids(shards: str | Path, split: str) -> list[int]:
     """Every sequence id of ``split`` (what a submission must cover): from the manifest when it lists
     them, else read from the shards."""
-    from admbench.data.reader import canonical_split
+    from admbench.scene.splits import canonical_split
 
     manifest = Path(shards) / "manifest.json"
     if manifest.is_file():
@@ -36,7 +36,7 @@ def iter_shard_scenes(shards: str | Path, split: str) -> Iterator[Scene]:
 
 def split_size(shards: str | Path, split: str) -> int | None:
     try:
-        from admbench.data.reader import canonical_split
+        from admbench.scene.splits import canonical_split
 
         info = json.loads((Path(shards) / "manifest.json").read_text())
         return int(info["splits"][canonical_split(split)]["num_scenes"])

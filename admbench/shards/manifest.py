@@ -17,33 +17,17 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import write_bytes_atomic
 from admbench.errors import AdmbenchError
 
 MANIFEST = "manifest.json"
 STATE_DIR = ".convert"
 RUN_FILE = "run.json"  # options + inputs of the run that owns this directory
 FORMAT_SUFFIX = {"parquet": ".parquet", "mcap": ".mcap"}
-
-
-def tmp_name(path: Path) -> Path:
-    """A sibling temporary name, unique per process, that the final rename replaces."""
-    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file + fsync + rename, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = tmp_name(path)
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def dumps(obj: Any, level: int = 0) -> str:
@@ -59,7 +43,8 @@ def dumps(obj: Any, level: int = 0) -> str:
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (dumps(obj) + "\n").encode())
+    """``obj`` as :func:`dumps` JSON at ``path``, atomically."""
+    write_bytes_atomic(path, (dumps(obj) + "\n").encode())
 
 
 def read_json(path: Path) -> Any:
@@ -131,7 +116,7 @@ def errors_name(split: str, partition: tuple[int, int] | None) -> str:
 
 def write_errors(root: Path, name: str, errors: list[dict[str, Any]]) -> None:
     errors = sorted(errors, key=lambda e: (e["seq_id"], e["file"]))
-    atomic_write_bytes(root / name, "".join(json.dumps(e) + "\n" for e in errors).encode())
+    write_bytes_atomic(root / name, "".join(json.dumps(e) + "\n" for e in errors).encode())
 
 
 def read_errors(root: Path, name: str) -> list[dict[str, Any]]:

@@ -24,7 +24,6 @@ per scene. The result is ordinary protobuf that the generated Foxglove classes p
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
@@ -43,7 +42,6 @@ from mcap.writer import CompressionType, Writer
 from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_HISTORY, OBJECT_TYPES, Scene
-from admbench.shards.manifest import tmp_name
 from admbench.shards.mcap_schema import (
     ACTORS_TOPIC,
     LANES_TOPIC,
@@ -254,9 +252,9 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
     ``f(index, scene, t0_ns)`` returning a serialised ``foxglove.SceneUpdate`` (scene frame) or None,
     written once at the scene's start time.
     """
-    path = Path(path)
-    tmp = tmp_name(path)
-    try:
+    from admbench.core.atomic import write_atomic
+
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
             writer = Writer(stream, chunk_size=1 << 30, compression=CompressionType.LZ4)
             writer.start(profile="", library=f"admbench {__version__}")
@@ -306,11 +304,8 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
                 })
                 t0 = int(steps[-1]) + int(SCENE_GAP_S * 1e9)
             writer.finish()
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+
+    write_atomic(Path(path), write)
 
 
 def iter_mcap_scenes(path: Path) -> Iterator[Scene]:

@@ -9,7 +9,6 @@ floats does not achieve). Files are written under a temporary name and renamed w
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -41,27 +40,19 @@ def _leaf_paths(schema: pa.Schema, names: Iterable[str]) -> list[str]:
 
 def write_parquet_table(table: pa.Table, path: Path, row_group_size: int = 1024) -> None:
     """Write a scene table (already sorted) to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        pq.write_table(
-            table,
-            tmp,
-            row_group_size=row_group_size,
-            compression="zstd",
-            compression_level=ZSTD_LEVEL,
-            use_dictionary=["city", "split"],
-            use_byte_stream_split=_leaf_paths(table.schema, FLOAT_COLUMNS),
-            write_statistics=["seq_id"],
-            store_schema=True,
-        )
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    from admbench.core.atomic import write_atomic
+
+    write_atomic(Path(path), lambda tmp: pq.write_table(
+        table,
+        tmp,
+        row_group_size=row_group_size,
+        compression="zstd",
+        compression_level=ZSTD_LEVEL,
+        use_dictionary=["city", "split"],
+        use_byte_stream_split=_leaf_paths(table.schema, FLOAT_COLUMNS),
+        write_statistics=["seq_id"],
+        store_schema=True,
+    ))
 
 
 def write_parquet_shard(scenes: Sequence[Scene], path: Path, row_group_size: int = 1024) -> None:

@@ -14,7 +14,6 @@ a leaderboard entry; it is still the interchange format other Argoverse 1 code r
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -68,18 +67,15 @@ def write_submission_h5(
     in the official layout; written under a temporary name and renamed when complete."""
     import h5py
 
-    path = Path(path)
+    from admbench.core.atomic import write_atomic
+
     rows = _rows(trajectories, probabilities)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as hf:
             hf.create_dataset(DATASET, data=rows, compression="gzip", compression_opts=9)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+
+    return write_atomic(Path(path), write)
 
 
 def read_submission(path: str | Path) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray] | None]:

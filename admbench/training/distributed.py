@@ -14,21 +14,7 @@ from typing import Any
 import torch
 import torch.distributed as dist
 
-from admbench.errors import AdmbenchError
-
-
-def resolve_device(spec: str, local_rank: int = 0) -> torch.device:
-    """``auto`` picks CUDA when present; ``cuda`` under torchrun means this rank's GPU."""
-    if spec == "auto":
-        spec = "cuda" if torch.cuda.is_available() else "cpu"
-    if spec.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise AdmbenchError(f"--device {spec}: CUDA is not available (torch {torch.__version__})")
-        if spec == "cuda":
-            spec = f"cuda:{local_rank}"
-    elif spec != "cpu":
-        raise AdmbenchError(f"--device must be auto, cpu or cuda[:N], got {spec!r}")
-    return torch.device(spec)
+from admbench.core.device import resolve_device
 
 
 @dataclass
@@ -52,7 +38,7 @@ class DistContext:
         world = int(os.environ.get("WORLD_SIZE", "1"))
         rank = int(os.environ.get("RANK", "0"))
         local = int(os.environ.get("LOCAL_RANK", "0"))
-        dev = resolve_device(device, local)
+        dev = torch.device(resolve_device(device, local))
         owns = False
         if world > 1 and not dist.is_initialized():
             if dev.type == "cuda":

@@ -18,7 +18,6 @@ import contextlib
 import gc
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -166,9 +165,9 @@ def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    from admbench.core.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapping[str, Any] | None,

@@ -28,14 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from admbench.errors import AdmbenchError
+from admbench.scene.splits import ARGOVERSE1_FOLDERS, split_name
 
 # split folder name (as on disk and in archives) -> shard split name (manifest, read_scenario)
-SHARD_SPLIT_NAMES: dict[str, str] = {
-    "train": "train",
-    "val": "val",
-    "test_obs": "test",
-    "forecasting_sample": "sample",
-}
+SHARD_SPLIT_NAMES: dict[str, str] = ARGOVERSE1_FOLDERS
 FOLDER_NAMES: dict[str, str] = {v: k for k, v in SHARD_SPLIT_NAMES.items()}
 
 _CSV_NAME = re.compile(r"([0-9]+)\.csv")
@@ -45,12 +41,7 @@ _ARCHIVE_ERRORS = (tarfile.TarError, EOFError, zlib.error, OSError)
 
 def split_for_reader(split: str) -> str:
     """The shard split name (train, val, test, sample) for a folder or shard split name."""
-    if split in SHARD_SPLIT_NAMES:
-        return SHARD_SPLIT_NAMES[split]
-    if split in FOLDER_NAMES:
-        return split
-    known = sorted(set(SHARD_SPLIT_NAMES) | set(FOLDER_NAMES))
-    raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(known)})")
+    return split_name(split)
 
 
 def folder_for_split(split: str) -> str:

@@ -163,13 +163,6 @@ def _remove_stale_temporaries(out: Path) -> None:
 
 def _publish(tmp: Path, out: Path) -> None:
     """Move the finished tree into place (replacing an old one only after the new one is whole)."""
-    if out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
-    if out.exists():
-        trash = out.parent / f".{out.name}.synth-old-{os.getpid()}"
-        out.rename(trash)
-        tmp.rename(out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        tmp.rename(out)
+    from admbench.core.atomic import publish_tree
 
+    publish_tree(tmp, out, trash=out.parent / f".{out.name}.synth-old-{os.getpid()}")

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from admbench.core.atomic import write_bytes_atomic
 from admbench.datasets.synth.network import RoadNetwork, build_network
 from admbench.maps.hdmap import map_filenames
 
@@ -148,9 +149,5 @@ def write_map_files(city: str | RoadNetwork, map_dir: Path) -> list[Path]:
         payload = map_file_bytes(city)
     paths = []
     for name, data in payload.items():
-        path = map_dir / name
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_bytes(data)
-        tmp.replace(path)
-        paths.append(path)
+        paths.append(write_bytes_atomic(map_dir / name, data))
     return paths

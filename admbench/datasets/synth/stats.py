@@ -19,8 +19,7 @@ import numpy as np
 
 from admbench.datasets.argoverse1.csv_reader import read_scenario
 from admbench.maps.hdmap import CityMap, HDMap
-
-SPLIT_READER_NAMES = {"train": "train", "val": "val", "test_obs": "test", "forecasting_sample": "sample"}
+from admbench.scene.splits import split_name
 
 
 def cv_fde(timestamps: np.ndarray, track: np.ndarray) -> float:
@@ -92,7 +91,7 @@ def measure_root(root: Path, split: str = "val", maps_dir: Path | None = None, l
     padded: dict[str, np.ndarray] = {}
     fde, fork = [], []
     for f in files:
-        scene = read_scenario(f, split=SPLIT_READER_NAMES[split])
+        scene = read_scenario(f, split=split_name(split))
         track = scene.positions[scene.agent_index]
         fde.append(cv_fde(scene.timestamps, track))
         cm = hd.city(scene.city)
