@@ -17,3 +17,12 @@ class AdmbenchError(Exception):
     def __init__(self, message: str, path: str | Path | None = None) -> None:
         self.path = None if path is None else str(path)
         super().__init__(f"{self.path}: {message}" if self.path else message)
+
+
+class OptionError(AdmbenchError):
+    """A bad value for one option. ``option`` is the field name in its options dataclass (the
+    library's name for it); the CLI reports the flag instead (``shard_size`` -> ``--shard-size``)."""
+
+    def __init__(self, option: str, problem: str, path: str | Path | None = None) -> None:
+        self.option, self.problem = option, problem
+        super().__init__(f"{option} {problem}", path)

@@ -229,18 +229,22 @@ def render(pred: ScenePrediction, out: str | Path, frame: str = "scene") -> Path
 
 
 def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, out: str | Path, *,
-                      split: str = "val", k: int = 6, sampler: str | None = None, steps: int | None = None,
-                      frame: str = "scene", seed: int = 2022, device: str = "cpu") -> Path:
+                      split: str = "val", frame: str = "scene", opts: PredictOptions | None = None) -> Path:
     """``admbench render``: load the checkpoint (or ``cv``), read scene ``seq_id`` of ``shards/<split>``,
-    predict and write ``out`` (.png or .mcap)."""
+    predict its AGENT with ``opts`` (K, sampler, steps, seed, device) and write ``out`` (.png or .mcap)."""
+    from dataclasses import replace
+
     from admbench.core.device import resolve_device
     from admbench.data.reader import load_scenes
     from admbench.inference.load import load_model_or_baseline
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
-    device = resolve_device(device)
-    model, _ = load_model_or_baseline(checkpoint, device)
+    opts = opts or PredictOptions()
+    opts = replace(opts, device=resolve_device(opts.device))
+    opts.check()
+    model, _ = load_model_or_baseline(checkpoint, opts.device)
     (scene,) = load_scenes(shards, split, [int(seq_id)])
-    return render(predict_scene(model, scene, k=k, sampler=sampler, steps=steps, seed=seed, device=device), out,
-                  frame=frame)
+    traj, probs = predict_agent(model, scene, opts)
+    pred = ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)
+    return render(pred, out, frame=frame)

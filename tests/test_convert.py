@@ -18,7 +18,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from admbench.convert.convert import convert, merge, plan_shards
+from admbench.convert.convert import ConvertOptions, convert, merge, plan_shards
 from admbench.errors import AdmbenchError
 from admbench.maps.hdmap import HDMap
 from admbench.shards.inspect import inspect_shards
@@ -44,8 +44,9 @@ def synth_map(synth: Path) -> HDMap:
     return HDMap(synth / "map_files")
 
 
-def _convert(roots, maps, out, hdmap=None, **kw):
-    return convert(roots if isinstance(roots, list) else [roots], maps, out, progress=False, hdmap=hdmap, **kw)
+def _convert(roots, maps, out, hdmap=None, partition=(0, 1), **kw):
+    opts = ConvertOptions(partition=partition[0], num_partitions=partition[1], progress=False, **kw)
+    return convert(roots if isinstance(roots, list) else [roots], maps, out, opts, hdmap=hdmap)
 
 
 def _shard_view(manifest: dict) -> dict:

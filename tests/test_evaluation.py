@@ -16,7 +16,7 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import EvalOptions, evaluate
 from admbench.evaluation.outputs import write_eval_outputs
 from admbench.evaluation.score import score
-from admbench.inference import predict
+from admbench.inference.predict import predict
 from admbench.models.base import Forecast, ForecastModel, rotation_matrices
 from admbench.models.random_scene import random_scenes
 
@@ -163,7 +163,7 @@ def test_zoo_model_end_to_end(scenes) -> None:
 def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real_maps: Path, tmp_path: Path) -> None:
     """On the five real sample scenes: city-frame metrics equal scene-frame ones (HiVT's y), DAC runs on
     the real raster, and noise through the real map's framing is seeded and leaves the truth clean."""
-    from admbench.convert.convert import convert
+    from admbench.convert.convert import ConvertOptions, convert
     from admbench.data.batch import collate
     from admbench.maps.hdmap import HDMap
     from admbench.metrics.argoverse1 import forecasting_metrics
@@ -171,7 +171,8 @@ def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real
     from admbench.models.zoo import build_model
     from admbench.shards.catalog import iter_shard_scenes
 
-    convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards", formats=("parquet",), progress=False)
+    convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards",
+            ConvertOptions(formats=("parquet",), progress=False))
     scenes = list(iter_shard_scenes(tmp_path / "shards", "sample"))
     assert len(scenes) == 5
     cv, hd = build_model("cv"), HDMap(real_maps)

@@ -56,7 +56,8 @@ def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
     from admbench.data.reader import load_scenes
-    from admbench.inference import PredictOptions, predict
+    from admbench.inference.options import PredictOptions
+    from admbench.inference.predict import predict
     from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
 

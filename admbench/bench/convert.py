@@ -205,7 +205,7 @@ def _bytes(manifest: dict[str, Any], fmt: str) -> int:
 
 def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None, shard_size: int,
               profile_scenes: int = 200) -> dict[str, Any]:
-    from admbench.convert.convert import convert
+    from admbench.convert.convert import ConvertOptions, convert
     from admbench.core.provenance import machine_description
 
     result: dict[str, Any] = {"workers": workers, "shard_size": shard_size, "load_average_before": os.getloadavg()}
@@ -216,8 +216,8 @@ def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None
     for viz in (False, True):
         with tempfile.TemporaryDirectory(prefix="admbench-bench-") as tmp, TreeRSS() as mem:
             t = time.perf_counter()
-            manifest = convert(list(roots), maps, Path(tmp) / "out", workers=workers, shard_size=shard_size,
-                               mcap_viz=viz, limit=limit, progress=False)
+            opts = ConvertOptions(workers=workers, shard_size=shard_size, mcap_viz=viz, limit=limit, progress=False)
+            manifest = convert(list(roots), maps, Path(tmp) / "out", opts)
             seconds = time.perf_counter() - t
         scenes = sum(s["num_scenes"] for s in manifest["splits"].values())
         result["viz_on" if viz else "viz_off"] = {

@@ -7,14 +7,13 @@ stays ``admbench convert --root R --maps M --out O`` while ``merge`` reads as it
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
+from admbench.commands.options import click_options, flags_for_options, pop_options
+from admbench.convert.convert import ConvertOptions
 from admbench.errors import AdmbenchError
-
-
-def _csv_list(value: str | None) -> list[str] | None:
-    return None if value is None else [v.strip() for v in value.split(",") if v.strip()]
 
 
 def _summary(manifest: dict) -> str:
@@ -48,23 +47,9 @@ class _ConvertGroup(click.Group):
                    "and several may follow one --root.")
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities).")
 @click.option("--out", type=click.Path(path_type=Path), help="Shard directory to write.")
-@click.option("--split", "splits", default=None,
-              help="Comma-separated splits (train,val,test_obs,forecasting_sample or test,sample); default: all found.")
-@click.option("--workers", type=int, default=1, show_default=True, help="Worker processes.")
-@click.option("--shard-size", type=int, default=512, show_default=True, help="Scenes per shard (worker memory grows with it).")
-@click.option("--num-partitions", type=int, default=1, show_default=True,
-              help="Split the shards over this many independent runs (e.g. machines).")
-@click.option("--partition", type=int, default=0, show_default=True, help="Which partition this run converts.")
-@click.option("--format", "formats", default="parquet,mcap", show_default=True, help="Comma-separated: parquet, mcap.")
-@click.option("--mcap-viz/--no-mcap-viz", default=True, show_default=True,
-              help="Write the Foxglove channels (/scene/lanes, /scene/actors) into MCAP shards.")
-@click.option("--on-error", type=click.Choice(["fail", "skip"]), default="fail", show_default=True,
-              help="fail: stop at the first bad scene; skip: convert the rest and list rejects in errors.jsonl.")
-@click.option("--overwrite", is_flag=True, help="Delete an existing run in --out and start over.")
+@click_options(ConvertOptions)
 @click.pass_context
-def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out: Path | None, splits: str | None,
-            workers: int, shard_size: int, num_partitions: int, partition: int, formats: str, mcap_viz: bool,
-            on_error: str, overwrite: bool) -> None:
+def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out: Path | None, **options: Any) -> None:
     """Convert Argoverse 1 CSVs + HD maps to Parquet/MCAP scene shards with a manifest.
 
     Rerunning the same command resumes: finished shards are verified (size + sha256) and kept.
@@ -77,10 +62,11 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
         raise click.UsageError("convert needs --root, --maps and --out (or the subcommand: merge)")
     from admbench.convert.convert import convert as run
 
-    manifest = run(roots, maps, out, splits=_csv_list(splits), workers=workers, shard_size=shard_size,
-                   partition=(partition, num_partitions), formats=_csv_list(formats) or [], mcap_viz=mcap_viz,
-                   on_error=on_error, overwrite=overwrite)
-    name = "manifest.json" if num_partitions == 1 else f"manifest.part-{partition}-of-{num_partitions}.json"
+    opts = pop_options(ConvertOptions, options)
+    with flags_for_options(ctx):
+        manifest = run(roots, maps, out, opts)
+    name = ("manifest.json" if opts.num_partitions == 1
+            else f"manifest.part-{opts.partition}-of-{opts.num_partitions}.json")
     click.echo(f"{out / name}: {_summary(manifest)}")
 
 

@@ -5,8 +5,12 @@ from __future__ import annotations
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
+
+from admbench.commands.options import click_options, flags_for_options, pop_options
+from admbench.inference.options import PredictOptions
 
 
 def command_line() -> str:
@@ -43,29 +47,17 @@ def _contexts(ctx: click.Context):
 @click.option("--checkpoint", required=True, help="Checkpoint (.pt), or 'cv' for the constant-velocity baseline.")
 @click.option("--shards", required=True, type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="val", show_default=True, help="Shard split with futures (val, train, sample).")
-@click.option("--sampler", type=click.Choice(["adm", "ddpm", "ddim"]), help="Diffusion sampler (default: the model's).")
-@click.option("--steps", type=int, help="Sampler steps (DDPM/DDIM; default: the model's).")
-@click.option("--k", "k", default=6, show_default=True, type=int, help="Forecasts per actor (metrics at K=1,3,6 <= k).")
-@click.option("--noise-std", default=0.0, show_default=True, type=float,
-              help="Gaussian noise (m) on observed city positions; needs --maps.")
-@click.option("--agents", type=click.Choice(["focal", "all"]), default="focal", show_default=True,
-              help="focal: each scene's AGENT; all: every actor with a full future.")
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory: adds DAC, enables --noise-std.")
 @click.option("--out", type=click.Path(path_type=Path), help="Write per_actor.parquet, summary.json, summary.md here.")
-@click.option("--seed", default=2022, show_default=True, type=int)
-@click.option("--batch-size", default=32, show_default=True, type=int)
-@click.option("--device", default="auto", show_default=True, help="auto, cpu or cuda[:N].")
-@click.option("--max-scenes", type=int, help="Only the first N scenes of the split.")
-def eval_(checkpoint: str, shards: Path, split: str, sampler: str | None, steps: int | None, k: int,
-          noise_std: float, agents: str, maps: Path | None, out: Path | None, seed: int, batch_size: int,
-          device: str, max_scenes: int | None) -> None:
+@click_options(PredictOptions)
+def eval_(checkpoint: str, shards: Path, split: str, maps: Path | None, out: Path | None, **options: Any) -> None:
     """Evaluate a checkpoint on a split with the official Argoverse 1 metrics."""
-    from admbench.evaluation.evaluate import EvalOptions, evaluate_checkpoint
+    from admbench.evaluation.evaluate import evaluate_checkpoint
     from admbench.evaluation.outputs import summary_markdown
 
-    opts = EvalOptions(k=k, sampler=sampler, steps=steps, agents=agents, noise_std=noise_std,
-                       batch_size=batch_size, seed=seed, device=device, max_scenes=max_scenes)
-    result = evaluate_checkpoint(checkpoint, shards, split, opts, maps=maps, out=out, command=command_line())
+    opts = pop_options(PredictOptions, options)
+    with flags_for_options():
+        result = evaluate_checkpoint(checkpoint, shards, split, opts, maps=maps, out=out, command=command_line())
     click.echo(summary_markdown(result.summary), nl=False)
     if out is not None:
         click.echo(f"wrote {out / 'per_actor.parquet'}, {out / 'summary.json'}, {out / 'summary.md'}")

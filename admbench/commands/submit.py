@@ -7,10 +7,13 @@ exchanges, and ``score`` scores one locally against a split that has futures."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
 from admbench.commands.eval import command_line
+from admbench.commands.options import click_options, flags_for_options, pop_options
+from admbench.inference.options import PredictOptions
 
 
 @click.group(invoke_without_command=True)
@@ -18,20 +21,14 @@ from admbench.commands.eval import command_line
 @click.option("--shards", type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="test", show_default=True, help="Split to predict (test for the leaderboard).")
 @click.option("--out", type=click.Path(path_type=Path), help="The .h5 file to write.")
-@click.option("--sampler", type=click.Choice(["adm", "ddpm", "ddim"]))
-@click.option("--steps", type=int)
-@click.option("--k", "k", default=6, show_default=True, type=int, help="Trajectories per sequence (the server used 6).")
-@click.option("--seed", default=2022, show_default=True, type=int)
-@click.option("--batch-size", default=32, show_default=True, type=int)
-@click.option("--device", default="auto", show_default=True)
+@click_options(PredictOptions, ["sampler", "steps", "k", "seed", "batch_size", "device"])
 @click.pass_context
 def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, split: str, out: Path | None,
-           sampler: str | None, steps: int | None, k: int, seed: int, batch_size: int, device: str) -> None:
+           **options: Any) -> None:
     """Write, validate and score Argoverse 1 leaderboard h5 files."""
     if ctx.invoked_subcommand is not None:
         return
     from admbench.errors import AdmbenchError
-    from admbench.inference.options import PredictOptions
     from admbench.shards.catalog import manifest_seq_ids
     from admbench.submission.argoverse1_h5 import validate_submission
     from admbench.submission.predict import write_submission_for_checkpoint
@@ -39,9 +36,10 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
-    opts = PredictOptions(k=k, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size, device=device)
-    path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
-    problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=k)
+    opts = pop_options(PredictOptions, options)
+    with flags_for_options(ctx):
+        path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
+    problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=opts.k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)

@@ -9,6 +9,8 @@ from typing import Any
 import click
 
 from admbench.commands.eval import command_line
+from admbench.commands.options import click_options
+from admbench.inference.options import PredictOptions
 
 
 def _common(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -17,10 +19,7 @@ def _common(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option("--out", required=True, type=click.Path(path_type=Path), help="Directory for NAME.md/.csv/.json."),
         click.option("--shards", required=True, type=click.Path(path_type=Path), help="Shard directory."),
         click.option("--split", default="val", show_default=True),
-        click.option("--max-scenes", type=int, help="Only the first N scenes of the split."),
-        click.option("--device", default="auto", show_default=True),
-        click.option("--batch-size", default=32, show_default=True, type=int),
-        click.option("--seed", default=2022, show_default=True, type=int),
+        click_options(PredictOptions, ["max_scenes", "device", "batch_size", "seed"]),
         click.option("--paper", is_flag=True, help="Show the paper's published numbers beside ours (labelled)."),
     ]
     for opt in reversed(opts):

@@ -13,6 +13,9 @@ from typing import Any
 
 import click
 
+from admbench.commands.options import click_options, flags_for_options
+from admbench.training.config import TrainConfig
+
 
 @click.command("train")
 @click.option("--stage", type=click.IntRange(1, 2), default=1, show_default=True,
@@ -24,21 +27,10 @@ import click
 @click.option("--model", help="Zoo model (stage 1 default: adm; stage 2: the checkpoint's). See `admbench models`.")
 @click.option("--config", "config_file", type=click.Path(path_type=Path),
               help="TOML file with [model] (zoo config keys) and [train] (TrainConfig fields).")
-@click.option("--epochs", type=int, help="Epochs (default 64).")
-@click.option("--batch-size", type=int, help="Scenes per batch and rank (default 32).")
-@click.option("--lr", type=float, help="Peak AdamW learning rate, cosine to 0 (default 5e-4).")
-@click.option("--weight-decay", type=float, help="AdamW weight decay on layer weights (default 1e-4).")
-@click.option("--device", help="auto, cpu or cuda[:N] (default auto).")
-@click.option("--max-steps", type=int, help="Stop (with a checkpoint) after this many steps in total.")
 @click.option("--resume", is_flag=True, help="Continue from RUN/stage{k}.pt if present.")
-@click.option("--seed", type=int, help="Seed for init, shuffling and noise (default 2022).")
-@click.option("--train-split", help="Split to train on (default train).")
-@click.option("--val-split", help="Split for per-epoch validation ('none': no validation; default val).")
-@click.option("--val-scenes", type=int, help="Validation scenes per epoch (default 1000).")
-@click.option("--checkpoint-every", type=int, help="Steps between mid-epoch checkpoints (0: epoch ends only).")
-@click.option("--bf16/--no-bf16", default=None, help="bfloat16 autocast (for CUDA).")
-@click.option("--num-threads", type=int, help="torch.set_num_threads for this run.")
-@click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a TTY).")
+@click_options(TrainConfig, ["epochs", "batch_size", "lr", "weight_decay", "device", "max_steps", "seed",
+                             "train_split", "val_split", "val_scenes", "checkpoint_every", "bf16", "num_threads",
+                             "progress"], layered=True)
 def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
           config_file: Path | None, **flags: Any) -> None:
     """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
@@ -54,8 +46,9 @@ def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, mo
     if "val_split" in given and given["val_split"].lower() in ("none", ""):
         given["val_split"] = None
     overrides.update(given)
-    result = run_training(shards, out, stage=stage, model=model, model_config=model_cfg or None,
-                          init_from=init_from, config=overrides, resume=resume, argv=["admbench", *sys.argv[1:]])
+    with flags_for_options():
+        result = run_training(shards, out, stage=stage, model=model, model_config=model_cfg or None,
+                              init_from=init_from, config=overrides, resume=resume, argv=["admbench", *sys.argv[1:]])
     if result.checkpoint is None:  # ranks other than 0 stay quiet
         return
     last = result.epochs[-1] if result.epochs else {}

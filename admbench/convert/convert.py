@@ -29,12 +29,13 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from admbench.core.options import option
 from admbench.core.provenance import provenance
-from admbench.errors import AdmbenchError
+from admbench.errors import AdmbenchError, OptionError
 from admbench.scene.contract import RADIUS
 from admbench.scene.splits import SPLITS, canonical_split, split_name
 from admbench.shards.manifest import (
@@ -62,23 +63,58 @@ BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for file
 DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
 
 
+ON_ERROR = ("fail", "skip")
+# the options that decide the bytes of the output: recorded in the manifest as ``options``, in this order
+RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius", "row_group_size", "limit")
+
+
 @dataclass(frozen=True)
 class ConvertOptions:
-    """Everything that decides the bytes of the output (recorded in the manifest as ``options``)."""
+    """How to convert: what :func:`convert` takes and what ``admbench convert``'s flags are built from.
 
-    splits: tuple[str, ...]
-    shard_size: int = DEFAULT_SHARD_SIZE
-    formats: tuple[str, ...] = FORMATS
-    mcap_viz: bool = True
-    on_error: str = "fail"
-    radius: float = RADIUS
-    row_group_size: int = 1024
-    limit: int | None = None  # first N scenes only (benchmarks, quick looks)
+    The fields in :data:`RECORDED` decide the output and are written to the manifest (a resumed
+    or merged run must share them); the others only decide how the work is carried out."""
+
+    splits: tuple[str, ...] | None = option(
+        None, "Comma-separated splits (train,val,test_obs,forecasting_sample or test,sample); default: all found.",
+        flag="--split")
+    workers: int = option(1, "Worker processes.")
+    shard_size: int = option(DEFAULT_SHARD_SIZE, "Scenes per shard (worker memory grows with it).")
+    num_partitions: int = option(1, "Split the shards over this many independent runs (e.g. machines).")
+    partition: int = option(0, "Which partition this run converts.")
+    formats: tuple[str, ...] = option(FORMATS, "Comma-separated: parquet, mcap.", flag="--format")
+    mcap_viz: bool = option(True, "Write the Foxglove channels (/scene/lanes, /scene/actors) into MCAP shards.")
+    on_error: str = option("fail", "fail: stop at the first bad scene; skip: convert the rest and list rejects "
+                           "in errors.jsonl.", choices=ON_ERROR)
+    overwrite: bool = option(False, "Delete an existing run in --out and start over.")
+    radius: float = option(RADIUS, "Lane radius (m) around actors (HiVT's local radius).", cli=False)
+    row_group_size: int = option(1024, "Scenes per Parquet row group.", cli=False)
+    limit: int | None = option(None, "First N scenes only (sorted ids, splits in order; benchmarks, quick looks).",
+                               cli=False)
+    progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
+    buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
+
+    def check(self) -> None:
+        """Reject values that cannot convert, naming the field."""
+        if self.shard_size < 1:
+            raise OptionError("shard_size", f"must be at least 1 (got {self.shard_size})")
+        if self.workers < 1:
+            raise OptionError("workers", f"must be at least 1 (got {self.workers})")
+        if self.num_partitions < 1:
+            raise OptionError("num_partitions", f"must be at least 1 (got {self.num_partitions})")
+        if not 0 <= self.partition < self.num_partitions:
+            raise OptionError("partition", f"must be in [0, {self.num_partitions}) for {self.num_partitions} "
+                              f"partition(s) (got {self.partition})")
+        if not any(f in self.formats for f in FORMATS):
+            raise OptionError("formats", f"must name at least one of {', '.join(FORMATS)}")
+        if self.on_error not in ON_ERROR:
+            raise OptionError("on_error", f"must be fail or skip (got {self.on_error!r})")
+        if self.limit is not None and self.limit < 1:
+            raise OptionError("limit", f"must be at least 1 (got {self.limit})")
 
     def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["splits"], d["formats"] = list(self.splits), list(self.formats)
-        return d
+        """The recorded options, as the manifest stores them."""
+        return {name: list(v) if isinstance(v := getattr(self, name), tuple) else v for name in RECORDED}
 
 
 @dataclass
@@ -378,44 +414,26 @@ def convert(
     roots: Sequence[Path],
     maps: Path,
     out: Path,
+    options: ConvertOptions | None = None,
     *,
-    splits: Iterable[str] | None = None,
-    workers: int = 1,
-    shard_size: int = DEFAULT_SHARD_SIZE,
-    partition: tuple[int, int] = (0, 1),
-    formats: Sequence[str] = FORMATS,
-    mcap_viz: bool = True,
-    on_error: str = "fail",
-    overwrite: bool = False,
-    radius: float = 50.0,
-    progress: bool | None = None,
-    buffer_bytes: int = BUFFER_BYTES,
     hdmap: Any = None,
-    limit: int | None = None,
 ) -> dict[str, Any]:
     """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
 
-    ``partition=(I, P)`` converts every P-th shard starting at I and writes
+    ``options.partition`` of ``num_partitions`` converts every P-th shard starting at I and writes
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
-    ``progress=None`` shows a bar only on a terminal. ``hdmap`` reuses an already opened
-    :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests, benchmarks). ``limit`` keeps
-    only the first ``limit`` scenes (sorted ids, splits in order), recorded in the options.
+    ``hdmap`` reuses an already opened :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests,
+    benchmarks). Errors in ``options`` name the field (:class:`~admbench.errors.OptionError`).
     """
     from admbench.datasets.argoverse1.sources import discover_sources
     from admbench.maps.hdmap import HDMap
 
-    if shard_size < 1:
-        raise AdmbenchError(f"--shard-size must be at least 1 (got {shard_size})")
-    if workers < 1:
-        raise AdmbenchError(f"--workers must be at least 1 (got {workers})")
-    pi, pn = partition
-    if pn < 1 or not 0 <= pi < pn:
-        raise AdmbenchError(f"--partition must be in [0, {pn}) with --num-partitions {pn} (got {pi})")
-    formats = tuple(f for f in FORMATS if f in formats)
-    if not formats:
-        raise AdmbenchError(f"--format must name at least one of {', '.join(FORMATS)}")
-    if on_error not in ("fail", "skip"):
-        raise AdmbenchError(f"--on-error must be fail or skip (got {on_error!r})")
+    options = options or ConvertOptions()
+    options.check()
+    workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
+    overwrite, progress, buffer_bytes = options.overwrite, options.progress, options.buffer_bytes
+    partition = (options.partition, options.num_partitions)
+    formats = tuple(f for f in FORMATS if f in options.formats)
     roots = [Path(r) for r in roots]
     for r in roots:
         if not r.exists():
@@ -424,7 +442,7 @@ def convert(
     if not maps.is_dir():
         raise AdmbenchError("map directory not found", maps)
     out = Path(out)
-    wanted = normalise_splits(splits)
+    wanted = normalise_splits(options.splits)
     sources = discover_sources(roots, wanted)
     by_split = {canonical_split(k): v for k, v in sources.items()}
     if wanted is not None:
@@ -433,8 +451,7 @@ def convert(
             raise AdmbenchError(f"split(s) {', '.join(missing)} not found under {', '.join(map(str, roots))}")
     if not by_split:
         raise AdmbenchError(f"no Argoverse 1 split found under {', '.join(map(str, roots))}")
-    options = ConvertOptions(splits=tuple(s for s in SPLIT_ORDER if s in by_split), shard_size=shard_size,
-                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit)
+    options = replace(options, splits=tuple(s for s in SPLIT_ORDER if s in by_split), formats=formats)
     inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
     started = time.perf_counter()
     runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
@@ -452,7 +469,7 @@ def convert(
                 seq_ids[split] = sorted(seq_ids[split])[:max(left, 0)]
                 left -= len(seq_ids[split])
             seq_ids = {k: v for k, v in seq_ids.items() if v}
-            options = ConvertOptions(**{**asdict(options), "splits": tuple(seq_ids)})
+            options = replace(options, splits=tuple(seq_ids))
         _prepare_out(out, options, inputs, overwrite)
         for split, listing in listings.items():
             if listing:  # a fresh listing (none saved, or the archive changed)

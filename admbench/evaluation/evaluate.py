@@ -9,12 +9,13 @@ city-frame forecasts by descending probability) then :func:`admbench.evaluation.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from admbench.core.device import resolve_device
 from admbench.evaluation.outputs import write_eval_outputs
 from admbench.evaluation.score import score
 from admbench.inference.load import load_model_or_baseline
@@ -46,6 +47,7 @@ def evaluate(
     """Predict and score: the library form of ``admbench eval`` (``city_map``: an HDMap, needed for
     DAC and for ``noise_std > 0``)."""
     opts = opts or PredictOptions()
+    opts = replace(opts, device=resolve_device(opts.device))  # the summary records the device used
     pred = predict(model, scenes, opts, city_map=city_map, progress=progress)
     per_actor, metrics = score(pred, ks, city_maps=city_map)
     summary: dict[str, Any] = {
@@ -76,7 +78,6 @@ def evaluate_checkpoint(
 ) -> EvalResult:
     """``admbench eval``: load, run over ``shards/<split>``, score, and (with ``out``) write
     ``per_actor.parquet``, ``summary.json`` and ``summary.md`` there."""
-    from admbench.core.device import resolve_device
     from admbench.core.progress import progress_bar
     from admbench.maps.load import load_city_maps
     from admbench.shards.catalog import iter_shard_scenes, split_size

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from admbench.core.device import resolve_device
 from admbench.data.batch import Batch, collate
 from admbench.errors import AdmbenchError
 from admbench.inference.forecast import BatchForecast, forecast_batch, select_actors, sync
@@ -77,7 +78,7 @@ def predict(
     opts.check()
     if opts.noise_std > 0 and city_map is None:
         raise AdmbenchError("--noise-std needs the HD map (--maps): noisy scenes are framed again")
-    device = torch.device(opts.device)
+    device = torch.device(resolve_device(opts.device))
     model.eval().to(device)
     gen = torch.Generator(device=device)
     gen.manual_seed(opts.seed)
@@ -146,7 +147,7 @@ def predict_agent(model: ForecastModel, scene: Scene, opts: PredictOptions) -> t
     """One scene's AGENT: ``(K forecasts [K,30,2] in the scene frame by descending probability,
     probabilities [K] summing to 1)``; uniform probabilities for a model that does not rank."""
     opts.check()
-    device = torch.device(opts.device)
+    device = torch.device(resolve_device(opts.device))
     model.eval().to(device)
     batch = collate([scene]).to(device)
     gen = torch.Generator(device=device)

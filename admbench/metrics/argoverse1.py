@@ -27,10 +27,11 @@ from typing import Protocol
 import numpy as np
 
 from admbench.errors import AdmbenchError
+from admbench.scene.contract import NUM_FUTURE
 
 LOW_PROB_THRESHOLD = 0.05  # the official LOW_PROB_THRESHOLD_FOR_METRICS: -ln p is capped at -ln 0.05
 MISS_THRESHOLD = 2.0  # leaderboard setting (the official unit tests use 1.0)
-HORIZON = 30
+HORIZON = NUM_FUTURE  # the official horizon: 30 steps, 3 s
 MAX_GUESSES = 6
 LEADERBOARD_KS = (1, 3, 6)  # the server reported minADE/minFDE/MR/DAC at these K
 

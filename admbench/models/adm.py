@@ -27,8 +27,7 @@ from admbench.models.heads import ModeHeads
 from admbench.models.losses import best_of_k, laplace_nll, masked_mean, soft_target_ce, summed_l2
 from admbench.models.samplers import ADMSampler, Sampler, make_sampler
 from admbench.models.targets import local_future
-
-NUM_FUTURE = 30
+from admbench.scene.contract import NUM_FUTURE
 
 
 def build_encoder(c) -> HiVTEncoder:  # noqa: ANN001 - any EncoderConfig

@@ -13,8 +13,7 @@ import torch
 from torch import nn
 
 from admbench.models.layers import init_weights, mlp, sinusoidal_embedding
-
-NUM_FUTURE = 30
+from admbench.scene.contract import NUM_FUTURE
 
 
 class ContextSquash(nn.Module):

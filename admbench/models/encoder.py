@@ -25,9 +25,10 @@ from admbench.models.layers import (
     SingleInputEmbedding,
     init_weights,
 )
-from admbench.scene.contract import RADIUS
-
-NUM_HISTORY = 20
+from admbench.scene.contract import (
+    NUM_HISTORY,  # noqa: E402
+    RADIUS,
+)
 
 
 @dataclass

@@ -20,8 +20,7 @@ import torch
 from torch import nn
 
 from admbench.models.layers import init_weights, mlp
-
-NUM_FUTURE = 30
+from admbench.scene.contract import NUM_FUTURE
 
 
 @dataclass

@@ -11,8 +11,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from admbench.models.layers import init_weights, mlp
+from admbench.scene.contract import NUM_FUTURE
 
-NUM_FUTURE = 30
 MIN_SCALE = 1e-3
 
 

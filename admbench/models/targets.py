@@ -7,8 +7,7 @@ import torch
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.encoder import rotate
-
-NUM_HISTORY = 20
+from admbench.scene.contract import NUM_HISTORY
 
 
 def local_future(batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:

@@ -81,7 +81,8 @@ class Plan:
 def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -> Costs:
     """Measure training and inference costs on ``shards`` (see the module docstring)."""
     from admbench.bench.train import measure
-    from admbench.inference import SamplerOptions, time_predict
+    from admbench.inference.options import SamplerOptions
+    from admbench.inference.timing import time_predict
     from admbench.maps.load import load_city_maps
     from admbench.models.checkpoint import build_model_from_dict
     from admbench.reports.scenes import load_eval_scenes, run_metrics

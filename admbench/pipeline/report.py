@@ -13,8 +13,7 @@ from typing import Any
 from admbench.core.atomic import write_atomic
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
-
-TABLE_NAMES = ("accuracy", "inference-time", "ablation", "robustness")
+from admbench.reports import TABLES
 
 
 def headline(tables: Path) -> dict[str, Any]:
@@ -129,7 +128,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         "## Tables",
         "",
     ]
-    for name in TABLE_NAMES:
+    for name in TABLES:  # the registry's order: accuracy first, as the paper reads
         md = out / "tables" / f"{name}.md"
         if not md.is_file():
             continue

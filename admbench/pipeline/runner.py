@@ -34,7 +34,6 @@ from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
 
 MARKERS = ".pipeline"
-TABLE_NAMES = ("inference-time", "accuracy", "ablation", "robustness")
 PUBLISHED_SUFFIXES = (".md", ".csv", ".png")  # what goes from work/tables to out/tables
 
 
@@ -253,11 +252,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
 
     def convert() -> dict[str, Any]:
+        from admbench.convert.convert import ConvertOptions
         from admbench.convert.convert import convert as run_convert
 
-        man = run_convert([root], maps, shards, splits=("train", "val", "test"), workers=workers,
-                          formats=("parquet",), mcap_viz=False, progress=False,
-                          overwrite=redo_shards and shards.is_dir())
+        opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
+                              progress=False, overwrite=redo_shards and shards.is_dir())
+        man = run_convert([root], maps, shards, opts)
         return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()}}
 
     steps.run("convert", [shards / "manifest.json"], convert, clear=False)
@@ -368,11 +368,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     files = [renders / f"val-{i}.png" for i in ids] + ([renders / f"val-{ids[0]}.mcap"] if prof.render_mcap else [])
 
     def render_all() -> dict[str, Any]:
+        from admbench.inference.options import PredictOptions
         from admbench.render import render_checkpoint
 
         for f in files:
-            render_checkpoint(adm2, shards, int(f.stem.split("-", 1)[1]), f, split="val", seed=prof.seed,
-                              device=device)
+            render_checkpoint(adm2, shards, int(f.stem.split("-", 1)[1]), f, split="val",
+                              opts=PredictOptions(seed=prof.seed, device=device, batch_size=1))
         return {"files": [str(f) for f in files]}
 
     steps.run("render", files, render_all)

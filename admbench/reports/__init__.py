@@ -7,9 +7,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+# the one list of tables: name -> (module, builder), in the order the reports present them
 TABLES: dict[str, tuple[str, str]] = {
-    "inference-time": ("admbench.reports.inference_time", "inference_time_table"),
     "accuracy": ("admbench.reports.accuracy", "accuracy_table"),
+    "inference-time": ("admbench.reports.inference_time", "inference_time_table"),
     "ablation": ("admbench.reports.ablation", "ablation_table"),
     "robustness": ("admbench.reports.robustness", "robustness_table"),
 }

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from admbench.core.device import resolve_device
-from admbench.inference import SamplerOptions, time_predict
+from admbench.inference.options import SamplerOptions
+from admbench.inference.timing import time_predict
 from admbench.reports import paper
 from admbench.reports.common import Table
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from admbench.core.options import option
 from admbench.errors import AdmbenchError
 
 # Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
@@ -25,27 +26,28 @@ LOCKED_ON_RESUME = ("epochs", "batch_size", "lr", "weight_decay", "seed", "shuff
 class TrainConfig:
     """Everything about a training run that is not the model (defaults: HiVT's train.py / ADM)."""
 
-    epochs: int = 64
-    batch_size: int = 32
-    lr: float = 5e-4
-    weight_decay: float = 1e-4
-    seed: int = 2022
-    device: str = "auto"  # auto | cpu | cuda | cuda:N
-    max_steps: int | None = None  # stop (and checkpoint) after this many optimiser steps in total
-    checkpoint_every: int = 1000  # steps between mid-epoch checkpoints (0: epoch ends only)
-    train_split: str = "train"
-    val_split: str | None = "val"  # None or "": no validation, no -best checkpoint
-    val_scenes: int | None = 1000  # cap on validation scenes per epoch (None: the whole split)
-    val_k: int = 6
-    val_sampler: str | None = None  # model default when None
-    val_steps: int | None = None
-    shuffle: bool = True
-    drop_last: bool = False
-    bf16: bool = False  # autocast to bfloat16 (meant for CUDA)
-    num_threads: int | None = None  # torch.set_num_threads
-    deterministic: bool = True  # torch.use_deterministic_algorithms on CPU
-    find_unused_parameters: bool = True  # DDP: tolerate trainable parameters a stage's loss skips
-    progress: bool | None = None  # tqdm bar; None: only on a TTY
+    epochs: int = option(64, "Epochs")
+    batch_size: int = option(32, "Scenes per batch and rank")
+    lr: float = option(5e-4, "Peak AdamW learning rate, cosine to 0")
+    weight_decay: float = option(1e-4, "AdamW weight decay on layer weights")
+    seed: int = option(2022, "Seed for init, shuffling and noise")
+    device: str = option("auto", "auto, cpu or cuda[:N]")
+    max_steps: int | None = option(None, "Stop (with a checkpoint) after this many optimiser steps in total")
+    checkpoint_every: int = option(1000, "Steps between mid-epoch checkpoints (0: epoch ends only)")
+    train_split: str = option("train", "Split to train on")
+    val_split: str | None = option("val", "Split for per-epoch validation ('none': no validation, no -best "
+                                   "checkpoint)")
+    val_scenes: int | None = option(1000, "Validation scenes per epoch (None: the whole split)")
+    val_k: int = option(6, "Forecasts per AGENT in validation", cli=False)
+    val_sampler: str | None = option(None, "Validation sampler (None: the model's default)", cli=False)
+    val_steps: int | None = option(None, "Validation sampler steps", cli=False)
+    shuffle: bool = option(True, "Shuffle the training scenes each epoch", cli=False)
+    drop_last: bool = option(False, "Drop the last incomplete batch", cli=False)
+    bf16: bool = option(False, "bfloat16 autocast (meant for CUDA)")
+    num_threads: int | None = option(None, "torch.set_num_threads for this run")
+    deterministic: bool = option(True, "torch.use_deterministic_algorithms on CPU", cli=False)
+    find_unused_parameters: bool = option(True, "DDP: tolerate trainable parameters a stage's loss skips", cli=False)
+    progress: bool | None = option(None, "Progress bar (None: only on a TTY)")
 
     def __post_init__(self) -> None:
         if self.val_split == "":

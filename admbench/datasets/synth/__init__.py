@@ -25,11 +25,12 @@ from admbench.datasets.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.datasets.synth.mapfiles import write_map_files
 from admbench.datasets.synth.traffic import NUM_STEPS, route_library, simulate_batch
 from admbench.errors import AdmbenchError
+from admbench.scene.contract import NUM_HISTORY
 
 SPLITS = ("train", "val", "test_obs")
 CITIES = ("PIT", "MIA")
 BATCH = 512  # scenes simulated together (fixed: it is part of what the seed means)
-OBS_STEPS = 20  # test_obs keeps the first 20 timestamps
+OBS_STEPS = NUM_HISTORY  # test_obs keeps the observed timestamps only
 
 __all__ = ["write_synthetic_root", "split_counts", "CITIES", "SPLITS"]
 

@@ -20,9 +20,9 @@ from functools import lru_cache
 import numpy as np
 
 from admbench.datasets.synth.network import RoadNetwork, build_network
+from admbench.scene.contract import NUM_HISTORY, NUM_STEPS
 
-NUM_STEPS = 50
-PRESENT = 19  # index of the last observed step
+PRESENT = NUM_HISTORY - 1  # index of the last observed step
 ROUTE_LEN = 320.0  # m of each route
 DS = 0.5  # m between route samples
 V_MAX = 19.5  # m/s (below the 20 m/s bound with room for tracking noise)

@@ -1,0 +1,243 @@
+"""The layout keeps the data flow of docs/architecture.md: every import runs down the flow, no room
+outgrows a quarter of the code, and each cross-cutting concept has one definition.
+
+The imports are read with ``ast`` (module-level and function-level alike, ``TYPE_CHECKING`` blocks
+included), so a lazy import against the flow is caught as well as an eager one. The "one
+definition" checks search the source text, as ``git grep`` would, and name the offending lines.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import re
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "admbench"
+
+# The flow, upstream first: a room may import itself and any room of a lower rank, nothing else.
+# Rooms that share a rank are siblings and do not import each other.
+FLOW: list[tuple[str, ...]] = [
+    ("__init__", "errors"),
+    ("core",),
+    ("scene",),
+    ("maps",),
+    ("datasets",),
+    ("shards",),
+    ("convert",),
+    ("data",),
+    ("models",),
+    ("inference",),
+    ("metrics",),
+    ("training",),
+    ("evaluation",),
+    ("reports", "submission", "render"),
+    ("bench",),
+    ("pipeline",),
+    ("commands",),
+    ("cli", "train"),
+    ("__main__",),
+]
+# Imports against the flow that another task is removing: file -> (imported module, why). The test
+# fails once such an import is gone, so this list cannot go stale.
+KNOWN_EXCEPTIONS: dict[str, tuple[str, str]] = {
+    "admbench/shards/catalog.py": ("admbench.data.reader", "temporary home of the split catalogue; ShardSet "
+                                   "(task shards) replaces it"),
+}
+RANK = {room: i for i, rooms in enumerate(FLOW) for room in rooms}
+MAX_SHARE = 0.25  # no room may hold more than this share of the package's lines
+
+
+@functools.cache
+def _modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+@functools.cache
+def _lines(path: Path) -> list[str]:
+    return path.read_text().splitlines()
+
+
+def room_of(path: Path) -> str:
+    """The room a file belongs to: its top-level folder, or its stem for a top-level module."""
+    parts = path.relative_to(PACKAGE).parts
+    return parts[0] if len(parts) > 1 else Path(parts[0]).stem
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(["admbench", *parts])
+
+
+def imports_of(source: str, package: str) -> list[tuple[int, str, str]]:
+    """``(line, imported module, its room)`` for every admbench import in ``source``, a module of
+    ``package`` (against which relative imports are resolved)."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - node.level + 1]
+                names = [".".join([*base, *([node.module] if node.module else [])])]
+            else:
+                names = [node.module or ""]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "admbench":
+                found.append((node.lineno, name, parts[1] if len(parts) > 1 else "__init__"))
+    return found
+
+
+def imported_rooms(path: Path) -> list[tuple[int, str, str]]:
+    """:func:`imports_of` for one file of the package."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    return imports_of(path.read_text(), package)
+
+
+def flow_violations() -> tuple[list[str], set[str]]:
+    """``(imports against the flow, KNOWN_EXCEPTIONS entries that were seen)``."""
+    problems, excused = [], set()
+    for path in _modules():
+        room = room_of(path)
+        rel = str(path.relative_to(PACKAGE.parent))
+        assert room in RANK, f"{rel}: room {room!r} is not in the flow (add it to FLOW)"
+        for line, name, target in imported_rooms(path):
+            if target == room:
+                continue
+            if KNOWN_EXCEPTIONS.get(rel, ("",))[0] == name:
+                excused.add(rel)
+                continue
+            if target not in RANK:
+                problems.append(f"{path.relative_to(PACKAGE.parent)}:{line} imports {name}: unknown room")
+            elif RANK[target] >= RANK[room]:
+                problems.append(f"{path.relative_to(PACKAGE.parent)}:{line} ({room}) imports {name} ({target}): "
+                                "against the flow" if RANK[target] > RANK[room] else
+                                f"{path.relative_to(PACKAGE.parent)}:{line} ({room}) imports its sibling {name}")
+    return problems, excused
+
+
+def test_the_checker_sees_relative_and_lazy_imports() -> None:
+    """The import reader itself: lazy (function-level), relative and TYPE_CHECKING imports are found."""
+    assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors"}
+    code = ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from admbench.render import render\n"
+            "def f():\n    from admbench.models.zoo import build_model\n\nfrom .frames import build_scene\n")
+    got = sorted((name, room) for _, name, room in imports_of(code, "admbench.scene"))
+    assert got == [("admbench.models.zoo", "models"), ("admbench.render", "render"), ("admbench.scene.frames", "scene")]
+
+
+def test_every_import_runs_down_the_flow() -> None:
+    problems, excused = flow_violations()
+    assert not problems, "imports against docs/architecture.md's flow:\n" + "\n".join(problems)
+    stale = sorted(set(KNOWN_EXCEPTIONS) - excused)
+    assert not stale, f"KNOWN_EXCEPTIONS no longer needed (remove them): {stale}"
+
+
+def test_no_room_holds_more_than_a_quarter_of_the_code() -> None:
+    lines: dict[str, int] = {}
+    for path in _modules():
+        lines[room_of(path)] = lines.get(room_of(path), 0) + len(path.read_text().splitlines())
+    total = sum(lines.values())
+    too_big = {room: f"{n / total:.0%}" for room, n in lines.items() if n > MAX_SHARE * total}
+    assert not too_big, f"rooms over {MAX_SHARE:.0%} of {total} lines: {too_big}"
+
+
+def test_the_docs_name_every_room() -> None:
+    doc = (PACKAGE.parent / "docs" / "architecture.md").read_text()
+    rooms = {room_of(p) for p in _modules() if p.parent != PACKAGE} | {"errors", "render", "cli"}
+    missing = sorted(r for r in rooms if f"`{r}" not in doc)
+    assert not missing, f"docs/architecture.md does not describe: {missing}"
+
+
+# --- one definition of each concept ----------------------------------------------------------------
+
+
+def grep(pattern: str, *, exclude_comments: bool = True) -> list[str]:
+    """``path:line: text`` for every line of the package matching the regular expression."""
+    rx = re.compile(pattern)
+    hits = []
+    for path in _modules():
+        for i, text in enumerate(_lines(path), 1):
+            code = text.split("#", 1)[0] if exclude_comments else text
+            if rx.search(code):
+                hits.append(f"{path.relative_to(PACKAGE.parent)}:{i}: {text.strip()}")
+    return hits
+
+
+def _only_in(hits: list[str], *allowed: str) -> list[str]:
+    """The hits outside ``allowed`` (files, or folders ending in ``/``)."""
+    return [h for h in hits if not any(h.startswith(f"admbench/{a}" if a.endswith("/") else f"admbench/{a}:")
+                                       for a in allowed)]
+
+
+CONCEPTS = {
+    # concept: (pattern, the files allowed to hold it)
+    "rename into place (atomic write)": (r"os\.replace\(|os\.rename\(|\.rename\(|\btmp\w*\.replace\(",
+                                         ("core/atomic.py",)),
+    "fsync": (r"os\.fsync\(", ("core/atomic.py",)),
+    "device resolver": (r"def resolve_device\b", ("core/device.py",)),
+    "miss threshold": (r"\b2\.0\b.*(miss|MISS)|(miss|MISS)\w*\s*[:=][^=]*\b2\.0\b|MISS_THRESHOLD\w*\s*=",
+                       ("metrics/argoverse1.py",)),
+    "lane radius 50 m": (r"\b50\.0\b(?!\s*\*)", ("scene/contract.py", "datasets/synth/network.py")),
+    "split aliases": (r"[\"'](forecasting_sample|test_obs)[\"']\s*:\s*[\"'](sample|test)[\"']", ("scene/splits.py",)),
+    "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d",
+                                ("scene/contract.py",)),
+    "model.predict outside inference": (r"\.predict\(", ("inference/", "models/")),
+    "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
+                    r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
+    "benchmark registry": (r"^\s*BENCHMARKS\s*[:=]", ("bench/__init__.py",)),
+}
+
+
+@pytest.mark.parametrize("concept", list(CONCEPTS))
+def test_one_definition(concept: str) -> None:
+    pattern, allowed = CONCEPTS[concept]
+    stray = _only_in(grep(pattern), *allowed)
+    assert not stray, f"{concept}: defined outside {', '.join(allowed)}:\n" + "\n".join(stray)
+
+
+def test_the_one_definitions_exist() -> None:
+    """Each concept's home really defines it (so the checks above cannot pass on an empty search)."""
+    from admbench.core.atomic import write_atomic
+    from admbench.core.device import resolve_device
+    from admbench.metrics.argoverse1 import MISS_THRESHOLD
+    from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, RADIUS
+    from admbench.scene.splits import SPLIT_ALIASES
+
+    assert callable(write_atomic) and callable(resolve_device)
+    assert (MISS_THRESHOLD, RADIUS, NUM_HISTORY, NUM_FUTURE) == (2.0, 50.0, 20, 30)
+    assert SPLIT_ALIASES["test_obs"] == "test" and SPLIT_ALIASES["forecasting_sample"] == "sample"
+    for concept, (pattern, allowed) in CONCEPTS.items():
+        if concept in ("fsync", "model.predict outside inference"):
+            continue
+        assert grep(pattern), f"{concept}: the pattern finds nothing, not even its home ({allowed})"
+
+
+def test_option_defaults_live_on_the_dataclasses() -> None:
+    """The click layer restates no default of an options dataclass (e.g. ``--shard-size`` 512)."""
+    import click
+
+    from admbench.commands.convert import convert
+    from admbench.commands.eval import eval_
+    from admbench.convert.convert import ConvertOptions
+    from admbench.inference.options import PredictOptions
+
+    for command, cls in ((convert, ConvertOptions), (eval_, PredictOptions)):
+        params = {p.name: p for p in command.params if isinstance(p, click.Option)}
+        for f in __import__("dataclasses").fields(cls):
+            if not f.metadata.get("cli"):
+                continue
+            assert f.name in params, f"{cls.__name__}.{f.name} has no flag on {command.name}"
+            default = params[f.name].default
+            want = ",".join(f.default) if isinstance(f.default, tuple) else f.default
+            assert default == want, f"{command.name} {params[f.name].opts[0]}: default {default!r} != {want!r}"
+            assert params[f.name].help == f.metadata["help"]
+    assert not grep(r"default=512\b|DEFAULT_SHARD_SIZE", exclude_comments=True) or all(
+        "convert/convert.py" in h for h in grep(r"default=512\b|DEFAULT_SHARD_SIZE"))
