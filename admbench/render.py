@@ -243,7 +243,7 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))
     opts.check()
-    model, _ = load_model_or_baseline(checkpoint, opts.device)
+    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
     (scene,) = load_scenes(shards, split, [int(seq_id)])
     traj, probs = predict_agent(model, scene, opts)
     pred = ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)

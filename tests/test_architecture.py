@@ -241,3 +241,32 @@ def test_option_defaults_live_on_the_dataclasses() -> None:
             assert params[f.name].help == f.metadata["help"]
     assert not grep(r"default=512\b|DEFAULT_SHARD_SIZE", exclude_comments=True) or all(
         "convert/convert.py" in h for h in grep(r"default=512\b|DEFAULT_SHARD_SIZE"))
+
+
+def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> None:
+    """``OptionError`` names the dataclass field; the command reports the flag the user typed."""
+    from click.testing import CliRunner
+
+    from admbench.cli import cli
+    from admbench.convert.convert import ConvertOptions, convert
+    from admbench.errors import AdmbenchError, OptionError
+    from admbench.inference.options import PredictOptions
+
+    with pytest.raises(OptionError, match=r"^shard_size must be at least 1 \(got 0\)$"):
+        convert([tmp_path], tmp_path, tmp_path / "out", ConvertOptions(shard_size=0))
+    with pytest.raises(OptionError, match=r"^batch_size must be >= 1, got 0$"):
+        PredictOptions(batch_size=0).check()
+    runs = {
+        "--shard-size must be at least 1 (got 0)": ["convert", "--root", str(tmp_path), "--maps", str(tmp_path),
+                                                    "--out", str(tmp_path / "o"), "--shard-size", "0"],
+        "--batch-size must be >= 1, got 0": ["eval", "--checkpoint", "cv", "--shards", str(tmp_path),
+                                             "--device", "cpu", "--batch-size", "0"],
+        "--partition must be in [0, 2) for 2 partition(s) (got 5)": [
+            "convert", "--root", str(tmp_path), "--maps", str(tmp_path), "--out", str(tmp_path / "o"),
+            "--num-partitions", "2", "--partition", "5"],
+    }
+    for message, args in runs.items():
+        res = CliRunner().invoke(cli, args)
+        assert isinstance(res.exception, AdmbenchError) and not isinstance(res.exception, OptionError), res.output
+        assert str(res.exception) == message
+    assert not list((tmp_path).glob("o*")), "nothing may be written for a bad option"

@@ -192,3 +192,18 @@ def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real
     clean = evaluate(cv, scenes, EvalOptions())
     np.testing.assert_array_equal(noisy.predictions.ground_truth, clean.predictions.ground_truth)
     assert noisy.summary["metrics"]["K=1"]["minFDE"] != clean.summary["metrics"]["K=1"]["minFDE"]
+
+
+def test_a_model_with_another_radius_than_its_shards_is_refused(tmp_path: Path) -> None:
+    """The shards keep lanes within the radius they were converted with; a model configured with
+    another radius would silently see lanes cut there, so loading it against them is refused."""
+    from admbench.inference.load import check_fits_shards, load_model_or_baseline
+    from admbench.models.zoo import build_model
+
+    (tmp_path / "manifest.json").write_text(json.dumps({"options": {"radius": 30.0}}))
+    with pytest.raises(AdmbenchError, match=r"manifest.json: model 'adm' uses a lane radius of 50 m but these "
+                                            r"shards were converted with radius 30 m"):
+        check_fits_shards(build_model("adm", {"hidden": 16}), tmp_path)
+    check_fits_shards(build_model("adm", {"hidden": 16, "radius": 30.0}), tmp_path)  # same radius: fine
+    model, meta = load_model_or_baseline("cv", "cpu", shards=tmp_path)  # no lanes, no radius: fine
+    assert meta["checkpoint"] is None and model.name == "cv"

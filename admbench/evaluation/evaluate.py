@@ -84,7 +84,7 @@ def evaluate_checkpoint(
 
     opts = opts or PredictOptions()
     opts.device = resolve_device(opts.device)
-    model, meta = load_model_or_baseline(checkpoint, opts.device)
+    model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shards)
     city_map = load_city_maps(maps)
     total = split_size(shards, split)
     if opts.max_scenes is not None:

@@ -35,5 +35,6 @@ def run_metrics(model: ForecastModel, scenes: list[Scene], *, k: int = 6, sample
     return result.summary["metrics"][f"K={k}"]
 
 
-def load(checkpoint: str | Path, device: str) -> tuple[ForecastModel, dict[str, Any]]:
-    return load_model_or_baseline(checkpoint, device)
+def load(checkpoint: str | Path, device: str, shards: str | Path | None = None) -> tuple[ForecastModel, dict[str, Any]]:
+    """A table's model (checkpoint or ``cv``), refused unless it fits ``shards`` (see inference.load)."""
+    return load_model_or_baseline(checkpoint, device, shards=shards)

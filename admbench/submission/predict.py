@@ -28,7 +28,7 @@ def write_submission_for_checkpoint(
     opts = opts or PredictOptions()
     opts.agents = "focal"
     opts.device = resolve_device(opts.device)
-    model, _ = load_model_or_baseline(checkpoint, opts.device)
+    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
     with progress_bar(split_size(shards, split), f"predict {split}") as bar:
         pred = predict(model, iter_shard_scenes(shards, split), opts, progress=bar.update)
     order = np.argsort(pred.seq_id, kind="stable")

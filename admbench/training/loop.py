@@ -276,6 +276,10 @@ class _Run:
         self.stored, self.shards, self.argv = stored, shards, argv
         seed_everything(cfg.seed)  # model initialisation is the same on every rank and every run
         self.model = self._build_model(model, model_config)
+        if shards is not None:
+            from admbench.inference.load import check_fits_shards
+
+            check_fits_shards(self.model, shards)  # a radius other than the shards' is refused
         self.model_name = self.model.name
         self.model_config = model_config_dict(self.model)
         if stage not in self.model.stages:
