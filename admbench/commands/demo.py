@@ -19,7 +19,7 @@ import click
 def demo(out: Path, quick: bool, budget_minutes: float | None, seed: int, device: str, num_threads: int | None,
          fresh: bool) -> None:
     """Run the whole pipeline on a synthetic city."""
-    from admbench.commands.eval import command_line
+    from admbench.commands.invocation import command_line
     from admbench.pipeline import run_pipeline
 
     result = run_pipeline(out / "data" / "synthetic", None, out, profile="demo-quick" if quick else "demo",

@@ -26,7 +26,7 @@ import click
 def reproduce(root: Path, maps: Path | None, out: Path, work: Path | None, budget_minutes: float | None,
               seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool) -> None:
     """Regenerate the reference results on real Argoverse 1 scenes."""
-    from admbench.commands.eval import command_line
+    from admbench.commands.invocation import command_line
     from admbench.pipeline import run_pipeline
 
     work = work if work is not None else Path("work") / out.name

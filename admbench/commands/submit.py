@@ -11,7 +11,7 @@ from typing import Any
 
 import click
 
-from admbench.commands.eval import command_line
+from admbench.commands.invocation import command_line
 from admbench.commands.options import click_options, flags_for_options, pop_options
 from admbench.inference.options import PredictOptions
 
