@@ -14,8 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.inference.options import SamplerOptions
+from admbench.inference.timing import time_predict
 from admbench.reports import paper
-from admbench.reports.common import Table, time_predict
+from admbench.reports.common import Table
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics
 
 COLUMNS = ["method", "steps", "model", "scenes", "minADE", "minFDE", "MR", "ms", "ms_p90", "timed_scenes"]
@@ -42,21 +44,22 @@ def inference_time_table(
     scenes = load_eval_scenes(shards, split, max_scenes)
     n_ddpm = len(scenes) if ddpm_max_scenes is None else min(ddpm_max_scenes, len(scenes))
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]
-    m1, _ = load(stage1, device)
-    m2, _ = load(stage2, device)
+    m1, _ = load(stage1, device, shards)
+    m2, _ = load(stage2, device, shards)
     ddpm_steps = int(getattr(m1.config, "diffusion_steps", 1000))  # DDPM always runs the full chain
     plan = [("DDPM", None, m1, "stage 1", "ddpm", n_ddpm)]
     plan += [("DDIM", s, m1, "stage 1", "ddim", len(scenes)) for s in ddim_steps]
     plan += [("ADM", adm_steps, m2, "stage 2", "adm", len(scenes))]
     if hivt is not None:
-        mh, _ = load(hivt, device)
+        mh, _ = load(hivt, device, shards)
         plan.append(("HiVT", None, mh, "one pass", None, len(scenes)))
     rows = []
     for method, steps, model, which, sampler, n in plan:
         met = run_metrics(model, scenes[:n], k=k, sampler=sampler, steps=steps, device=device,
                           batch_size=batch_size, seed=seed)
         t_scenes = timed[: min(len(timed), n)]
-        ms = time_predict(model, t_scenes, device, k=k, sampler=sampler, steps=steps, warmup=warmup, seed=seed)
+        ms = time_predict(model, t_scenes, device, SamplerOptions(k=k, sampler=sampler, steps=steps), warmup=warmup,
+                          seed=seed)
         shown = ddpm_steps if sampler == "ddpm" else steps if steps is not None else _default_steps(model, sampler)
         rows.append({"method": method, "steps": shown,
                      "model": which, "scenes": n, "minADE": met["minADE"], "minFDE": met["minFDE"],
