@@ -353,14 +353,18 @@ class _Run:
         return build_model_from_dict(name or DEFAULT_MODEL, overrides)
 
     def _restore(self, s: dict[str, Any]) -> None:
-        if int(s["total_steps"]) != self.total_steps:
-            raise AdmbenchError(
-                f"checkpoint was planned for {s['total_steps']} steps, this run has {self.total_steps} "
-                f"({self.cfg.epochs} epochs x {self.steps_per_epoch} batches): the data or world size changed",
-                self.latest)
-        self.optimizer.load_state_dict(s["optimizer"])
-        self.scheduler.load_state_dict(s["scheduler"])
-        self.step, self.epoch, self.position = int(s["step"]), int(s["epoch"]), int(s["position"])
+        old_world = int(s.get("world_size", 1))
+        if old_world != self.ctx.world_size:
+            self._restore_rescaled(s, old_world)
+        else:
+            if int(s["total_steps"]) != self.total_steps:
+                raise AdmbenchError(
+                    f"checkpoint was planned for {s['total_steps']} steps, this run has {self.total_steps} "
+                    f"({self.cfg.epochs} epochs x {self.steps_per_epoch} batches): the data changed",
+                    self.latest)
+            self.optimizer.load_state_dict(s["optimizer"])
+            self.scheduler.load_state_dict(s["scheduler"])
+            self.step, self.epoch, self.position = int(s["step"]), int(s["epoch"]), int(s["position"])
         self.best = s.get("best_val_minFDE")
         self.stats = _EpochStats(s.get("epoch_stats"))
         states = s["rng"]
@@ -368,6 +372,31 @@ class _Run:
             restore_rng(states[self.ctx.rank])
         else:  # a different number of ranks: the old streams cannot be continued; reseed deterministically
             seed_everything(self.cfg.seed + self.ctx.rank + 7919 * self.step)
+
+    def _restore_rescaled(self, s: dict[str, Any], old_world: int) -> None:
+        """Continue a run checkpointed on ``old_world`` ranks on this run's number of ranks.
+
+        The loader deals the epoch's order round-robin (rank r takes positions r, r + W, ...), so after
+        ``position`` batches of B scenes on each of W ranks exactly the first ``position * B * W``
+        scenes of the epoch order were consumed. On W' ranks the epoch resumes after
+        ``floor(position * W / W')`` batches per rank (at most W' - 1 batches of B scenes are seen
+        twice, none skipped); the step count and the cosine schedule are rebuilt for W' ranks at that
+        point, so the learning rate continues from the same fraction of the run. The batch size per
+        rank is locked, so the global batch becomes B * W'. AdamW's moments carry over unchanged."""
+        old_spe = int(s["steps_per_epoch"])
+        if abs(old_spe * old_world - self.steps_per_epoch * self.ctx.world_size) > old_world + self.ctx.world_size:
+            raise AdmbenchError(
+                f"checkpoint has {old_spe} batches per epoch on {old_world} rank(s), this run "
+                f"{self.steps_per_epoch} on {self.ctx.world_size}: the training data changed", self.latest)
+        self.optimizer.load_state_dict(s["optimizer"])
+        self.epoch = int(s["epoch"])
+        self.position = min(int(s["position"]) * old_world // self.ctx.world_size, self.steps_per_epoch)
+        self.step = self.epoch * self.steps_per_epoch + self.position
+        self.scheduler.last_epoch = self.step
+        factor = self.scheduler.lr_lambdas[0](self.step)
+        for group, base in zip(self.optimizer.param_groups, self.scheduler.base_lrs, strict=True):
+            group["lr"] = base * factor
+        self.scheduler._last_lr = [g["lr"] for g in self.optimizer.param_groups]  # noqa: SLF001 - get_last_lr()
 
     def _write_run_config(self) -> None:
         path = self.run_dir / "config.json"
