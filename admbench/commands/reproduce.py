@@ -11,8 +11,13 @@ import click
 @click.option("--root", required=True, type=click.Path(path_type=Path, exists=True),
               help="Argoverse 1 root: train/val/test_obs archives or folders, and map_files/.")
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (default: ROOT/map_files).")
-@click.option("--out", default="reports/real-mini", show_default=True, type=click.Path(path_type=Path, file_okay=False),
-              help="report.md and the tables (Markdown, CSV, plots): what may be committed.")
+@click.option("--profile", "profile_name", type=click.Choice(["real-mini", "paper"]), default="real-mini",
+              show_default=True,
+              help="real-mini: small models, pinned epochs, about an hour on a CPU. paper: the paper's models "
+                   "(HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
+@click.option("--out", type=click.Path(path_type=Path, file_okay=False),
+              help="report.md and the tables (Markdown, CSV, plots): what may be committed "
+                   "(default: reports/<profile>).")
 @click.option("--work", type=click.Path(path_type=Path, file_okay=False),
               help="Shards, checkpoints, full tables, submission, renders (default: work/<name of --out>).")
 @click.option("--budget-minutes", type=float,
@@ -23,16 +28,23 @@ import click
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")
 @click.option("--workers", default=2, show_default=True, type=int, help="Conversion worker processes.")
 @click.option("--fresh", is_flag=True, help="Redo every step (default: reuse finished steps in --work).")
-def reproduce(root: Path, maps: Path | None, out: Path, work: Path | None, budget_minutes: float | None,
-              seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool) -> None:
+@click.option("--max-steps", type=click.IntRange(min=1),
+              help="Smoke run: stop every training after this many optimiser steps.")
+@click.option("--max-scenes", type=click.IntRange(min=1),
+              help="Smoke run: every table, the DDPM subset, timing rows and renders take at most this many scenes.")
+@click.option("--bf16/--no-bf16", default=False, show_default=True, help="bfloat16 autocast in training (CUDA).")
+def reproduce(root: Path, maps: Path | None, out: Path | None, work: Path | None, budget_minutes: float | None,
+              seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool,
+              profile_name: str, max_steps: int | None, max_scenes: int | None, bf16: bool) -> None:
     """Regenerate the reference results on real Argoverse 1 scenes."""
     from admbench.commands.invocation import command_line
     from admbench.pipeline import run_pipeline
 
+    out = out if out is not None else Path("reports") / profile_name
     work = work if work is not None else Path("work") / out.name
-    result = run_pipeline(root, maps, out, work=work, profile="real-mini", budget_minutes=budget_minutes, seed=seed,
-                          device=device, num_threads=num_threads, workers=workers, resume=not fresh,
-                          command=command_line())
+    result = run_pipeline(root, maps, out, work=work, profile=profile_name, budget_minutes=budget_minutes,
+                          seed=seed, device=device, num_threads=num_threads, workers=workers, resume=not fresh,
+                          command=command_line(), max_steps=max_steps, max_scenes=max_scenes, bf16=bf16)
     h = result.headline
     if h:
         click.echo(f"ADM minFDE {h['adm_minFDE']:.3f} m vs constant velocity {h['cv_minFDE']:.3f} m (val, K=6)")

@@ -27,12 +27,15 @@ from admbench.training.config import TrainConfig
 @click.option("--model", help="Zoo model (stage 1 default: adm; stage 2: the checkpoint's). See `admbench models`.")
 @click.option("--config", "config_file", type=click.Path(path_type=Path),
               help="TOML file with [model] (zoo config keys) and [train] (TrainConfig fields).")
+@click.option("--profile", "profile_name", type=click.Choice(["paper"]),
+              help="paper: the paper's model size (HiVT-128 encoder) and schedule (64 epochs, batch 32, AdamW "
+                   "5e-4, wd 1e-4, cosine); --config and flags still override it.")
 @click.option("--resume", is_flag=True, help="Continue from RUN/stage{k}.pt if present.")
 @click_options(TrainConfig, ["epochs", "batch_size", "lr", "weight_decay", "device", "max_steps", "seed",
                              "train_split", "val_split", "val_scenes", "checkpoint_every", "bf16", "num_threads",
                              "progress"], layered=True)
 def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
-          config_file: Path | None, **flags: Any) -> None:
+          config_file: Path | None, profile_name: str | None, **flags: Any) -> None:
     """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
     from admbench.training import read_config_file
     from admbench.training import train as run_training
@@ -40,8 +43,15 @@ def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, mo
     resume = flags.pop("resume")
     model_cfg: dict[str, Any] = {}
     overrides: dict[str, Any] = {}
+    if profile_name is not None:
+        from admbench.pipeline.profiles import paper_train_settings
+
+        model_cfg, overrides = paper_train_settings(model or "adm")
+        if stage == 2:  # stage 2's model is the stage-1 checkpoint's; only the schedule applies
+            model_cfg = {}
     if config_file is not None:
-        model_cfg, overrides = read_config_file(config_file)
+        file_model, file_train = read_config_file(config_file)
+        model_cfg, overrides = {**model_cfg, **file_model}, {**overrides, **file_train}
     given = {k: v for k, v in flags.items() if v is not None}
     if "val_split" in given and given["val_split"].lower() in ("none", ""):
         given["val_split"] = None

@@ -39,8 +39,9 @@ from admbench.shards.arrow_schema import (
 )
 from admbench.shards.parquet import open_parquet_shard, read_parquet_table
 
-# decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes)
-CACHE_LIMIT_BYTES = 1 << 30
+# decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes, so the
+# cache stays near 1.3 GB at most; at 1 GiB a split just under the limit held ~5 GB, issue 12's bound is 4 GB)
+CACHE_LIMIT_BYTES = 256 << 20
 
 
 def split_shards(shard_dir: str | Path, split: str) -> list[Path]:

@@ -141,6 +141,11 @@ def eval_cost(c: Costs, p: Profile, n: int, n_test: int) -> float:
     return infer + accuracy + ablation + robust + submission + render
 
 
+def _asked_scenes(profile: Profile, n_val: int) -> int:
+    """Val scenes the profile's tables ask for: ``eval_scenes`` (None: the whole split), at most ``n_val``."""
+    return n_val if profile.eval_scenes is None else min(profile.eval_scenes, n_val)
+
+
 def _step_cost(costs: Costs, key: str) -> float:
     """Seconds per optimiser step of a run (ADM-MLP's stage 2 costs what ADM's does: same denoiser)."""
     return costs.step_s["adm-stage2" if key == "adm-mlp-stage2" else key]
@@ -150,7 +155,7 @@ def pinned_plan(costs: Costs, profile: Profile, elapsed_s: float, n_train: int, 
     """The profile's fixed epochs and table sizes; predicted times from ``costs`` (informational)."""
     if not profile.pinned_epochs:
         raise ValueError(f"profile {profile.name} pins no epochs")
-    n = max(min(profile.eval_scenes, n_val), 1)
+    n = max(_asked_scenes(profile, n_val), 1)
     ev = eval_cost(costs, profile, n, n_test)
     spe = max(1, math.ceil(n_train / profile.batch_size))
     plans = {}
@@ -167,12 +172,12 @@ def make_plan(costs: Costs, profile: Profile, budget_s: float, elapsed_s: float,
     """Share the time left between the tables and the four trainings (see the module docstring)."""
     left = max(budget_s - elapsed_s, 0.0) * MARGIN
     notes = []
-    n = max(min(profile.eval_scenes, n_val), 1)
+    n = max(_asked_scenes(profile, n_val), 1)
     while n > MIN_EVAL_SCENES and eval_cost(costs, profile, n, n_test) > profile.eval_share * left:
         n = max(MIN_EVAL_SCENES, int(n * 0.8))
     n = min(n, n_val)
     ev = eval_cost(costs, profile, n, n_test)
-    if n < min(profile.eval_scenes, n_val):
+    if n < _asked_scenes(profile, n_val):
         notes.append(f"tables evaluate {n} val scenes (the profile asks {profile.eval_scenes}; the budget allows {n})")
     train_s = max(left - ev, 0.0)
     spe = max(1, math.ceil(n_train / profile.batch_size))

@@ -59,7 +59,7 @@ class Profile:
     lr: float = 5e-3  # 10x the paper's 5e-4, for schedules of a few hundred steps (see the module docstring)
     seed: int = 2022
     stage1_lr: float | None = None  # ADM stage 1 only (None: ``lr``)
-    eval_scenes: int = 64  # val scenes every table evaluates (fewer if the split is smaller)
+    eval_scenes: int | None = 64  # val scenes every table evaluates (fewer if the split is smaller; None: all)
     eval_share: float = 0.30  # at most this share of the time left after calibration goes to the tables
     ddpm_scenes: int = 2  # DDPM-1000 runs 1000 denoiser calls per scene
     timing_scenes: int = 5  # scenes timed one by one in the inference-time table
@@ -74,6 +74,7 @@ class Profile:
     # fixed epochs per run (keys of TRAIN_SHARES): used unless a budget is given, so that the run does
     # not depend on the speed of the machine at hand (None: always fit epochs to the budget)
     pinned_epochs: dict[str, int] | None = None
+    checkpoint_every: int = 0  # training steps between mid-epoch checkpoints (0: epoch ends only)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -100,3 +101,42 @@ REAL = Profile(
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}
+
+
+# -- paper: the paper's own run (issue 12) ---------------------------------------------------------
+# Every value is sourced; the departures are named in docs/scale.md ("The paper profile").
+# Encoder: HiVT-128 (adm-paper.md s.7 "Encoder": 1 AA/AL layer, 4 temporal, 3 global, 8 heads, 50 m,
+# D = 128; dropout 0.1 and 6 modes from HiVT's released hparams). Denoiser: MID-style, hidden 128,
+# 3 layers (admbench's reading, models.md); estimator 1.6M (widths 256 / 664), MLP ablation 230k
+# (width 344): the paper's parameter counts (Table 3).
+PAPER_ENCODER: dict[str, Any] = {
+    "hidden": 128, "num_heads": 8, "num_aa_layers": 1, "num_al_layers": 1, "num_temporal_layers": 4,
+    "num_global_layers": 3, "radius": 50.0, "dropout": 0.1, "num_modes": 6,
+}
+PAPER_DIFFUSION: dict[str, Any] = {
+    "denoiser_layers": 3, "denoiser_heads": 4, "estimator_enc_width": 256, "estimator_dec_width": 664,
+    "mlp_estimator_width": 344, "diffusion_steps": 1000, "gamma": 5,
+}
+# 64 epochs (adm-paper.md s.7 "Training": stage II, and HiVT's max_epochs 64); stage I's epochs are not
+# given: 64 like everything else; ADM-MLP (Table 3) the same as ADM's stage II.
+PAPER_EPOCHS: dict[str, int] = {"adm-stage1": 64, "adm-stage2": 64, "adm-mlp-stage2": 64, "hivt": 64}
+PAPER_TRAIN: dict[str, Any] = {  # AdamW, lr 5e-4, weight decay 1e-4, batch 32, cosine over the run (HiVT)
+    "epochs": 64, "batch_size": 32, "lr": 5e-4, "weight_decay": 1e-4,
+}
+PAPER = Profile(
+    name="paper", budget_minutes=60.0 * 24 * 7, synth_scenes=None,
+    adm_config={**PAPER_ENCODER, **PAPER_DIFFUSION}, hivt_config=dict(PAPER_ENCODER),
+    batch_size=PAPER_TRAIN["batch_size"], lr=PAPER_TRAIN["lr"],
+    eval_scenes=None,  # the whole val split (39,472 scenes on Argoverse 1), in batches
+    ddpm_scenes=1000,  # DDPM-1000 on the first 1,000 val scenes in seq-id order, seed 2022
+    timing_scenes=100, timing_warmup=10, render_scenes=4, render_mcap=False,
+    pinned_epochs=dict(PAPER_EPOCHS),
+    checkpoint_every=1000,  # a paper epoch is 6,436 steps on one GPU: an interruption loses < 1,000
+)
+PROFILES[PAPER.name] = PAPER
+
+
+def paper_train_settings(model: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(model config, train config)`` of the paper profile for zoo model ``model`` (``train --profile``)."""
+    cfg = PAPER.hivt_config if model == "hivt" else PAPER.adm_config
+    return dict(cfg), dict(PAPER_TRAIN)

@@ -135,6 +135,16 @@ def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) ->
     })
 
 
+def shrunk_profile(prof: Profile, max_scenes: int) -> Profile:
+    """``prof`` with every table, DDPM subset, timing row and render cut to ``max_scenes`` scenes."""
+    if max_scenes < 1:
+        raise AdmbenchError(f"--max-scenes must be >= 1, got {max_scenes}")
+    cap = lambda n: max_scenes if n is None else min(n, max_scenes)  # noqa: E731
+    return dataclasses.replace(prof, eval_scenes=cap(prof.eval_scenes), ddpm_scenes=cap(prof.ddpm_scenes),
+                               timing_scenes=cap(prof.timing_scenes), timing_warmup=min(prof.timing_warmup, 1),
+                               render_scenes=cap(prof.render_scenes))
+
+
 def default_threads() -> int:
     """torch threads for the run: all cores on an idle machine, one when others are busy.
 
@@ -170,6 +180,9 @@ def run_pipeline(
     resume: bool = True,
     command: str | None = None,
     log: Callable[[str], None] | None = None,
+    max_steps: int | None = None,
+    max_scenes: int | None = None,
+    bf16: bool = False,
 ) -> PipelineResult:
     """Run everything (see the module docstring); return where the report is and what each step took.
 
@@ -179,7 +192,9 @@ def run_pipeline(
     epochs are planned to fit it. Without it a profile with ``pinned_epochs`` trains exactly those
     (machine-independent), any other profile fits its own ``budget_minutes``. ``seed``: the training and
     evaluation seed (default: the profile's). ``num_threads``: torch threads (default
-    :func:`default_threads`)."""
+    :func:`default_threads`). ``max_steps`` / ``max_scenes`` shrink a run for a smoke test (every step
+    still runs): each training stops after ``max_steps`` optimiser steps, and every table, DDPM subset,
+    timing row and render takes at most ``max_scenes`` scenes. ``bf16``: bfloat16 autocast in training."""
     import torch
 
     from admbench.core.device import resolve_device
@@ -189,6 +204,8 @@ def run_pipeline(
         raise AdmbenchError(f"unknown pipeline profile {profile!r} (have {', '.join(PROFILES)})")
     if seed is not None:
         prof = dataclasses.replace(prof, seed=seed)
+    if max_scenes is not None:
+        prof = shrunk_profile(prof, max_scenes)
     started = time.perf_counter()
     root, out = Path(root), Path(out)
     work = Path(work) if work is not None else out
@@ -206,7 +223,7 @@ def run_pipeline(
     torch.set_num_threads(num_threads or default_threads())
     try:
         return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
-                    started)
+                    started, max_steps, bf16)
     finally:
         torch.set_num_threads(threads)
 
@@ -228,7 +245,7 @@ def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None) -> Non
 
 def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s: float | None, synth_seed: int,
          device: str, workers: int, resume: bool, command: str | None, say: Callable[[str], None],
-         started: float) -> PipelineResult:
+         started: float, max_steps: int | None = None, bf16: bool = False) -> PipelineResult:
     steps = _Steps(work, resume, say)
     shards = work / "shards"
     runs = work / "runs"
@@ -288,9 +305,10 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     def tcfg(key: str) -> dict[str, Any]:
         tp = plan.train[key]
         lr = prof.stage1_lr if key == "adm-stage1" and prof.stage1_lr is not None else prof.lr
-        return {"epochs": tp.epochs, "max_steps": tp.max_steps, "batch_size": prof.batch_size, "lr": lr,
-                "seed": prof.seed, "device": device, "val_split": None, "checkpoint_every": 0,
-                "progress": False}
+        caps = [c for c in (tp.max_steps, max_steps) if c is not None]
+        return {"epochs": tp.epochs, "max_steps": min(caps) if caps else None, "batch_size": prof.batch_size,
+                "lr": lr, "seed": prof.seed, "device": device, "val_split": None,
+                "checkpoint_every": prof.checkpoint_every, "progress": False, "bf16": bf16}
 
     def trained(result: Any) -> dict[str, Any]:
         return {"steps": result.step, "epochs": result.epoch,
