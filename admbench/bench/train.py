@@ -20,9 +20,12 @@ import click
 
 def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps: int = 10, warmup: int = 2,
             batch_size: int = 32, split: str = "train", device: str = "cpu", seed: int = 0,
-            model_config: dict[str, Any] | None = None) -> dict[str, Any]:
+            model_config: dict[str, Any] | None = None, bf16: bool = False) -> dict[str, Any]:
     """Time ``steps`` training steps of ``model_name`` at ``hidden`` after ``warmup`` untimed ones
-    (``model_config``: further zoo config keys, e.g. the pipeline's small models)."""
+    (``model_config``: further zoo config keys, e.g. the pipeline's small models; ``bf16``: the loss
+    under bfloat16 autocast, as ``train --bf16`` runs it)."""
+    import contextlib
+
     import torch
 
     from admbench.core.device import resolve_device
@@ -63,7 +66,8 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
         batch = next(it).to(dev)
         sync()
         t1 = time.perf_counter()
-        loss = model.losses(batch, stage)["loss"]
+        with torch.autocast(device_type=dev.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext():
+            loss = model.losses(batch, stage)["loss"]
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
