@@ -109,3 +109,24 @@ def test_bench_gpu_on_cpu_small(tmp_path: Path) -> None:
     text = markdown(r)
     assert "| adm-5 |" in text and "| bf16 |" in text and "scene by scene" in text
     json.dumps(r)  # what --out writes
+
+
+def test_tables_stream_a_large_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Past IN_MEMORY_SCENES the tables read the scenes from the shards on every pass (never all at once)."""
+    import admbench.reports.scenes as rs
+    from admbench.shards.parquet import write_parquet_shard
+    from tests.helpers.train import make_scenes
+
+    (tmp_path / "val").mkdir()
+    scenes = make_scenes(7, seed=2)
+    for i, part in enumerate((scenes[:4], scenes[4:])):
+        write_parquet_shard(part, tmp_path / "val" / f"val-{i:05d}.parquet")
+    ids = [s.seq_id for s in rs.load_eval_scenes(tmp_path, "val", None)]
+    monkeypatch.setattr(rs, "IN_MEMORY_SCENES", 3)
+    streamed = rs.load_eval_scenes(tmp_path, "val", 6)
+    assert isinstance(streamed, rs.StreamedScenes) and len(streamed) == 6
+    assert [s.seq_id for s in streamed] == ids[:6] == [s.seq_id for s in streamed]  # twice: a new pass
+    assert isinstance(streamed[:5], rs.StreamedScenes) and isinstance(streamed[:2], list)
+    assert [s.seq_id for s in streamed[:2]] == ids[:2] and streamed[-1].seq_id == ids[5]
+    with pytest.raises(IndexError):
+        streamed[6]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -12,11 +13,51 @@ from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.shards.catalog import iter_shard_scenes
+from admbench.shards.catalog import iter_shard_scenes, split_size
+
+# Up to this many scenes a table holds them in memory (~140 KB each decoded: ~290 MB); more are streamed
+# from the shards for every row, so the whole val split (39,472 scenes, ~5.5 GB decoded) never is.
+IN_MEMORY_SCENES = 2048
 
 
-def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> list[Scene]:
-    """The first ``max_scenes`` scenes of ``shards/<split>`` in manifest order (all when None)."""
+class StreamedScenes(Sequence[Scene]):
+    """The first ``count`` scenes of ``shards/<split>``, read again from the shards on every pass.
+
+    Enough of a sequence for the tables: ``len``, iteration, and prefixes (``scenes[:n]``, itself
+    streamed, or a list when short); any other index reads up to it."""
+
+    def __init__(self, shards: str | Path, split: str, count: int) -> None:
+        self.shards, self.split, self.count = shards, split, count
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[Scene]:
+        return itertools.islice(iter_shard_scenes(self.shards, self.split), self.count)
+
+    def __getitem__(self, index):  # noqa: ANN001, ANN204 - int or slice, as Sequence
+        if isinstance(index, slice) and index.start in (None, 0) and index.step in (None, 1):
+            n = min(self.count, self.count if index.stop is None else max(index.stop, 0))
+            return list(itertools.islice(self, n)) if n <= IN_MEMORY_SCENES else StreamedScenes(
+                self.shards, self.split, n)
+        if isinstance(index, slice):
+            return list(self)[index]
+        i = index + self.count if index < 0 else index
+        if not 0 <= i < self.count:
+            raise IndexError(index)
+        return next(itertools.islice(self, i, None))
+
+
+def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> Sequence[Scene]:
+    """The first ``max_scenes`` scenes of ``shards/<split>`` in manifest order (all when None): a list
+    up to :data:`IN_MEMORY_SCENES`, else a :class:`StreamedScenes` (memory stays one shard's worth)."""
+    total = split_size(shards, split)
+    n = total if max_scenes is None else (max_scenes if total is None else min(max_scenes, total))
+    if n is not None and n > IN_MEMORY_SCENES:
+        first = next(iter(iter_shard_scenes(shards, split)), None)
+        if first is not None and first.y is None:
+            raise AdmbenchError(f"split {split!r} has no futures: tables need train/val/sample scenes", shards)
+        return StreamedScenes(shards, split, n)
     scenes = list(itertools.islice(iter_shard_scenes(shards, split), max_scenes))
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
@@ -25,7 +66,7 @@ def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> 
     return scenes
 
 
-def run_metrics(model: ForecastModel, scenes: list[Scene], *, k: int = 6, sampler: str | None = None,
+def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,
                 steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = 2022,
                 noise_std: float = 0.0, city_map: Any = None) -> dict[str, float]:
     """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``."""
