@@ -89,10 +89,12 @@ class _Steps:
             for p in outputs:
                 p.unlink(missing_ok=True)
         marker.unlink(missing_ok=True)
-        self.redone = True
+        was_redone, self.redone = self.redone, True
         self.log(f"[{name}] ...")
         t0 = time.perf_counter()
         detail = fn() or {}
+        if detail.pop("unchanged", False):  # it only verified outputs already there: later steps stay valid
+            self.redone = was_redone
         rec = StepRecord(name, time.perf_counter() - t0, "ran", [str(p) for p in outputs], detail)
         _write_json(marker, {k: v for k, v in rec.__dict__.items() if k != "status"})
         self.log(f"[{name}] done in {rec.seconds:.1f} s")
@@ -156,6 +158,14 @@ def default_threads() -> int:
     except OSError:
         return cores
     return max(1, min(cores, int(cores - load + 0.5)))
+
+
+def _manifest_splits(shards: Path) -> dict[str, Any] | None:
+    """The ``splits`` of ``shards/manifest.json`` (shard names, sizes, hashes), None without one."""
+    try:
+        return json.loads((shards / "manifest.json").read_text())["splits"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _split_sizes(shards: Path) -> dict[str, int]:
@@ -274,8 +284,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
 
         opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
                               progress=False, overwrite=redo_shards and shards.is_dir())
+        before = _manifest_splits(shards)
         man = run_convert([root], maps, shards, opts)
-        return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()}}
+        # shards converted beforehand (e.g. for torchrun training) and only verified here: the
+        # checkpoints trained on them are kept
+        return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()},
+                "unchanged": before is not None and before == man["splits"]}
 
     steps.run("convert", [shards / "manifest.json"], convert, clear=False)
     sizes = _split_sizes(shards)
@@ -291,7 +305,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         plan = (pinned_plan(costs, prof, elapsed, sizes["train"], sizes["val"], sizes["test"]) if budget_s is None
                 else make_plan(costs, prof, budget_s, elapsed, sizes["train"], sizes["val"], sizes["test"]))
         _write_json(plan_path, plan.to_dict())
-        return {"eval_scenes": plan.eval_scenes, "mode": plan.mode}
+        # pinned epochs do not depend on the calibration: checkpoints trained to them stay valid
+        return {"eval_scenes": plan.eval_scenes, "mode": plan.mode, "unchanged": plan.mode == "pinned"}
 
     if resume and plan_path.is_file():
         _check_stored_plan(plan_path, prof, budget_s)
