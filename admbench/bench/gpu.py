@@ -156,14 +156,19 @@ def evaluation(shards: Path, device: str, hidden: int, scenes: int, batch_size: 
         model = build_model(name, {"hidden": hidden})
         opts = PredictOptions(device=device, batch_size=bs, max_scenes=n, seed=2022)
         part: dict[str, Any] = {}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         with peak_memory(device, part):  # the scenes stream from the shards (never all in memory)
             res = evaluate(model, iter_shard_scenes(shards, "val"), opts, ks=(6,))
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         done = res.summary["num_scenes"]
+        # CPU seconds of this process beside the wall clock: on a shared CPU the wall clock measures the
+        # share of the cores the run got; scenes per CPU second do not depend on it
         rows[label] = {"scenes": done, "batch_size": bs, "seconds": wall, "scenes_per_s": done / wall,
+                       "cpu_seconds": cpu, "scenes_per_cpu_s": done / max(cpu, 1e-9),
                        "model_seconds": res.summary["predict_seconds"], **part}
     rows["batched / scene by scene"] = rows["adm-5 batched"]["scenes_per_s"] / rows["adm-5 scene by scene"]["scenes_per_s"]
+    rows["batched / scene by scene, per CPU second"] = (rows["adm-5 batched"]["scenes_per_cpu_s"]
+                                                       / rows["adm-5 scene by scene"]["scenes_per_cpu_s"])
     return rows
 
 
@@ -208,13 +213,15 @@ def markdown(r: dict[str, Any]) -> str:
     for prec, row in r["training"].items():
         lines.append(f"| {prec} | {row['batch_size']} | {row['scenes_per_s']:.1f} | {row['ms_per_step']:.1f} | "
                      f"{row['data_share']:.1%} | {row['peak_mem_mb']:,.0f} |")
-    lines += ["", "| evaluation (val, official metrics) | scenes | batch | scenes/s | peak MB |", "|---|---|---|---|---|"]
+    lines += ["", "| evaluation (val, official metrics) | scenes | batch | scenes/s | scenes per CPU s | peak MB |",
+              "|---|---|---|---|---|---|"]
     ev = r["evaluation"]
     for label, row in ev.items():
         if isinstance(row, dict):
-            lines.append(f"| {label} | {row['scenes']} | {row['batch_size']} | {row['scenes_per_s']:.1f} | "
-                         f"{row['peak_mem_mb']:,.0f} |")
-    lines.append(f"\nbatched ADM-5 is {ev['batched / scene by scene']:.1f}x scene by scene")
+            lines.append(f"| {label} | {row['scenes']} | {row['batch_size']} | {row['scenes_per_s']:.2f} | "
+                         f"{row['scenes_per_cpu_s']:.2f} | {row['peak_mem_mb']:,.0f} |")
+    lines.append(f"\nbatched ADM-5 is {ev['batched / scene by scene']:.1f}x scene by scene "
+                 f"({ev['batched / scene by scene, per CPU second']:.1f}x per CPU second)")
     return "\n".join(lines) + "\n"
 
 
