@@ -78,8 +78,10 @@ class Plan:
                       "train": {k: TrainPlan(**v) for k, v in d["train"].items()}})
 
 
-def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -> Costs:
-    """Measure training and inference costs on ``shards`` (see the module docstring)."""
+def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", quick: bool = False) -> Costs:
+    """Measure training and inference costs on ``shards`` (see the module docstring). ``quick`` (smoke
+    runs): one timed training step without warm-up and two scenes, one repeat: every measurement is
+    still made, but the predicted times are rough."""
     from admbench.bench.train import measure
     from admbench.inference.options import SamplerOptions
     from admbench.inference.timing import time_predict
@@ -92,14 +94,16 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu") -
     for key, name, stage, cfg, steps in (("adm-stage1", "adm", 1, profile.adm_config, 2),
                                          ("adm-stage2", "adm", 2, profile.adm_config, 1),
                                          ("hivt", "hivt", 1, profile.hivt_config, 2)):
-        row = measure(shards, name, int(cfg["hidden"]), stage=stage, steps=steps, warmup=1,
+        row = measure(shards, name, int(cfg["hidden"]), stage=stage, steps=1 if quick else steps,
+                      warmup=0 if quick else 1,
                       batch_size=profile.batch_size, device=device, seed=profile.seed, model_config=cfg)
         step_s[key] = row["ms_per_step"] / 1000.0
-    scenes = load_eval_scenes(shards, "val", CALIBRATION_SCENES)
+    scenes = list(load_eval_scenes(shards, "val", 2 if quick else CALIBRATION_SCENES))
+    repeats = 1 if quick else 2
     n = len(scenes)
     adm = build_model_from_dict("adm", profile.adm_config)
 
-    def per_scene(model: Any, repeats: int = 2, **kw: Any) -> float:
+    def per_scene(model: Any, **kw: Any) -> float:
         """Best of ``repeats`` (the least disturbed by other load on the machine)."""
         best = math.inf
         for _ in range(repeats):

@@ -300,7 +300,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     plan_path = work / MARKERS / "plan.json"
 
     def plan_step() -> dict[str, Any]:
-        costs = calibrate(shards, maps, prof, device)
+        costs = calibrate(shards, maps, prof, device, quick=max_steps is not None)
         elapsed = time.perf_counter() - started
         plan = (pinned_plan(costs, prof, elapsed, sizes["train"], sizes["val"], sizes["test"]) if budget_s is None
                 else make_plan(costs, prof, budget_s, elapsed, sizes["train"], sizes["val"], sizes["test"]))
