@@ -27,7 +27,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "train": ("admbench.commands.train", "train", "Train stage 1 / stage 2 (or a one-stage baseline)."),
     "eval": ("admbench.commands.eval", "eval_", "Evaluate a checkpoint on a split (official Argoverse metrics)."),
     "table": ("admbench.commands.table", "table", "Produce the paper's tables (Markdown + CSV + PNG)."),
-    "submit": ("admbench.commands.submit", "submit", "Write, validate and score Argoverse 1 leaderboard h5 files."),
+    "submit": ("admbench.commands.submit", "submit", "Write, validate and score leaderboard files (AV1 h5, AV2 Parquet)."),
     "render": ("admbench.commands.render", "render", "Render a scene with predictions to PNG or MCAP."),
     "bench": ("admbench.commands.bench", "bench", "Benchmarks: convert, loader, inference, train."),
     "demo": ("admbench.commands.demo", "demo", "Run the whole pipeline on a synthetic city."),

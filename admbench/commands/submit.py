@@ -1,8 +1,10 @@
 """``admbench submit``: write an Argoverse 1 leaderboard h5 from a checkpoint; ``validate`` and ``score``
-check one (logic in admbench.submission.argoverse1_h5 and admbench.evaluation.evaluate).
+check a file of either benchmark, picking the format from the file itself: an HDF5 file is an
+Argoverse 1 leaderboard file (admbench.submission.argoverse1_h5), a Parquet file an Argoverse 2
+challenge file (admbench.submission.argoverse2_parquet).
 
-The EvalAI server that scored these files is gone; the file remains the format Argoverse 1 code
-exchanges, and ``score`` scores one locally against a split that has futures."""
+Both EvalAI servers are gone. Argoverse 1 files are scored locally against a split that has futures;
+Argoverse 2 files against the released test annotations (``--annotations``), as the challenge did."""
 
 from __future__ import annotations
 
@@ -11,6 +13,35 @@ from pathlib import Path
 import click
 
 from admbench.commands.eval import command_line
+from admbench.errors import AdmbenchError
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+PARQUET_MAGIC = b"PAR1"
+
+
+def file_format(path: Path) -> str:
+    """``"av1"`` (HDF5) or ``"av2"`` (Parquet), from the file's first bytes, else from its suffix (so that
+    a missing file still gets its format's own message)."""
+    if path.is_file():
+        with path.open("rb") as fh:
+            head = fh.read(8)
+        if head.startswith(PARQUET_MAGIC):
+            return "av2"
+        if head == HDF5_SIGNATURE:
+            return "av1"
+    if path.suffix.lower() == ".parquet":
+        return "av2"
+    if path.suffix.lower() in (".h5", ".hdf5") or not path.exists():
+        return "av1"
+    raise AdmbenchError("neither an HDF5 file (Argoverse 1) nor a Parquet file (Argoverse 2)", path)
+
+
+def _refuse(fmt: str, given: dict[str, object]) -> None:
+    """One line for options that belong to the other benchmark's format."""
+    used = [name for name, value in given.items() if value]
+    if used:
+        kind = "an Argoverse 2 Parquet" if fmt == "av2" else "an Argoverse 1 h5"
+        raise AdmbenchError(f"{', '.join(used)} do(es) not apply to {kind} file")
 
 
 @click.group(invoke_without_command=True)
@@ -27,10 +58,9 @@ from admbench.commands.eval import command_line
 @click.pass_context
 def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, split: str, out: Path | None,
            sampler: str | None, steps: int | None, k: int, seed: int, batch_size: int, device: str) -> None:
-    """Write, validate and score Argoverse 1 leaderboard h5 files."""
+    """Write Argoverse 1 leaderboard h5 files; validate and score Argoverse 1 h5 or Argoverse 2 Parquet files."""
     if ctx.invoked_subcommand is not None:
         return
-    from admbench.errors import AdmbenchError
     from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
     from admbench.shards.catalog import manifest_seq_ids
     from admbench.submission.argoverse1_h5 import validate_submission
@@ -38,6 +68,10 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
+    if out.suffix.lower() == ".parquet":
+        raise AdmbenchError("writing an Argoverse 2 challenge file from a checkpoint needs Argoverse 2 shards "
+                            "(admbench.submission.argoverse2_parquet.write_submission_parquet writes one "
+                            "from predictions)", out)
     opts = EvalOptions(k=k, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size, device=device)
     path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
     problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=k)
@@ -53,10 +87,21 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
 @click.option("--shards", type=click.Path(path_type=Path), help="Check sequence ids against this shard directory.")
 @click.option("--split", default="test", show_default=True)
 @click.option("--modes", default=6, show_default=True, type=int, help="Trajectories required per sequence.")
-@click.option("--allow-no-probabilities", is_flag=True, help="Accept a 3-column file without probabilities.")
-def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_probabilities: bool) -> None:
-    """Check a submission file; print each problem (exit status 1 when there are any)."""
+@click.option("--allow-no-probabilities", is_flag=True, help="Argoverse 1: accept a 3-column file without probabilities.")
+@click.option("--annotations", type=click.Path(path_type=Path),
+              help="Argoverse 2: check scenarios and focal tracks against this annotation Parquet.")
+def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_probabilities: bool,
+             annotations: Path | None) -> None:
+    """Check a submission file (h5: Argoverse 1, Parquet: Argoverse 2); print each problem (exit status 1
+    when there are any)."""
     from admbench.shards.catalog import manifest_seq_ids
+
+    fmt = file_format(file)
+    if fmt == "av2":
+        _refuse(fmt, {"--shards": shards, "--allow-no-probabilities": allow_no_probabilities})
+        _validate_av2(file, annotations, modes)
+        return
+    _refuse(fmt, {"--annotations": annotations})
     from admbench.submission.argoverse1_h5 import validate_submission
 
     expected = manifest_seq_ids(shards, split) if shards is not None else None
@@ -69,14 +114,42 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     click.echo(f"{file}: valid ({what})")
 
 
+def _validate_av2(file: Path, annotations: Path | None, modes: int) -> None:
+    from admbench.submission.argoverse2_parquet import read_annotations, validate_submission_parquet
+
+    if not file.is_file():
+        raise AdmbenchError("no such file", file)
+    expected = read_annotations(annotations).focal() if annotations is not None else None
+    problems = validate_submission_parquet(file, expected, num_modes=modes)
+    if problems:
+        for p in problems:
+            click.echo(f"{file}: {p}")
+        click.get_current_context().exit(1)
+    what = (f"all {len(expected)} scenarios of {annotations}" if expected is not None
+            else "scenario ids not checked: give --annotations")
+    click.echo(f"{file}: valid Argoverse 2 submission, {modes} modes per track ({what})")
+
+
 @submit.command()
 @click.argument("file", type=click.Path(path_type=Path))
-@click.option("--shards", required=True, type=click.Path(path_type=Path))
-@click.option("--split", default="val", show_default=True, help="A split with futures.")
-@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory: adds DAC.")
+@click.option("--shards", type=click.Path(path_type=Path), help="Argoverse 1: shard directory with the split's futures.")
+@click.option("--split", default="val", show_default=True, help="Argoverse 1: a split with futures.")
+@click.option("--maps", type=click.Path(path_type=Path), help="Argoverse 1: map_files directory, adds DAC.")
+@click.option("--annotations", type=click.Path(path_type=Path),
+              help="Argoverse 2: the annotation Parquet (the released test annotations).")
 @click.option("--modes", default=6, show_default=True, type=int)
-def score(file: Path, shards: Path, split: str, maps: Path | None, modes: int) -> None:
-    """Score a submission file locally against the focal agents' futures of a split."""
+def score(file: Path, shards: Path | None, split: str, maps: Path | None, annotations: Path | None,
+          modes: int) -> None:
+    """Score a submission file locally: an Argoverse 1 h5 against the focal agents' futures of a split,
+    an Argoverse 2 Parquet against annotations (the challenge's columns, 4 decimals)."""
+    fmt = file_format(file)
+    if fmt == "av2":
+        _refuse(fmt, {"--shards": shards, "--maps": maps})
+        _score_av2(file, annotations, modes)
+        return
+    _refuse(fmt, {"--annotations": annotations})
+    if shards is None:
+        raise AdmbenchError("scoring an Argoverse 1 h5 file needs --shards (a shard directory with futures)")
     from admbench.maps.load import load_city_maps
     from admbench.submission.argoverse1_h5 import score_submission
 
@@ -86,3 +159,21 @@ def score(file: Path, shards: Path, split: str, maps: Path | None, modes: int) -
     click.echo("|---|" + "---|" * len(names))
     for k, vals in results.items():
         click.echo(f"| {k} | " + " | ".join(f"{vals[n]:.4f}" for n in names) + " |")
+
+
+def _score_av2(file: Path, annotations: Path | None, modes: int) -> None:
+    from admbench.metrics.argoverse2 import QCNET_COLUMN, challenge_round
+    from admbench.submission.argoverse2_parquet import score_submission_parquet
+
+    if annotations is None:
+        raise AdmbenchError("scoring an Argoverse 2 file needs --annotations (scenario_id, track_id, "
+                            "is_focal_track, gt_trajectory_x, gt_trajectory_y)", file)
+    results, notes = score_submission_parquet(file, annotations, num_modes=modes)
+    qcnet = results.pop(QCNET_COLUMN[0])
+    click.echo("| " + " | ".join(results) + " |")
+    click.echo("|" + "---|" * len(results))
+    click.echo("| " + " | ".join(f"{challenge_round(v):.4f}" for v in results.values()) + " |")
+    click.echo(f"minADE is the challenge's (smallest ADE of the K); QCNet's reading, the ADE of the "
+               f"min-FDE mode: {QCNET_COLUMN[0]} = {challenge_round(qcnet):.4f}")
+    for note in notes:
+        click.echo(f"note: {note}", err=True)
