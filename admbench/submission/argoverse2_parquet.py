@@ -217,7 +217,7 @@ def _inspect(table) -> tuple[list[str], _Rows | None]:
     prob = table.column("probability").to_numpy().astype(np.float64)  # nulls become NaN
     bad_len = (len_x != HORIZON) | (len_y != HORIZON)
     if bad_len.any():
-        found = sorted(set(len_x[bad_len].tolist()) | set(len_y[bad_len].tolist()) - {HORIZON})
+        found = sorted((set(len_x[bad_len].tolist()) | set(len_y[bad_len].tolist())) - {HORIZON})
         problems.append(f"{int(bad_len.sum())} rows whose trajectories are not {HORIZON} steps (lengths "
                         f"{found}; -1 = null) in scenarios {_names(set(scenario[bad_len]))}")
     prob_null = table.column("probability").is_null().to_numpy(zero_copy_only=False).astype(bool)
@@ -244,7 +244,10 @@ def _group_problems(rows: _Rows, num_modes: int) -> tuple[list[str], list[str]]:
         "probability": rows.probability, "traj": traj,
     })
     problems: list[str] = []
-    dup = df.is_duplicated()
+    # a row written twice; identical modes with equal probabilities inside K rows are a legal (degenerate)
+    # forecast, so only repeats in tracks with more than K rows count
+    over_k = df.select(pl.len().over("scenario_id", "track_id") > num_modes).to_series()
+    dup = df.is_duplicated() & over_k
     if dup.any():
         problems.append(f"{int(dup.sum())} duplicate rows (same scenario, track, probability and trajectory) "
                         f"in scenarios {_names(set(df.filter(dup)['scenario_id']))}")
