@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from admbench.errors import AdmbenchError
+from admbench.metrics.argoverse1 import prune
 
 HORIZON = 60  # AV2: 50 observed + 60 future steps at 10 Hz
 MISS_THRESHOLD = 2.0  # av2's compute_is_missed_prediction default, the leaderboard setting
@@ -98,13 +99,10 @@ def per_scenario_metrics(
     forecast's index in the *input* order) and, with probabilities, ``best_probability`` (normalised),
     ``brier-minFDE`` and ``brier-minADE``."""
     f, gt, p = _check(forecasts, ground_truth, probabilities, k)
-    s, m = f.shape[:2]
-    kk = min(k, m)
-    if p is None:
-        order = np.broadcast_to(np.arange(kk), (s, kk))
-    else:  # descending probability; stable, so ties keep the given order
-        order = np.argsort(-p, axis=1, kind="stable")[:, :kk]
-    kept = np.take_along_axis(f, order[:, :, None, None], axis=1)  # [S, K', H, 2]
+    s = f.shape[0]
+    # the top min(K, M) by descending probability, stable (ties keep the given order): the same
+    # selection as Argoverse 1's; its renormalisation over the top K is not AV2's, so it is not used
+    kept, _, order = prune(f, p, k)  # [S, K', H, 2], [S, K']
     diff = kept - gt[:, None]
     dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)  # [S, K', H]
     fde_all = dist[:, :, -1]
