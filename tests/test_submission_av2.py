@@ -250,12 +250,6 @@ def test_bad_annotations_are_one_line_errors(files, tmp_path: Path) -> None:
 
 # ---- the command line ---------------------------------------------------------------------------
 
-def _run(*args: object):
-    from admbench.cli import main
-
-    return main, [str(a) for a in args]
-
-
 def test_cli_validate_and_score(files, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     _, sub, ann = files
     runner = CliRunner()
@@ -274,9 +268,10 @@ def test_cli_validate_and_score(files, tmp_path: Path, capsys: pytest.CaptureFix
     assert "minADE@FDE (K=6)" in scored.output
 
     def fails(*args: object) -> str:
-        main, argv = _run(*args)
+        from admbench.cli import main
+
         with pytest.raises(SystemExit) as exc:
-            main(argv)
+            main([str(a) for a in args])
         err = capsys.readouterr().err
         assert exc.value.code == 2 and err.startswith("admbench: error:") and err.count("\n") == 1, err
         return err
