@@ -8,24 +8,25 @@ from __future__ import annotations
 
 import torch
 
-from admbench.errors import AdmbenchError
+from admbench.errors import OptionError
 
 
 def resolve_device(spec: str, local_rank: int | None = None) -> str:
     """``auto`` -> ``cuda`` when available, else ``cpu``; ``cuda`` -> ``cuda:<local_rank>`` when a rank
-    is given; a CUDA device that is not there, or a spec torch cannot parse, is an AdmbenchError."""
+    is given; a CUDA device that is not there, or a spec torch cannot parse, is an OptionError
+    naming ``device`` (the CLI says ``--device``)."""
     if spec == "auto":
         spec = "cuda" if torch.cuda.is_available() else "cpu"
     try:
         device = torch.device(spec)
     except (RuntimeError, TypeError) as exc:
-        raise AdmbenchError(f"device must be auto, cpu or cuda[:N], got {spec!r}") from exc
+        raise OptionError("device", f"must be auto, cpu or cuda[:N], got {spec!r}") from exc
     if device.type == "cuda":
         if not torch.cuda.is_available():
-            raise AdmbenchError(f"device {spec!r}: CUDA is not available (torch {torch.__version__})")
+            raise OptionError("device", f"{spec!r}: CUDA is not available (torch {torch.__version__})")
         if device.index is None and local_rank is not None:
             device = torch.device("cuda", local_rank)
         if device.index is not None and device.index >= torch.cuda.device_count():
-            raise AdmbenchError(f"device {spec!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+            raise OptionError("device", f"{spec!r}: only {torch.cuda.device_count()} CUDA device(s) here")
         return str(device)
     return spec
