@@ -249,7 +249,7 @@ def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> N
 
     from admbench.cli import cli
     from admbench.convert.convert import ConvertOptions, convert
-    from admbench.errors import AdmbenchError, OptionError
+    from admbench.errors import OptionError
     from admbench.inference.options import PredictOptions
 
     with pytest.raises(OptionError, match=r"^shard_size must be at least 1 \(got 0\)$"):
@@ -267,6 +267,5 @@ def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> N
     }
     for message, args in runs.items():
         res = CliRunner().invoke(cli, args)
-        assert isinstance(res.exception, AdmbenchError) and not isinstance(res.exception, OptionError), res.output
-        assert str(res.exception) == message
+        assert res.exit_code == 2 and res.output.strip().splitlines() == [f"admbench: error: {message}"], res.output
     assert not list((tmp_path).glob("o*")), "nothing may be written for a bad option"
