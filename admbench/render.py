@@ -51,12 +51,16 @@ class ScenePrediction:
     sampler: str | None = None
 
 
-def predict_scene(model: ForecastModel, scene: Scene, k: int = 6, sampler: str | None = None,
-                  steps: int | None = None, seed: int = 2022, device: str = "cpu") -> ScenePrediction:
-    """The AGENT's K forecasts for one scene (seeded), in the scene frame, by descending probability."""
-    opts = PredictOptions(k=k, sampler=sampler, steps=steps, seed=seed, device=device, batch_size=1)
+def predict_scene(model: ForecastModel, scene: Scene, opts: PredictOptions | None = None,
+                  **fields: object) -> ScenePrediction:
+    """The AGENT's K forecasts for one scene (seeded), in the scene frame, by descending probability.
+
+    ``opts`` (default :class:`PredictOptions`), with ``fields`` replaced (e.g. ``k=6, seed=7``)."""
+    from dataclasses import replace
+
+    opts = replace(opts or PredictOptions(batch_size=1), **fields)
     traj, probs = predict_agent(model, scene, opts)
-    return ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), sampler)
+    return ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)
 
 
 # --- geometry in the chosen frame ----------------------------------------------------------------
@@ -245,6 +249,4 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     opts.check()
     model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
     (scene,) = load_scenes(shards, split, [int(seq_id)])
-    traj, probs = predict_agent(model, scene, opts)
-    pred = ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)
-    return render(pred, out, frame=frame)
+    return render(predict_scene(model, scene, opts), out, frame=frame)

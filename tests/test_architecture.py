@@ -269,3 +269,15 @@ def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> N
         res = CliRunner().invoke(cli, args)
         assert res.exit_code == 2 and res.output.strip().splitlines() == [f"admbench: error: {message}"], res.output
     assert not list((tmp_path).glob("o*")), "nothing may be written for a bad option"
+
+
+def test_the_sampler_choices_are_the_models_samplers() -> None:
+    """``--sampler``'s choices (inference.options.SAMPLERS, kept torch-free for the CLI) are exactly
+    the samplers the zoo defines, so a new sampler cannot be left out of the flags."""
+    from admbench.inference.options import SAMPLERS
+    from admbench.models import samplers
+
+    defined = {cls.name for cls in vars(samplers).values()
+               if isinstance(cls, type) and issubclass(cls, samplers.Sampler) and cls is not samplers.Sampler
+               and isinstance(getattr(cls, "name", None), str)}
+    assert set(SAMPLERS) == defined
