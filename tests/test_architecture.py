@@ -221,26 +221,41 @@ def test_the_one_definitions_exist() -> None:
 
 
 def test_option_defaults_live_on_the_dataclasses() -> None:
-    """The click layer restates no default of an options dataclass (e.g. ``--shard-size`` 512)."""
+    """The click layer restates no default, help text or choice of an options dataclass: each flag
+    of convert, eval, submit, render and train is built from its field (train's are layered: no click
+    default, the help states the dataclass's)."""
+    import dataclasses
+
     import click
 
     from admbench.commands.convert import convert
     from admbench.commands.eval import eval_
+    from admbench.commands.render import render
+    from admbench.commands.submit import submit
+    from admbench.commands.train import train
     from admbench.convert.convert import ConvertOptions
     from admbench.inference.options import PredictOptions
+    from admbench.training.config import TrainConfig
 
-    for command, cls in ((convert, ConvertOptions), (eval_, PredictOptions)):
+    checked = 0
+    for command, cls, layered in ((convert, ConvertOptions, False), (eval_, PredictOptions, False),
+                                  (submit, PredictOptions, False), (render, PredictOptions, False),
+                                  (train, TrainConfig, True)):
         params = {p.name: p for p in command.params if isinstance(p, click.Option)}
-        for f in __import__("dataclasses").fields(cls):
-            if not f.metadata.get("cli"):
+        for f in dataclasses.fields(cls):
+            if f.name not in params:  # eval and convert expose every CLI field, the others a subset
+                full = command in (eval_, convert)
+                assert not (full and f.metadata.get("cli")), f"{cls.__name__}.{f.name} has no flag on {command.name}"
                 continue
-            assert f.name in params, f"{cls.__name__}.{f.name} has no flag on {command.name}"
-            default = params[f.name].default
+            param, checked = params[f.name], checked + 1
             want = ",".join(f.default) if isinstance(f.default, tuple) else f.default
-            assert default == want, f"{command.name} {params[f.name].opts[0]}: default {default!r} != {want!r}"
-            assert params[f.name].help == f.metadata["help"]
-    assert not grep(r"default=512\b|DEFAULT_SHARD_SIZE", exclude_comments=True) or all(
-        "convert/convert.py" in h for h in grep(r"default=512\b|DEFAULT_SHARD_SIZE"))
+            assert param.default == (None if layered else want), f"{command.name} {param.opts[0]}: {param.default!r}"
+            assert param.help.startswith(f.metadata["help"]), f"{command.name} {param.opts[0]}: help restated"
+            if "choices" in f.metadata:
+                assert tuple(param.type.choices) == f.metadata["choices"]
+    assert checked > 30
+    stray = _only_in(grep(r"default=512\b|DEFAULT_SHARD_SIZE"), "convert/convert.py")
+    assert not stray, "the shard size's default is restated:\n" + "\n".join(stray)
 
 
 def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> None:
