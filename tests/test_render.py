@@ -21,15 +21,15 @@ TINY = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_laye
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A 24-scene synthetic city, converted, and a two-stage tiny ADM trained for 1 + 1 steps."""
-    from admbench.convert.convert import convert
+    from admbench.convert.convert import ConvertOptions, convert
     from admbench.datasets.synth import write_synthetic_root
     from admbench.training import train
 
     base = tmp_path_factory.mktemp("render")
     root, shards = base / "root", base / "shards"
     write_synthetic_root(root, 24, seed=3, split_fractions=(0.5, 0.3, 0.2))
-    convert([root], root / "map_files", shards, splits=("train", "val", "test"), formats=("parquet",),
-            progress=False)
+    convert([root], root / "map_files", shards,
+            ConvertOptions(splits=("train", "val", "test"), formats=("parquet",), progress=False))
     cfg = {"epochs": 1, "batch_size": 4, "max_steps": 1, "val_split": None, "checkpoint_every": 0,
            "progress": False, "device": "cpu"}
     train(shards, base / "run", stage=1, model="adm", model_config=TINY, config=cfg)
