@@ -29,7 +29,8 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root, shards = base / "root", base / "shards"
     write_synthetic_root(root, 24, seed=3, split_fractions=(0.5, 0.3, 0.2))
     convert([root], root / "map_files", shards,
-            ConvertOptions(splits=("train", "val", "test"), formats=("parquet",), progress=False))
+            ConvertOptions(splits=("train", "val", "test"), formats=("parquet",), progress=False,
+                           radius=TINY["radius"]))  # the model's radius: a model is refused on other shards
     cfg = {"epochs": 1, "batch_size": 4, "max_steps": 1, "val_split": None, "checkpoint_every": 0,
            "progress": False, "device": "cpu"}
     train(shards, base / "run", stage=1, model="adm", model_config=TINY, config=cfg)
