@@ -1,6 +1,6 @@
 """CI integration test: ``admbench demo --quick`` end to end in a temporary directory (synthetic city ->
 shards -> ADM stage 1/2, ADM-MLP, HiVT -> four tables -> validated submission -> renders -> report.md),
-then a second run that reuses every finished step."""
+then a second run that reuses every finished step. Slow (minutes): ``pytest -m "not slow"`` skips it."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ import pytest
 from click.testing import CliRunner
 
 TABLES = ("inference-time", "accuracy", "ablation", "robustness")
+
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +45,16 @@ def test_demo_quick_writes_everything(demo_dir: tuple[Path, float, str]) -> None
     for step in ("synth", "convert", "train adm stage 1", "train adm stage 2", "train adm-mlp stage 2",
                  "train hivt", "submission", "render"):
         assert f"| {step} | ran |" in report, step
-    assert "Intel" in report or "cores" in report
+    import os
+    import platform
+
+    import torch
+
+    from admbench.core.provenance import cpu_name
+
+    # the machine that ran it, as this process sees it (the demo ran in this process)
+    assert f"- machine: {cpu_name()}, {os.cpu_count()} cores, " in report
+    assert f"python {platform.python_version()}, torch {torch.__version__}" in report
     assert "validation: **valid**" in report
     from admbench.shards.catalog import manifest_seq_ids
     from admbench.submission.argoverse1_h5 import validate_submission

@@ -43,14 +43,27 @@ def _val_ids(shards: Path) -> list[int]:
     return sorted(manifest_seq_ids(shards, "val"))
 
 
+def _pixels_of(image: np.ndarray, rgb: tuple[float, float, float], tol: float = 0.02) -> int:
+    """How many pixels of a decoded RGBA PNG have this colour (drawn at full opacity)."""
+    return int((np.abs(image[..., :3] - np.asarray(rgb)).max(-1) < tol).sum())
+
+
 def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None:
-    from admbench.render import render_checkpoint
+    from matplotlib.image import imread
+
+    from admbench.render import _GT_COLOR, _PRED_COLOR, render_checkpoint
 
     sid = _val_ids(tiny["shards"])[0]
+    images = {}
     for frame in ("scene", "city"):
         out = render_checkpoint(tiny["ckpt"], tiny["shards"], sid, tmp_path / f"{frame}.png", frame=frame)
-        data = out.read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        images[frame] = imread(out)
+        assert images[frame].shape == (768, 768, 4)  # 6.4 in at 120 dpi
+        # the predictions (the best one at full opacity) and the val scene's ground truth are drawn
+        assert _pixels_of(images[frame], _PRED_COLOR) > 50, frame
+        assert _pixels_of(images[frame], _GT_COLOR) > 50, frame
+    assert not np.array_equal(images["scene"], images["city"])  # two frames, two drawings
     assert sorted(p.name for p in tmp_path.iterdir()) == ["city.png", "scene.png"]  # no temporaries left
 
 
@@ -114,19 +127,37 @@ def test_bad_output_and_missing_scene(tiny: dict[str, Path], tmp_path: Path) -> 
     assert (tmp_path / "cv.png").is_file()
 
 
-def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path) -> None:
+def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """0.2 + 0.8 * p / p_max rounds to 1.0000000000000002 for some p_max (near-uniform modes, as an
-    undertrained model gives): matplotlib refuses alpha > 1."""
+    undertrained model gives) and matplotlib refuses alpha > 1: the render must clamp it, in the PNG
+    and in the MCAP's line colours."""
     import dataclasses
+
+    from matplotlib.axes import Axes
+    from matplotlib.image import imread
 
     from admbench.data.reader import load_scenes
     from admbench.models.checkpoint import load_model
-    from admbench.render import predict_scene, render_png
+    from admbench.render import predict_scene, predictions_update, render_png
 
     model, _ = load_model(tiny["ckpt"])
     (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
-    top = 0.1884592296148074
+    top = 0.1884592296148074  # a p_max for which the unclamped shade exceeds 1
     pred = dataclasses.replace(pred, probabilities=np.array([top] + [(1 - top) / 5] * 5))
-    assert 0.2 + 0.8 * top / top > 1.0  # the rounding this guards against
-    assert render_png(pred, tmp_path / "p.png").stat().st_size > 0
+    alphas: list[float] = []
+    plot = Axes.plot
+
+    def spy(self, *args, **kwargs):  # noqa: ANN001, ANN202
+        if str(kwargs.get("label", "")).startswith("prediction"):
+            alphas.append(kwargs["alpha"])
+        return plot(self, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "plot", spy)
+    out = render_png(pred, tmp_path / "p.png")
+    assert imread(out).shape == (768, 768, 4)
+    assert len(alphas) == 6 and alphas[0] == 1.0 and all(0.2 <= a <= 1.0 for a in alphas)
+    entity = SceneUpdate.FromString(predictions_update(pred, 0)).entities[0]
+    mcap_alphas = [line.color.a for line in entity.lines]
+    assert mcap_alphas[0] == 1.0 and all(0.2 <= a <= 1.0 for a in mcap_alphas)
