@@ -15,4 +15,4 @@ def test_version_and_help() -> None:
 
 def test_unknown_command_fails() -> None:
     out = subprocess.run([sys.executable, "-m", "admbench", "no-such-command"], capture_output=True, text=True)
-    assert out.returncode != 0
+    assert out.returncode == 2 and "No such command 'no-such-command'" in out.stderr, out.stderr

@@ -31,6 +31,7 @@ def _losses(out: Path, stage: int, rank: int) -> list[list[float]]:
     return [json.loads(line) for line in lines]
 
 
+@pytest.mark.slow  # three torchrun launches of two ranks each (~70 s of CPU)
 @pytest.mark.skipif(not torch.distributed.is_available(), reason="torch.distributed not built")
 def test_ddp_two_ranks_stage1_stage2_and_resume(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from tests.helpers.train import FAKE_ZOO

@@ -175,7 +175,7 @@ def _fixed_loss(model, batch, stage: int) -> float:
         return float(model.losses(batch, stage)["loss"])
 
 
-@pytest.mark.parametrize("name,stage", [("hivt", 1), ("ddim", 1), ("adm", 2)])
+@pytest.mark.parametrize("name,stage", [("hivt", 1), ("ddim", 1), pytest.param("adm", 2, marks=pytest.mark.slow)])
 def test_overfit_one_batch(batch, name: str, stage: int) -> None:
     torch.manual_seed(0)
     model = small(name)

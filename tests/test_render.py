@@ -124,7 +124,11 @@ def test_bad_output_and_missing_scene(tiny: dict[str, Path], tmp_path: Path) -> 
     res = CliRunner().invoke(cli, ["render", "--checkpoint", "cv", "--shards", str(tiny["shards"]), "--scene",
                                    str(_val_ids(tiny["shards"])[0]), "--out", str(tmp_path / "cv.png")])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "cv.png").is_file()
+    from matplotlib.image import imread
+
+    from admbench.render import _PRED_COLOR
+
+    assert _pixels_of(imread(tmp_path / "cv.png"), _PRED_COLOR) > 50  # constant velocity's forecasts drawn
 
 
 def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path,

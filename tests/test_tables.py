@@ -158,7 +158,7 @@ def test_robustness_table(run, monkeypatch: pytest.MonkeyPatch) -> None:
     assert "no published numbers" in paths["markdown"].read_text()
     res = CliRunner().invoke(cli, ["table", "robustness", "--checkpoint", "cv", "--shards", str(run["shards"]),
                                    "--out", str(out)])
-    assert res.exit_code != 0 and "--maps" in res.output
+    assert res.exit_code == 2 and "--maps" in res.output, res.output
 
 
 def test_bad_inputs_are_one_line_errors(run, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -221,9 +221,9 @@ def test_cli_trains_zoo_models_on_shards(tmp_path: Path, zoo_shards: Path, monke
                               "--config", str(tmp_path / "hivt.toml"), "--val-split", "none"])
     assert res.exit_code == 0, res.output + repr(res.exception)
     assert ckpt.load_checkpoint(tmp_path / "hivt" / "stage1.pt", expect_model="hivt")["step"] == 2
-    with pytest.raises(AdmbenchError, match="stage"):
-        cli.main(["train", "--model", "hivt", "--stage", "2", "--shards", str(shards),
-                  "--from", str(tmp_path / "hivt" / "stage1.pt")], standalone_mode=False)
+    res = runner.invoke(cli, ["train", "--model", "hivt", "--stage", "2", "--shards", str(shards),
+                              "--from", str(tmp_path / "hivt" / "stage1.pt")])
+    assert res.exit_code == 2 and res.output.startswith("admbench: error: ") and "stage" in res.output, res.output
 
 
 def test_bf16_autocast_trains(tmp_path: Path) -> None:
