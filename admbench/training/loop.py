@@ -18,7 +18,6 @@ import contextlib
 import gc
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -166,9 +165,9 @@ def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    from admbench.core.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapping[str, Any] | None,
@@ -277,6 +276,10 @@ class _Run:
         self.stored, self.shards, self.argv = stored, shards, argv
         seed_everything(cfg.seed)  # model initialisation is the same on every rank and every run
         self.model = self._build_model(model, model_config)
+        if shards is not None:
+            from admbench.inference.load import check_fits_shards
+
+            check_fits_shards(self.model, shards)  # a radius other than the shards' is refused
         self.model_name = self.model.name
         self.model_config = model_config_dict(self.model)
         if stage not in self.model.stages:
