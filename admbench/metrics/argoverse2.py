@@ -38,10 +38,11 @@ from __future__ import annotations
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.metrics.argoverse1 import prune
+from admbench.metrics.argoverse1 import MISS_THRESHOLD, prune
 
 HORIZON = 60  # AV2: 50 observed + 60 future steps at 10 Hz
-MISS_THRESHOLD = 2.0  # av2's compute_is_missed_prediction default, the leaderboard setting
+# MISS_THRESHOLD (2.0 m) is av2's compute_is_missed_prediction default and the leaderboard setting, the
+# same value as Argoverse 1's: one definition, in metrics.argoverse1.
 MAX_GUESSES = 6
 LEADERBOARD_KS = (6, 1)
 
