@@ -242,13 +242,15 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     """``admbench render``: load the checkpoint (or ``cv``), read scene ``seq_id`` of ``shards/<split>``,
     predict and write ``out`` (.png or .mcap)."""
     from admbench.core.device import resolve_device
-    from admbench.data.reader import load_scenes
     from admbench.evaluation.evaluate import load_model_or_baseline
+    from admbench.shards.shardset import ShardSet
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
     device = resolve_device(device)
+    shardset = ShardSet.open(shards)
     model, _ = load_model_or_baseline(checkpoint, device)
-    (scene,) = load_scenes(shards, split, [int(seq_id)])
+    shardset.check_model(model, checkpoint)
+    (scene,) = shardset.load_scenes(split, [int(seq_id)])
     return render(predict_scene(model, scene, k=k, sampler=sampler, steps=steps, seed=seed, device=device), out,
                   frame=frame)

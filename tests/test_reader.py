@@ -1,8 +1,9 @@
-"""Shard reader: manifest / glob discovery, load_scenes, and SceneLoader batches == collate()."""
+"""Shard reader: manifest discovery, split aliases, load_scenes, and SceneLoader batches == collate()."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import fields
 from pathlib import Path
 
@@ -11,43 +12,24 @@ import torch
 from test_parquet import assert_same, make_scenes
 
 from admbench.data.batch import Batch, collate
-from admbench.data.reader import SceneLoader, load_scenes, split_shards
+from admbench.data.reader import SceneLoader
 from admbench.errors import AdmbenchError
-from admbench.shards.arrow_schema import SCHEMA_VERSION
-from admbench.shards.parquet import write_parquet_shard
+from admbench.shards.errors import ShardCorrupt, ShardMissing, UnknownSplit
+from admbench.shards.shardset import ShardSet
+from admbench.shards.write import write_shard_set
 
-SHARD_SIZES = (13, 9, 11)
-
-
-def write_split(root: Path, split: str, scenes, sizes, manifest: bool = True) -> None:
-    entries, start = [], 0
-    for k, size in enumerate(sizes):
-        name = f"{split}/{split}-{k:05d}.parquet"
-        part = scenes[start:start + size]
-        start += size
-        write_parquet_shard(part, root / name, row_group_size=4)
-        entries.append({"index": k, "num_scenes": size, "seq_ids": sorted(s.seq_id for s in part),
-                        "files": {"parquet": {"name": name, "bytes": (root / name).stat().st_size, "sha256": ""}}})
-    if manifest:
-        path = root / "manifest.json"
-        doc = json.loads(path.read_text()) if path.exists() else {"schema_version": SCHEMA_VERSION, "splits": {}}
-        doc["splits"][split] = {"num_scenes": len(scenes), "num_errors": 0, "errors": f"{split}/errors.jsonl",
-                                "shards": entries}
-        path.write_text(json.dumps(doc))
+SHARD_SIZE = 13
+SHARD_SIZES = (13, 13, 7)  # 33 train scenes cut as convert cuts them
 
 
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory) -> tuple[Path, list]:
     root = tmp_path_factory.mktemp("shards")
     train = make_scenes(sum(SHARD_SIZES), seed=1)
-    # shards hold sorted seq ids; keep the scene list in shard order for reference
-    start, ordered = 0, []
-    for size in SHARD_SIZES:
-        ordered += sorted(train[start:start + size], key=lambda s: s.seq_id)
-        start += size
-    write_split(root, "train", train, SHARD_SIZES)
-    write_split(root, "test", make_scenes(7, seed=2, split_of=lambda i: "test"), (7,))
-    return root, ordered
+    write_shard_set(root, {"train": train, "test": make_scenes(7, seed=2, split_of=lambda i: "test")},
+                    radius=50.0, shard_size=SHARD_SIZE, row_group_size=4)
+    # shards hold the split sorted by seq id
+    return root, sorted(train, key=lambda s: s.seq_id)
 
 
 def assert_batch_equal(a: Batch, b: Batch) -> None:
@@ -60,28 +42,32 @@ def assert_batch_equal(a: Batch, b: Batch) -> None:
             assert x == y, f.name
 
 
-def test_manifest_and_glob_discovery(shards, tmp_path: Path):
+def test_manifest_discovery_and_aliases(shards, tmp_path: Path):
     root, _ = shards
-    assert [p.name for p in split_shards(root, "train")] == [f"train-{k:05d}.parquet" for k in range(3)]
-    assert split_shards(root, "test_obs") == split_shards(root, "test")
-    with pytest.raises(AdmbenchError, match="manifest.json.*no split 'val'"):
-        split_shards(root, "val")
-    write_split(tmp_path, "val", make_scenes(5, seed=4), (2, 3), manifest=False)
-    assert len(split_shards(tmp_path, "val")) == 2
+    opened = ShardSet.open(root)
+    assert [p.name for p in opened.paths("train")] == [f"train-{k:05d}.parquet" for k in range(3)]
+    assert opened.paths("test_obs") == opened.paths("test")
+    assert SceneLoader(root, "test_obs", batch_size=2).split == "test"
+    with pytest.raises(UnknownSplit, match="manifest.json.*no split 'val'"):
+        SceneLoader(root, "val", batch_size=2)
+    # shards without a manifest are not read by globbing: there is no way to tell them complete
+    (tmp_path / "val").mkdir()
+    shutil.copy(opened.paths("train")[0], tmp_path / "val" / "val-00000.parquet")
     with pytest.raises(AdmbenchError, match="no manifest.json"):
-        split_shards(tmp_path, "train")
+        SceneLoader(tmp_path, "val", batch_size=2)
 
 
 def test_load_scenes_all_and_by_seq_id(shards):
     root, ordered = shards
-    got = load_scenes(root, "train")
+    opened = ShardSet.open(root)
+    got = opened.load_scenes("train")
     assert [s.seq_id for s in got] == [s.seq_id for s in ordered]
     for a, b in zip(ordered, got):
         assert_same(a, b)
     pick = [ordered[20].seq_id, ordered[2].seq_id]
-    assert sorted(s.seq_id for s in load_scenes(root, "train", pick)) == sorted(pick)
+    assert sorted(s.seq_id for s in opened.load_scenes("train", pick)) == sorted(pick)
     with pytest.raises(AdmbenchError, match="seq ids not in split"):
-        load_scenes(root, "train", [1])
+        opened.load_scenes("train", [1])
 
 
 @pytest.mark.parametrize("cache", [True, False])
@@ -121,7 +107,7 @@ def test_shuffle_is_epoch_seeded_and_complete(shards, cache):
     assert e0 != [s.seq_id for s in ordered]
     if cache:  # a full permutation mixes shards within the first batch
         first = set(e0[:6])
-        homes = {k for k, start in enumerate((0, 13, 22)) for s in ordered[start:start + SHARD_SIZES[k]]
+        homes = {k for k, start in enumerate((0, 13, 26)) for s in ordered[start:start + SHARD_SIZES[k]]
                  if s.seq_id in first}
         assert len(homes) > 1
 
@@ -151,14 +137,14 @@ def test_drop_last(shards):
 
 def test_corrupt_listed_shard_is_a_user_error(shards, tmp_path: Path):
     root, _ = shards
-    write_split(tmp_path, "train", make_scenes(4, seed=6), (4,))
+    write_shard_set(tmp_path, {"train": make_scenes(4, seed=6)}, radius=50.0)
     shard = tmp_path / "train" / "train-00000.parquet"
     data = shard.read_bytes()
     shard.write_bytes(data[:100] + bytes(len(data) - 108) + data[-8:])
-    with pytest.raises(AdmbenchError, match="train-00000.parquet"):
+    with pytest.raises(ShardCorrupt, match="train-00000.parquet: sha256 differs"):
         list(SceneLoader(tmp_path, "train", batch_size=2))
-    (tmp_path / "train" / "train-00000.parquet").unlink()
-    with pytest.raises(AdmbenchError, match="missing"):
+    shard.unlink()
+    with pytest.raises(ShardMissing, match="train-00000.parquet: listed in .* but missing"):
         SceneLoader(tmp_path, "train", batch_size=2)
 
 

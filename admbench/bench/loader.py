@@ -45,13 +45,14 @@ def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, t
     import torch
 
     from admbench.core.provenance import machine_description, provenance
-    from admbench.data.reader import SceneLoader, split_shards
+    from admbench.data.reader import SceneLoader
     from admbench.shards.arrow_schema import BATCH_COLUMNS
+    from admbench.shards.shardset import ShardSet
 
     pa.set_cpu_count(threads)
     pa.set_io_thread_count(threads)
     torch.set_num_threads(threads)
-    paths = split_shards(shards, split)
+    paths = ShardSet.open(shards).paths(split)
     nbytes = sum(p.stat().st_size for p in paths)
 
     def floor(columns: list[str] | None = BATCH_COLUMNS) -> int:

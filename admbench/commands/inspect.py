@@ -16,7 +16,9 @@ import click
               help="Describe this one scenario in detail.")
 def inspect(path: Path, verify: bool, scene: int | None) -> None:
     """Summarise a CSV, a split folder, a .tar.gz archive, an Argoverse root, or a shard directory."""
-    if path.is_dir() and (path / "manifest.json").is_file():
+    from admbench.shards.shardset import looks_like_shard_dir
+
+    if looks_like_shard_dir(path):
         from admbench.shards.inspect import inspect_shards
 
         click.echo(inspect_shards(path, verify, scene))

@@ -32,7 +32,7 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
         return
     from admbench.errors import AdmbenchError
     from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import validate_submission
 
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
@@ -40,7 +40,7 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
     opts = EvalOptions(k=k, sampler=sampler, steps=steps, seed=seed, batch_size=batch_size, device=device)
     path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
-    problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=k)
+    problems = validate_submission(path, ShardSet.open(shards).seq_ids(split), num_modes=k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)
@@ -56,10 +56,10 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
 @click.option("--allow-no-probabilities", is_flag=True, help="Accept a 3-column file without probabilities.")
 def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_probabilities: bool) -> None:
     """Check a submission file; print each problem (exit status 1 when there are any)."""
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import validate_submission
 
-    expected = manifest_seq_ids(shards, split) if shards is not None else None
+    expected = ShardSet.open(shards).seq_ids(split) if shards is not None else None
     problems = validate_submission(file, expected, num_modes=modes, require_probabilities=not allow_no_probabilities)
     if problems:
         for p in problems:

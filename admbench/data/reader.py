@@ -1,4 +1,8 @@
-"""Shard reader: a split's Parquet shards -> Scenes, or -> Batches straight from Arrow columns.
+"""Shard reader: a split's Parquet shards -> Batches straight from Arrow columns.
+
+The shards come from :class:`admbench.shards.shardset.ShardSet` (the one strict reader: complete
+manifest, names confined to the folder, every shard's size and sha256 checked on its first read
+in the process, from the same bytes that are then decoded).
 
 ``SceneLoader`` never builds per-scene Python objects: each shard is decoded once into flat numpy
 columns with offsets (:class:`admbench.shards.arrow_schema.SceneColumns`), and a batch is a handful of
@@ -19,7 +23,7 @@ number of steps); up to W - 1 scenes sit out an epoch, different ones each epoch
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -28,62 +32,32 @@ import torch
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import Scene
 from admbench.shards.arrow_schema import (
     BATCH_COLUMNS,
     SceneColumns,
-    columns_to_scenes,
     concat_columns,
     decode_table,
 )
-from admbench.shards.parquet import open_parquet_shard, read_parquet_table
+from admbench.shards.errors import ShardCorrupt
+from admbench.shards.shardset import Shard, ShardSet
 
-SPLIT_ALIASES = {"test_obs": "test", "forecasting_sample": "sample"}
 # decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes)
 CACHE_LIMIT_BYTES = 1 << 30
 
 
-def canonical_split(split: str) -> str:
-    return SPLIT_ALIASES.get(split, split)
-
-
-def split_shards(shard_dir: str | Path, split: str) -> list[Path]:
-    """The split's Parquet shards: from ``O/manifest.json`` when present, else ``O/<split>/*.parquet``."""
-    root = Path(shard_dir)
-    split = canonical_split(split)
-    manifest = root / "manifest.json"
-    if manifest.is_file():
-        from admbench.shards.manifest import read_json
-
-        doc = read_json(manifest)
-        splits = doc.get("splits", {}) if isinstance(doc, dict) else {}
-        if split not in splits:
-            have = ", ".join(sorted(splits)) or "none"
-            raise AdmbenchError(f"no split {split!r} in the manifest (splits: {have})", manifest)
-        try:
-            names = [s["files"]["parquet"]["name"] for s in splits[split]["shards"]]
-        except (KeyError, TypeError) as exc:
-            raise AdmbenchError(f"split {split!r} lists a shard without a parquet file ({exc})", manifest) from exc
-        paths = [root / n for n in names]
-        for p in paths:
-            if not p.is_file():
-                raise AdmbenchError(f"shard listed in {manifest} is missing", p)
-        return paths
-    if not root.is_dir():
-        raise AdmbenchError("shard directory not found", root)
-    paths = sorted((root / split).glob("*.parquet"))
-    if not paths:
-        raise AdmbenchError(f"no manifest.json and no {split}/*.parquet shards", root)
-    return paths
-
-
-def _decode(path: Path, seq_ids: Iterable[int] | None = None, columns: list[str] | None = None,
+def _decode(shards: ShardSet, shard: Shard, columns: list[str] | None = None,
             with_pair_vectors: bool = True) -> SceneColumns:
-    table = read_parquet_table(path, seq_ids, columns)
+    """One shard's columns, from bytes verified against the manifest, checked against its seq ids."""
+    table = shards.read_table(shard, columns=columns)
+    path = shard.file("parquet").path
     try:
-        return decode_table(table, str(path), with_pair_vectors)
+        cols = decode_table(table, str(path), with_pair_vectors)
     except (pa.ArrowException, ValueError, IndexError) as exc:
-        raise AdmbenchError(f"corrupt Parquet shard ({exc})", path) from exc
+        raise ShardCorrupt(f"corrupt Parquet shard ({exc})", path) from exc
+    if not np.array_equal(cols.seq_id, np.asarray(shard.seq_ids, dtype=np.int64)):
+        raise ShardCorrupt(f"holds seq ids {cols.seq_id[:5].tolist()}..., the manifest lists "
+                           f"{list(shard.seq_ids[:5])}...", path)
+    return cols
 
 
 def _check_shapes(cols: SceneColumns, where: Path) -> None:
@@ -103,24 +77,6 @@ def _check_shapes(cols: SceneColumns, where: Path) -> None:
                 break
     if bad:
         raise AdmbenchError("invalid scene arrays: " + "; ".join(bad), where)
-
-
-def load_scenes(shard_dir: str | Path, split: str, seq_ids: Iterable[int] | None = None) -> list[Scene]:
-    """The split's scenes (all, or those with the given seq ids), validated, in shard order."""
-    wanted = None if seq_ids is None else np.unique(np.asarray(list(seq_ids), dtype=np.int64))
-    scenes: list[Scene] = []
-    for path in split_shards(shard_dir, split):
-        for s in columns_to_scenes(_decode(path, wanted)):
-            try:
-                s.validate()
-            except AdmbenchError as exc:
-                raise AdmbenchError(str(exc), path) from exc
-            scenes.append(s)
-    if wanted is not None:
-        missing = np.setdiff1d(wanted, [s.seq_id for s in scenes])
-        if missing.size:
-            raise AdmbenchError(f"seq ids not in split {split!r}: {missing[:10].tolist()}", shard_dir)
-    return scenes
 
 
 # ---- batches straight from columns -----------------------------------------------------------------
@@ -226,22 +182,26 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
 class SceneLoader:
     """Iterate a split's shards as :class:`Batch` es (see the module docstring for order and DDP)."""
 
-    def __init__(self, shard_dir: str | Path, split: str, batch_size: int, shuffle: bool = False,
+    def __init__(self, shard_dir: str | Path | ShardSet, split: str, batch_size: int, shuffle: bool = False,
                  seed: int = 0, rank: int = 0, world_size: int = 1, drop_last: bool = False,
                  cache: bool | None = None) -> None:
         if batch_size < 1:
             raise ValueError("batch_size must be >= 1")
         if not 0 <= rank < world_size:
             raise ValueError(f"rank {rank} outside [0, {world_size})")
-        self.paths = split_shards(shard_dir, split)
-        self.split = canonical_split(split)
+        self.shardset = ShardSet.open(shard_dir)
+        self.shardset.require_readable()
+        info = self.shardset.split(split)
+        self.split, self.shards = info.name, info.shards
+        files = info.files("parquet")
+        self.paths = [f.path for f in files]
         self.batch_size, self.shuffle, self.seed = batch_size, shuffle, seed
         self.rank, self.world_size, self.drop_last = rank, world_size, drop_last
         self.epoch = 0
-        self.shard_sizes = np.array([open_parquet_shard(p).metadata.num_rows for p in self.paths], dtype=np.int64)
+        self.shard_sizes = np.array([s.num_scenes for s in self.shards], dtype=np.int64)
         self.shard_ptr = _offsets(self.shard_sizes)
         if cache is None:
-            cache = sum(p.stat().st_size for p in self.paths) <= CACHE_LIMIT_BYTES
+            cache = sum(f.nbytes for f in files) <= CACHE_LIMIT_BYTES
         self.cache = cache
         self._merged: SceneColumns | None = None  # the cache: all shards as one SceneColumns
 
@@ -265,9 +225,7 @@ class SceneLoader:
     def columns(self, shard: int) -> SceneColumns:
         """The batch columns of one shard, decoded and checked."""
         # the cache keeps pair vectors (computed once); streaming computes them per batch
-        cols = _decode(self.paths[shard], columns=BATCH_COLUMNS, with_pair_vectors=self.cache)
-        if len(cols.seq_id) != self.shard_sizes[shard]:
-            raise AdmbenchError("shard changed while reading", self.paths[shard])
+        cols = _decode(self.shardset, self.shards[shard], columns=BATCH_COLUMNS, with_pair_vectors=self.cache)
         _check_shapes(cols, self.paths[shard])
         return cols
 

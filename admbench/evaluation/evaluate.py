@@ -297,7 +297,7 @@ def evaluate(
 from admbench.core.atomic import write_atomic  # noqa: E402
 from admbench.core.device import resolve_device  # noqa: E402
 from admbench.maps.load import load_city_maps  # noqa: E402
-from admbench.shards.catalog import iter_shard_scenes, split_size  # noqa: E402
+from admbench.shards.shardset import ShardSet  # noqa: E402
 
 
 def load_model_or_baseline(checkpoint: str | Path, device: str) -> tuple[ForecastModel, dict[str, Any]]:
@@ -337,13 +337,15 @@ def evaluate_checkpoint(
     ``per_actor.parquet``, ``summary.json`` and ``summary.md`` there."""
     opts = opts or EvalOptions()
     opts.device = resolve_device(opts.device)
+    shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device)
+    shardset.check_model(model, checkpoint)
     city_map = load_city_maps(maps)
-    total = split_size(shards, split)
+    total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
-        total = min(total, opts.max_scenes) if total is not None else opts.max_scenes
+        total = min(total, opts.max_scenes)
     with _progress_bar(total, f"eval {split}") as bar:
-        result = evaluate(model, iter_shard_scenes(shards, split), opts, city_map=city_map, progress=bar.update)
+        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update)
     result.summary.update(_provenance(checkpoint, meta, shards, split, maps, command, opts.device))
     if out is not None:
         write_eval_outputs(result, Path(out))
@@ -424,9 +426,11 @@ def write_submission_for_checkpoint(
     opts = opts or EvalOptions()
     opts.agents = "focal"
     opts.device = resolve_device(opts.device)
+    shardset = ShardSet.open(shards)
     model, _ = load_model_or_baseline(checkpoint, opts.device)
-    with _progress_bar(split_size(shards, split), f"predict {split}") as bar:
-        pred = predict(model, iter_shard_scenes(shards, split), opts, progress=bar.update)
+    shardset.check_model(model, checkpoint)
+    with _progress_bar(shardset.num_scenes(split), f"predict {split}") as bar:
+        pred = predict(model, shardset.iter_scenes(split), opts, progress=bar.update)
     order = np.argsort(pred.seq_id, kind="stable")
     traj = {int(pred.seq_id[i]): pred.trajectories[i] for i in order}
     probs = None

@@ -151,9 +151,10 @@ def default_threads() -> int:
 
 
 def _split_sizes(shards: Path) -> dict[str, int]:
-    from admbench.shards.catalog import split_size
+    from admbench.shards.shardset import ShardSet
 
-    return {s: int(split_size(shards, s) or 0) for s in ("train", "val", "test")}
+    shardset = ShardSet.open(shards)
+    return {s: shardset.num_scenes(s) if shardset.has_split(s) else 0 for s in ("train", "val", "test")}
 
 
 def run_pipeline(
@@ -346,12 +347,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
 
     def submission() -> dict[str, Any]:
         from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
-        from admbench.shards.catalog import manifest_seq_ids
+        from admbench.shards.shardset import ShardSet
         from admbench.submission.argoverse1_h5 import validate_submission
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
                                         opts=EvalOptions(device=device, seed=prof.seed))
-        expected = manifest_seq_ids(shards, "test")
+        expected = ShardSet.open(shards).seq_ids("test")
         problems = validate_submission(h5, expected, num_modes=6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
                 "valid": not problems}
@@ -361,10 +362,10 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         raise AdmbenchError(f"the submission failed validation: {'; '.join(sub.detail.get('problems', []))}", h5)
 
     # 6. renders ---------------------------------------------------------------------------------
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
     renders = work / "renders"
-    ids = sorted(manifest_seq_ids(shards, "val"))[: prof.render_scenes]
+    ids = sorted(ShardSet.open(shards).seq_ids("val"))[: prof.render_scenes]
     files = [renders / f"val-{i}.png" for i in ids] + ([renders / f"val-{ids[0]}.mcap"] if prof.render_mcap else [])
 
     def render_all() -> dict[str, Any]:

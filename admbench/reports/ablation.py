@@ -31,7 +31,7 @@ def ablation_table(
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     rows = []
-    m1, _ = load(stage1, device)
+    m1, _ = load(stage1, device, shards)
     for k in ks:
         met = run_metrics(m1, scenes, k=k, sampler="ddim", steps=ddim_steps, device=device, batch_size=batch_size,
                           seed=seed)
@@ -40,7 +40,7 @@ def ablation_table(
     for label, ck in (("MLP", mlp), ("ADM", adm)):
         if ck is None:
             continue
-        model, _ = load(ck, device)
+        model, _ = load(ck, device, shards)
         met = run_metrics(model, scenes, k=6, sampler="adm", device=device, batch_size=batch_size, seed=seed)
         rows.append({"estimator": label, "params": parameter_count(getattr(model, "estimator", None)), "K": 6,
                      "sampler": "adm", "scenes": len(scenes), **_pick(met)})

@@ -31,7 +31,7 @@ def accuracy_table(
     specs = list(checkpoints) + ([("constant velocity", "cv")] if include_cv else [])
     rows = []
     for name, ck in specs:
-        model, _ = load(ck, device)
+        model, _ = load(ck, device, shards)
         met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed)
         rows.append({"method": name, "model": model.name, "params": parameter_count(model), "scenes": len(scenes),
                      **{c: met.get(c) for c in COLUMNS[4:]}})

@@ -42,14 +42,14 @@ def inference_time_table(
     scenes = load_eval_scenes(shards, split, max_scenes)
     n_ddpm = len(scenes) if ddpm_max_scenes is None else min(ddpm_max_scenes, len(scenes))
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]
-    m1, _ = load(stage1, device)
-    m2, _ = load(stage2, device)
+    m1, _ = load(stage1, device, shards)
+    m2, _ = load(stage2, device, shards)
     ddpm_steps = int(getattr(m1.config, "diffusion_steps", 1000))  # DDPM always runs the full chain
     plan = [("DDPM", None, m1, "stage 1", "ddpm", n_ddpm)]
     plan += [("DDIM", s, m1, "stage 1", "ddim", len(scenes)) for s in ddim_steps]
     plan += [("ADM", adm_steps, m2, "stage 2", "adm", len(scenes))]
     if hivt is not None:
-        mh, _ = load(hivt, device)
+        mh, _ = load(hivt, device, shards)
         plan.append(("HiVT", None, mh, "one pass", None, len(scenes)))
     rows = []
     for method, steps, model, which, sampler, n in plan:

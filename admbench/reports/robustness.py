@@ -37,7 +37,7 @@ def robustness_table(
     city_map = load_city_maps(maps)
     rows = []
     for name, ck in checkpoints:
-        model, _ = load(ck, device)
+        model, _ = load(ck, device, shards)
         for std in stds:
             met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed,
                               noise_std=float(std), city_map=city_map if std > 0 else None)

@@ -10,12 +10,12 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import EvalOptions, evaluate, load_model_or_baseline
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.shards.catalog import iter_shard_scenes
+from admbench.shards.shardset import ShardSet
 
 
 def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> list[Scene]:
     """The first ``max_scenes`` scenes of ``shards/<split>`` in manifest order (all when None)."""
-    scenes = list(itertools.islice(iter_shard_scenes(shards, split), max_scenes))
+    scenes = list(itertools.islice(ShardSet.open(shards).iter_scenes(split), max_scenes))
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
     if any(s.y is None for s in scenes):
@@ -33,5 +33,9 @@ def run_metrics(model: ForecastModel, scenes: list[Scene], *, k: int = 6, sample
     return result.summary["metrics"][f"K={k}"]
 
 
-def load(checkpoint: str | Path, device: str) -> tuple[ForecastModel, dict[str, Any]]:
-    return load_model_or_baseline(checkpoint, device)
+def load(checkpoint: str | Path, device: str, shards: str | Path | None = None) -> tuple[ForecastModel, dict[str, Any]]:
+    """The model of ``checkpoint``, refused when it was configured for other shards than ``shards``."""
+    model, meta = load_model_or_baseline(checkpoint, device)
+    if shards is not None:
+        ShardSet.open(shards).check_model(model, checkpoint)
+    return model, meta

@@ -1,44 +1,26 @@
-"""What a shard folder holds per split: sequence ids, scene counts, scenes (temporary home; see ShardSet)."""
+"""Deprecated: the old catalogue functions, now thin calls of :class:`admbench.shards.shardset.ShardSet`.
+
+Kept only so that branches written against them keep working (strictly: every call opens and
+checks the manifest); new code calls ``ShardSet.open(dir)`` and its methods. Delete this module
+when nothing imports it.
+"""
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
 
 from admbench.scene.contract import Scene
+from admbench.shards.shardset import ShardSet
 
 
 def manifest_seq_ids(shards: str | Path, split: str) -> list[int]:
-    """Every sequence id of ``split`` (what a submission must cover): from the manifest when it lists
-    them, else read from the shards."""
-    from admbench.data.reader import canonical_split
-
-    manifest = Path(shards) / "manifest.json"
-    if manifest.is_file():
-        try:
-            info = json.loads(manifest.read_text())
-            records = info["splits"][canonical_split(split)]["shards"]
-            return [int(i) for rec in records for i in rec["seq_ids"]]
-        except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError):
-            pass
-    return [s.seq_id for s in iter_shard_scenes(shards, split)]
+    return ShardSet.open(shards).seq_ids(split)
 
 
 def iter_shard_scenes(shards: str | Path, split: str) -> Iterator[Scene]:
-    """Validated scenes of ``shards/<split>``, one shard at a time (memory stays one shard's worth)."""
-    from admbench.data.reader import split_shards
-    from admbench.shards.parquet import read_parquet_shard
-
-    for path in split_shards(shards, split):
-        yield from read_parquet_shard(path)  # validated by the reader
+    return ShardSet.open(shards).iter_scenes(split)
 
 
-def split_size(shards: str | Path, split: str) -> int | None:
-    try:
-        from admbench.data.reader import canonical_split
-
-        info = json.loads((Path(shards) / "manifest.json").read_text())
-        return int(info["splits"][canonical_split(split)]["num_scenes"])
-    except (OSError, KeyError, ValueError, TypeError):
-        return None
+def split_size(shards: str | Path, split: str) -> int:
+    return ShardSet.open(shards).num_scenes(split)

@@ -24,6 +24,7 @@ per scene. The result is ordinary protobuf that the generated Foxglove classes p
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -313,11 +314,12 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
         tmp.unlink(missing_ok=True)
 
 
-def iter_mcap_scenes(path: Path) -> Iterator[Scene]:
-    """The scenes of an MCAP shard in timeline order, decoded with the file's own schema record."""
+def iter_mcap_scenes(path: Path, data: bytes | None = None) -> Iterator[Scene]:
+    """The scenes of an MCAP shard in timeline order, decoded with the file's own schema record
+    (from ``data`` when given: the file's bytes, read once and verified by the caller)."""
     path = Path(path)
     try:
-        with open(path, "rb") as stream:
+        with open(path, "rb") if data is None else io.BytesIO(data) as stream:
             reader = make_reader(stream, validate_crcs=True)
             for schema, _channel, message in reader.iter_messages(topics=[SCENE_TOPIC]):
                 if schema is None or schema.name != SCENE_MESSAGE or schema.encoding != SchemaEncoding.Protobuf:
@@ -329,6 +331,6 @@ def iter_mcap_scenes(path: Path) -> Iterator[Scene]:
         raise AdmbenchError(f"not a readable MCAP shard ({type(exc).__name__}: {exc})", path) from exc
 
 
-def read_mcap_scenes(path: Path) -> list[Scene]:
+def read_mcap_scenes(path: Path, data: bytes | None = None) -> list[Scene]:
     """All scenes of an MCAP shard, using only the ``mcap`` package and the stored descriptor."""
-    return list(iter_mcap_scenes(path))
+    return list(iter_mcap_scenes(path, data))

@@ -225,9 +225,9 @@ def ground_truth_from_shards(shards: str | Path, split: str = "val", seq_ids: Se
                              ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """``(seq_ids [S], focal AGENT futures in the city frame [S, 30, 2] float64, cities)`` for a split
     that has futures (train/val/sample)."""
-    from admbench.data.reader import load_scenes
+    from admbench.shards.shardset import ShardSet
 
-    scenes = load_scenes(Path(shards), split, seq_ids=seq_ids)
+    scenes = ShardSet.open(shards).load_scenes(split, seq_ids=seq_ids)
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
     if any(len(s.timestamps) != NUM_HISTORY + NUM_FUTURE for s in scenes):

@@ -40,6 +40,7 @@ from admbench.models.checkpoint import (
     model_config_dict,
     save_checkpoint,
 )
+from admbench.shards.shardset import ShardSet
 from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
 from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog
@@ -138,12 +139,9 @@ def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: boo
 
 
 def _has_split(shards: str | Path, split: str) -> bool:
-    from admbench.data.reader import split_shards
-
-    try:
-        return bool(split_shards(shards, split))
-    except AdmbenchError:
-        return False
+    """Whether the manifest lists ``split``. A split it lists but whose shards are missing or
+    damaged is refused (ShardSet.open raises), never taken as "no validation"."""
+    return ShardSet.open(shards).has_split(split)
 
 
 @contextlib.contextmanager
@@ -279,6 +277,8 @@ class _Run:
         self.model = self._build_model(model, model_config)
         self.model_name = self.model.name
         self.model_config = model_config_dict(self.model)
+        if shards is not None:  # a model built for another radius / history / horizon is refused
+            ShardSet.open(shards).check_model(self.model, init_from)
         if stage not in self.model.stages:
             raise AdmbenchError(f"model {self.model_name!r} trains in stage(s) "
                                 f"{', '.join(map(str, self.model.stages))}; --stage {stage} does not apply")
