@@ -153,3 +153,61 @@ def test_inspect_real_test_archive(real_root: Path) -> None:
     assert "timestamps per scene 20 (every scene)" in report.text
     one = inspect_raw(real_root / "forecasting_sample" / "data" / "3861.csv").text
     assert "scene 3861, split sample" in one and "timestamps           50" in one
+
+
+def _shards(root: Path) -> Path:
+    """A small shard folder (train in two Parquet + MCAP shards) written with its manifest."""
+    import numpy as np
+
+    from admbench.models.random_scene import random_scene
+    from admbench.shards.write import write_shard_set
+
+    rng = np.random.default_rng(0)
+    scenes = [random_scene(rng, num_actors=3, num_lanes=4, seq_id=i) for i in range(4)]
+    write_shard_set(root, {"train": scenes}, radius=50.0, shard_size=2, formats=("parquet", "mcap"))
+    return root
+
+
+def _subprocess_error(*args: str) -> str:
+    """``admbench ARGS`` in a subprocess must fail as bad input does: exit 2, one line, no traceback."""
+    out = subprocess.run([sys.executable, "-m", "admbench", *args], capture_output=True, text=True)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
+    assert out.stdout == ""
+    return lines[0]
+
+
+def test_missing_or_truncated_shard_is_one_line_exit_2(tmp_path: Path) -> None:
+    root = _shards(tmp_path / "shards")
+    missing = root / "train" / "train-00001.parquet"
+    missing.unlink()
+    line = _subprocess_error("inspect", str(root))
+    assert line == f"admbench: error: {missing}: listed in {root / 'manifest.json'} but missing"
+    root = _shards(tmp_path / "again")
+    cut = root / "train" / "train-00000.mcap"
+    size = cut.stat().st_size
+    cut.write_bytes(cut.read_bytes()[:100])
+    for args in (("inspect", str(root)), ("inspect", str(root), "--verify")):
+        line = _subprocess_error(*args)
+        assert line == f"admbench: error: {cut}: 100 bytes, the manifest says {size} (truncated or modified)"
+
+
+def test_damaged_shard_of_the_right_size_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    root = _shards(tmp_path / "shards")
+    victim = root / "train" / "train-00000.parquet"
+    victim.write_bytes(bytes(victim.stat().st_size))  # zeros: the summary's own read fails
+    code, out, err = run(["inspect", str(root)], capsys)
+    assert code == 2 and out == ""
+    assert err.startswith(f"admbench: error: {victim}: unreadable parquet shard (") and err.count("\n") == 1
+    code, out, err = run(["inspect", str(root), "--verify"], capsys)
+    assert code == 2 and "1 of 4 shard files failed verification" in err and f"{victim}: sha256 differs" in err
+
+
+def test_unfinished_conversion_is_inspected_as_shards(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    root = _shards(tmp_path / "shards")
+    (root / "manifest.json").unlink()
+    (root / ".convert").mkdir()
+    (root / ".convert" / "run.json").write_text('{"inputs": {"roots": ["r"], "maps": "m"}}')
+    code, out, err = run(["inspect", str(root)], capsys)
+    assert code == 2 and err.count("\n") == 1
+    assert "did not finish" in err and f"admbench convert --root r --maps m --out {root}" in err

@@ -22,7 +22,7 @@ TINY = dict(hidden=16, num_heads=2, num_temporal_layers=1, num_global_layers=1, 
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from admbench.models.checkpoint import model_config_dict, save_checkpoint
     from admbench.models.zoo import build_model
-    from admbench.shards.parquet import write_parquet_shard
+    from admbench.shards.write import write_shard_set
     from admbench.training.loop import train
 
     root = tmp_path_factory.mktemp("tables")
@@ -33,8 +33,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for split, scenes in parts.items():
         for i, s in enumerate(scenes):
             s.split, s.seq_id = split, {"train": 0, "val": 1000, "test": 5000}[split] + i
-        (shards / split).mkdir(parents=True)
-        write_parquet_shard(scenes, shards / split / f"{split}-00000.parquet")
+    write_shard_set(shards, parts, radius=50.0)
     tc = dict(epochs=1, max_steps=1, batch_size=8, val_split=None, device="cpu", progress=False)
     train(shards, root / "run", stage=1, model="adm", model_config=TINY, config=tc)
     train(shards, root / "run", stage=2, init_from=root / "run" / "stage1.pt", config=tc)

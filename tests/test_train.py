@@ -164,13 +164,14 @@ num_threads = 1
 
 @pytest.fixture(scope="module")
 def zoo_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Six train and three val scenes in a glob-discovered shard directory."""
-    from admbench.shards.parquet import write_parquet_shard
+    """Six train and three val scenes in a shard directory with its manifest."""
+    from admbench.shards.write import write_shard_set
 
     shards = tmp_path_factory.mktemp("shards")
-    for split, scenes in (("train", make_scenes(6, seed=2)), ("val", make_scenes(3, seed=3))):
-        (shards / split).mkdir(parents=True)
-        write_parquet_shard(scenes, shards / split / f"{split}-00000.parquet")
+    val = make_scenes(3, seed=3)
+    for s in val:
+        s.split = "val"
+    write_shard_set(shards, {"train": make_scenes(6, seed=2), "val": val}, radius=50.0)
     return shards
 
 

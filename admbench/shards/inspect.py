@@ -77,6 +77,14 @@ def inspect_shards(path: Path, verify: bool = False, scene: int | None = None) -
     """The text ``admbench inspect`` prints for a shard directory (one holding manifest.json)."""
     shards = ShardSet.open(path)
     root, manifest = shards.root, shards.manifest
+    if verify or scene is not None:
+        shards.require_readable()
+    if verify:  # before the summary, whose own reads would stop at the first damaged file
+        checked, problems = shards.verify()
+        if problems:
+            more = f"; and {len(problems) - 5} more" if len(problems) > 5 else ""
+            raise ShardCorrupt(f"{len(problems)} of {checked} shard files failed verification: "
+                               + "; ".join(problems[:5]) + more)
     out = [f"{root}: admbench shards ({shards.options.dataset}), schema {shards.schema_version}, written by "
            f"admbench {manifest.get('admbench_version')} ({manifest.get('git_revision')})",
            "options: " + ", ".join(f"{k}={v}" for k, v in shards.options.raw.items())]
@@ -97,14 +105,7 @@ def inspect_shards(path: Path, verify: bool = False, scene: int | None = None) -
         out.append(row)
         totals["scenes"] += info.num_scenes
     out.append(f"total: {totals['scenes']} scenes, " + ", ".join(f"{f} {totals[f] / 1e6:.2f} MB" for f in formats))
-    if verify or scene is not None:
-        shards.require_readable()
     if verify:
-        checked, problems = shards.verify()
-        if problems:
-            more = f"; and {len(problems) - 5} more" if len(problems) > 5 else ""
-            raise ShardCorrupt(f"{len(problems)} of {checked} shard files failed verification: "
-                               + "; ".join(problems[:5]) + more)
         out.append(f"verify: {checked} files OK (size, sha256, every scene decoded and validated)")
     if scene is not None:
         found = []

@@ -40,6 +40,9 @@ def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, 
     splits: dict[str, Any] = {}
     for split, items in scenes.items():
         ordered = sorted(items, key=lambda s: s.seq_id)
+        strays = [s.seq_id for s in ordered if s.split != split]
+        if strays:  # inspect --verify would reject the folder
+            raise ValueError(f"scenes {strays[:5]} of split {split!r} say they belong to another split")
         records = []
         for index, start in enumerate(range(0, len(ordered), shard_size)):
             part = ordered[start:start + shard_size]
