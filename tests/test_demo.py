@@ -45,11 +45,11 @@ def test_demo_quick_writes_everything(demo_dir: tuple[Path, float, str]) -> None
         assert f"| {step} | ran |" in report, step
     assert "Intel" in report or "cores" in report
     assert "validation: **valid**" in report
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import validate_submission
 
     h5 = out / "submission" / "test.h5"
-    assert validate_submission(h5, manifest_seq_ids(out / "shards", "test")) == []
+    assert validate_submission(h5, ShardSet.open(out / "shards").seq_ids("test")) == []
     pngs = sorted((out / "renders").glob("*.png"))
     assert pngs and all(p.read_bytes()[:4] == b"\x89PNG" for p in pngs)
     assert list((out / "renders").glob("*.mcap"))

@@ -29,7 +29,7 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root, shards = base / "root", base / "shards"
     write_synthetic_root(root, 24, seed=3, split_fractions=(0.5, 0.3, 0.2))
     convert([root], root / "map_files", shards, splits=("train", "val", "test"), formats=("parquet",),
-            progress=False)
+            radius=TINY["radius"], progress=False)
     cfg = {"epochs": 1, "batch_size": 4, "max_steps": 1, "val_split": None, "checkpoint_every": 0,
            "progress": False, "device": "cpu"}
     train(shards, base / "run", stage=1, model="adm", model_config=TINY, config=cfg)
@@ -38,9 +38,9 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _val_ids(shards: Path) -> list[int]:
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
-    return sorted(manifest_seq_ids(shards, "val"))
+    return sorted(ShardSet.open(shards).seq_ids("val"))
 
 
 def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None:
@@ -55,13 +55,13 @@ def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None
 
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
-    from admbench.data.reader import load_scenes
     from admbench.evaluation.evaluate import EvalOptions, predict
     from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
     assert pred.trajectories.shape == (6, 30, 2)
     assert np.all(np.diff(pred.probabilities) <= 0) and abs(pred.probabilities.sum() - 1) < 1e-6
@@ -119,12 +119,12 @@ def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path:
     undertrained model gives): matplotlib refuses alpha > 1."""
     import dataclasses
 
-    from admbench.data.reader import load_scenes
     from admbench.models.checkpoint import load_model
     from admbench.render import predict_scene, render_png
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
     top = 0.1884592296148074
     pred = dataclasses.replace(pred, probabilities=np.array([top] + [(1 - top) / 5] * 5))
