@@ -27,14 +27,13 @@ def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):
 
         return random_scene(np.random.default_rng(seed), num_actors=actors, num_lanes=lanes, extent=60.0)
     from admbench.errors import AdmbenchError
-    from admbench.shards.parquet import read_parquet_shard
+    from admbench.shards.shardset import ShardSet
 
-    files = sorted((shards / split).glob(f"{split}-*.parquet"))
-    if not files:
-        raise AdmbenchError(f"no {split}-*.parquet shard found", shards / split)
-    scenes = read_parquet_shard(files[0])
-    if not scenes:
-        raise AdmbenchError("shard holds no scenes", files[0])
+    shardset = ShardSet.open(shards)
+    info = shardset.split(split)
+    if not info.shards:
+        raise AdmbenchError(f"split {split!r} holds no scenes", shards)
+    scenes = shardset.read_scenes(info.shards[0])
     return min(scenes, key=lambda s: abs(s.num_actors - actors))
 
 

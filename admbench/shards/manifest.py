@@ -142,10 +142,20 @@ def read_errors(root: Path, name: str) -> list[dict[str, Any]]:
 
 
 def load_manifest(path: Path) -> dict[str, Any]:
-    """Read a manifest (a directory's manifest.json, or the given file) and check its top-level keys."""
+    """Read a manifest (a directory's manifest.json, or the given file) and check its top-level keys
+    (:meth:`admbench.shards.shardset.ShardSet.open` checks the rest)."""
+    from admbench.shards.errors import ManifestError
+
     file = path / MANIFEST if path.is_dir() else path
-    manifest = read_json(file)
+    try:
+        manifest = json.loads(file.read_bytes())
+    except FileNotFoundError as exc:
+        raise ManifestError("file not found", file) from exc
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ManifestError(f"not a readable JSON file ({exc})", file) from exc
+    if not isinstance(manifest, dict):
+        raise ManifestError("not an admbench shard manifest (not a JSON object)", file)
     for key in ("schema_version", "options", "splits"):
-        if not isinstance(manifest, dict) or key not in manifest:
-            raise AdmbenchError(f"not an admbench shard manifest (no {key!r})", file)
+        if key not in manifest:
+            raise ManifestError(f"not an admbench shard manifest (no {key!r})", file)
     return manifest

@@ -12,9 +12,10 @@ the benchmarks and ``inspect`` all go through it, so they all accept and refuse 
 * **Cheap checks at open, full checks on read.** ``open`` stats every listed file (present, a
   regular file, the recorded size: a deleted or truncated shard is refused before any work);
   each file's sha256 is checked when it is first read in this process, over the very bytes that
-  are then parsed (:meth:`ShardSet.read_bytes`), so verification costs one hash per shard per
-  process and no second read. A file that changes afterwards (other size, mtime or inode) is
-  hashed again.
+  are then parsed (hashed in a thread while they are parsed; nothing parsed is handed out before
+  its hash matched). Verification therefore costs one hash per shard per process and no second
+  read; later reads of an unchanged file (same size, mtime and inode) read by path, only the
+  columns they need. A file that changes afterwards is hashed again.
 * **What the shards were built with** (:class:`BuildOptions`): radius, history and horizon
   lengths, dataset, schema version, formats... :meth:`ShardSet.check_model` refuses a model
   configured for other shards.
@@ -27,10 +28,11 @@ import hashlib
 import json
 import os
 import re
-from collections.abc import Iterable, Iterator, Mapping
+import threading
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -47,10 +49,11 @@ from admbench.shards.errors import (
     UnknownSplit,
     UnsafeShardName,
 )
-from admbench.shards.manifest import FORMAT_SUFFIX, MANIFEST, RUN_FILE, STATE_DIR
+from admbench.shards.manifest import FORMAT_SUFFIX, MANIFEST, RUN_FILE, STATE_DIR, load_manifest
 from admbench.shards.splits import canonical_split
 
 DEFAULT_DATASET = "argoverse1"  # manifests written before the dataset field existed
+T = TypeVar("T")
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 # (path, device, inode, size, mtime_ns) -> sha256 of the bytes read and checked in this process
 _VERIFIED: dict[tuple[str, int, int, int, int], str] = {}
@@ -127,6 +130,27 @@ class BuildOptions:
         return self.raw.get(key, default)
 
 
+def _stat_key(path: Path, st: os.stat_result) -> tuple[str, int, int, int, int]:
+    return (str(path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _nothing() -> None:
+    return None
+
+
+def _sha256_in_thread(data: bytes) -> Callable[[], str]:
+    """Start hashing ``data`` in a thread; the returned function waits for and returns the hex digest."""
+    out: list[str] = []
+    worker = threading.Thread(target=lambda: out.append(hashlib.sha256(data).hexdigest()), daemon=True)
+    worker.start()
+
+    def result() -> str:
+        worker.join()
+        return out[0]
+
+    return result
+
+
 def looks_like_shard_dir(path: Path) -> bool:
     """A folder a conversion wrote into (finished or not): what ``inspect`` treats as shards."""
     path = Path(path)
@@ -156,20 +180,12 @@ def _read_manifest(root: Path) -> dict[str, Any]:
         raise ShardSetError("is not a shard directory (expected a folder holding manifest.json)", root)
     file = root / MANIFEST
     if not file.is_file():
-        if (root / STATE_DIR / RUN_FILE).is_file() or any(root.glob("manifest.part-*-of-*.json")):
+        if looks_like_shard_dir(root):  # a run record or partial manifests: a conversion started here
             raise UnfinishedConversion(f"no {MANIFEST}: the conversion into this folder did not finish; "
                                        + _resume_hint(root), root)
         raise ShardSetError(f"not an admbench shard directory (no {MANIFEST}; write one with admbench convert)",
                             root)
-    try:
-        doc = json.loads(file.read_bytes())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ManifestError(f"not a readable JSON file ({exc})", file) from exc
-    if not isinstance(doc, dict):
-        raise ManifestError("not an admbench shard manifest (not a JSON object)", file)
-    for key in ("schema_version", "options", "splits"):
-        if key not in doc:
-            raise ManifestError(f"not an admbench shard manifest (no {key!r})", file)
+    doc = load_manifest(file)
     if "partition" in doc:
         raise UnfinishedConversion("is one partition's manifest, not a complete one; combine the partitions "
                                    f"with `admbench convert merge ... --out {root}`", file)
@@ -364,11 +380,19 @@ class ShardSet:
 
     # ---- verified reading ------------------------------------------------------------------------
 
-    def read_bytes(self, file: ShardFile) -> bytes:
-        """The file's bytes, checked against the manifest's size and sha256 (hashed once per process)."""
+    def _source(self, file: ShardFile) -> tuple[bytes | None, Callable[[], None]]:
+        """What to parse ``file`` from, and the check to run once it is parsed.
+
+        Already checked in this process and unchanged since (same size, mtime and inode): ``None``
+        (read it by path, only the columns needed) and no check. Otherwise its bytes, read once and
+        size-checked, and a check that waits for their sha256, computed in a thread while the caller
+        parses the same bytes (hashlib and pyarrow both release the GIL), so on a machine with a
+        core to spare the hash costs little more than reading every byte once."""
         try:
+            if _VERIFIED.get(_stat_key(file.path, os.stat(file.path))) == file.sha256:
+                return None, _nothing
             with open(file.path, "rb") as fh:
-                st = os.fstat(fh.fileno())
+                key = _stat_key(file.path, os.fstat(fh.fileno()))
                 data = fh.read()
         except FileNotFoundError:
             raise ShardMissing(f"listed in {self.root / MANIFEST} but missing", file.path) from None
@@ -377,33 +401,43 @@ class ShardSet:
         if len(data) != file.nbytes:
             raise ShardCorrupt(f"{len(data)} bytes, the manifest says {file.nbytes} (truncated or modified)",
                                file.path)
-        key = (str(file.path), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-        if _VERIFIED.get(key) != file.sha256:
-            if hashlib.sha256(data).hexdigest() != file.sha256:
+        digest = _sha256_in_thread(data)
+
+        def check() -> None:
+            if digest() != file.sha256:
                 raise ShardCorrupt("sha256 differs from the manifest (corrupt or modified)", file.path)
             _VERIFIED[key] = file.sha256
-        return data
+
+        return data, check
+
+    def _parse(self, file: ShardFile, parse: Callable[[Path, bytes | None], T]) -> T:
+        """``parse(path, data)`` of a checked file: its result is returned only once the sha256 of
+        the parsed bytes matched; a file that breaks the parser is reported by its checksum first."""
+        self.require_readable()
+        data, check = self._source(file)
+        try:
+            out = parse(file.path, data)
+        except Exception:
+            check()
+            raise
+        check()
+        return out
 
     def read_table(self, shard: Shard, seq_ids: Iterable[int] | None = None, columns: list[str] | None = None):
         """A Parquet shard's rows (all, or those with the given seq ids) as a pyarrow Table, verified."""
         from admbench.shards.parquet import read_parquet_table
 
-        self.require_readable()
-        f = shard.file("parquet")
-        return read_parquet_table(f.path, seq_ids, columns, data=self.read_bytes(f))
+        return self._parse(shard.file("parquet"), lambda path, data: read_parquet_table(path, seq_ids, columns, data))
 
     def read_scenes(self, shard: Shard, fmt: str = "parquet", seq_ids: Iterable[int] | None = None) -> list[Scene]:
         """One shard's scenes (all, or those with the given seq ids), verified and validated."""
-        self.require_readable()
-        f = shard.file(fmt)
-        data = self.read_bytes(f)
         if fmt == "parquet":
             from admbench.shards.parquet import read_parquet_shard
 
-            return read_parquet_shard(f.path, seq_ids, data=data)
+            return self._parse(shard.file(fmt), lambda path, data: read_parquet_shard(path, seq_ids, data))
         from admbench.shards.mcap import read_mcap_scenes
 
-        scenes = read_mcap_scenes(f.path, data=data)
+        scenes = self._parse(shard.file(fmt), read_mcap_scenes)
         if seq_ids is None:
             return scenes
         wanted = set(int(i) for i in seq_ids)
