@@ -158,6 +158,7 @@ def test_bench_loader_command(shards, tmp_path: Path):
     result = CliRunner().invoke(command, ["--shards", str(root), "--batch-size", "8", "--json", str(out)])
     assert result.exit_code == 0, result.output
     assert "floor: pyarrow read_table" in result.output and "cached, later epoch" in result.output
+    assert "shard check (size + sha256, first read in a process; interleaved)" in result.output
     report = json.loads(out.read_text())
     assert report["num_scenes"] == len(ordered) and report["peak_rss_mb"] > 0 and "cpu" in report["machine"]
     assert all(r["scenes"] == len(ordered) for r in report["results"].values())

@@ -10,7 +10,11 @@ sets both pyarrow's and torch's thread pools), so the figures are per core:
    (x, y and lane-actor vectors reconstructed), vectorised gathers into Batch tensors;
 3. **cached, first epoch** -- the same with the decode-once cache being filled;
 4. **cached, later epoch** -- batches from the cache only: what every training epoch after the
-   first costs.
+   first costs;
+5. **the shard check** -- decoding each shard's loader columns read unverified by path, beside the
+   same read as :class:`~admbench.shards.shardset.ShardSet` does it the first time in a process
+   (every byte read, sha256 checked, parsed from that buffer), interleaved shard by shard: their
+   ratio is what verification costs (later reads of an unchanged shard are not checked again).
 
 Each row is the best of ``--repeat`` runs (timing noise on a shared machine only ever slows a run
 down). Scenes/s and MB/s (Parquet bytes on disk per second) for each, peak RSS of this process
@@ -37,6 +41,39 @@ def _timed(fn, repeat: int = 1) -> tuple[float, int]:
     return best, n
 
 
+def _check_cost(shardset, split: str, repeat: int, nbytes: int) -> dict[str, dict[str, float]]:
+    """Decoding each shard's loader columns read unverified by path, beside the same read as
+    ShardSet does it the first time in a process (all bytes read, sha256 checked, parsed from the
+    buffer), interleaved shard by shard (order alternating) so that load on the machine hits both
+    alike; the ratio of the two is what the check costs. Times are means of ``repeat`` passes."""
+    from admbench.shards.arrow_schema import BATCH_COLUMNS, decode_table
+    from admbench.shards.parquet import read_parquet_table
+    from admbench.shards.shardset import forget_verified
+
+    def unverified(shard) -> None:
+        path = shard.file("parquet").path
+        decode_table(read_parquet_table(path, None, BATCH_COLUMNS), str(path), False)
+
+    def first_read(shard) -> None:
+        forget_verified()
+        decode_table(shardset.read_table(shard, columns=BATCH_COLUMNS), "bench", False)
+
+    arms = {"decode, unverified read": unverified, "decode, verified 1st read": first_read}
+    seconds = dict.fromkeys(arms, 0.0)
+    shards = shardset.split(split).shards
+    for r in range(repeat):
+        for k, shard in enumerate(shards):
+            for name in (list(arms) if (r + k) % 2 == 0 else list(arms)[::-1]):
+                start = time.perf_counter()
+                arms[name](shard)
+                seconds[name] += time.perf_counter() - start
+    forget_verified()
+    scenes = sum(s.num_scenes for s in shards)
+    per_pass = {name: t / repeat for name, t in seconds.items()}
+    return {name: {"seconds": t, "scenes": scenes, "scenes_per_s": scenes / t, "mb_per_s": nbytes / 1e6 / t}
+            for name, t in per_pass.items()}
+
+
 def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, threads: int = 1,
                      shuffle: bool = True, repeat: int = 3) -> dict:
     """Run the four measurements and return them as a dict (see the module docstring)."""
@@ -52,7 +89,8 @@ def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, t
     pa.set_cpu_count(threads)
     pa.set_io_thread_count(threads)
     torch.set_num_threads(threads)
-    paths = ShardSet.open(shards).paths(split)
+    shardset = ShardSet.open(shards)
+    paths = shardset.paths(split)
     nbytes = sum(p.stat().st_size for p in paths)
 
     def floor(columns: list[str] | None = BATCH_COLUMNS) -> int:
@@ -82,6 +120,7 @@ def run_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, t
 
     record("cached, first epoch", *_timed(first_epoch, repeat))
     record("cached, later epoch", *_timed(lambda: epoch(loaders[0], 1), repeat))
+    rows.update(_check_cost(shardset, split, repeat, nbytes))
     return {
         "shards": str(shards), "split": split, "num_shards": len(paths), "num_scenes": total,
         "parquet_bytes": nbytes, "bytes_per_scene": nbytes / max(total, 1), "batch_size": batch_size,
@@ -102,6 +141,13 @@ def format_report(report: dict) -> str:
     for name, r in report["results"].items():
         lines.append(f"  {name:28s} {r['scenes_per_s']:9.0f} scenes/s  {r['mb_per_s']:8.1f} MB/s  "
                      f"{r['scenes_per_s'] / floor:5.2f}x floor")
+    res = report["results"]
+    if "decode, verified 1st read" in res:
+        extra = res["decode, verified 1st read"]["seconds"] / res["decode, unverified read"]["seconds"] - 1
+        per_scene = (res["decode, verified 1st read"]["seconds"] - res["decode, unverified read"]["seconds"]) \
+            / res["decode, unverified read"]["scenes"] * 1e3
+        lines.append(f"  shard check (size + sha256, first read in a process; interleaved): {extra:+.1%} of a decode, "
+                     f"{per_scene:.3f} ms/scene")
     lines.append(f"  peak RSS {report['peak_rss_mb']:.0f} MB")
     m = report["machine"]
     lines.append("  machine: " + ", ".join(f"{k}={v}" for k, v in m.items()))

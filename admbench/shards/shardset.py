@@ -151,6 +151,12 @@ def _sha256_in_thread(data: bytes) -> Callable[[], str]:
     return result
 
 
+def forget_verified() -> None:
+    """Forget which files this process has checked, so that the next read of each hashes it again
+    (what ``admbench bench loader`` does to time a first read beside an unverified one)."""
+    _VERIFIED.clear()
+
+
 def looks_like_shard_dir(path: Path) -> bool:
     """A folder a conversion wrote into (finished or not): what ``inspect`` treats as shards."""
     path = Path(path)
