@@ -9,7 +9,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_parquet import assert_same, make_scenes
 
 from admbench.data.batch import Batch, collate
 from admbench.data.reader import SceneLoader
@@ -17,6 +16,7 @@ from admbench.errors import AdmbenchError
 from admbench.shards.errors import ShardCorrupt, ShardMissing, UnknownSplit
 from admbench.shards.shardset import ShardSet
 from admbench.shards.write import write_shard_set
+from tests.helpers.scenes import assert_same_scene, framed_scenes
 
 SHARD_SIZE = 13
 SHARD_SIZES = (13, 13, 7)  # 33 train scenes cut as convert cuts them
@@ -25,8 +25,8 @@ SHARD_SIZES = (13, 13, 7)  # 33 train scenes cut as convert cuts them
 @pytest.fixture(scope="module")
 def shards(tmp_path_factory) -> tuple[Path, list]:
     root = tmp_path_factory.mktemp("shards")
-    train = make_scenes(sum(SHARD_SIZES), seed=1)
-    write_shard_set(root, {"train": train, "test": make_scenes(7, seed=2, split_of=lambda i: "test")},
+    train = framed_scenes(sum(SHARD_SIZES), seed=1)
+    write_shard_set(root, {"train": train, "test": framed_scenes(7, seed=2, split_of=lambda i: "test")},
                     radius=50.0, shard_size=SHARD_SIZE, row_group_size=4)
     # shards hold the split sorted by seq id
     return root, sorted(train, key=lambda s: s.seq_id)
@@ -63,7 +63,7 @@ def test_load_scenes_all_and_by_seq_id(shards):
     got = opened.load_scenes("train")
     assert [s.seq_id for s in got] == [s.seq_id for s in ordered]
     for a, b in zip(ordered, got):
-        assert_same(a, b)
+        assert_same_scene(a, b)
     pick = [ordered[20].seq_id, ordered[2].seq_id]
     assert sorted(s.seq_id for s in opened.load_scenes("train", pick)) == sorted(pick)
     with pytest.raises(AdmbenchError, match="seq ids not in split"):
@@ -137,7 +137,7 @@ def test_drop_last(shards):
 
 def test_corrupt_listed_shard_is_a_user_error(shards, tmp_path: Path):
     root, _ = shards
-    write_shard_set(tmp_path, {"train": make_scenes(4, seed=6)}, radius=50.0)
+    write_shard_set(tmp_path, {"train": framed_scenes(4, seed=6)}, radius=50.0)
     shard = tmp_path / "train" / "train-00000.parquet"
     data = shard.read_bytes()
     shard.write_bytes(data[:100] + bytes(len(data) - 108) + data[-8:])

@@ -13,7 +13,7 @@ import admbench.models.checkpoint as ckpt
 from admbench.errors import AdmbenchError
 from admbench.training import TrainConfig, read_config_file, train
 from admbench.training.optim import CosineDecay, parameter_groups
-from tests.train_fixtures import FAKE_ZOO, MemoryLoader, make_scenes
+from tests.helpers.train import FAKE_ZOO, MemoryLoader, make_scenes
 
 TRAIN = make_scenes(10, seed=0)
 VAL = make_scenes(4, seed=1)
@@ -222,9 +222,9 @@ def test_cli_trains_zoo_models_on_shards(tmp_path: Path, zoo_shards: Path, monke
                               "--config", str(tmp_path / "hivt.toml"), "--val-split", "none"])
     assert res.exit_code == 0, res.output + repr(res.exception)
     assert ckpt.load_checkpoint(tmp_path / "hivt" / "stage1.pt", expect_model="hivt")["step"] == 2
-    with pytest.raises(AdmbenchError, match="stage"):
-        cli.main(["train", "--model", "hivt", "--stage", "2", "--shards", str(shards),
-                  "--from", str(tmp_path / "hivt" / "stage1.pt")], standalone_mode=False)
+    res = runner.invoke(cli, ["train", "--model", "hivt", "--stage", "2", "--shards", str(shards),
+                              "--from", str(tmp_path / "hivt" / "stage1.pt")])
+    assert res.exit_code == 2 and res.output.startswith("admbench: error: ") and "stage" in res.output, res.output
 
 
 def test_bf16_autocast_trains(tmp_path: Path) -> None:
@@ -257,7 +257,7 @@ def test_bench_train_reports_throughput(tmp_path: Path, zoo_shards: Path, monkey
 
 
 def test_non_finite_loss_stops_before_the_update(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from tests.train_fixtures import TinyModel
+    from tests.helpers.train import TinyModel
 
     calls = {"n": 0}
     original = TinyModel.losses

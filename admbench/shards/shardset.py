@@ -38,6 +38,7 @@ import numpy as np
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, Scene
+from admbench.scene.splits import canonical_split
 from admbench.shards.errors import (
     ManifestError,
     ModelMismatch,
@@ -50,7 +51,6 @@ from admbench.shards.errors import (
     UnsafeShardName,
 )
 from admbench.shards.manifest import FORMAT_SUFFIX, MANIFEST, RUN_FILE, STATE_DIR, load_manifest
-from admbench.shards.splits import canonical_split
 
 DEFAULT_DATASET = "argoverse1"  # manifests written before the dataset field existed
 T = TypeVar("T")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from admbench.core.provenance import provenance
-from admbench.scene.contract import Scene
+from admbench.scene.contract import RADIUS, Scene
 from admbench.shards.manifest import (
     MANIFEST,
     atomic_write_json,
@@ -25,7 +25,7 @@ from admbench.shards.manifest import (
 from admbench.shards.shardset import ShardSet
 
 
-def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, radius: float,
+def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, radius: float = RADIUS,
                     shard_size: int = 512, formats: Sequence[str] = ("parquet",), row_group_size: int = 1024,
                     mcap_viz: bool = False) -> ShardSet:
     """Write ``scenes`` (split name -> scenes of that split) under ``root`` and open the result.
