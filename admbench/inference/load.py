@@ -12,14 +12,15 @@ from admbench.shards.shardset import ShardSet
 BASELINES = ("cv", "constant-velocity")  # names accepted in place of a checkpoint path
 
 
-def check_fits_shards(model: ForecastModel, shards: str | Path | ShardSet) -> None:
+def check_fits_shards(model: ForecastModel, shards: str | Path | ShardSet, where: str | Path | None = None) -> None:
     """Refuse a model whose lane radius (or history / horizon length) differs from the shards'.
 
     The converter keeps only lane segments (and lane-actor pairs) within the shards' radius, so a
     model configured with a larger radius would silently see lanes cut at the shards' one, and a
     model trained on other shards would meet a context it never saw. The comparison is
-    :meth:`admbench.shards.shardset.ShardSet.check_model`'s (which opens the folder strictly)."""
-    ShardSet.open(shards).check_model(model)
+    :meth:`admbench.shards.shardset.ShardSet.check_model`'s (which opens the folder strictly);
+    ``where`` (the checkpoint) starts the message."""
+    ShardSet.open(shards).check_model(model, where)
 
 
 def load_model_or_baseline(checkpoint: str | Path, device: str, shards: str | Path | ShardSet | None = None
@@ -37,5 +38,5 @@ def load_model_or_baseline(checkpoint: str | Path, device: str, shards: str | Pa
     else:
         model, meta = load_model(spec, device=device)
     if shards is not None:
-        check_fits_shards(model, shards)
+        check_fits_shards(model, shards, spec)
     return model, meta
