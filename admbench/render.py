@@ -239,14 +239,15 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     from dataclasses import replace
 
     from admbench.core.device import resolve_device
-    from admbench.data.reader import load_scenes
     from admbench.inference.load import load_model_or_baseline
+    from admbench.shards.shardset import ShardSet
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))
     opts.check()
-    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
-    (scene,) = load_scenes(shards, split, [int(seq_id)])
+    shardset = ShardSet.open(shards)
+    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
+    (scene,) = shardset.load_scenes(split, [int(seq_id)])
     return render(predict_scene(model, scene, opts), out, frame=frame)

@@ -42,10 +42,7 @@ FLOW: list[tuple[str, ...]] = [
 ]
 # Imports against the flow that another task is removing: file -> (imported module, why). The test
 # fails once such an import is gone, so this list cannot go stale.
-KNOWN_EXCEPTIONS: dict[str, tuple[str, str]] = {
-    "admbench/shards/catalog.py": ("admbench.data.reader", "temporary home of the split catalogue; ShardSet "
-                                   "(task shards) replaces it"),
-}
+KNOWN_EXCEPTIONS: dict[str, tuple[str, str]] = {}
 RANK = {room: i for i, rooms in enumerate(FLOW) for room in rooms}
 MAX_SHARE = 0.25  # no room may hold more than this share of the package's lines
 

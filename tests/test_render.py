@@ -39,9 +39,9 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _val_ids(shards: Path) -> list[int]:
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
-    return sorted(manifest_seq_ids(shards, "val"))
+    return sorted(ShardSet.open(shards).seq_ids("val"))
 
 
 def _pixels_of(image: np.ndarray, rgb: tuple[float, float, float], tol: float = 0.02) -> int:
@@ -69,14 +69,14 @@ def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None
 
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
-    from admbench.data.reader import load_scenes
     from admbench.inference.options import PredictOptions
     from admbench.inference.predict import predict
     from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
     assert pred.trajectories.shape == (6, 30, 2)
     assert np.all(np.diff(pred.probabilities) <= 0) and abs(pred.probabilities.sum() - 1) < 1e-6
@@ -143,12 +143,12 @@ def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path:
     from matplotlib.axes import Axes
     from matplotlib.image import imread
 
-    from admbench.data.reader import load_scenes
     from admbench.models.checkpoint import load_model
     from admbench.render import predict_scene, predictions_update, render_png
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
     top = 0.1884592296148074  # a p_max for which the unclamped shade exceeds 1
     pred = dataclasses.replace(pred, probabilities=np.array([top] + [(1 - top) / 5] * 5))

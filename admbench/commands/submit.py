@@ -59,7 +59,7 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     """Write Argoverse 1 leaderboard h5 files; validate and score Argoverse 1 h5 or Argoverse 2 Parquet files."""
     if ctx.invoked_subcommand is not None:
         return
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import validate_submission
     from admbench.submission.predict import write_submission_for_checkpoint
 
@@ -73,7 +73,7 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     opts = pop_options(PredictOptions, options)
     with flags_for_options(ctx):
         path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
-    problems = validate_submission(path, manifest_seq_ids(shards, split), num_modes=opts.k)
+    problems = validate_submission(path, ShardSet.open(shards).seq_ids(split), num_modes=opts.k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)
@@ -93,7 +93,7 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
              annotations: Path | None) -> None:
     """Check a submission file (h5: Argoverse 1, Parquet: Argoverse 2); print each problem (exit status 1
     when there are any)."""
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
     fmt = file_format(file)
     if fmt == "av2":
@@ -103,7 +103,7 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     _refuse(fmt, {"--annotations": annotations})
     from admbench.submission.argoverse1_h5 import validate_submission
 
-    expected = manifest_seq_ids(shards, split) if shards is not None else None
+    expected = ShardSet.open(shards).seq_ids(split) if shards is not None else None
     problems = validate_submission(file, expected, num_modes=modes, require_probabilities=not allow_no_probabilities)
     if problems:
         for p in problems:

@@ -12,12 +12,12 @@ from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.shards.catalog import iter_shard_scenes
+from admbench.shards.shardset import ShardSet
 
 
 def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> list[Scene]:
     """The first ``max_scenes`` scenes of ``shards/<split>`` in manifest order (all when None)."""
-    scenes = list(itertools.islice(iter_shard_scenes(shards, split), max_scenes))
+    scenes = list(itertools.islice(ShardSet.open(shards).iter_scenes(split), max_scenes))
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
     if any(s.y is None for s in scenes):

@@ -22,15 +22,16 @@ def write_submission_for_checkpoint(
     from admbench.core.progress import progress_bar
     from admbench.inference.load import load_model_or_baseline
     from admbench.inference.predict import predict
-    from admbench.shards.catalog import iter_shard_scenes, split_size
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import write_submission_h5
 
     opts = opts or PredictOptions()
     opts.agents = "focal"
     opts.device = resolve_device(opts.device)
-    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
-    with progress_bar(split_size(shards, split), f"predict {split}") as bar:
-        pred = predict(model, iter_shard_scenes(shards, split), opts, progress=bar.update)
+    shardset = ShardSet.open(shards)
+    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
+    with progress_bar(shardset.num_scenes(split), f"predict {split}") as bar:
+        pred = predict(model, shardset.iter_scenes(split), opts, progress=bar.update)
     order = np.argsort(pred.seq_id, kind="stable")
     traj = {int(pred.seq_id[i]): pred.trajectories[i] for i in order}
     probs = None
