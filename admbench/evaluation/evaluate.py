@@ -83,6 +83,7 @@ def evaluate_checkpoint(
     from admbench.shards.shardset import ShardSet
 
     opts = opts or PredictOptions()
+    opts.check()  # a bad option is reported before any file is opened
     opts.device = resolve_device(opts.device)
     shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
