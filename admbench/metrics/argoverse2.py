@@ -39,8 +39,9 @@ import numpy as np
 
 from admbench.errors import AdmbenchError
 from admbench.metrics.argoverse1 import MISS_THRESHOLD, prune
+from admbench.scene.contract import AV2_NUM_FUTURE
 
-HORIZON = 60  # AV2: 50 observed + 60 future steps at 10 Hz
+HORIZON = AV2_NUM_FUTURE  # AV2: 50 observed + 60 future steps at 10 Hz (scene.contract)
 # MISS_THRESHOLD (2.0 m) is av2's compute_is_missed_prediction default and the leaderboard setting, the
 # same value as Argoverse 1's: one definition, in metrics.argoverse1.
 MAX_GUESSES = 6

@@ -20,6 +20,9 @@ from admbench.errors import AdmbenchError
 NUM_HISTORY = 20
 NUM_FUTURE = 30
 NUM_STEPS = NUM_HISTORY + NUM_FUTURE
+# Argoverse 2 motion forecasting (10 Hz): 5 s observed, 6 s to forecast (its metrics and challenge files)
+AV2_NUM_HISTORY = 50
+AV2_NUM_FUTURE = 60
 RADIUS = 50.0  # metres: HiVT's local radius (lanes kept near actors; lane-actor and actor-actor edges)
 OBJECT_TYPES = ("AV", "AGENT", "OTHERS")  # object_types holds indices into this tuple
 TURN_DIRECTIONS = ("NONE", "LEFT", "RIGHT")  # turn_directions holds indices (HiVT: 0, 1, 2)
