@@ -6,12 +6,22 @@ a pickle that names any other callable (an object with ``__reduce__``, say) is r
 :class:`~admbench.errors.AdmbenchError` before anything is executed.  Every checkpoint carries the
 model's zoo name and config dict, so :func:`load_model` can rebuild the model without being told
 what it is; ``format`` marks the file as ours.
+
+Integrity: ``torch.load`` does not check the zip members' CRCs, so a flipped byte in the weights
+loads and evaluates silently.  Every checkpoint therefore stores ``digest``, a sha256 of its whole
+content (every tensor's dtype, shape and bytes, every plain value, under its key path), computed
+before writing and checked after reading; a mismatch is refused naming the file.  Checkpoints of
+format 1 (written before the digest existed) are accepted with a one-line warning on stderr that
+they are not verified: they were written by this tool, and refusing them would force a researcher
+to retrain weights that are most likely intact; the next save (``train --resume``) upgrades them.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
+import sys
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -20,12 +30,15 @@ from typing import Any
 
 import torch
 
+from admbench.core.atomic import write_atomic
 from admbench.errors import AdmbenchError
 from admbench.models.base import ForecastModel
 
 FORMAT = "admbench-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+UNVERIFIED_VERSIONS = (1,)  # older formats without a digest, read with a warning
 REQUIRED_KEYS = ("format", "format_version", "model_name", "model_config", "model_state", "stage")
+DIGEST_KEY = "digest"
 
 
 def _zoo() -> ModuleType:
@@ -63,25 +76,53 @@ def model_config_dict(model: ForecastModel) -> dict[str, Any]:
     raise TypeError(f"model {model.name!r} has a config of type {type(cfg).__name__}, expected a dataclass")
 
 
+def _feed(h: Any, value: Any) -> None:
+    """Feed ``value`` to hash ``h`` in a canonical, unambiguous encoding (type tag + length prefix).
+
+    Mappings are fed in sorted key order (a dict and the OrderedDict torch returns hash alike),
+    lists and tuples alike; a tensor contributes its dtype, shape and raw bytes."""
+    if isinstance(value, torch.Tensor):
+        t = value.detach().cpu().contiguous()
+        raw = t.reshape(-1).view(torch.uint8).numpy() if t.numel() else b""
+        h.update(f"T{t.dtype}{tuple(t.shape)}:{len(raw)}:".encode())
+        h.update(raw)
+    elif isinstance(value, Mapping):
+        keys = sorted(value, key=lambda k: (type(k).__name__, repr(k)))
+        h.update(f"M{len(keys)}:".encode())
+        for k in keys:
+            _feed(h, k)
+            _feed(h, value[k])
+    elif isinstance(value, (list, tuple)):
+        h.update(f"L{len(value)}:".encode())
+        for item in value:
+            _feed(h, item)
+    else:
+        text = f"{type(value).__name__}={value!r}"
+        h.update(f"V{len(text)}:{text}".encode())
+
+
+def content_digest(data: Mapping[str, Any]) -> str:
+    """``sha256:<hex>`` of a checkpoint's whole content except the digest itself."""
+    h = hashlib.sha256()
+    _feed(h, {k: v for k, v in data.items() if k != DIGEST_KEY})
+    return f"sha256:{h.hexdigest()}"
+
+
 def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
     """Write ``payload`` to ``path`` atomically (temp file in the same folder, fsync, ``os.replace``).
 
-    ``format``/``format_version`` are added; a reader never sees a half-written file, and a crash
-    mid-write leaves the previous checkpoint intact."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = {"format": FORMAT, "format_version": FORMAT_VERSION, **payload}
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+    ``format``/``format_version`` and the content ``digest`` are added; a reader never sees a
+    half-written file, and a crash mid-write leaves the previous checkpoint intact."""
+    data = {**payload, "format": FORMAT, "format_version": FORMAT_VERSION}
+    data[DIGEST_KEY] = content_digest(data)
+
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             torch.save(data, fh)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+
+    return write_atomic(Path(path), write)
 
 
 def load_checkpoint(
@@ -108,10 +149,17 @@ def load_checkpoint(
         raise AdmbenchError(f"not a readable checkpoint ({type(exc).__name__}: {exc})", path) from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise AdmbenchError("not an admbench checkpoint (no 'format' marker)", path)
-    if data.get("format_version") != FORMAT_VERSION:
+    version = data.get("format_version")
+    if version in UNVERIFIED_VERSIONS:
+        print(f"admbench: warning: {path}: checkpoint format {version} carries no digest, its content is "
+              "not verified (written before admbench checked checkpoints)", file=sys.stderr)
+    elif version != FORMAT_VERSION:
+        raise AdmbenchError(f"checkpoint format version {version} (this admbench reads {FORMAT_VERSION})", path)
+    elif data.get(DIGEST_KEY) != content_digest(data):
         raise AdmbenchError(
-            f"checkpoint format version {data.get('format_version')} (this admbench reads {FORMAT_VERSION})", path
-        )
+            "checkpoint is corrupt: its content does not match the sha256 digest stored in it "
+            "(bytes changed since it was written)" if DIGEST_KEY in data else
+            f"checkpoint of format {version} lacks its digest", path)
     missing = [k for k in REQUIRED_KEYS if k not in data]
     if missing:
         raise AdmbenchError(f"checkpoint lacks {', '.join(missing)}", path)
