@@ -103,6 +103,15 @@ def _table_files(out: Path, name: str) -> tuple[str, list[dict[str, str]], dict]
     return md, rows, meta
 
 
+def test_recorded_paths_are_relative_to_the_working_directory() -> None:
+    from admbench.core.paths import shown_command, shown_path
+
+    assert shown_path("/w/main/work/x", cwd="/w/main") == "work/x"
+    assert shown_path("/tmp/a.py", cwd="/w/main") == "../../tmp/a.py"
+    assert shown_command("admbench t --root /w/main/d --out=/w/main/r ADM=/w/x  -n 3 (note)", cwd="/w/main") == \
+        "admbench t --root d --out=r ADM=../x  -n 3 (note)"
+
+
 def test_inference_time_table(run) -> None:
     out = run["root"] / "tables"
     invoke("table", "inference-time", "--stage1", run["stage1"], "--stage2", run["stage2"], "--shards", run["shards"],
@@ -117,11 +126,13 @@ def test_inference_time_table(run) -> None:
     assert len(paper) == 7 and "Paper (published numbers, not measured here)" in md and "11578.9" in md
 
 
-def test_accuracy_table(run) -> None:
+def test_accuracy_table(run, monkeypatch: pytest.MonkeyPatch) -> None:
     out = run["root"] / "tables"
+    monkeypatch.chdir(run["root"])  # absolute paths given, recorded relative to the working directory
     invoke("table", "accuracy", "--checkpoint", f"ADM={run['stage2']}", "--shards", run["shards"], "--out", out,
            "--device", "cpu")
     md, rows, _ = _table_files(out, "accuracy")
+    assert str(run["root"]) not in md and "val split of `shards`" in md and "--shards shards" in md
     assert [r["method"] for r in rows] == ["ADM", "constant velocity"]  # no --paper: no paper rows
     assert float(rows[0]["brier-minFDE"]) > 0 and "Paper" not in md
 
@@ -187,3 +198,13 @@ def test_robustness_command_with_real_maps(run, real_maps: Path) -> None:
            run["shards"], "--out", out, "--device", "cpu", "--max-scenes", "4")
     _, rows, _ = _table_files(out, "robustness")
     assert [r["noise_std"] for r in rows] == ["0.0", "1.0"] and (out / "robustness.png").is_file()
+
+
+def test_committed_reports_hold_no_absolute_path() -> None:
+    import re
+
+    reports = Path(__file__).resolve().parent.parent / "reports"
+    absolute = re.compile(r"(?:^|[\s`'\"(=,])(/(?:[\w.@+-]+/)+[\w.@+-]*)")
+    found = [f"{p.relative_to(reports)}: {m.group(1)}" for p in sorted(reports.rglob("*"))
+             if p.suffix in (".md", ".csv", ".json") for m in absolute.finditer(p.read_text())]
+    assert found == []

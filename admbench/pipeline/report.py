@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from admbench.core.atomic import write_atomic
+from admbench.core.paths import shown_command, shown_path
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
 
@@ -32,7 +33,12 @@ def headline(tables: Path) -> dict[str, Any]:
 
 
 def _rel(path: Path | str, start: Path) -> str:
+    """A link target in report.md: relative to the report's folder (so it resolves when browsed)."""
     return os.path.relpath(Path(path).resolve(), start.resolve())
+
+
+def _shown_detail(value: Any) -> Any:
+    return shown_path(value) if isinstance(value, str) and os.path.isabs(value) else value
 
 
 def _demote(markdown: str, levels: int = 2) -> str:
@@ -55,13 +61,14 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
     lines = [
         f"# admbench pipeline report: {profile.name}",
         "",
-        f"- command: `{command}`",
+        f"- command: `{shown_command(command)}`",
+        "- paths below are relative to the directory the command ran in; links to the report's folder",
         f"- machine: {machine.get('cpu')}, {machine.get('cores')} cores, {machine.get('torch_threads')} torch "
         f"threads, device {device}{' (' + str(machine['cuda_device']) + ')' if machine.get('cuda_device') else ''}, "
         f"python {machine.get('python')}, torch {machine.get('torch')}",
         f"- admbench {prov['admbench_version']} at {prov['git_revision']}; finished "
         f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}",
-        f"- data: `{root}` (maps `{maps}`), shards `{_rel(shards, out)}`"
+        f"- data: `{shown_path(root)}` (maps `{shown_path(maps)}`), shards `{shown_path(shards)}`"
         + ("" if same else " (in the work directory, not committed)"),
         (f"- pinned epochs (machine-independent), predicted {_fmt_s(plan.budget_s)}"
          if plan.mode == "pinned" else f"- budget {_fmt_s(plan.budget_s)}")
@@ -81,7 +88,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         ]
     lines += ["## Steps (wall clock)", "", "| step | status | time | details |", "|---|---|---|---|"]
     for rec in steps:
-        detail = ", ".join(f"{k}={v}" for k, v in rec.detail.items() if k not in ("rows", "files", "problems"))
+        detail = ", ".join(f"{k}={_shown_detail(v)}" for k, v in rec.detail.items() if k not in ("rows", "files", "problems"))
         lines.append(f"| {rec.name} | {rec.status} | {_fmt_s(rec.seconds)} | {detail} |")
     c = plan.costs
     lines += [
@@ -124,7 +131,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"- tables: {plan.eval_scenes} val scenes, K=6 (ablation K={list(profile.ablation_ks)}), DDIM steps "
         f"{list(profile.ddim_steps)}, DDPM-1000 on {profile.ddpm_scenes} scene(s), {profile.timing_scenes} scenes "
         f"timed one by one, noise std {list(profile.robustness_stds)} m",
-        f"- resolved configs of every run: `{_rel(work / 'runs', out)}/*/config.json`",
+        f"- resolved configs of every run: `{shown_path(work / 'runs')}/*/config.json`",
         "",
         "## Tables",
         "",
@@ -144,7 +151,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
     lines += [
         "## Submission (test split)",
         "",
-        f"`{_rel(d['file'], out)}`{'' if same else ' (work directory, not committed)'}: {d['sequences']} sequences, "
+        f"`{shown_path(d['file'])}`{'' if same else ' (work directory, not committed)'}: {d['sequences']} sequences, "
         f"{d['bytes']:,} bytes, validation: **{'valid' if d['valid'] else 'INVALID'}**"
         + ("" if d["valid"] else " — " + "; ".join(d["problems"])),
         "(`admbench submit validate` checks: the official layout, 6x30 rows per sequence, every test id once, "
@@ -154,11 +161,10 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         "",
     ]
     for r in renders:
-        rel = _rel(r, out)
         if r.suffix == ".png" and same:
-            lines += [f"![{r.stem}]({rel})", ""]
+            lines += [f"![{r.stem}]({_rel(r, out)})", ""]
         else:
-            lines += [f"- `{rel}`" + ("" if same else " (work directory: images of real scenes are not committed)"), ""]
+            lines += [f"- `{shown_path(r)}`" + ("" if same else " (work directory: images of real scenes are not committed)"), ""]
     path = out / "report.md"
     write_atomic(path, lambda p: p.write_text("\n".join(lines).rstrip() + "\n"))
     return path

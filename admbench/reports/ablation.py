@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from admbench.core.device import resolve_device
+from admbench.core.paths import shown_path
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics
@@ -45,7 +46,7 @@ def ablation_table(
         rows.append({"estimator": label, "params": parameter_count(getattr(model, "estimator", None)), "K": 6,
                      "sampler": "adm", "scenes": len(scenes), **_pick(met)})
     notes = [
-        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, official definitions.",
+        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, official definitions.",
         "params: the estimator module's parameters only (the encoder and denoiser are shared).",
         "The paper trains these on 20% of the training data; the rows here use whatever the checkpoints saw.",
     ]

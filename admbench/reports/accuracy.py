@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from admbench.core.device import resolve_device
+from admbench.core.paths import shown_path
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics
@@ -36,7 +37,7 @@ def accuracy_table(
         rows.append({"method": name, "model": model.name, "params": parameter_count(model), "scenes": len(scenes),
                      **{c: met.get(c) for c in COLUMNS[4:]}})
     notes = [
-        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k}, each model's default sampler.",
+        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}, each model's default sampler.",
         "brier-minFDE / p-minFDE need ranked forecasts; they are '–' for a model without probabilities.",
         "The paper's Table I is the *test* leaderboard; its val numbers come from Table II (ADM) and the "
         "released HiVT-128 log. Different splits: compare with care.",

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from admbench.core.atomic import write_atomic
+from admbench.core.paths import shown_command
 from admbench.data.batch import collate
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
@@ -106,7 +107,7 @@ def write_table(table: Table, out: str | Path, with_paper: bool = False, command
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     table.meta.update({
-        "command": command or "(library call)",
+        "command": shown_command(command) if command else "(library call)",
         "device": device,
         "machine": machine_description(),
         "created": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),

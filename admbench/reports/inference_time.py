@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.core.paths import shown_path
 from admbench.reports import paper
 from admbench.reports.common import Table, time_predict
 from admbench.reports.scenes import load, load_eval_scenes, run_metrics
@@ -63,7 +64,7 @@ def inference_time_table(
                      "MR": met["MR"], "ms": float(np.median(ms)), "ms_p90": float(np.percentile(ms, 90)),
                      "timed_scenes": len(t_scenes)})
     notes = [
-        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m).",
+        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m).",
         f"ms: `model.predict` for one scene's AGENT (batch 1, encoder included, on {device}), median and p90 "
         f"over the timed scenes after {warmup} warm-up calls.",
     ]

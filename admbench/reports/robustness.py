@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from admbench.core.device import resolve_device
+from admbench.core.paths import shown_path
 from admbench.errors import AdmbenchError
 from admbench.maps.load import load_city_maps
 from admbench.reports import paper
@@ -44,7 +45,7 @@ def robustness_table(
             rows.append({"method": name, "noise_std": float(std), "scenes": len(scenes),
                          **{m: met[m] for m in ("minADE", "minFDE", "MR")}})
     notes = [
-        f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' 20 observed "
+        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' 20 observed "
         "city positions (std in metres per coordinate), map and ground truth clean.",
         paper.ROBUSTNESS_NOTE,
     ]
