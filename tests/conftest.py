@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-REAL_ROOT = REPO.parent / "shared" / "data" / "argoverse1"
+# ADMBENCH_REAL_DATA points a checkout elsewhere (a git worktree) at the pack
+REAL_ROOT = Path(os.environ.get("ADMBENCH_REAL_DATA", REPO.parent / "shared" / "data" / "argoverse1"))
 
 
 @pytest.fixture(scope="session")

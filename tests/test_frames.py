@@ -1,8 +1,12 @@
 """build_scene against an independent, loop-by-loop re-statement of HiVT's ``process_argoverse``.
 
 The reference below works from CSV-like rows (file order) with torch float32 tensors, one actor
-at a time, exactly as HiVT's code reads; build_scene works from a RawScene with vectorised numpy.
-Each HiVT edge case has its own hand-built scene, and random scenes cover the combinations.
+at a time, with HiVT's own calls (0-d ``torch.atan2``/``cos``/``sin``, per-actor and per-lane
+``torch.matmul``, ``torch.norm``, the official box query fed HiVT's 0-d float32 tensors);
+build_scene works from a RawScene, vectorised. Every field is compared EXACTLY (0 ulp): HiVT's
+frames are a deterministic float32 computation, and a shard that differs from it in one bit is a
+different input to the model. Each HiVT edge case has its own hand-built scene, random scenes cover
+the combinations, and the real pack's 609 scenes are compared one by one.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import pytest
 import torch
 
 from admbench.errors import AdmbenchError
+from admbench.maps.lane_index import overlaps_official
 from admbench.scene.contract import OBJECT_TYPES, TURN_DIRECTIONS
 from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
 from admbench.scene.raw import AV_TRACK_ID, RawScene
@@ -27,6 +32,19 @@ class Row:
     otype: str
     x: float
     y: float
+
+
+def official_lane_ids_in_xy_bbox(table: np.ndarray, lane_ids: np.ndarray, query_x, query_y,
+                                 query_search_range_manhattan: float) -> list[int]:
+    """argoverse-api's ``get_lane_ids_in_xy_bbox`` statement by statement. HiVT passes 0-d float32
+    tensors, so the four bounds are float32 tensor arithmetic and ``np.array`` of them is float32."""
+    query_min_x = query_x - query_search_range_manhattan
+    query_max_x = query_x + query_search_range_manhattan
+    query_min_y = query_y - query_search_range_manhattan
+    query_max_y = query_y + query_search_range_manhattan
+    q = np.array([query_min_x, query_min_y, query_max_x, query_max_y])
+    overlap = np.flatnonzero(overlaps_official(table, q[0], q[1], q[2], q[3]))
+    return [int(lane_ids[i]) for i in overlap]
 
 
 class ToyMap:
@@ -45,18 +63,20 @@ class ToyMap:
         self.attrs = {lane[0]: lane[2:] for lane in lanes}
         self.line_of = {lane[0]: self.lines[i] for i, lane in enumerate(lanes)}
 
-    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        r = np.asarray(radius, dtype=np.float64)
+        r = np.broadcast_to(r[:, None] if r.ndim == 1 else r, xy.shape)
+        lo, hi = xy - r, xy + r
         b = self.bbox
-        hit = ((b[None, :, 0] <= xy[:, None, 0] + radius) & (b[None, :, 2] >= xy[:, None, 0] - radius)
-               & (b[None, :, 1] <= xy[:, None, 1] + radius) & (b[None, :, 3] >= xy[:, None, 1] - radius))
+        hit = ((b[None, :, 0] <= hi[:, None, 0]) & (b[None, :, 2] >= lo[:, None, 0])
+               & (b[None, :, 1] <= hi[:, None, 1]) & (b[None, :, 3] >= lo[:, None, 1]))
         q, lane = np.nonzero(hit)
         return q.astype(np.int64), lane.astype(np.int64)
 
     # the ArgoverseMap calls HiVT makes, for the reference
-    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
-        _, rows = self.lane_rows_in_boxes(np.array([[x, y]]), radius)
-        return [int(self.lane_ids[r]) for r in rows]
+    def get_lane_ids_in_xy_bbox(self, x, y, radius: float) -> list[int]:
+        return official_lane_ids_in_xy_bbox(self.bbox, self.lane_ids, x, y, radius)
 
     def centerline_of(self, lane_id: int) -> np.ndarray:
         return self.line_of[lane_id]
@@ -77,8 +97,8 @@ class RealMap:
     def __getattr__(self, name):
         return getattr(self.cm, name)
 
-    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
-        return [int(i) for i in self.cm.lane_ids_in_xy_bbox(x, y, radius)]
+    def get_lane_ids_in_xy_bbox(self, x, y, radius: float) -> list[int]:
+        return official_lane_ids_in_xy_bbox(self.cm.bboxes, self.cm.lane_ids, x, y, radius)
 
     def centerline_of(self, lane_id: int) -> np.ndarray:
         return self.cm.centerline(int(self.cm.row_of(lane_id)))
@@ -134,7 +154,7 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
         pad[node, steps] = False
         if pad[node, 19]:
             pad[node, 20:] = True
-        xy = torch.tensor([[r.x, r.y] for r in mine], dtype=torch.float64).float()
+        xy = torch.from_numpy(np.stack([[r.x for r in mine], [r.y for r in mine]], axis=-1)).float()
         x[node, steps] = torch.matmul(xy - origin, rot)
         hsteps = [s for s in steps if s < 20]
         if len(hsteps) > 1:
@@ -152,10 +172,10 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
     x[:, 0] = 0
     rows19 = [r for r in rows if r.ts == stamps[19]]
     inds19 = [actor_ids.index(r.track) for r in rows19]
-    p19 = torch.tensor([[r.x, r.y] for r in rows19], dtype=torch.float64).float()
+    p19 = torch.from_numpy(np.stack([[r.x for r in rows19], [r.y for r in rows19]], axis=-1)).float()
     lane_ids: set[int] = set()
     for p in p19:
-        lane_ids.update(amap.get_lane_ids_in_xy_bbox(float(p[0]), float(p[1]), radius))
+        lane_ids.update(amap.get_lane_ids_in_xy_bbox(p[0], p[1], radius))
     p19 = torch.matmul(p19 - origin, rot).float()
     lp, lv, inter, turn, tc = [], [], [], [], []
     for lane_id in lane_ids:
@@ -169,7 +189,7 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
         turn.append(TURN_DIRECTIONS.index(a[1]) * torch.ones(k, dtype=torch.uint8))
         tc.append(int(a[2]) * torch.ones(k, dtype=torch.uint8))
     out = {"x": x[:, :20], "y": None if split == "test" else x[:, 20:], "positions": positions,
-           "padding_mask": pad, "bos_mask": bos, "rotate_angles": angles, "theta": float(theta),
+           "padding_mask": pad, "bos_mask": bos, "rotate_angles": angles, "theta": theta,
            "origin": origin, "lane_ids": list(lane_ids)}
     if not lp:
         out.update(lane_positions=torch.zeros(0, 2), lane_vectors=torch.zeros(0, 2),
@@ -186,34 +206,41 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
     return out
 
 
+FLOAT_FIELDS = ("positions", "x", "rotate_angles", "lane_positions", "lane_vectors", "lane_actor_vectors")
+
+
+def mismatches(scene, ref: dict) -> list[str]:
+    """The fields in which ``scene`` differs from HiVT's output in any bit (or dtype, or shape)."""
+    bad = []
+
+    def same(name: str, mine: np.ndarray, theirs: np.ndarray) -> None:
+        if mine.shape != theirs.shape or not np.array_equal(mine, theirs):
+            bad.append(name)
+
+    for name in FLOAT_FIELDS:
+        mine, theirs = getattr(scene, name), ref[name].numpy()
+        if mine.dtype != np.float32:
+            bad.append(f"{name} dtype {mine.dtype}")
+        same(name, mine, theirs)
+    if ref["y"] is None:
+        if scene.y is not None:
+            bad.append("y")
+    else:
+        same("y", scene.y, ref["y"].numpy())
+    for name in ("padding_mask", "bos_mask", "lane_actor_index"):
+        same(name, getattr(scene, name), ref[name].numpy())
+    for name in ("is_intersections", "turn_directions", "traffic_controls"):
+        same(name, getattr(scene, name).astype(np.int64), ref[name].numpy().astype(np.int64))
+    if np.float32(scene.theta) != ref["theta"].numpy() or scene.theta != float(ref["theta"]):
+        bad.append("theta")
+    # Scene.origin keeps the AV's float64 city position; HiVT's origin is its float32 rounding
+    same("origin", scene.origin.astype(np.float32), ref["origin"].numpy())
+    return bad
+
+
 def assert_matches(scene, ref: dict) -> None:
     scene.validate()
-    close = {"atol": 2e-4, "rtol": 1e-6}
-    for name in ("positions", "x", "lane_positions", "lane_vectors", "lane_actor_vectors"):
-        np.testing.assert_allclose(getattr(scene, name), ref[name].numpy(), err_msg=name, **close)
-    # a heading is atan2 of a float32 displacement: its float32 error is ~ulp(position) / |displacement|
-    # (a car creeping by millimetres), so compare the angle scaled by the displacement it comes from
-    ref_angles = ref["rotate_angles"].numpy().astype(np.float64)
-    d_angle = np.angle(np.exp(1j * (scene.rotate_angles.astype(np.float64) - ref_angles)))
-    hist = ~ref["padding_mask"].numpy()[:, :20]
-    steps = np.arange(20)
-    last = np.where(hist, steps, -1).max(1)
-    second = np.where(hist & (steps != last[:, None]), steps, -1).max(1)
-    pos = ref["positions"].numpy()
-    ar = np.arange(len(last))
-    length = np.where(second >= 0, np.linalg.norm(pos[ar, last] - pos[ar, np.maximum(second, 0)], axis=-1), 0)
-    assert np.all(np.abs(d_angle) * length <= 5e-4), "rotate_angles"
-    assert np.all(((scene.rotate_angles == 0) == (ref_angles == 0)) | (length < 1e-3)), "rotate_angles zeros"
-    if ref["y"] is None:
-        assert scene.y is None
-    else:
-        np.testing.assert_allclose(scene.y, ref["y"].numpy(), err_msg="y", **close)
-    for name in ("padding_mask", "bos_mask", "lane_actor_index"):
-        np.testing.assert_array_equal(getattr(scene, name), ref[name].numpy(), err_msg=name)
-    for name in ("is_intersections", "turn_directions", "traffic_controls"):
-        np.testing.assert_array_equal(getattr(scene, name).astype(np.int64), ref[name].numpy().astype(np.int64))
-    assert scene.theta == pytest.approx(ref["theta"], abs=1e-6)
-    np.testing.assert_allclose(scene.origin, ref["origin"].numpy().astype(np.float64), atol=1e-3)
+    assert mismatches(scene, ref) == []
 
 
 # ----------------------------------------------------------------------------------------------
@@ -441,3 +468,41 @@ def test_real_scenes_match_reference_and_csv_reader(real_root):
             checked += 1
             if checked == 3:
                 break
+
+
+def real_pack_csvs(root):
+    """(split, name, bytes) of every CSV of the shared pack: val and test_obs archives, the sample."""
+    import tarfile
+
+    for archive, split in (("forecasting_val_mini.tar.gz", "val"), ("forecasting_test_mini.tar.gz", "test")):
+        with tarfile.open(root / archive) as tar:
+            for member in tar:
+                if member.isfile() and member.name.endswith(".csv"):
+                    yield split, member.name, tar.extractfile(member).read()
+    for path in sorted((root / "forecasting_sample" / "data").glob("*.csv")):
+        yield "sample", str(path.relative_to(root)), path.read_bytes()
+
+
+@pytest.mark.realdata
+@pytest.mark.slow
+def test_every_real_scene_is_hivts_bit_for_bit(real_root):
+    """The converter's path (csv_reader -> build_scene on the real maps) against the HiVT
+    re-statement on every scene of the pack (609: val 396, test_obs 208, sample 5), every field."""
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+    from admbench.maps.hdmap import HDMap
+
+    hd = HDMap(real_root / "map_files")
+    maps = {city: RealMap(hd.city(city)) for city in ("PIT", "MIA")}
+    counts: dict[str, int] = {}
+    differing = []
+    for split, name, data in real_pack_csvs(real_root):
+        rows, city = real_rows(data)
+        scene = build_scene(read_scenario(data, name=name, split=split), hd.city(city), split)
+        scene.validate()
+        bad = mismatches(scene, hivt_reference(rows, maps[city], split))
+        if bad:
+            differing.append(f"{name}: {', '.join(bad)}")
+        counts[split] = counts.get(split, 0) + 1
+    print(f"bit-identical to HiVT: {sum(counts.values()) - len(differing)} of {sum(counts.values())} scenes {counts}")
+    assert counts == {"val": 396, "test": 208, "sample": 5}
+    assert differing == []

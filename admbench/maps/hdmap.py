@@ -191,7 +191,8 @@ class CityMap:
     def lane_rows_in_boxes(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All (query_index, lane_row) pairs for which the official box query of point ``xy[q]``
         with ``query_search_range_manhattan=radius`` returns that lane; int64 [M] each, sorted by
-        query then row. ``radius`` is a scalar or one per query; coordinates are taken as float64."""
+        query then row. ``radius`` is a scalar, one per query, or one per query and axis [Q, 2];
+        coordinates are taken as float64."""
         return self.index.query(np.asarray(xy, dtype=np.float64).reshape(-1, 2), radius)
 
     def lane_ids_in_xy_bbox(self, x: float, y: float, radius: float = 5.0) -> np.ndarray:

@@ -81,11 +81,15 @@ class LaneBoxIndex:
         return np.clip(c, 0, self.shape[axis] - 1).astype(np.int64)
 
     def query(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pairs (query index, box row) for every overlap, sorted by query then row."""
+        """Pairs (query index, box row) for every overlap, sorted by query then row.
+
+        ``radius``: a scalar, one per query [Q], or one per query and axis [Q, 2] (the half-widths
+        of a query rectangle: how a caller states float32-rounded official bounds exactly)."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        r = np.broadcast_to(np.asarray(radius, dtype=np.float64), (len(xy),))
-        qmin = xy - r[:, None]
-        qmax = xy + r[:, None]
+        r = np.asarray(radius, dtype=np.float64)
+        r = np.broadcast_to(r[:, None] if r.ndim == 1 else r, (len(xy), 2))
+        qmin = xy - r
+        qmax = xy + r
         live = np.flatnonzero(np.all(qmin <= qmax, axis=1))  # official: empty (or NaN) square -> nothing
         if len(live) == 0 or len(self.bboxes) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)

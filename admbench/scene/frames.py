@@ -5,9 +5,18 @@ This reproduces ``process_argoverse`` / ``get_lane_features`` of HiVT's
 with vectorised numpy instead of a per-actor pandas loop. Readings taken, each checked against
 HiVT's code and tested in ``tests/test_frames.py``:
 
-* Arithmetic is float32 as in HiVT: city positions are cast to float32 *before* the origin is
-  subtracted (HiVT builds float tensors from the CSV values), ``theta = atan2`` of the float32
-  AV displacement, and the rotation matrix is built from float32 cos/sin.
+* Arithmetic is float32 as in HiVT, and every rounding step is HiVT's own torch call, so the
+  result is HiVT's bit for bit (``tests/test_frames.py`` compares at 0 ulp): city positions are
+  cast to float32 *before* the origin is subtracted; ``theta = torch.atan2`` of the float32 AV
+  displacement and the rotation matrix from ``torch.cos``/``torch.sin``, all on 0-d tensors as
+  HiVT calls them; points go to the scene frame with ``torch.matmul`` (one call for all rows: the
+  BLAS kernel gives each row the bits of HiVT's per-actor call, FMA included, which numpy's
+  float32 formula would not). numpy's float32 ``arctan2``/``cos``/``sin`` are SIMD
+  approximations whose bits differ (``np.arctan2(np.float32(-0.35290527), np.float32(-0.3461914))``
+  is -2.346591, HiVT's -2.3465912).
+* ``rotate_angles``: HiVT calls ``torch.atan2`` per actor on 0-d tensors, which runs torch's
+  scalar kernel (libm's ``atan2f``); torch's vectorised kernel (SLEEF) differs from it in about
+  one value in ten. :func:`_atan2_scalar_kernel` runs the scalar kernel over all actors at once.
 * The origin is HiVT's ``av_df[19]``: the AV's 20th row (its step 19 whenever the AV has all
   rows, as in every real file); the heading uses its 19th row. ``Scene.origin`` stores that
   city position in float64, ``Scene.theta`` the float32 angle.
@@ -21,10 +30,13 @@ HiVT's code and tested in ``tests/test_frames.py``:
   That order is CPython's set order for that insertion sequence, so it is reproduced by building
   the same small set (one ``set()`` over the concatenated ids inserts them in the same order as
   successive ``update`` calls) -- a per-scene operation on a few hundred ints, not a row loop.
-  Query points are the float32-rounded city positions HiVT passes.
+  Query points are the float32 city positions HiVT passes as 0-d tensors, so the official
+  ``x - r`` / ``x + r`` of the query square are float32 roundings too (reproduced exactly by
+  a per-axis centre and half-width in float64, see :func:`_query_squares`).
 * ``lane_actor_index`` pairs (segment, actor) only for the actors with a row at step 19, lane
   major, actors in that same file row order (``product(segments, node_inds_19)``), kept where the
-  float32 norm of ``segment start - actor position at 19`` is strictly below ``radius``.
+  ``torch.norm`` of ``segment start - actor position at 19`` (HiVT's call on the same [L*K, 2]
+  array) is strictly below ``radius``.
 * HiVT crashes on a scene with no lane in range (``torch.cat`` of nothing); here such a scene is
   kept with empty lane arrays.
 """
@@ -34,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import torch
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, NUM_STEPS, Scene
@@ -63,19 +76,44 @@ def _last_two_valid(valid_hist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return np.maximum(last, 0), np.maximum(second, 0), count
 
 
-def _frame(raw: RawScene) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
-    """HiVT's scene frame: float32 origin (AV's 20th row), theta (19th -> 20th), rotation matrix."""
+def _frame(raw: RawScene) -> tuple[np.ndarray, float, torch.Tensor, torch.Tensor]:
+    """HiVT's scene frame: float64 origin (AV's 20th row), float32 origin, theta, rotation matrix."""
     av_steps = np.flatnonzero(raw.valid[raw.av_index])
     if av_steps.size < NUM_HISTORY:
         raise AdmbenchError(f"the AV has {av_steps.size} rows; HiVT's frame needs at least 20", raw.source)
     xy = raw.positions[raw.av_index]
     origin64 = xy[av_steps[19]].astype(np.float64)
-    o32 = xy[av_steps[19]].astype(_F32)
-    heading = o32 - xy[av_steps[18]].astype(_F32)
-    theta = np.arctan2(heading[1], heading[0])  # float32
-    c, s = np.cos(theta), np.sin(theta)
-    rot = np.array([[c, -s], [s, c]], dtype=_F32)
+    o32 = torch.from_numpy(xy[av_steps[19]].astype(_F32))
+    heading = o32 - torch.from_numpy(xy[av_steps[18]].astype(_F32))
+    theta = torch.atan2(heading[1], heading[0])  # 0-d float32, HiVT's call
+    rot = torch.tensor([[torch.cos(theta), -torch.sin(theta)], [torch.sin(theta), torch.cos(theta)]])
     return origin64, float(theta), o32, rot
+
+
+def to_scene_frame(points: np.ndarray, o32: torch.Tensor, rot: torch.Tensor) -> np.ndarray:
+    """float32 city points [..., 2] -> scene frame, ``torch.matmul(p - origin, rot)`` as HiVT computes it."""
+    flat = torch.from_numpy(np.ascontiguousarray(points, dtype=_F32).reshape(-1, 2))
+    return torch.matmul(flat - o32, rot).numpy().reshape(points.shape)
+
+
+def _atan2_scalar_kernel(vectors: np.ndarray) -> np.ndarray:
+    """``torch.atan2(v[1], v[0])`` per row of float32 ``vectors`` [N, 2], bit-equal to HiVT's 0-d calls.
+
+    torch vectorises a contiguous atan2 with SLEEF, whose float32 bits differ from the scalar
+    kernel a 0-d call runs. The columns of an [N, 2] tensor are strided, which torch's elementwise
+    loop never vectorises: every element goes through the scalar kernel (tested against 0-d calls)."""
+    v = torch.from_numpy(np.ascontiguousarray(vectors, dtype=_F32).reshape(-1, 2))
+    return torch.atan2(v[:, 1], v[:, 0]).numpy()
+
+
+def _query_squares(xy32: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centres and per-axis half-widths (float64 [K, 2]) whose float64 ``c - h`` / ``c + h`` are
+    exactly the float32 ``x - r`` / ``x + r`` the official box query computes for HiVT's 0-d
+    float32 tensors. Both bounds are float32 values, so their sum and difference, and half of
+    those, are exact in float64, and so are ``c -/+ h``."""
+    lo = (xy32 - _F32(radius)).astype(np.float64)
+    hi = (xy32 + _F32(radius)).astype(np.float64)
+    return (lo + hi) / 2, (hi - lo) / 2
 
 
 def _lane_order(lane_ids: np.ndarray, query_index: np.ndarray, lane_row: np.ndarray) -> np.ndarray:
@@ -88,7 +126,7 @@ def _lane_order(lane_ids: np.ndarray, query_index: np.ndarray, lane_row: np.ndar
     return np.fromiter((id_to_row[i] for i in set(ids)), dtype=np.int64, count=len(id_to_row))
 
 
-def _lanes(cmap, rows: np.ndarray, o32: np.ndarray, rot: np.ndarray):
+def _lanes(cmap, rows: np.ndarray, o32: torch.Tensor, rot: torch.Tensor):
     """Scene-frame lane segments of the given table rows: starts, vectors, per-segment attributes."""
     ptr = np.asarray(cmap.centerline_ptr, dtype=np.int64)
     starts, ends = ptr[rows], ptr[rows + 1]
@@ -97,8 +135,7 @@ def _lanes(cmap, rows: np.ndarray, o32: np.ndarray, rot: np.ndarray):
     lane_of_point = np.repeat(np.arange(rows.size), counts)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     point_idx = starts[lane_of_point] + (np.arange(total) - first[lane_of_point])
-    pts = np.asarray(cmap.centerline_points)[point_idx, :2].astype(_F32)
-    local = (pts - o32) @ rot
+    local = to_scene_frame(np.asarray(cmap.centerline_points)[point_idx, :2].astype(_F32), o32, rot)
     is_start = np.ones(total, dtype=bool)
     is_start[np.cumsum(counts)[counts > 0] - 1] = False  # the last point of each lane starts nothing
     seg = np.flatnonzero(is_start)
@@ -118,9 +155,10 @@ def lane_actor_pairs(
     lane_positions: np.ndarray, actor_positions: np.ndarray, actors: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """HiVT's (segment, actor) pairs: every segment x every listed actor (lane major, actors in the
-    given order), kept where the float32 norm of ``start - actor position`` is strictly < radius."""
+    given order), kept where ``torch.norm`` of ``start - actor position`` is strictly < radius."""
     diff = lane_positions[:, None, :] - actor_positions[None, :, :]  # [L, K, 2] float32
-    keep = np.sqrt(diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1]) < radius
+    flat = torch.from_numpy(np.ascontiguousarray(diff, dtype=_F32).reshape(-1, 2))
+    keep = (torch.norm(flat, p=2, dim=-1) < radius).numpy().reshape(diff.shape[:2])
     lane_idx, k = np.nonzero(keep)
     index = np.stack([lane_idx.astype(np.int64), actors[k].astype(np.int64)])
     return index, diff[lane_idx, k]
@@ -161,7 +199,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
     origin64, theta, o32, rot = _frame(raw)
 
     # positions: scene frame wherever a row exists (HiVT's x before the rewrite, cloned)
-    local = (city_xy.astype(_F32) - o32) @ rot
+    local = to_scene_frame(city_xy.astype(_F32), o32, rot)
     positions = np.zeros((n, NUM_STEPS, 2), dtype=_F32)
     positions[:, :t] = np.where(valid[..., None], local, _F32(0))
     padding = np.ones((n, NUM_STEPS), dtype=bool)
@@ -170,7 +208,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
     last, second, count = _last_two_valid(valid[:, :NUM_HISTORY])
     ar = np.arange(n)
     heading = positions[ar, last] - positions[ar, second]
-    rotate_angles = np.where(count > 1, np.arctan2(heading[:, 1], heading[:, 0]), _F32(0)).astype(_F32)
+    rotate_angles = np.where(count > 1, _atan2_scalar_kernel(heading), _F32(0)).astype(_F32)
     padding[padding[:, 19] | (count < 2), NUM_HISTORY:] = True
 
     bos = np.zeros((n, NUM_HISTORY), dtype=bool)
@@ -184,8 +222,8 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
     else:
         rows19 = np.flatnonzero(valid[:, 19]).astype(np.int64)
     cmap = _city_map_for(city_map, raw.city)
-    query_xy = city_xy[rows19, 19].astype(_F32).astype(np.float64)
-    q_idx, l_row = cmap.lane_rows_in_boxes(query_xy, radius)
+    centre, half = _query_squares(city_xy[rows19, 19].astype(_F32), radius)
+    q_idx, l_row = cmap.lane_rows_in_boxes(centre, half)
     q_idx, l_row = np.asarray(q_idx, dtype=np.int64), np.asarray(l_row, dtype=np.int64)
     if l_row.size:
         lane_rows = _lane_order(np.asarray(cmap.lane_ids), q_idx, l_row)
