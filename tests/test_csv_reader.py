@@ -155,8 +155,48 @@ def test_paths_names_and_seq_ids(tmp_path: Path) -> None:
     with pytest.raises(AdmbenchError, match="<bytes>: file name stem"):
         read_scenario(to_csv(rows_0csv_like()))
     assert read_scenario(to_csv(rows_0csv_like()), seq_id=5).source == "<bytes>"
-    with pytest.raises(AdmbenchError, match=r"missing\.csv: cannot read file"):
-        read_scenario(tmp_path / "missing.csv")
+    with pytest.raises(AdmbenchError, match=r"404\.csv: cannot read file: No such file"):
+        read_scenario(tmp_path / "404.csv")
+
+
+def test_plain_files_are_checked_before_they_are_read(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from admbench.datasets.argoverse1 import csv_reader
+
+    reads: list[str] = []
+    real_read = csv_reader.read_csv_file
+    monkeypatch.setattr(csv_reader, "read_csv_file", lambda p, n=None: reads.append(str(p)) or real_read(p, n))
+    named = tmp_path / "abc.csv"
+    named.write_bytes(to_csv(rows_0csv_like()))
+    with pytest.raises(AdmbenchError, match="stem 'abc' is not an integer"):
+        read_scenario(named)
+    assert reads == []  # refused on its name alone
+    monkeypatch.setattr(csv_reader, "read_csv_file", real_read)
+    huge = tmp_path / "77.csv"
+    with open(huge, "wb") as fh:
+        fh.truncate(csv_reader.MAX_CSV_BYTES + 1)  # sparse: nothing is written, nothing must be read
+    with pytest.raises(AdmbenchError, match=r"77\.csv: file holds 67108865 bytes, more than a scenario CSV can"):
+        read_scenario(huge)
+    import os
+
+    fifo = tmp_path / "78.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(AdmbenchError, match=r"78\.csv: not a regular file"):
+        read_scenario(fifo)
+
+
+def test_a_file_outside_a_split_folder_is_not_called_split_test() -> None:
+    with pytest.raises(AdmbenchError) as err:
+        read(to_csv(rows_0csv_like(2)), None)
+    assert "split" not in str(err.value).split(": ", 1)[1].split("(")[0]
+    assert "2 unique timestamps, a scenario has 20 to 50 (the file is not in a split folder)" in str(err.value)
+    assert read(to_csv(rows_0csv_like(20)), None).timestamps.size == 20
+
+
+def test_a_wrong_file_header_is_not_echoed_whole() -> None:
+    line = "root:x:0:0:root:/root:/bin/bash,daemon:x:1:1:daemon:/usr/sbin,bin:x:2:2:bin:/bin,sys:x:3:3,sync:x:4"
+    with pytest.raises(AdmbenchError) as err:
+        read((line + "\n1,2,3,4,5\n").encode())
+    assert "/root:/bin/bash" not in str(err.value) and "sync" not in str(err.value)
 
 
 # -------------------------------------------------------------------------------- rejections
@@ -220,7 +260,11 @@ def test_structure_errors() -> None:
     rejects(good.replace(b"\n5,", b"\n\n5,", 1), "line 17 has 1 fields, expected 6")
     rejects(good.replace(b",MIA\n", b"\n", 1), "line 2 has 5 fields, expected 6")
     rejects(good.replace(b"AGENT", b'"AGENT"', 1), "quoted fields")
-    rejects(good.replace(b"OTHERS", b"OTH\0RS", 1), "NUL bytes")
+    rejects(good.replace(b"OTHERS", b"OTH\0RS", 1), r"not a text CSV \(binary byte 0x00 at offset \d+\)")
+    garbage = random.Random(5).randbytes(3000)
+    assert b'"' in garbage and garbage.count(b"\n") > 2  # what made it "quoted fields" before
+    rejects(garbage, r"not a text CSV \(binary byte 0x")
+    rejects(good.replace(b"OTHERS", b"OTH\x1bRS", 1), "binary byte 0x1b")
     rejects(good.replace(b"8206", b"82\xff\xfe", 1), "TRACK_ID is not valid UTF-8")
     rejects(b"TIME\xffSTAMP" + good[9:], "header is not UTF-8")
     rejects(good.replace(b"8206", b"8" * 300, 1), "line 4: TRACK_ID of 332 bytes \\(at most 256 supported\\)")

@@ -295,6 +295,18 @@ def test_cli_error_is_one_line(tmp_path: Path) -> None:
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "no complete city" in out.stderr
 
 
+def test_cli_info_refuses_a_city_missing_one_file(synth_dir: Path) -> None:
+    write_synthetic_city(synth_dir, "MIA")
+    lost = synth_dir / map_filenames("MIA")["table_index"]
+    lost.unlink()  # PIT complete, MIA lost one file: a broken map folder, not a PIT-only one
+    res = CliRunner().invoke(maps_cli, ["info", "--maps", str(synth_dir)])
+    assert res.exit_code != 0 and "PIT (10314)" not in res.output
+    assert isinstance(res.exception, AdmbenchError) and str(res.exception) == f"{lost}: map file not found (city MIA)"
+    assert sorted(HDMap(synth_dir).present_cities()) == ["MIA", "PIT"]
+    res = CliRunner().invoke(maps_cli, ["info", "--maps", str(synth_dir), "--city", "PIT"])
+    assert res.exit_code == 0 and "PIT (10314)" in res.output
+
+
 # ---- every rejection --------------------------------------------------------------------------------
 
 

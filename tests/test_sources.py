@@ -213,6 +213,31 @@ def test_folder_refusals(tmp_path: Path) -> None:
         FolderSource(tmp_path / "nope", "train").seq_ids()
 
 
+def test_folder_refuses_symlinks_and_never_echoes_their_target(tmp_path: Path) -> None:
+    secret = tmp_path / "secret.txt"
+    secret.write_text("root:x:0:0:root:/root:/bin/bash\n")
+    data = make_folder(tmp_path, "val", [1])
+    (data / "2.csv").symlink_to(secret)
+    with pytest.raises(AdmbenchError, match=r"2\.csv: is a symbolic link") as err:
+        list(FolderSource(data, "val").iter_files())
+    assert "root:" not in str(err.value)
+    linked = tmp_path / "linked" / "val"
+    linked.parent.mkdir()
+    linked.symlink_to(data.parent)  # the split folder itself may be a link (the user chose it)
+    (data / "2.csv").unlink()
+    assert [f.seq_id for f in discover_sources([linked])["val"].iter_files()] == [1]
+
+
+def test_folder_files_get_the_archive_size_cap(tmp_path: Path) -> None:
+    from admbench.datasets.argoverse1.csv_reader import MAX_CSV_BYTES
+
+    data = make_folder(tmp_path, "val", [1])
+    with open(data / "3.csv", "wb") as fh:
+        fh.truncate(MAX_CSV_BYTES + 1)
+    with pytest.raises(AdmbenchError, match=r"3\.csv: file holds \d+ bytes, more than a scenario CSV can"):
+        list(FolderSource(data, "val").iter_files())
+
+
 # ------------------------------------------------------------------------------- discovery
 
 

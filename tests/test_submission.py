@@ -150,7 +150,7 @@ def test_validate_structural_defects(tmp_path: Path) -> None:
     assert "dimensions" in validate_submission(_write_raw(tmp_path / "c.h5", rows.reshape(-1)), traj)[-1]
     (tmp_path / "d.h5").write_bytes(b"not hdf5 at all")
     assert "not a readable HDF5" in validate_submission(tmp_path / "d.h5", traj)[0]
-    assert "no such file" in validate_submission(tmp_path / "e.h5", traj)[0]
+    assert validate_submission(tmp_path / "e.h5", traj) == ["no such file"]  # the caller names the file, once
     assert validate_submission(_write_raw(tmp_path / "f.h5", rows[:, :3]), traj, require_probabilities=False) == []
     assert validate_submission(write_submission_h5(traj, probs, tmp_path / "g.h5"), None) == []
 

@@ -28,9 +28,10 @@ def info(maps_dir: Path, city: tuple[str, ...], as_json: bool) -> None:
     from admbench.maps.hdmap import HDMap, city_summary, format_summary
 
     hd = HDMap(maps_dir)
-    cities = list(city) or hd.available_cities()
+    cities = list(city) or hd.present_cities()
     if not cities:
         raise AdmbenchError("no complete city (six map files) found", maps_dir)
+    hd.require_complete(cities)
     for name in cities:
         t0 = time.perf_counter()
         cm = hd[name]

@@ -349,7 +349,24 @@ class HDMap:
 
     def available_cities(self) -> list[str]:
         """Cities whose six files are all present (not yet validated)."""
-        return [c for c in CITY_IDS if all((self.root / n).is_file() for n in map_filenames(c).values())]
+        return [c for c in CITY_IDS if not self.missing_files(c)]
+
+    def present_cities(self) -> list[str]:
+        """Cities with at least one of their six files here (complete or not)."""
+        return [c for c in CITY_IDS if len(self.missing_files(c)) < len(MAP_FILE_KINDS)]
+
+    def missing_files(self, city: str) -> list[str]:
+        """The names of ``city``'s map files that are not here."""
+        return [n for n in map_filenames(city).values() if not (self.root / n).is_file()]
+
+    def require_complete(self, cities: list[str]) -> None:
+        """Refuse (naming the first missing file) unless each city has all six files: a folder
+        that lost one file is a broken map, not a folder holding the other city only."""
+        for c in cities:
+            missing = self.missing_files(c)
+            if missing:
+                more = f" (and {len(missing) - 1} more of its six files)" if len(missing) > 1 else ""
+                raise AdmbenchError(f"map file not found (city {c}){more}", self.root / missing[0])
 
     def city(self, name: str) -> CityMap:
         cm = self._cities.get(name)

@@ -141,7 +141,7 @@ def validate_submission(
 
     path = Path(path)
     if not path.is_file():
-        return [f"{path}: no such file"]
+        return ["no such file"]
     problems: list[str] = []
     try:
         with h5py.File(path, "r") as hf:

@@ -18,7 +18,9 @@ the reader to raising nothing else.
 
 from __future__ import annotations
 
+import os
 import re
+import stat
 from pathlib import Path
 from typing import NoReturn
 
@@ -46,6 +48,10 @@ _COMMA, _NEWLINE = ord(","), ord("\n")
 _SEP_PATTERN = np.array([_COMMA] * 5 + [_NEWLINE], dtype=np.uint8)
 _AV, _AGENT = OBJECT_TYPES.index("AV"), OBJECT_TYPES.index("AGENT")
 _INT_STEM = re.compile(r"[0-9]+")
+MAX_CSV_BYTES = 64 << 20  # real scenario CSVs are well under 1 MB; anything larger is refused unread
+# bytes a text CSV never holds: C0 controls other than tab, LF, CR, and DEL
+_BINARY = np.zeros(256, dtype=bool)
+_BINARY[[*range(0, 9), 11, 12, *range(14, 32), 127]] = True
 
 
 _MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
@@ -88,32 +94,53 @@ def seq_id_from_name(name: str) -> int:
     return int(stem)
 
 
+def read_csv_file(path: str | Path, name: str | None = None) -> bytes:
+    """A scenario file's bytes, refused unread when it is not a regular file or is larger than
+    :data:`MAX_CSV_BYTES` (the cap archive members have): a 300 MB file is a mistake, and reading
+    it first would cost a minute and gigabytes before saying so."""
+    name = name or str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))  # a FIFO must not block the open
+    except OSError as exc:
+        raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
+    with os.fdopen(fd, "rb") as fh:
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            raise AdmbenchError("not a regular file", name)
+        if st.st_size > MAX_CSV_BYTES:
+            raise AdmbenchError(f"file holds {st.st_size} bytes, more than a scenario CSV can ({MAX_CSV_BYTES})",
+                                name)
+        try:
+            data = fh.read(MAX_CSV_BYTES + 1)
+        except OSError as exc:
+            raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
+    if len(data) > MAX_CSV_BYTES:  # grew after the stat
+        raise AdmbenchError(f"file holds more than {MAX_CSV_BYTES} bytes, more than a scenario CSV can", name)
+    return data
+
+
 def read_scenario(
     source: str | Path | bytes,
     *,
     name: str | None = None,
-    split: str = "train",
+    split: str | None = "train",
     seq_id: int | None = None,
 ) -> RawScene:
     """Parse one Argoverse 1 forecasting CSV (a path, or its bytes) into a :class:`RawScene`.
 
     ``name`` is what messages and ``RawScene.source`` call the file (default: the path, or
     ``"<bytes>"``). ``split`` is a shard split name (train, val, sample: exactly 50 timestamps;
-    test: 20 to 50). ``seq_id`` defaults to the integer stem of the file name.
+    test: 20 to 50), or None for a file whose folder names no split (20 to 50). ``seq_id``
+    defaults to the integer stem of the file name. A path's name and size are checked before
+    its bytes are read.
     """
-    if isinstance(source, (bytes, bytearray, memoryview)):
-        data = bytes(source)
-        name = name or "<bytes>"
-    else:
-        name = name or str(source)
-        try:
-            data = Path(source).read_bytes()
-        except OSError as exc:
-            raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
-    if split not in TIMESTAMP_RANGE:
+    is_bytes = isinstance(source, (bytes, bytearray, memoryview))
+    name = name or ("<bytes>" if is_bytes else str(source))
+    if split is not None and split not in TIMESTAMP_RANGE:
         raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(TIMESTAMP_RANGE)})", name)
     if seq_id is None:
         seq_id = seq_id_from_name(name)
+    data = bytes(source) if is_bytes else read_csv_file(source, name)
     return _Parser(data, name).scene(split, seq_id)
 
 
@@ -124,12 +151,13 @@ class _Parser:
         self.name = name
         if not data or data.isspace():
             self.fail("empty file")
+        binary = np.flatnonzero(_BINARY[np.frombuffer(data, dtype=np.uint8)])
+        if binary.size:
+            self.fail(f"not a text CSV (binary byte 0x{data[binary[0]]:02x} at offset {int(binary[0])})")
         if b"\r" in data:  # tolerate Windows line ends; a stray lone CR stays and fails below
             data = data.replace(b"\r\n", b"\n")
         if b'"' in data:
             self.fail("quoted fields are not part of the Argoverse CSV format")
-        if b"\0" in data:
-            self.fail("file holds NUL bytes (not a text CSV)")
         data = data.rstrip(b"\n") + b"\n"  # trailing blank lines are tolerated
         self.data = data
         size = len(data)
@@ -184,8 +212,9 @@ class _Parser:
             parts = []
             if missing:
                 parts.append(f"missing column(s) {', '.join(missing)}")
-            if extra:
-                parts.append(f"unexpected column(s) {', '.join(map(repr, extra))}")
+            if extra:  # a few, shortened: the first line of a wrong file is not echoed whole
+                shown = [repr(n if len(n) <= 20 else n[:20] + "...") for n in extra[:3]]
+                parts.append(f"unexpected column(s) {', '.join(shown)}{' ...' if len(extra) > 3 else ''}")
             self.fail(f"bad header ({'; '.join(parts)}); expected {','.join(COLUMNS)}")
         return {n: i for i, n in enumerate(names)}
 
@@ -328,7 +357,7 @@ class _Parser:
         return timestamps, steps.reshape(-1)
 
     # ------------------------------------------------------------------------------------- scene
-    def scene(self, split: str, seq_id: int) -> RawScene:
+    def scene(self, split: str | None, seq_id: int) -> RawScene:
         t_raw, x, y = self.numbers()
         codes, first_any, ids = self.track_codes()
         row_type, city_index = self._keywords()
@@ -342,10 +371,11 @@ class _Parser:
 
         timestamps, t_idx = self.timestamp_steps(t_raw)
         num_t = timestamps.size
-        lo, hi = TIMESTAMP_RANGE[split]
+        lo, hi = TIMESTAMP_RANGE[split or "test"]
         if not lo <= num_t <= hi:
             want = f"exactly {lo}" if lo == hi else f"{lo} to {hi}"
-            self.fail(f"{num_t} unique timestamps, split {split} needs {want}")
+            self.fail(f"{num_t} unique timestamps, split {split} needs {want}" if split else
+                      f"{num_t} unique timestamps, a scenario has {want} (the file is not in a split folder)")
 
         # HiVT's actor order: first appearance among rows of the first 20 steps, then future-only
         k = len(ids)

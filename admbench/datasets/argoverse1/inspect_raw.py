@@ -190,7 +190,7 @@ def _split_of_csv(path: Path) -> str | None:
 
 def inspect_csv(path: Path, scene: int | None = None) -> str:
     split = _split_of_csv(path)
-    raw = read_scenario(path, split=split or "test")
+    raw = read_scenario(path, split=split)
     if scene is not None and scene != raw.seq_id:
         raise AdmbenchError(f"--scene {scene} does not match this file's seq id {raw.seq_id}", path)
     return format_scene(summarise_scene(raw, split))

@@ -27,6 +27,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from admbench.datasets.argoverse1.csv_reader import MAX_CSV_BYTES, read_csv_file
 from admbench.errors import AdmbenchError
 
 # split folder name (as on disk and in archives) -> shard split name (manifest, read_scenario)
@@ -39,7 +40,7 @@ SHARD_SPLIT_NAMES: dict[str, str] = {
 FOLDER_NAMES: dict[str, str] = {v: k for k, v in SHARD_SPLIT_NAMES.items()}
 
 _CSV_NAME = re.compile(r"([0-9]+)\.csv")
-MAX_MEMBER_BYTES = 64 << 20  # real scenario CSVs are well under 1 MB; refuse anything absurd unread
+MAX_MEMBER_BYTES = MAX_CSV_BYTES  # the same cap as a plain file's, checked from the member header
 _ARCHIVE_ERRORS = (tarfile.TarError, EOFError, zlib.error, OSError)
 
 
@@ -95,7 +96,11 @@ class SplitSource(ABC):
 
 
 class FolderSource(SplitSource):
-    """``<root>/<split>/data/<id>.csv``. Files that do not end in ``.csv`` are ignored."""
+    """``<root>/<split>/data/<id>.csv``. Files that do not end in ``.csv`` are ignored.
+
+    As in an archive, a scenario must be a regular file: a symbolic link is refused before it is
+    opened (a link named ``1.csv`` to ``/etc/passwd`` would otherwise be read, and its first line
+    would end up in the error and in ``errors.jsonl``). The folder itself may be a link."""
 
     def __init__(self, data_dir: Path, split: str) -> None:
         self.location = Path(data_dir)
@@ -116,6 +121,9 @@ class FolderSource(SplitSource):
                 seq_id = int(match.group(1))
                 if seq_id in paths:
                     raise AdmbenchError(f"duplicate scenario id {seq_id} (also {paths[seq_id].name})", path)
+                if path.is_symlink():
+                    raise AdmbenchError("is a symbolic link, not a regular file (split folders, like archives, "
+                                        "hold the scenario files themselves: copy it in)", path)
                 if not path.is_file():
                     raise AdmbenchError("not a regular file", path)
                 paths[seq_id] = path
@@ -134,11 +142,9 @@ class FolderSource(SplitSource):
                 if seq_id not in left:
                     continue
                 left.discard(seq_id)
-            try:
-                data = path.read_bytes()
-            except OSError as exc:
-                raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", path) from None
-            yield ScenarioFile(seq_id, str(path), data)
+            if path.is_symlink():  # replaced by a link since the listing
+                raise AdmbenchError("is a symbolic link, not a regular file", path)
+            yield ScenarioFile(seq_id, str(path), read_csv_file(path))
 
 
 class ArchiveSource(SplitSource):
