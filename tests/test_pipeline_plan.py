@@ -11,7 +11,7 @@ import pytest
 
 from admbench.errors import AdmbenchError
 from admbench.pipeline.budget import Costs, make_plan, pinned_plan
-from admbench.pipeline.profiles import QUICK, REAL
+from admbench.pipeline.profiles import DEMO, QUICK, REAL
 from admbench.pipeline.runner import _check_stored_plan
 
 
@@ -33,6 +33,17 @@ def test_pinned_plan_is_the_same_on_a_slow_and_a_fast_machine() -> None:
     b_slow = make_plan(_costs(3.0), REAL, 3600.0, 10.0, 2593, 396, 208)
     b_fast = make_plan(_costs(0.5), REAL, 3600.0, 10.0, 2593, 396, 208)
     assert b_slow.mode == "budget" and b_fast.train["adm-stage1"].steps > b_slow.train["adm-stage1"].steps
+
+
+def test_demo_pins_its_steps_and_threads() -> None:
+    # 1000 synthetic scenes split 70/20/10: 700 train scenes, 44 steps per epoch at batch 16
+    slow = pinned_plan(_costs(3.0), DEMO, 10.0, n_train=700, n_val=200, n_test=100)
+    fast = pinned_plan(_costs(0.2), DEMO, 10.0, n_train=700, n_val=200, n_test=100)
+    steps = {k: (v.epochs, v.max_steps, v.steps) for k, v in slow.train.items()}
+    assert steps == {k: (v.epochs, v.max_steps, v.steps) for k, v in fast.train.items()}
+    assert steps == {"adm-stage1": (6, None, 264), "adm-stage2": (3, None, 132), "adm-mlp-stage2": (1, 22, 22),
+                     "hivt": (6, None, 264)}  # the README's good run (revision 47d8514)
+    assert slow.eval_scenes == fast.eval_scenes == 96 and DEMO.pinned_threads == 1
 
 
 def test_pinned_plan_needs_pinned_epochs() -> None:

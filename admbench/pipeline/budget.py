@@ -9,7 +9,8 @@ cost does not depend on their values):
   evaluations (ADM-5 and DDIM-15, best of two), the same at batch 1 for the one-by-one timing rows, and the
   cost of re-framing a noisy scene (constant velocity with noise, no network).
 
-Two modes. *Pinned* (the default of a profile with ``pinned_epochs``, e.g. ``reproduce``): the epochs and
+Two modes. *Pinned* (the default of a profile with ``pinned_epochs``: ``reproduce`` and ``demo``): the epochs
+(and step caps) and
 the table sizes are the profile's, whatever the machine, so a clean clone on a faster or slower machine
 trains exactly the same runs and reproduces the committed tables (the calibration then only predicts the
 run time for the report). *Budget* (``--budget-minutes``): the time left after calibration, minus the tables' predicted cost (their scene count
@@ -152,11 +153,13 @@ def pinned_plan(costs: Costs, profile: Profile, elapsed_s: float, n_train: int, 
     n = max(min(profile.eval_scenes, n_val), 1)
     ev = eval_cost(costs, profile, n, n_test)
     spe = max(1, math.ceil(n_train / profile.batch_size))
+    caps = profile.pinned_step_caps or {}
     plans = {}
     for key in profile.shares:
         per_step = _step_cost(costs, key)
-        epochs = profile.pinned_epochs[key]
-        plans[key] = TrainPlan(epochs=epochs, max_steps=None, steps=epochs * spe, predicted_s=epochs * spe * per_step)
+        epochs, cap = profile.pinned_epochs[key], caps.get(key)
+        steps = epochs * spe if cap is None else min(cap, epochs * spe)
+        plans[key] = TrainPlan(epochs=epochs, max_steps=cap, steps=steps, predicted_s=steps * per_step)
     predicted = elapsed_s + ev + sum(tp.predicted_s for tp in plans.values())
     return Plan(predicted, predicted - elapsed_s, n, ev, plans, spe, costs, mode="pinned", seed=profile.seed)
 

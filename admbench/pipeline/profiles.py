@@ -20,6 +20,16 @@ Gaussian data with the closed-form denoiser, tests/test_models_diffusion.py). So
 HiVT the same 10 (same encoder size, same passes over the data); ADM-MLP the same 3 stage-2 epochs as ADM
 (the ablation compares estimators, not budgets). About an hour on the 2-core CPU.
 
+``demo`` pins its work the same way (:data:`PINNED_DEMO_EPOCHS`, :data:`PINNED_DEMO_STEP_CAPS`) and its
+torch threads (1, :attr:`Profile.pinned_threads`), so that its verdict does not depend on the machine:
+fitted to a 9-minute budget, a fresh clone on a busy 2-core machine once planned 31 stage-1 steps and
+reported ADM 8.86 m against constant velocity's 7.33 m (and DDPM-1000 at 1000.7 m). The pinned counts
+are those of the good budget-fitted run at revision 47d8514 (9.0 min on the 2-core VM, 1 thread: ADM
+4.71 m, constant velocity 7.36 m): ADM stage 1 6 epochs (264 steps of the 700-scene train split at
+batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. One thread, because torch splits
+reductions by thread: runs with 1 and with 2 threads differ in the last bits, and after hundreds of steps
+in the weights. On a loaded machine 1 thread is also the faster (:func:`admbench.pipeline.runner.default_threads`).
+
 ADM stage 1 of ``reproduce`` trains at 1e-3, not 5e-3 (``stage1_lr``): with 5e-3 the stage-1 denoiser
 of seed 2023 collapsed (eps-MSE stayed at 1.0, i.e. it predicted zero noise, for all 10 epochs) while
 seed 2022's learned. Checked on train only: the first 163 steps at 5e-3 reproduce the collapse to every
@@ -74,6 +84,10 @@ class Profile:
     # fixed epochs per run (keys of TRAIN_SHARES): used unless a budget is given, so that the run does
     # not depend on the speed of the machine at hand (None: always fit epochs to the budget)
     pinned_epochs: dict[str, int] | None = None
+    # step caps on top of pinned epochs (a run of less than one epoch: epochs 1, max_steps N)
+    pinned_step_caps: dict[str, int] | None = None
+    # torch threads of a pinned run unless --num-threads says otherwise (None: chosen from the load)
+    pinned_threads: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -85,10 +99,14 @@ QUICK = Profile(
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3,
 )
+# demo: pinned steps (see the module docstring); budget_minutes applies to --budget-minutes runs only
+PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 6}
+PINNED_DEMO_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 22}
 DEMO = Profile(
     name="demo", budget_minutes=9.0, synth_scenes=1000,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3,
+    pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
 # reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
 # that give none, i.e. never by default.

@@ -180,8 +180,8 @@ def run_pipeline(
     (default ``root/map_files``). ``budget_minutes``: the wall-clock target of the whole run; training
     epochs are planned to fit it. Without it a profile with ``pinned_epochs`` trains exactly those
     (machine-independent), any other profile fits its own ``budget_minutes``. ``seed``: the training and
-    evaluation seed (default: the profile's). ``num_threads``: torch threads (default
-    :func:`default_threads`)."""
+    evaluation seed (default: the profile's). ``num_threads``: torch threads (default: a pinned run's
+    ``pinned_threads``, else :func:`default_threads`)."""
     import torch
 
     from admbench.core.device import resolve_device
@@ -205,7 +205,7 @@ def run_pipeline(
     out.mkdir(parents=True, exist_ok=True)
     work.mkdir(parents=True, exist_ok=True)
     threads = torch.get_num_threads()
-    torch.set_num_threads(num_threads or default_threads())
+    torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
     try:
         return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
                     started)
