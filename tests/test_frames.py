@@ -506,3 +506,14 @@ def test_every_real_scene_is_hivts_bit_for_bit(real_root):
     print(f"bit-identical to HiVT: {sum(counts.values()) - len(differing)} of {sum(counts.values())} scenes {counts}")
     assert counts == {"val": 396, "test": 208, "sample": 5}
     assert differing == []
+
+
+def test_rotate_angle_kernel_is_hivts_0d_atan2_bit_for_bit():
+    from admbench.scene.frames import _atan2_scalar_kernel
+
+    rng = np.random.default_rng(0)
+    v = (rng.standard_normal((3000, 2)) * rng.choice([1e-3, 1.0, 30.0], (3000, 1))).astype(np.float32)
+    hivt = np.array([torch.atan2(torch.tensor(y), torch.tensor(x)).item() for x, y in v], dtype=np.float32)
+    # (on the 2-core AVX-512 dev VM, torch's contiguous atan2 differs from this on 16% of these values,
+    # numpy's float32 arctan2 on 40%: why the kernel matters; not asserted, it depends on the CPU)
+    assert np.array_equal(_atan2_scalar_kernel(v), hivt)

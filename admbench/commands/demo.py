@@ -10,15 +10,21 @@ import click
 @click.command()
 @click.option("--out", default="admbench-demo", show_default=True, type=click.Path(path_type=Path, file_okay=False),
               help="Directory for everything: synthetic data, shards, runs, tables, submission, renders, report.md.")
-@click.option("--quick", is_flag=True, help="A smaller city and budget (about 2 minutes on 2 CPU cores, for CI).")
-@click.option("--budget-minutes", type=float, help="Wall-clock target (default: 9, or 1.5 with --quick).")
+@click.option("--quick", is_flag=True, help="A smaller city and a 1.5-minute budget (about 2 minutes on 2 CPU "
+              "cores; a smoke test for CI, not a result).")
+@click.option("--budget-minutes", type=float, help="Fit the training to this wall-clock target instead of the "
+              "pinned steps (default: pinned, the same training on every machine).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the synthetic city.")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")
 @click.option("--fresh", is_flag=True, help="Redo every step (default: reuse finished steps in --out).")
 def demo(out: Path, quick: bool, budget_minutes: float | None, seed: int, device: str, num_threads: int | None,
          fresh: bool) -> None:
-    """Run the whole pipeline on a synthetic city."""
+    """Run the whole pipeline on a synthetic city: about 10 minutes on an idle 2-core CPU.
+
+    The training steps and torch threads are pinned, so the result does not depend on the speed or
+    load of the machine. Everything goes to --out: report.md, tables/, renders/, submission/,
+    shards/, runs/."""
     from admbench.commands.eval import command_line
     from admbench.pipeline import run_pipeline
 
