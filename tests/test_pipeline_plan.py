@@ -99,3 +99,18 @@ def test_steps_reuse_until_one_reruns_and_fresh_clears_outputs(tmp_path: Path) -
     fresh = _Steps(tmp_path, resume=False, log=lambda _: None)
     fresh.run("a", [a], step("a", a, found))
     assert found[-1] == ""
+
+
+def test_a_pinned_run_uses_its_pinned_threads_whatever_the_load(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from admbench.pipeline import runner
+
+    seen = []
+    monkeypatch.setattr(runner, "default_threads", lambda: 2)  # an idle 2-core machine
+    monkeypatch.setattr(runner, "_run", lambda *a, **k: seen.append(torch.get_num_threads()))
+    before = torch.get_num_threads()
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo")
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo", budget_minutes=9)
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo", num_threads=2)
+    assert seen == [1, 2, 2] and torch.get_num_threads() == before
