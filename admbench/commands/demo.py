@@ -25,7 +25,7 @@ def demo(out: Path, quick: bool, budget_minutes: float | None, seed: int, device
     The training steps and torch threads are pinned, so the result does not depend on the speed or
     load of the machine. Everything goes to --out: report.md, tables/, renders/, submission/,
     shards/, runs/."""
-    from admbench.commands.eval import command_line
+    from admbench.commands.invocation import command_line
     from admbench.pipeline import run_pipeline
 
     result = run_pipeline(out / "data" / "synthetic", None, out, profile="demo-quick" if quick else "demo",

@@ -19,7 +19,6 @@ to retrain weights that are most likely intact; the next save (``train --resume`
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import sys
 import zipfile
@@ -109,20 +108,13 @@ def content_digest(data: Mapping[str, Any]) -> str:
 
 
 def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
-    """Write ``payload`` to ``path`` atomically (temp file in the same folder, fsync, ``os.replace``).
+    """Write ``payload`` to ``path`` atomically (:func:`admbench.core.atomic.write_atomic`).
 
     ``format``/``format_version`` and the content ``digest`` are added; a reader never sees a
     half-written file, and a crash mid-write leaves the previous checkpoint intact."""
     data = {**payload, "format": FORMAT, "format_version": FORMAT_VERSION}
     data[DIGEST_KEY] = content_digest(data)
-
-    def write(tmp: Path) -> None:
-        with open(tmp, "wb") as fh:
-            torch.save(data, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-
-    return write_atomic(Path(path), write)
+    return write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
 
 
 def load_checkpoint(

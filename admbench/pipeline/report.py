@@ -14,8 +14,7 @@ from admbench.core.atomic import write_atomic
 from admbench.core.paths import shown_command, shown_path
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
-
-TABLE_NAMES = ("accuracy", "inference-time", "ablation", "robustness")
+from admbench.reports import TABLES
 
 
 def headline(tables: Path) -> dict[str, Any]:
@@ -136,7 +135,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         "## Tables",
         "",
     ]
-    for name in TABLE_NAMES:
+    for name in TABLES:  # the registry's order: accuracy first, as the paper reads
         md = out / "tables" / f"{name}.md"
         if not md.is_file():
             continue

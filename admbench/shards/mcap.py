@@ -24,7 +24,7 @@ per scene. The result is ordinary protobuf that the generated Foxglove classes p
 
 from __future__ import annotations
 
-import os
+import io
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 
@@ -43,7 +43,6 @@ from mcap.writer import CompressionType, Writer
 from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_HISTORY, OBJECT_TYPES, Scene
-from admbench.shards.manifest import tmp_name
 from admbench.shards.mcap_schema import (
     ACTORS_TOPIC,
     LANES_TOPIC,
@@ -254,9 +253,9 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
     ``f(index, scene, t0_ns)`` returning a serialised ``foxglove.SceneUpdate`` (scene frame) or None,
     written once at the scene's start time.
     """
-    path = Path(path)
-    tmp = tmp_name(path)
-    try:
+    from admbench.core.atomic import write_atomic
+
+    def write(tmp: Path) -> None:
         with open(tmp, "wb") as stream:
             writer = Writer(stream, chunk_size=1 << 30, compression=CompressionType.LZ4)
             writer.start(profile="", library=f"admbench {__version__}")
@@ -306,18 +305,16 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
                 })
                 t0 = int(steps[-1]) + int(SCENE_GAP_S * 1e9)
             writer.finish()
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+
+    write_atomic(Path(path), write)
 
 
-def iter_mcap_scenes(path: Path) -> Iterator[Scene]:
-    """The scenes of an MCAP shard in timeline order, decoded with the file's own schema record."""
+def iter_mcap_scenes(path: Path, data: bytes | None = None) -> Iterator[Scene]:
+    """The scenes of an MCAP shard in timeline order, decoded with the file's own schema record
+    (from ``data`` when given: the file's bytes, read once and verified by the caller)."""
     path = Path(path)
     try:
-        with open(path, "rb") as stream:
+        with open(path, "rb") if data is None else io.BytesIO(data) as stream:
             reader = make_reader(stream, validate_crcs=True)
             for schema, _channel, message in reader.iter_messages(topics=[SCENE_TOPIC]):
                 if schema is None or schema.name != SCENE_MESSAGE or schema.encoding != SchemaEncoding.Protobuf:
@@ -329,6 +326,6 @@ def iter_mcap_scenes(path: Path) -> Iterator[Scene]:
         raise AdmbenchError(f"not a readable MCAP shard ({type(exc).__name__}: {exc})", path) from exc
 
 
-def read_mcap_scenes(path: Path) -> list[Scene]:
+def read_mcap_scenes(path: Path, data: bytes | None = None) -> list[Scene]:
     """All scenes of an MCAP shard, using only the ``mcap`` package and the stored descriptor."""
-    return list(iter_mcap_scenes(path))
+    return list(iter_mcap_scenes(path, data))

@@ -14,7 +14,6 @@ a leaderboard entry; it is still the interchange format other Argoverse 1 code r
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -68,18 +67,15 @@ def write_submission_h5(
     in the official layout; written under a temporary name and renamed when complete."""
     import h5py
 
-    path = Path(path)
+    from admbench.core.atomic import write_atomic
+
     rows = _rows(trajectories, probabilities)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as hf:
             hf.create_dataset(DATASET, data=rows, compression="gzip", compression_opts=9)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+
+    return write_atomic(Path(path), write)
 
 
 def read_submission(path: str | Path) -> tuple[dict[int, np.ndarray], dict[int, np.ndarray] | None]:
@@ -225,9 +221,9 @@ def ground_truth_from_shards(shards: str | Path, split: str = "val", seq_ids: Se
                              ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """``(seq_ids [S], focal AGENT futures in the city frame [S, 30, 2] float64, cities)`` for a split
     that has futures (train/val/sample)."""
-    from admbench.data.reader import load_scenes
+    from admbench.shards.shardset import ShardSet
 
-    scenes = load_scenes(Path(shards), split, seq_ids=seq_ids)
+    scenes = ShardSet.open(shards).load_scenes(split, seq_ids=seq_ids)
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
     if any(len(s.timestamps) != NUM_HISTORY + NUM_FUTURE for s in scenes):

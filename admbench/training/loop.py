@@ -18,7 +18,6 @@ import contextlib
 import gc
 import json
 import math
-import os
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
@@ -40,6 +39,7 @@ from admbench.models.checkpoint import (
     model_config_dict,
     save_checkpoint,
 )
+from admbench.shards.shardset import ShardSet
 from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
 from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog
@@ -138,12 +138,9 @@ def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: boo
 
 
 def _has_split(shards: str | Path, split: str) -> bool:
-    from admbench.data.reader import split_shards
-
-    try:
-        return bool(split_shards(shards, split))
-    except AdmbenchError:
-        return False
+    """Whether the manifest lists ``split``. A split it lists but whose shards are missing or
+    damaged is refused (ShardSet.open raises), never taken as "no validation"."""
+    return ShardSet.open(shards).has_split(split)
 
 
 @contextlib.contextmanager
@@ -166,9 +163,9 @@ def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    from admbench.core.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapping[str, Any] | None,
@@ -277,6 +274,10 @@ class _Run:
         self.stored, self.shards, self.argv = stored, shards, argv
         seed_everything(cfg.seed)  # model initialisation is the same on every rank and every run
         self.model = self._build_model(model, model_config)
+        if shards is not None:
+            from admbench.inference.load import check_fits_shards
+
+            check_fits_shards(self.model, shards)  # a radius other than the shards' is refused
         self.model_name = self.model.name
         self.model_config = model_config_dict(self.model)
         if stage not in self.model.stages:
