@@ -144,16 +144,3 @@ def test_a_killed_writers_temp_file_is_cleaned_at_the_next_save(tmp_path: Path) 
     ckpt.save_checkpoint(tmp_path / "stage1.pt", _payload(TinyModel(TinyConfig())))
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["stage1.pt", live.name])
 
-
-def test_cli_refuses_a_corrupt_checkpoint_in_one_line_exit_2(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
-    torch.manual_seed(4)
-    model = TinyModel(TinyConfig(hidden=6))
-    path = ckpt.save_checkpoint(tmp_path / "stage2.pt", _payload(model, stage=2))
-    _flip_in_weights(path, model.estimator.weight)
-    out = subprocess.run([sys.executable, "-m", "admbench", "eval", "--checkpoint", str(path), "--shards",
-                          str(tmp_path)], capture_output=True, text=True, cwd=Path(__file__).resolve().parent.parent)
-    assert out.returncode == 2, out.stderr
-    assert out.stderr.count("\n") == 1 and f"{path}: checkpoint is corrupt" in out.stderr

@@ -131,6 +131,21 @@ def test_eval(site: Site) -> None:
     garbage = site.base / "garbage.pt"
     assert_user_error(run_admbench("eval", "--checkpoint", garbage, "--shards", site.shards), garbage,
                       "not a readable checkpoint")
+    import torch
+
+    from admbench.models.checkpoint import save_checkpoint
+    from tests.helpers.train import TinyConfig, TinyModel
+
+    model = TinyModel(TinyConfig(hidden=6))
+    flipped = save_checkpoint(site.base / "flipped.pt", {"model_name": "tiny", "model_config": {},
+                                                         "model_state": model.state_dict(), "stage": 2})
+    raw = bytearray(flipped.read_bytes())
+    at = bytes(raw).find(model.estimator.weight.detach().numpy().tobytes())
+    raw[at + 9] ^= 0x10  # one bit of the weights (issue 10.4: it loaded and evaluated, exit 0)
+    flipped.write_bytes(bytes(raw))
+    assert torch.load(flipped, weights_only=True)["model_name"] == "tiny"  # torch does not notice
+    assert_user_error(run_admbench("eval", "--checkpoint", flipped, "--shards", site.shards), flipped,
+                      "checkpoint is corrupt")
 
 
 def test_table(site: Site) -> None:
