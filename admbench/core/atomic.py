@@ -6,6 +6,9 @@ written to a sibling temporary name, flushed to disk (``fsync`` of the file), re
 final name (``os.replace``, atomic on POSIX within one directory), and the directory is
 ``fsync``-ed so the rename itself survives a power cut. A crash at any point leaves either the old
 file or the new one, never a mix, and no temporary once the call returns or raises.
+
+A kill -9 (or an OOM kill) mid-write skips the cleanup, so the next write to the same path first
+removes the ``.NAME.tmp-<pid>`` files of processes that no longer run (never a live writer's).
 """
 
 from __future__ import annotations
@@ -21,6 +24,29 @@ def tmp_name(path: Path) -> Path:
     return path.with_name(f".{path.name}.tmp-{os.getpid()}")
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` runs on this machine (someone else's live process counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temps(path: Path) -> list[Path]:
+    """Delete the ``.NAME.tmp-<pid>`` files of ``path`` whose writer no longer runs."""
+    removed = []
+    prefix = f".{path.name}.tmp-"
+    for tmp in path.parent.glob(f"{prefix}*"):
+        pid = tmp.name[len(prefix):]
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
+    return removed
+
+
 def fsync_path(path: Path) -> None:
     """Flush a file's (or a directory's entries') data to disk."""
     fd = os.open(path, os.O_RDONLY)
@@ -34,6 +60,7 @@ def write_atomic(path: Path, write: Callable[[Path], object]) -> Path:
     """Call ``write(tmp)`` then fsync ``tmp``, rename it to ``path`` and fsync the directory."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(path)
     tmp = tmp_name(path)
     try:
         write(tmp)
