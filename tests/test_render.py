@@ -21,15 +21,16 @@ TINY = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_laye
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """A 24-scene synthetic city, converted, and a two-stage tiny ADM trained for 1 + 1 steps."""
-    from admbench.convert.convert import convert
+    from admbench.convert.convert import ConvertOptions, convert
     from admbench.datasets.synth import write_synthetic_root
     from admbench.training import train
 
     base = tmp_path_factory.mktemp("render")
     root, shards = base / "root", base / "shards"
     write_synthetic_root(root, 24, seed=3, split_fractions=(0.5, 0.3, 0.2))
-    convert([root], root / "map_files", shards, splits=("train", "val", "test"), formats=("parquet",),
-            progress=False)
+    convert([root], root / "map_files", shards,
+            ConvertOptions(splits=("train", "val", "test"), formats=("parquet",), progress=False,
+                           radius=TINY["radius"]))  # the model's radius: a model is refused on other shards
     cfg = {"epochs": 1, "batch_size": 4, "max_steps": 1, "val_split": None, "checkpoint_every": 0,
            "progress": False, "device": "cpu"}
     train(shards, base / "run", stage=1, model="adm", model_config=TINY, config=cfg)
@@ -38,31 +39,44 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _val_ids(shards: Path) -> list[int]:
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
-    return sorted(manifest_seq_ids(shards, "val"))
+    return sorted(ShardSet.open(shards).seq_ids("val"))
+
+
+def _pixels_of(image: np.ndarray, rgb: tuple[float, float, float], tol: float = 0.02) -> int:
+    """How many pixels of a decoded RGBA PNG have this colour (drawn at full opacity)."""
+    return int((np.abs(image[..., :3] - np.asarray(rgb)).max(-1) < tol).sum())
 
 
 def test_png_scene_and_city_frame(tiny: dict[str, Path], tmp_path: Path) -> None:
-    from admbench.render import render_checkpoint
+    from matplotlib.image import imread
+
+    from admbench.render import _GT_COLOR, _PRED_COLOR, render_checkpoint
 
     sid = _val_ids(tiny["shards"])[0]
+    images = {}
     for frame in ("scene", "city"):
         out = render_checkpoint(tiny["ckpt"], tiny["shards"], sid, tmp_path / f"{frame}.png", frame=frame)
-        data = out.read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        images[frame] = imread(out)
+        assert images[frame].shape == (768, 768, 4)  # 6.4 in at 120 dpi
+        # the predictions (the best one at full opacity) and the val scene's ground truth are drawn
+        assert _pixels_of(images[frame], _PRED_COLOR) > 50, frame
+        assert _pixels_of(images[frame], _GT_COLOR) > 50, frame
+    assert not np.array_equal(images["scene"], images["city"])  # two frames, two drawings
     assert sorted(p.name for p in tmp_path.iterdir()) == ["city.png", "scene.png"]  # no temporaries left
 
 
 def test_predictions_sorted_and_in_scene_frame(tiny: dict[str, Path]) -> None:
-    from admbench.data.reader import load_scenes
     from admbench.inference.options import PredictOptions
     from admbench.inference.predict import predict
     from admbench.models.checkpoint import load_model
     from admbench.render import _to_city, predict_scene
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
     assert pred.trajectories.shape == (6, 30, 2)
     assert np.all(np.diff(pred.probabilities) <= 0) and abs(pred.probabilities.sum() - 1) < 1e-6
@@ -112,22 +126,44 @@ def test_bad_output_and_missing_scene(tiny: dict[str, Path], tmp_path: Path) -> 
     res = CliRunner().invoke(cli, ["render", "--checkpoint", "cv", "--shards", str(tiny["shards"]), "--scene",
                                    str(_val_ids(tiny["shards"])[0]), "--out", str(tmp_path / "cv.png")])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "cv.png").is_file()
+    from matplotlib.image import imread
+
+    from admbench.render import _PRED_COLOR
+
+    assert _pixels_of(imread(tmp_path / "cv.png"), _PRED_COLOR) > 50  # constant velocity's forecasts drawn
 
 
-def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path) -> None:
+def test_png_shading_never_exceeds_full_opacity(tiny: dict[str, Path], tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """0.2 + 0.8 * p / p_max rounds to 1.0000000000000002 for some p_max (near-uniform modes, as an
-    undertrained model gives): matplotlib refuses alpha > 1."""
+    undertrained model gives) and matplotlib refuses alpha > 1: the render must clamp it, in the PNG
+    and in the MCAP's line colours."""
     import dataclasses
 
-    from admbench.data.reader import load_scenes
+    from matplotlib.axes import Axes
+    from matplotlib.image import imread
+
     from admbench.models.checkpoint import load_model
-    from admbench.render import predict_scene, render_png
+    from admbench.render import predict_scene, predictions_update, render_png
+    from admbench.shards.shardset import ShardSet
 
     model, _ = load_model(tiny["ckpt"])
-    (scene,) = load_scenes(tiny["shards"], "val", _val_ids(tiny["shards"])[:1])
+    (scene,) = ShardSet.open(tiny["shards"]).load_scenes("val", _val_ids(tiny["shards"])[:1])
     pred = predict_scene(model, scene, k=6, seed=7)
-    top = 0.1884592296148074
+    top = 0.1884592296148074  # a p_max for which the unclamped shade exceeds 1
     pred = dataclasses.replace(pred, probabilities=np.array([top] + [(1 - top) / 5] * 5))
-    assert 0.2 + 0.8 * top / top > 1.0  # the rounding this guards against
-    assert render_png(pred, tmp_path / "p.png").stat().st_size > 0
+    alphas: list[float] = []
+    plot = Axes.plot
+
+    def spy(self, *args, **kwargs):  # noqa: ANN001, ANN202
+        if str(kwargs.get("label", "")).startswith("prediction"):
+            alphas.append(kwargs["alpha"])
+        return plot(self, *args, **kwargs)
+
+    monkeypatch.setattr(Axes, "plot", spy)
+    out = render_png(pred, tmp_path / "p.png")
+    assert imread(out).shape == (768, 768, 4)
+    assert len(alphas) == 6 and alphas[0] == 1.0 and all(0.2 <= a <= 1.0 for a in alphas)
+    entity = SceneUpdate.FromString(predictions_update(pred, 0)).entities[0]
+    mcap_alphas = [line.color.a for line in entity.lines]
+    assert mcap_alphas[0] == 1.0 and all(0.2 <= a <= 1.0 for a in mcap_alphas)

@@ -71,7 +71,7 @@ def test_paper_profile_smoke_run(tmp_path: Path) -> None:
     """``reproduce --profile paper --max-steps 1 --max-scenes 2``: every step at the paper's model size."""
     from admbench.datasets.synth import write_synthetic_root
     from admbench.pipeline import run_pipeline
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
     from admbench.submission.argoverse1_h5 import validate_submission
 
     root = tmp_path / "city"
@@ -88,7 +88,7 @@ def test_paper_profile_smoke_run(tmp_path: Path) -> None:
                                                       "robustness.md"}
     assert (tables / "robustness.png").is_file()
     h5 = res.work / "submission" / "test.h5"
-    assert validate_submission(h5, manifest_seq_ids(res.work / "shards", "test"), num_modes=6) == []
+    assert validate_submission(h5, ShardSet.open(res.work / "shards").seq_ids("test"), num_modes=6) == []
     assert res.report.is_file()
 
 
@@ -113,14 +113,14 @@ def test_bench_gpu_on_cpu_small(tmp_path: Path) -> None:
 
 def test_tables_stream_a_large_split(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """Past IN_MEMORY_SCENES the tables read the scenes from the shards on every pass (never all at once)."""
+    import dataclasses
+
     import admbench.reports.scenes as rs
-    from admbench.shards.parquet import write_parquet_shard
+    from admbench.shards.write import write_shard_set
     from tests.helpers.train import make_scenes
 
-    (tmp_path / "val").mkdir()
-    scenes = make_scenes(7, seed=2)
-    for i, part in enumerate((scenes[:4], scenes[4:])):
-        write_parquet_shard(part, tmp_path / "val" / f"val-{i:05d}.parquet")
+    scenes = [dataclasses.replace(s, split="val") for s in make_scenes(7, seed=2)]
+    write_shard_set(tmp_path, {"val": scenes}, shard_size=4)  # two shards
     ids = [s.seq_id for s in rs.load_eval_scenes(tmp_path, "val", None)]
     monkeypatch.setattr(rs, "IN_MEMORY_SCENES", 3)
     streamed = rs.load_eval_scenes(tmp_path, "val", 6)

@@ -147,7 +147,7 @@ def evaluation(shards: Path, device: str, hidden: int, scenes: int, batch_size: 
     from admbench.evaluation.evaluate import evaluate
     from admbench.inference.options import PredictOptions
     from admbench.models.zoo import build_model
-    from admbench.shards.catalog import iter_shard_scenes
+    from admbench.shards.shardset import ShardSet
 
     rows: dict[str, Any] = {}
     runs = (("adm-5 batched", "adm", batch_size, scenes), ("hivt batched", "hivt", batch_size, scenes),
@@ -158,7 +158,7 @@ def evaluation(shards: Path, device: str, hidden: int, scenes: int, batch_size: 
         part: dict[str, Any] = {}
         t0, c0 = time.perf_counter(), time.process_time()
         with peak_memory(device, part):  # the scenes stream from the shards (never all in memory)
-            res = evaluate(model, iter_shard_scenes(shards, "val"), opts, ks=(6,))
+            res = evaluate(model, ShardSet.open(shards).iter_scenes("val"), opts, ks=(6,))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         done = res.summary["num_scenes"]
         # CPU seconds of this process beside the wall clock: on a shared CPU the wall clock measures the

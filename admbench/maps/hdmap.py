@@ -191,7 +191,8 @@ class CityMap:
     def lane_rows_in_boxes(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All (query_index, lane_row) pairs for which the official box query of point ``xy[q]``
         with ``query_search_range_manhattan=radius`` returns that lane; int64 [M] each, sorted by
-        query then row. ``radius`` is a scalar or one per query; coordinates are taken as float64."""
+        query then row. ``radius`` is a scalar, one per query, or one per query and axis [Q, 2];
+        coordinates are taken as float64."""
         return self.index.query(np.asarray(xy, dtype=np.float64).reshape(-1, 2), radius)
 
     def lane_ids_in_xy_bbox(self, x: float, y: float, radius: float = 5.0) -> np.ndarray:
@@ -348,7 +349,24 @@ class HDMap:
 
     def available_cities(self) -> list[str]:
         """Cities whose six files are all present (not yet validated)."""
-        return [c for c in CITY_IDS if all((self.root / n).is_file() for n in map_filenames(c).values())]
+        return [c for c in CITY_IDS if not self.missing_files(c)]
+
+    def present_cities(self) -> list[str]:
+        """Cities with at least one of their six files here (complete or not)."""
+        return [c for c in CITY_IDS if len(self.missing_files(c)) < len(MAP_FILE_KINDS)]
+
+    def missing_files(self, city: str) -> list[str]:
+        """The names of ``city``'s map files that are not here."""
+        return [n for n in map_filenames(city).values() if not (self.root / n).is_file()]
+
+    def require_complete(self, cities: list[str]) -> None:
+        """Refuse (naming the first missing file) unless each city has all six files: a folder
+        that lost one file is a broken map, not a folder holding the other city only."""
+        for c in cities:
+            missing = self.missing_files(c)
+            if missing:
+                more = f" (and {len(missing) - 1} more of its six files)" if len(missing) > 1 else ""
+                raise AdmbenchError(f"map file not found (city {c}){more}", self.root / missing[0])
 
     def city(self, name: str) -> CityMap:
         cm = self._cities.get(name)

@@ -169,9 +169,10 @@ def _manifest_splits(shards: Path) -> dict[str, Any] | None:
 
 
 def _split_sizes(shards: Path) -> dict[str, int]:
-    from admbench.shards.catalog import split_size
+    from admbench.shards.shardset import ShardSet
 
-    return {s: int(split_size(shards, s) or 0) for s in ("train", "val", "test")}
+    shardset = ShardSet.open(shards)
+    return {s: shardset.num_scenes(s) if shardset.has_split(s) else 0 for s in ("train", "val", "test")}
 
 
 def run_pipeline(
@@ -201,10 +202,11 @@ def run_pipeline(
     (default ``root/map_files``). ``budget_minutes``: the wall-clock target of the whole run; training
     epochs are planned to fit it. Without it a profile with ``pinned_epochs`` trains exactly those
     (machine-independent), any other profile fits its own ``budget_minutes``. ``seed``: the training and
-    evaluation seed (default: the profile's). ``num_threads``: torch threads (default
-    :func:`default_threads`). ``max_steps`` / ``max_scenes`` shrink a run for a smoke test (every step
-    still runs): each training stops after ``max_steps`` optimiser steps, and every table, DDPM subset,
-    timing row and render takes at most ``max_scenes`` scenes. ``bf16``: bfloat16 autocast in training."""
+    evaluation seed (default: the profile's). ``num_threads``: torch threads (default: a pinned run's
+    ``pinned_threads``, else :func:`default_threads`). ``max_steps`` / ``max_scenes`` shrink a run for a
+    smoke test (every step still runs): each training stops after ``max_steps`` optimiser steps, and every
+    table, DDPM subset, timing row and render takes at most ``max_scenes`` scenes. ``bf16``: bfloat16
+    autocast in training."""
     import torch
 
     from admbench.core.device import resolve_device
@@ -230,7 +232,7 @@ def run_pipeline(
     out.mkdir(parents=True, exist_ok=True)
     work.mkdir(parents=True, exist_ok=True)
     threads = torch.get_num_threads()
-    torch.set_num_threads(num_threads or default_threads())
+    torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
     try:
         return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
                     started, max_steps, bf16)
@@ -378,13 +380,13 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
 
     def submission() -> dict[str, Any]:
         from admbench.inference.options import PredictOptions
-        from admbench.shards.catalog import manifest_seq_ids
+        from admbench.shards.shardset import ShardSet
         from admbench.submission.argoverse1_h5 import validate_submission
         from admbench.submission.predict import write_submission_for_checkpoint
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
                                         opts=PredictOptions(device=device, seed=prof.seed))
-        expected = manifest_seq_ids(shards, "test")
+        expected = ShardSet.open(shards).seq_ids("test")
         problems = validate_submission(h5, expected, num_modes=6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
                 "valid": not problems}
@@ -394,10 +396,10 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         raise AdmbenchError(f"the submission failed validation: {'; '.join(sub.detail.get('problems', []))}", h5)
 
     # 6. renders ---------------------------------------------------------------------------------
-    from admbench.shards.catalog import manifest_seq_ids
+    from admbench.shards.shardset import ShardSet
 
     renders = work / "renders"
-    ids = sorted(manifest_seq_ids(shards, "val"))[: prof.render_scenes]
+    ids = sorted(ShardSet.open(shards).seq_ids("val"))[: prof.render_scenes]
     files = [renders / f"val-{i}.png" for i in ids] + ([renders / f"val-{ids[0]}.mcap"] if prof.render_mcap else [])
 
     def render_all() -> dict[str, Any]:

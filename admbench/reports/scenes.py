@@ -13,7 +13,7 @@ from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.shards.catalog import iter_shard_scenes, split_size
+from admbench.shards.shardset import ShardSet
 
 # Up to this many scenes a table holds them in memory (~140 KB each decoded: ~290 MB); more are streamed
 # from the shards for every row, so the whole val split (39,472 scenes, ~5.5 GB decoded) never is.
@@ -33,7 +33,7 @@ class StreamedScenes(Sequence[Scene]):
         return self.count
 
     def __iter__(self) -> Iterator[Scene]:
-        return itertools.islice(iter_shard_scenes(self.shards, self.split), self.count)
+        return itertools.islice(ShardSet.open(self.shards).iter_scenes(self.split), self.count)
 
     def __getitem__(self, index):  # noqa: ANN001, ANN204 - int or slice, as Sequence
         if isinstance(index, slice) and index.start in (None, 0) and index.step in (None, 1):
@@ -51,14 +51,15 @@ class StreamedScenes(Sequence[Scene]):
 def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> Sequence[Scene]:
     """The first ``max_scenes`` scenes of ``shards/<split>`` in manifest order (all when None): a list
     up to :data:`IN_MEMORY_SCENES`, else a :class:`StreamedScenes` (memory stays one shard's worth)."""
-    total = split_size(shards, split)
-    n = total if max_scenes is None else (max_scenes if total is None else min(max_scenes, total))
-    if n is not None and n > IN_MEMORY_SCENES:
-        first = next(iter(iter_shard_scenes(shards, split)), None)
+    shard_set = ShardSet.open(shards)
+    total = shard_set.num_scenes(split)
+    n = total if max_scenes is None else min(max_scenes, total)
+    if n > IN_MEMORY_SCENES:
+        first = next(iter(shard_set.iter_scenes(split)), None)
         if first is not None and first.y is None:
             raise AdmbenchError(f"split {split!r} has no futures: tables need train/val/sample scenes", shards)
         return StreamedScenes(shards, split, n)
-    scenes = list(itertools.islice(iter_shard_scenes(shards, split), max_scenes))
+    scenes = list(itertools.islice(shard_set.iter_scenes(split), max_scenes))
     if not scenes:
         raise AdmbenchError(f"no scenes in split {split!r}", shards)
     if any(s.y is None for s in scenes):

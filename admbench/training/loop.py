@@ -39,6 +39,7 @@ from admbench.models.checkpoint import (
     model_config_dict,
     save_checkpoint,
 )
+from admbench.shards.shardset import ShardSet
 from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
 from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog
@@ -137,12 +138,9 @@ def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: boo
 
 
 def _has_split(shards: str | Path, split: str) -> bool:
-    from admbench.data.reader import split_shards
-
-    try:
-        return bool(split_shards(shards, split))
-    except AdmbenchError:
-        return False
+    """Whether the manifest lists ``split``. A split it lists but whose shards are missing or
+    damaged is refused (ShardSet.open raises), never taken as "no validation"."""
+    return ShardSet.open(shards).has_split(split)
 
 
 @contextlib.contextmanager

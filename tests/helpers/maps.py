@@ -4,8 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from admbench.maps.lane_index import overlaps_official
 from admbench.scene.contract import TURN_DIRECTIONS
 from tests.helpers.rows import BASE
+
+
+def official_lane_ids_in_xy_bbox(table: np.ndarray, lane_ids: np.ndarray, query_x, query_y,
+                                 query_search_range_manhattan: float) -> list[int]:
+    """argoverse-api's ``get_lane_ids_in_xy_bbox`` statement by statement. HiVT passes 0-d float32
+    tensors, so the four bounds are float32 tensor arithmetic and ``np.array`` of them is float32."""
+    query_min_x = query_x - query_search_range_manhattan
+    query_max_x = query_x + query_search_range_manhattan
+    query_min_y = query_y - query_search_range_manhattan
+    query_max_y = query_y + query_search_range_manhattan
+    q = np.array([query_min_x, query_min_y, query_max_x, query_max_y])
+    overlap = np.flatnonzero(overlaps_official(table, q[0], q[1], q[2], q[3]))
+    return [int(lane_ids[i]) for i in overlap]
 
 
 class ToyMap:
@@ -24,18 +38,21 @@ class ToyMap:
         self.attrs = {lane[0]: lane[2:] for lane in lanes}
         self.line_of = {lane[0]: self.lines[i] for i, lane in enumerate(lanes)}
 
-    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    def lane_rows_in_boxes(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """CityMap's call: ``radius`` a scalar, one per query, or per query and axis [Q, 2]."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        r = np.asarray(radius, dtype=np.float64)
+        r = np.broadcast_to(r[:, None] if r.ndim == 1 else r, xy.shape)
+        lo, hi = xy - r, xy + r
         b = self.bbox
-        hit = ((b[None, :, 0] <= xy[:, None, 0] + radius) & (b[None, :, 2] >= xy[:, None, 0] - radius)
-               & (b[None, :, 1] <= xy[:, None, 1] + radius) & (b[None, :, 3] >= xy[:, None, 1] - radius))
+        hit = ((b[None, :, 0] <= hi[:, None, 0]) & (b[None, :, 2] >= lo[:, None, 0])
+               & (b[None, :, 1] <= hi[:, None, 1]) & (b[None, :, 3] >= lo[:, None, 1]))
         q, lane = np.nonzero(hit)
         return q.astype(np.int64), lane.astype(np.int64)
 
     # the ArgoverseMap calls HiVT makes, for the reference
-    def get_lane_ids_in_xy_bbox(self, x: float, y: float, radius: float) -> list[int]:
-        _, rows = self.lane_rows_in_boxes(np.array([[x, y]]), radius)
-        return [int(self.lane_ids[r]) for r in rows]
+    def get_lane_ids_in_xy_bbox(self, x, y, radius: float) -> list[int]:
+        return official_lane_ids_in_xy_bbox(self.bbox, self.lane_ids, x, y, radius)
 
     def centerline_of(self, lane_id: int) -> np.ndarray:
         return self.line_of[lane_id]
