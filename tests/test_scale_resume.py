@@ -60,7 +60,7 @@ def test_resume_refuses_other_data_on_other_world_size(tmp_path: Path, monkeypat
           train_loader=MemoryLoader(make_scenes(16), batch_size=2, seed=3), val_loader=None)
     data = ckpt.load_checkpoint(tmp_path / "stage1.pt")
     data["world_size"] = 4  # as if written by 4 ranks over the same 16 scenes: 2 batches each
-    torch.save(data, tmp_path / "stage1.pt")
+    ckpt.save_checkpoint(tmp_path / "stage1.pt", {k: v for k, v in data.items() if k != ckpt.DIGEST_KEY})
     with pytest.raises(AdmbenchError, match="training data changed"):
         train(None, tmp_path, stage=1, model="tiny", resume=True, config=cfg,
               train_loader=MemoryLoader(make_scenes(16), batch_size=2, seed=3), val_loader=None)
