@@ -174,7 +174,7 @@ def evaluation(shards: Path, device: str, hidden: int, scenes: int, batch_size: 
 
 def run_gpu_bench(device: str = "auto", shards: Path | None = None, scenes: int = 2048, hidden: int = 128,
                   samplers: tuple[str, ...] = SAMPLERS, repeats: int = 20, slow_repeats: int = 3, warmup: int = 3,
-                  train_steps: int = 20, train_batch: int = 32, eval_scenes: int = 512, eval_batch: int = 64,
+                  train_steps: int = 20, train_batch: int = 32, eval_scenes: int = 640, eval_batch: int = 64,
                   single_scenes: int = 64, workers: int = 4) -> dict[str, Any]:
     """Every part of the module docstring; returns one JSON-able dict."""
     import torch
@@ -240,7 +240,7 @@ def markdown(r: dict[str, Any]) -> str:
 @click.option("--warmup", default=3, show_default=True, type=click.IntRange(min=0), help="Untimed calls first.")
 @click.option("--train-steps", default=20, show_default=True, type=click.IntRange(min=1), help="Timed training steps.")
 @click.option("--train-batch", default=32, show_default=True, type=click.IntRange(min=1), help="Training batch.")
-@click.option("--eval-scenes", default=512, show_default=True, type=click.IntRange(min=1),
+@click.option("--eval-scenes", default=640, show_default=True, type=click.IntRange(min=1),
               help="Val scenes of the batched evaluation runs.")
 @click.option("--eval-batch", default=64, show_default=True, type=click.IntRange(min=1), help="Scenes per eval batch.")
 @click.option("--single-scenes", default=64, show_default=True, type=click.IntRange(min=1),

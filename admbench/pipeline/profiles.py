@@ -43,6 +43,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from admbench.scene.contract import RADIUS
+
 # A small encoder/denoiser shared by the diffusion models and HiVT (CPU budgets of minutes).
 _SMALL: dict[str, Any] = {
     "hidden": 32, "num_heads": 4, "num_temporal_layers": 2, "num_global_layers": 1, "dropout": 0.0,
@@ -129,7 +131,7 @@ PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}
 # (width 344): the paper's parameter counts (Table 3).
 PAPER_ENCODER: dict[str, Any] = {
     "hidden": 128, "num_heads": 8, "num_aa_layers": 1, "num_al_layers": 1, "num_temporal_layers": 4,
-    "num_global_layers": 3, "radius": 50.0, "dropout": 0.1, "num_modes": 6,
+    "num_global_layers": 3, "radius": RADIUS, "dropout": 0.1, "num_modes": 6,
 }
 PAPER_DIFFUSION: dict[str, Any] = {
     "denoiser_layers": 3, "denoiser_heads": 4, "estimator_enc_width": 256, "estimator_dec_width": 664,
