@@ -15,7 +15,16 @@ network is called once per step on everything at once (all K modes of all actors
   their convex hull); for an undertrained one it stops a few wild x0 estimates at high t (where they
   are amplified by 1/sqrt(alpha_bar), ~150 at t = 999) from dragging whole chains to kilometres.
 - :class:`ADMSampler`: DDPM restricted to t = gamma-1 .. 0 (gamma = 5), started from the estimated
-  prior instead of noise (adm-paper.md reading 5).
+  prior instead of noise (adm-paper.md reading 5). The priors without a learned estimator
+  (:mod:`admbench.models.priors`) run the same sampler from their own x_{gamma-1}.
+- :class:`DPMSolverPPSampler`: DPM-Solver++(2M) (Lu et al. 2022, "DPM-Solver++", Algorithm 2: the
+  multistep second-order solver of the probability-flow ODE in data-prediction form, written in
+  lambda = log(alpha / sigma)), first order at the first step (no history yet) and at the last step,
+  which lands on sigma = 0 (h = inf; diffusers' ``lower_order_final`` with ``final_sigmas_type="zero"``).
+  Timesteps are the trailing ones (T-1 first), so one step already starts from pure noise.
+- Stochastic steps (DDPM/ADM, DDIM with eta > 0) multiply the noise they inject by ``noise_scale``
+  (default 1): LED's accelerated sampler scales it by 1e-5, which turns the last few DDPM steps into
+  (almost) their posterior means, see docs/models.md "End of the chain".
 """
 
 from __future__ import annotations
@@ -47,10 +56,14 @@ class Sampler:
     name = "sampler"
     starts_from_noise = True
 
-    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", clip: float | None = None) -> None:
+    def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", clip: float | None = None,
+                 noise_scale: float = 1.0) -> None:
         if clip is not None and not clip > 0:
             raise ValueError(f"clip must be > 0 or None, got {clip}")
+        if not noise_scale >= 0:
+            raise ValueError(f"noise_scale must be >= 0, got {noise_scale}")
         self.schedule, self.prediction_type, self.clip = schedule, prediction_type, clip
+        self.noise_scale = float(noise_scale)
         self.timesteps: list[int] = []
 
     def split(self, model_output: torch.Tensor, sample: torch.Tensor, t: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,8 +94,8 @@ class DDPMSampler(Sampler):
     name = "ddpm"
 
     def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", variance: str = "beta",
-                 timesteps: list[int] | None = None, clip: float | None = None) -> None:
-        super().__init__(schedule, prediction_type, clip)
+                 timesteps: list[int] | None = None, clip: float | None = None, noise_scale: float = 1.0) -> None:
+        super().__init__(schedule, prediction_type, clip, noise_scale)
         if variance not in ("beta", "posterior"):
             raise ValueError(f"unknown DDPM variance {variance!r} (beta or posterior)")
         self.variance = variance
@@ -96,7 +109,8 @@ class DDPMSampler(Sampler):
         if t == 0:
             return StepOutput(mean, x0)
         table = s.betas if self.variance == "beta" else s.posterior_variance
-        return StepOutput(mean + math.sqrt(s.at(table, t, sample)) * _noise(sample, generator), x0)
+        std = self.noise_scale * math.sqrt(s.at(table, t, sample))
+        return StepOutput(mean + std * _noise(sample, generator), x0)
 
 
 class ADMSampler(DDPMSampler):
@@ -106,10 +120,10 @@ class ADMSampler(DDPMSampler):
     starts_from_noise = False
 
     def __init__(self, schedule: NoiseSchedule, prediction_type: str = "epsilon", gamma: int = 5,
-                 variance: str = "beta", clip: float | None = None) -> None:
+                 variance: str = "beta", clip: float | None = None, noise_scale: float = 1.0) -> None:
         if not 1 <= gamma <= schedule.num_steps:
             raise ValueError(f"gamma must be in 1..{schedule.num_steps}")
-        super().__init__(schedule, prediction_type, variance, list(range(gamma - 1, -1, -1)), clip)
+        super().__init__(schedule, prediction_type, variance, list(range(gamma - 1, -1, -1)), clip, noise_scale)
         self.gamma = gamma
 
 
@@ -136,8 +150,9 @@ class DDIMSampler(Sampler):
     name = "ddim"
 
     def __init__(self, schedule: NoiseSchedule, num_steps: int = 50, prediction_type: str = "epsilon",
-                 eta: float = 0.0, spacing: str = "uniform", clip: float | None = None) -> None:
-        super().__init__(schedule, prediction_type, clip)
+                 eta: float = 0.0, spacing: str = "uniform", clip: float | None = None,
+                 noise_scale: float = 1.0) -> None:
+        super().__init__(schedule, prediction_type, clip, noise_scale)
         self.eta, self.spacing = eta, spacing
         self.timesteps = ddim_timesteps(schedule.num_steps, num_steps, spacing)
         self._prev = {t: p for t, p in zip(self.timesteps, self.timesteps[1:] + [-1])}
@@ -152,7 +167,52 @@ class DDIMSampler(Sampler):
         sigma = self.eta * math.sqrt((1 - ab_prev) / (1 - ab) * (1 - ab / ab_prev))
         out = math.sqrt(ab_prev) * x0 + math.sqrt(max(1 - ab_prev - sigma ** 2, 0.0)) * eps
         if self.eta > 0 and prev >= 0:
-            out = out + sigma * _noise(sample, generator)
+            out = out + self.noise_scale * sigma * _noise(sample, generator)
+        return StepOutput(out, x0)
+
+
+class DPMSolverPPSampler(Sampler):
+    """DPM-Solver++(2M), deterministic, over ``num_steps`` trailing timesteps (any count >= 1).
+
+    With alpha_t = sqrt(alpha_bar_t), sigma_t = sqrt(1 - alpha_bar_t), lambda_t = log(alpha_t / sigma_t),
+    h_i = lambda_{t_i} - lambda_{t_{i-1}} and x0_i the data prediction at t_{i-1} (Lu et al. 2022b, eq. 9
+    and Algorithm 2):
+        first order:  x_{t_i} = (sigma_{t_i} / sigma_{t_{i-1}}) x_{t_{i-1}} - alpha_{t_i} (e^{-h_i} - 1) x0_i
+        second order: the same with D_i = (1 + 1/(2 r_i)) x0_i - 1/(2 r_i) x0_{i-1}, r_i = h_{i-1} / h_i.
+    The step into sigma = 0 (after t = timesteps[-1]) has h = inf and returns x0_i (first order).
+    The solver keeps the previous x0 prediction between calls: a new chain starts when ``step`` sees
+    ``timesteps[0]``."""
+
+    name = "dpmsolver++"
+
+    def __init__(self, schedule: NoiseSchedule, num_steps: int = 10, prediction_type: str = "epsilon",
+                 clip: float | None = None) -> None:
+        super().__init__(schedule, prediction_type, clip)
+        self.timesteps = ddim_timesteps(schedule.num_steps, num_steps, "trailing")
+        self._prev = {t: p for t, p in zip(self.timesteps, self.timesteps[1:] + [-1])}
+        ab = schedule.alpha_bar.tolist()
+        self._alpha = {t: math.sqrt(ab[t]) for t in self.timesteps}
+        self._sigma = {t: math.sqrt(1 - ab[t]) for t in self.timesteps}
+        self._lam = {t: math.log(self._alpha[t] / self._sigma[t]) for t in self.timesteps}
+        self._last: tuple[int, torch.Tensor] | None = None  # (t, x0) of the previous step of this chain
+
+    def step(self, model_output: torch.Tensor, t: int, sample: torch.Tensor,
+             generator: torch.Generator | None = None) -> StepOutput:
+        _, x0 = self.split(model_output, sample, t)
+        if t == self.timesteps[0]:
+            self._last = None
+        prev = self._prev[t]
+        if prev < 0:  # into sigma = 0: x0 itself
+            self._last = None
+            return StepOutput(x0, x0)
+        h = self._lam[prev] - self._lam[t]
+        d = x0
+        if self._last is not None:
+            t_last, x0_last = self._last
+            r = (self._lam[t] - self._lam[t_last]) / h
+            d = (1 + 0.5 / r) * x0 - (0.5 / r) * x0_last
+        self._last = (t, x0)
+        out = (self._sigma[prev] / self._sigma[t]) * sample - self._alpha[prev] * math.expm1(-h) * d
         return StepOutput(out, x0)
 
 
@@ -165,19 +225,26 @@ def run_sampler(sampler: Sampler, model_fn: Callable[[torch.Tensor, int], torch.
     return sample
 
 
+SAMPLER_NAMES = ("ddpm", "ddim", "ddim-trailing", "dpmsolver++", "adm")
+
+
 def make_sampler(name: str, schedule: NoiseSchedule, prediction_type: str = "epsilon", steps: int | None = None,
                  gamma: int = 5, eta: float = 0.0, spacing: str = "uniform", variance: str = "beta",
-                 clip: float | None = None) -> Sampler:
-    """Build a sampler by name: 'ddpm' (steps must be None or T), 'ddim' (steps default 50), 'adm'
-    (steps must be None or gamma)."""
+                 clip: float | None = None, noise_scale: float = 1.0) -> Sampler:
+    """Build a sampler by name: 'ddpm' (steps must be None or T), 'ddim' (steps default 50, ``spacing``),
+    'ddim-trailing' (DDIM with trailing spacing whatever ``spacing`` says), 'dpmsolver++' (2M, steps
+    default 10), 'adm' (steps must be None or gamma)."""
     if name == "ddpm":
         if steps not in (None, schedule.num_steps):
             raise ValueError(f"DDPM runs all {schedule.num_steps} steps (got steps={steps}); use ddim for fewer")
-        return DDPMSampler(schedule, prediction_type, variance, clip=clip)
-    if name == "ddim":
-        return DDIMSampler(schedule, 50 if steps is None else steps, prediction_type, eta, spacing, clip)
+        return DDPMSampler(schedule, prediction_type, variance, clip=clip, noise_scale=noise_scale)
+    if name in ("ddim", "ddim-trailing"):
+        spacing = "trailing" if name == "ddim-trailing" else spacing
+        return DDIMSampler(schedule, 50 if steps is None else steps, prediction_type, eta, spacing, clip, noise_scale)
+    if name == "dpmsolver++":
+        return DPMSolverPPSampler(schedule, 10 if steps is None else steps, prediction_type, clip)
     if name == "adm":
         if steps not in (None, gamma):
             raise ValueError(f"the ADM sampler runs exactly gamma={gamma} steps (got steps={steps})")
-        return ADMSampler(schedule, prediction_type, gamma, variance, clip)
-    raise ValueError(f"unknown sampler {name!r} (ddpm, ddim or adm)")
+        return ADMSampler(schedule, prediction_type, gamma, variance, clip, noise_scale)
+    raise ValueError(f"unknown sampler {name!r} ({', '.join(SAMPLER_NAMES)})")
