@@ -127,7 +127,7 @@ class DiffusionForecaster(ForecastModel):
             steps = c.sampler_steps
         try:
             return make_sampler(name, self.schedule, c.prediction_type, steps, c.gamma, c.ddim_eta, c.ddim_spacing,
-                                c.ddpm_variance, c.clip_sample_range)
+                                c.ddpm_variance, c.clip_sample_range, c.sampler_noise_scale)
         except ValueError as exc:
             raise AdmbenchError(f"model {self.name}: {exc}") from None
 
@@ -191,7 +191,8 @@ class DiffusionForecaster(ForecastModel):
             local, global_, phi = self.encode(batch)
         local, global_, phi = local[sel], global_[sel], phi[sel]
         prior = self.estimator(phi).prior  # type: ignore[misc]
-        sampler = ADMSampler(self.schedule, c.prediction_type, c.gamma, c.ddpm_variance, c.clip_sample_range)
+        sampler = ADMSampler(self.schedule, c.prediction_type, c.gamma, c.ddpm_variance, c.clip_sample_range,
+                             c.sampler_noise_scale)
         traj = self.run(sampler, phi, c.num_modes, start=prior)
         best, l2 = best_of_k(traj, y, mask)
         feats = self.heads.features(local, global_)

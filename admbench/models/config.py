@@ -29,7 +29,8 @@ class DiffusionConfig(EncoderConfig):
     """ADM / DDPM / DDIM models: encoder + denoiser (+ estimator) + heads.
 
     ``estimator``: 'adm' (LED-style, ~1.6M), 'mlp' (~230k) or 'none' (ddpm/ddim baselines).
-    ``sampler``/``sampler_steps``: what ``predict`` uses when the caller names none.
+    ``sampler``/``sampler_steps``: what ``predict`` uses when the caller names none;
+    ``sampler_noise_scale`` multiplies the noise of every stochastic step (DDPM, ADM, DDIM eta > 0).
     ``trajectory_scale``: metres per unit of the normalised space the diffusion runs in.
     Stage 1 (reading 7): ``stage1_eps_weight`` * eps-MSE + ``stage1_nll_weight`` * best-of-S Laplace
     NLL of x0 rebuilt from eps, S = ``stage1_samples`` noised copies per actor, only copies with
@@ -56,6 +57,7 @@ class DiffusionConfig(EncoderConfig):
     ddim_eta: float = 0.0
     ddim_spacing: str = "uniform"
     ddpm_variance: str = "beta"
+    sampler_noise_scale: float = 1.0  # multiplies the noise stochastic steps inject (LED: 1e-5)
     clip_sample_range: float | None = None  # clip every sampler's x0 estimate to +-this (normalised units)
     stage1_eps_weight: float = 1.0
     stage1_nll_weight: float = 1.0
