@@ -35,7 +35,7 @@ def batch():
 
 
 def test_names_and_configs() -> None:
-    assert MODEL_NAMES == ("adm", "adm-mlp", "ddpm", "ddim", "hivt", "cv")
+    assert MODEL_NAMES == ("adm", "adm-mlp", "ddpm", "ddim", "adm-student", "hivt", "cv")
     assert default_config("adm").estimator == "adm" and default_config("adm-mlp").estimator == "mlp"
     assert default_config("ddpm").sampler == "ddpm" and default_config("ddim").sampler_steps == 50
     assert default_config("adm").hidden == 128 and default_config("adm").gamma == 5

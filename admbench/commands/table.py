@@ -102,3 +102,31 @@ def robustness(checkpoints: tuple[str, ...], maps: Path, stds: str, out: Path, s
     _run("robustness", out, paper, checkpoints=parse_named(checkpoints), shards=shards, maps=maps, split=split,
          stds=tuple(float(s) for s in stds.split(",") if s.strip()), max_scenes=max_scenes, device=device,
          batch_size=batch_size, seed=seed)
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    return tuple(int(s) for s in text.split(",") if s.strip())
+
+
+@table.command("fast-samplers")
+@click.option("--stage1", required=True, help="Stage-1 diffusion checkpoint: every sampler's denoiser.")
+@click.option("--stage2", help="Stage-2 ADM checkpoint of the same stage 1 (ADM-5 row).")
+@click.option("--hivt", help="HiVT checkpoint: the Gaussian prior's moments (and a one-pass row).")
+@click.option("--student", help="adm-student checkpoint distilled from --stage1 (one-step row).")
+@click.option("--nfes", default="1,2,5,10", show_default=True, help="Comma-separated denoiser-call counts.")
+@click.option("--seeds", default="2022", show_default=True, help="Comma-separated sampling seeds (seed spread).")
+@click.option("--noise-scale", type=float, help="Injected-noise scale of every stochastic step (default: the model's).")
+@click.option("--no-ddpm", is_flag=True, help="Leave out the DDPM-1000 reference (1000 calls per scene).")
+@click.option("--timing-scenes", default=20, show_default=True, type=int, help="Scenes timed one by one.")
+@click.option("--warmup", default=3, show_default=True, type=int)
+@_common
+def fast_samplers(stage1: str, stage2: str | None, hivt: str | None, student: str | None, nfes: str, seeds: str,
+                  noise_scale: float | None, no_ddpm: bool, timing_scenes: int, warmup: int, out: Path,
+                  shards: Path, split: str, max_scenes: int | None, device: str, batch_size: int, seed: int,
+                  paper: bool) -> None:
+    """DDPM-1000, DDIM (uniform, trailing), DPM-Solver++(2M), ADM, estimator-free priors and the one-step
+    student on one stage-1 denoiser: accuracy, latency and the Pareto front (Markdown, CSV, PNG)."""
+    _run("fast-samplers", out, paper, stage1=stage1, stage2=stage2, hivt=hivt, student=student, shards=shards,
+         split=split, max_scenes=max_scenes, nfes=_ints(nfes), seeds=_ints(seeds) or (seed,),
+         noise_scale=noise_scale, with_ddpm=not no_ddpm, timing_scenes=timing_scenes, warmup=warmup,
+         device=device, batch_size=batch_size, seed=seed)

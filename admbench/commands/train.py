@@ -15,8 +15,9 @@ import click
 
 
 @click.command("train")
-@click.option("--stage", type=click.IntRange(1, 2), default=1, show_default=True,
-              help="1: encoder + denoiser (or a one-stage model); 2: estimator + heads, denoiser frozen.")
+@click.option("--stage", type=click.Choice(["1", "2", "distill"]), default="1", show_default=True,
+              help="1: encoder + denoiser (or a one-stage model); 2: estimator + heads, denoiser frozen; "
+                   "distill: the one-step adm-student from the diffusion stage-1 checkpoint --from.")
 @click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory (manifest.json).")
 @click.option("--out", type=click.Path(path_type=Path),
               help="Run directory RUN (stage 2: defaults to the folder of --from).")
@@ -39,7 +40,7 @@ import click
 @click.option("--bf16/--no-bf16", default=None, help="bfloat16 autocast (for CUDA).")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for this run.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: on a TTY).")
-def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
+def train(stage: str, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
           config_file: Path | None, **flags: Any) -> None:
     """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
     from admbench.training import read_config_file
@@ -54,12 +55,22 @@ def train(stage: int, shards: Path, out: Path | None, init_from: Path | None, mo
     if "val_split" in given and given["val_split"].lower() in ("none", ""):
         given["val_split"] = None
     overrides.update(given)
-    result = run_training(shards, out, stage=stage, model=model, model_config=model_cfg or None,
-                          init_from=init_from, config=overrides, resume=resume, argv=["admbench", *sys.argv[1:]])
+    argv = ["admbench", *sys.argv[1:]]
+    if stage == "distill":
+        from admbench.training.distill import distill
+
+        if model not in (None, "adm-student"):
+            raise click.UsageError("--stage distill trains the adm-student model; drop --model")
+        result = distill(shards, out, init_from, model_config=model_cfg or None, config=overrides, resume=resume,
+                         argv=argv)
+    else:
+        result = run_training(shards, out, stage=int(stage), model=model, model_config=model_cfg or None,
+                              init_from=init_from, config=overrides, resume=resume, argv=argv)
     if result.checkpoint is None:  # ranks other than 0 stay quiet
         return
     last = result.epochs[-1] if result.epochs else {}
     shown = ", ".join(f"{k} {last[k]:.4f}" for k in ("loss", "val_minADE", "val_minFDE", "val_MR") if k in last)
-    click.echo(f"stage {stage}: step {result.step}, {result.epoch} epoch(s) done"
+    shown_stage = "distill" if stage == "distill" else stage
+    click.echo(f"stage {shown_stage}: step {result.step}, {result.epoch} epoch(s) done"
                f"{' (stopped at --max-steps)' if result.stopped_early else ''}{'; ' + shown if shown else ''}")
     click.echo(f"wrote {result.checkpoint}" + (f" and {result.best_checkpoint}" if result.best_checkpoint else ""))

@@ -2,7 +2,8 @@
 
 ``adm`` and ``adm-mlp`` train in stages (1, 2); ``ddpm``/``ddim`` are the same diffusion network
 without estimator (one stage; sampled from noise with DDPM-1000 / DDIM-50); ``hivt`` is the one-pass
-HiVT-128 baseline; ``cv`` is constant velocity (no parameters, no training).
+HiVT-128 baseline; ``adm-student`` is the one-step student distilled from a diffusion stage-1 denoiser
+(:mod:`admbench.models.student`); ``cv`` is constant velocity (no parameters, no training).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from admbench.models.base import ForecastModel
 from admbench.models.config import CVConfig, DiffusionConfig, HiVTConfig
 from admbench.models.cv import ConstantVelocity
 from admbench.models.hivt import HiVTModel
+from admbench.models.student import StudentConfig, StudentForecaster
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,9 @@ ZOO: dict[str, ZooEntry] = {
                      lambda: DiffusionConfig(estimator="none", sampler="ddpm"), DiffusionForecaster),
     "ddim": ZooEntry("Diffusion without estimator, DDIM-50 (eta 0, uniform) from N(0, I) (one stage)",
                      lambda: DiffusionConfig(estimator="none", sampler="ddim", sampler_steps=50), DiffusionForecaster),
+    "adm-student": ZooEntry("One-step student distilled (IMLE, MoFlow) from a diffusion stage-1 denoiser "
+                            "(stage 1: the teacher's; stage 2: `train --stage distill`)",
+                            StudentConfig, StudentForecaster),
     "hivt": ZooEntry("HiVT-128 one-pass baseline: encoder + MLP decoder, K Laplace modes + pi (one stage)",
                      HiVTConfig, HiVTModel),
     "cv": ZooEntry("Constant velocity (last observed velocity, no parameters)", CVConfig, ConstantVelocity),

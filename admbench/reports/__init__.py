@@ -12,6 +12,7 @@ TABLES: dict[str, tuple[str, str]] = {
     "accuracy": ("admbench.reports.accuracy", "accuracy_table"),
     "ablation": ("admbench.reports.ablation", "ablation_table"),
     "robustness": ("admbench.reports.robustness", "robustness_table"),
+    "fast-samplers": ("admbench.reports.fast_samplers", "fast_samplers_table"),
 }
 
 
