@@ -10,4 +10,5 @@ BENCHMARKS: dict[str, str] = {
     "loader": "admbench.bench.loader",
     "inference": "admbench.bench.inference",
     "train": "admbench.bench.train",
+    "samplers": "admbench.bench.samplers",
 }

@@ -68,6 +68,13 @@ class Profile:
     ablation_ks: tuple[int, ...] = (6, 20, 40)
     robustness_stds: tuple[float, ...] = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
     render_scenes: int = 3
+    # fast-samplers table (issue 14): its scenes (the first of the eval scenes, DDPM-1000 included), NFEs,
+    # sampling seeds (the seed spread), and the one-step student's distillation (epochs, optional step cap)
+    fast_scenes: int = 24
+    fast_nfes: tuple[int, ...] = (1, 2, 5, 10)
+    fast_seeds: tuple[int, ...] = (2022, 2023)
+    distill_epochs: int = 1
+    distill_max_steps: int | None = None
     render_mcap: bool = True  # also write one scene as MCAP (Foxglove) beside the PNGs
     min_steps: int = 4  # every model trains at least this many optimiser steps
     shares: dict[str, float] = field(default_factory=lambda: dict(TRAIN_SHARES))
@@ -83,12 +90,12 @@ QUICK = Profile(
     name="demo-quick", budget_minutes=1.5, synth_scenes=360,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
-    render_scenes=2, min_steps=3,
+    render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(2022,), distill_max_steps=3,
 )
 DEMO = Profile(
     name="demo", budget_minutes=9.0, synth_scenes=1000,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
-    eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3,
+    eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
 )
 # reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
 # that give none, i.e. never by default.
@@ -98,5 +105,6 @@ REAL = Profile(
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=200, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
+    fast_scenes=200, fast_seeds=(2022, 2023, 2024), distill_epochs=3,
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}

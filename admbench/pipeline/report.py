@@ -14,7 +14,7 @@ from admbench.core.atomic import write_atomic
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
 
-TABLE_NAMES = ("accuracy", "inference-time", "ablation", "robustness")
+TABLE_NAMES = ("accuracy", "inference-time", "fast-samplers", "ablation", "robustness")
 
 
 def headline(tables: Path) -> dict[str, Any]:
@@ -124,6 +124,10 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"- tables: {plan.eval_scenes} val scenes, K=6 (ablation K={list(profile.ablation_ks)}), DDIM steps "
         f"{list(profile.ddim_steps)}, DDPM-1000 on {profile.ddpm_scenes} scene(s), {profile.timing_scenes} scenes "
         f"timed one by one, noise std {list(profile.robustness_stds)} m",
+        f"- fast-samplers: the first {min(plan.eval_scenes, profile.fast_scenes)} val scenes for every row "
+        f"(DDPM-1000 included), NFE {list(profile.fast_nfes)}, sampling seeds {list(profile.fast_seeds)}; the one-step "
+        f"student distilled from ADM's stage 1 for {profile.distill_epochs} epoch(s)"
+        + (f" (at most {profile.distill_max_steps} steps)" if profile.distill_max_steps else ""),
         f"- resolved configs of every run: `{_rel(work / 'runs', out)}/*/config.json`",
         "",
         "## Tables",
@@ -138,8 +142,8 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
             links.append(f"[png](tables/{name}.png)")
         lines += [f"### {name} ({', '.join(links)})", "", _demote(md.read_text().split("\n## How this was made")[0],
                                                                       2), ""]
-        if name == "robustness" and (out / "tables" / "robustness.png").is_file():
-            lines += ["![robustness](tables/robustness.png)", ""]
+        if name in ("robustness", "fast-samplers") and (out / "tables" / f"{name}.png").is_file():
+            lines += [f"![{name}](tables/{name}.png)", ""]
     d = submission.detail
     lines += [
         "## Submission (test split)",

@@ -1,7 +1,8 @@
 """The end-to-end run shared by ``admbench demo`` and ``admbench reproduce``.
 
 (synthetic city) -> convert train/val/test -> calibrate and plan the budget -> ADM stage 1 -> ADM
-stage 2 -> ADM-MLP stage 2 (same stage-1 denoiser) -> HiVT -> the four tables -> a validated
+stage 2 -> ADM-MLP stage 2 (same stage-1 denoiser) -> HiVT -> the one-step student distilled from ADM's
+stage 1 -> the five tables (fast-samplers last) -> a validated
 test-split submission -> rendered val scenes -> ``report.md``.
 
 Every step calls the library of the piece it runs (converter, training loop, table builders,
@@ -34,7 +35,7 @@ from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
 
 MARKERS = ".pipeline"
-TABLE_NAMES = ("inference-time", "accuracy", "ablation", "robustness")
+TABLE_NAMES = ("inference-time", "accuracy", "ablation", "robustness", "fast-samplers")
 PUBLISHED_SUFFIXES = (".md", ".csv", ".png")  # what goes from work/tables to out/tables
 
 
@@ -238,6 +239,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     adm1, adm2 = runs / "adm" / "stage1.pt", runs / "adm" / "stage2.pt"
     mlp1, mlp2 = runs / "adm-mlp" / "stage1.pt", runs / "adm-mlp" / "stage2.pt"
     hivt = runs / "hivt" / "stage1.pt"
+    student = runs / "adm-student" / "stage2.pt"
 
     # 1. data ------------------------------------------------------------------------------------
     if prof.synth_scenes is not None:
@@ -313,6 +315,14 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         shards, hivt.parent, stage=1, model="hivt", model_config=prof.hivt_config, config=tcfg("hivt"),
         resume=True)))
 
+    def distil() -> dict[str, Any]:
+        from admbench.training.distill import distill
+
+        cfg = {**tcfg("adm-stage2"), "epochs": prof.distill_epochs, "max_steps": prof.distill_max_steps}
+        return trained(distill(shards, student.parent, adm1, config=cfg, resume=True))
+
+    steps.run("train adm-student (distill)", [student.parent / "stage1.pt", student], distil)
+
     # 4. tables ----------------------------------------------------------------------------------
     from admbench.reports import make_table
 
@@ -326,14 +336,17 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         "ablation": {"stage1": adm1, "mlp": mlp2, "adm": adm2, "ks": prof.ablation_ks},
         "robustness": {"checkpoints": [("ADM", adm2), ("HiVT", hivt), ("constant velocity", "cv")], "maps": maps,
                        "stds": prof.robustness_stds},
+        "fast-samplers": {"stage1": adm1, "stage2": adm2, "hivt": hivt, "student": student, "nfes": prof.fast_nfes,
+                          "seeds": prof.fast_seeds, "timing_scenes": prof.timing_scenes, "warmup": prof.timing_warmup,
+                          "max_scenes": min(n_eval, prof.fast_scenes)},
     }
     for name, kwargs in specs.items():
         def table(name: str = name, kwargs: dict[str, Any] = kwargs) -> dict[str, Any]:
-            t, paths = make_table(name, out=tables, paper=True, command=cmd, **common, **kwargs)
+            t, paths = make_table(name, out=tables, paper=True, command=cmd, **{**common, **kwargs})
             return {"rows": t.rows, "files": {k: str(v) for k, v in paths.items()}}
 
-        outputs = [tables / f"{name}.md", tables / f"{name}.csv"] + ([tables / "robustness.png"]
-                                                                     if name == "robustness" else [])
+        outputs = [tables / f"{name}.md", tables / f"{name}.csv"] + ([tables / f"{name}.png"]
+                                                                     if name in ("robustness", "fast-samplers") else [])
         steps.run(f"table {name}", outputs, table)
     if tables.resolve() != (out / "tables").resolve():
         (out / "tables").mkdir(parents=True, exist_ok=True)
