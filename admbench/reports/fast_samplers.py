@@ -28,11 +28,12 @@ from admbench.core.device import resolve_device
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
 from admbench.reports.common import Table, time_predict
-from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+from admbench.reports.scenes import load, load_eval_scenes
+from admbench.scene.contract import Scene
 
 COLUMNS = ["method", "nfe", "weights", "scenes", "seeds", "minADE", "minFDE", "MR", "brier-minFDE",
-           "minFDE_seed_sd", "ms", "ms_p90", "pareto"]
-METRICS = ("minADE", "minFDE", "MR", "brier-minFDE")
+           "minFDE_seed_sd", "smooth_m", "ms", "ms_p90", "pareto"]
+METRICS = ("minADE", "minFDE", "MR", "brier-minFDE", "smooth_m")
 DEFAULT_NFES = (1, 2, 5, 10)
 
 
@@ -44,6 +45,26 @@ class _Row:
     model: ForecastModel
     sampler: str | None
     steps: int | None
+
+
+def smoothness(trajectories: np.ndarray) -> float:
+    """Mean norm of the second difference of forecasts [A, K, 30, 2] (metres per step^2): a straight
+    or constant-acceleration path scores its acceleration, a zig-zag of amplitude a about 4a."""
+    d2 = trajectories[..., 2:, :] - 2 * trajectories[..., 1:-1, :] + trajectories[..., :-2, :]
+    return float(np.linalg.norm(d2, axis=-1).mean())
+
+
+def measure(model: ForecastModel, scenes: list[Scene], *, k: int, sampler: str | None, steps: int | None,
+            device: str, batch_size: int, seed: int) -> dict[str, float]:
+    """Official metrics at K (focal AGENT) plus the smoothness of all K forecasts."""
+    from admbench.evaluation.evaluate import EvalOptions, evaluate
+
+    opts = EvalOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed)
+    result = evaluate(model, scenes, opts, ks=(k,))
+    p = result.predictions
+    gt = p.ground_truth[p.has_ground_truth][:, None] if p.ground_truth is not None else None
+    return {**result.summary["metrics"][f"K={k}"], "smooth_m": smoothness(p.trajectories),
+            "smooth_gt_m": smoothness(gt) if gt is not None and len(gt) else None}
 
 
 def _with_noise_scale(model: ForecastModel, noise_scale: float | None) -> ForecastModel:
@@ -114,13 +135,15 @@ def fast_samplers_table(
     if hivt is not None:
         plan.append(_Row("HiVT (one pass)", None, "HiVT", load(hivt, device)[0], None, None))
 
-    rows = []
+    rows: list[dict[str, Any]] = []
+    gt_values: list[float] = []
     for r in plan:
-        per_seed = [run_metrics(r.model, scenes, k=k, sampler=r.sampler, steps=r.steps, device=device,
-                                batch_size=batch_size, seed=s) for s in seeds]
+        per_seed = [measure(r.model, scenes, k=k, sampler=r.sampler, steps=r.steps, device=device,
+                            batch_size=batch_size, seed=s) for s in seeds]
         ms = time_predict(r.model, timed, device, k=k, sampler=r.sampler, steps=r.steps, warmup=warmup,
                           seed=seeds[0])
         fde = [m["minFDE"] for m in per_seed]
+        gt_values = gt_values or [m["smooth_gt_m"] for m in per_seed if m.get("smooth_gt_m") is not None]
         rows.append({"method": r.method, "nfe": r.nfe, "weights": r.weights, "scenes": len(scenes),
                      "seeds": len(seeds),
                      **{c: float(np.mean([m[c] for m in per_seed])) if per_seed[0].get(c) is not None else None
@@ -133,6 +156,7 @@ def fast_samplers_table(
     for r in rows:
         r.setdefault("pareto", False)
     scale = getattr(m1.config, "sampler_noise_scale", 1.0)
+    gt_smooth = gt_values[0] if gt_values else float("nan")
     notes = [
         f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m); "
         f"every row on these scenes and the stage-1 weights `{Path(stage1).name}` of `{Path(stage1).parent.name}`.",
@@ -146,6 +170,8 @@ def fast_samplers_table(
         f"priors: gamma = NFE DDPM steps from x_(gamma-1) (ADM's tau at NFE {gamma}); anchors: K-means of the "
         "train split's focal-AGENT futures in the agent frame, stored beside the stage-1 checkpoint.",
         "pareto: no other row is both faster (median ms) and more accurate (minFDE).",
+        "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
+        f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
     ]
     paper_rows = [{**p, "nfe": p.get("steps")} for p in [*paper.TABLE_II, paper.TABLE_II_HIVT]]
