@@ -15,10 +15,11 @@ import math
 
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
 
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.samplers import DDPMSampler, DPMSolverPPSampler, make_sampler, run_sampler
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 MU, SD = 1.5, 0.3
 # max |x0 - exact flow map| over 20000 samples, linear betas 1e-4..0.02, T = 1000 (measured)
@@ -141,3 +142,11 @@ def test_noise_scale_one_keeps_ddpm_exact_on_gaussian_data_and_zero_under_disper
     assert abs(full.mean().item() - MU) < 0.01 and abs(full.std().item() - SD) < 0.01
     quiet = run_sampler(make_sampler("ddpm", s, noise_scale=1e-5), eps_opt, x.clone(), torch.Generator().manual_seed(1))
     assert quiet.std().item() < 0.5 * SD
+
+
+def test_the_cli_sampler_choices_are_the_models_samplers() -> None:
+    """inference.options writes its sampler names out (no torch at CLI build time): they must agree."""
+    from admbench.inference.options import SAMPLERS
+    from admbench.models.samplers import SAMPLER_NAMES
+
+    assert set(SAMPLERS) == {*SAMPLER_NAMES, "student"}

@@ -7,8 +7,6 @@ import math
 
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
-from scene_factory import random_scenes
 from torch import nn
 
 from admbench.data.batch import collate
@@ -23,8 +21,11 @@ from admbench.models.priors import (
     mixture_moments,
     save_anchors,
 )
+from admbench.models.random_scene import random_scenes
 from admbench.models.samplers import ADMSampler, run_sampler
 from admbench.models.zoo import build_model
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 SMALL = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_layers": 1}
 

@@ -7,16 +7,17 @@ from pathlib import Path
 
 import pytest
 import torch
-from models_threads import one_torch_thread  # noqa: F401 - autouse fixture
-from scene_factory import random_scenes
 
 from admbench.data.batch import collate
 from admbench.errors import AdmbenchError
 from admbench.models.checkpoint import load_checkpoint, load_model, model_config_dict, save_checkpoint
+from admbench.models.random_scene import random_scenes
 from admbench.models.student import StudentForecaster, derive_student
 from admbench.models.zoo import build_model
 from admbench.training.distill import distill
-from tests.train_fixtures import MemoryLoader, make_scenes
+from tests.helpers.train import MemoryLoader, make_scenes
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 SMALL = {"hidden": 16, "num_heads": 2, "num_temporal_layers": 1, "num_global_layers": 1, "denoiser_layers": 1,
          "denoiser_heads": 2, "estimator_enc_width": 16, "estimator_dec_width": 32, "diffusion_steps": 100}

@@ -25,9 +25,11 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.inference.options import PredictOptions, SamplerOptions
+from admbench.inference.timing import time_predict
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
-from admbench.reports.common import Table, time_predict
+from admbench.reports.common import Table
 from admbench.reports.scenes import load, load_eval_scenes
 from admbench.scene.contract import Scene
 
@@ -57,9 +59,9 @@ def smoothness(trajectories: np.ndarray) -> float:
 def measure(model: ForecastModel, scenes: list[Scene], *, k: int, sampler: str | None, steps: int | None,
             device: str, batch_size: int, seed: int) -> dict[str, float]:
     """Official metrics at K (focal AGENT) plus the smoothness of all K forecasts."""
-    from admbench.evaluation.evaluate import EvalOptions, evaluate
+    from admbench.evaluation.evaluate import evaluate
 
-    opts = EvalOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed)
+    opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed)
     result = evaluate(model, scenes, opts, ks=(k,))
     p = result.predictions
     gt = p.ground_truth[p.has_ground_truth][:, None] if p.ground_truth is not None else None
@@ -105,7 +107,7 @@ def fast_samplers_table(
     seeds = [int(s) for s in seeds] if seeds else [int(seed)]
     scenes = load_eval_scenes(shards, split, max_scenes)
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]
-    m1 = _with_noise_scale(load(stage1, device)[0], noise_scale)
+    m1 = _with_noise_scale(load(stage1, device, shards)[0], noise_scale)
     gamma = int(getattr(m1.config, "gamma", 5))
     t_train = int(getattr(m1.config, "diffusion_steps", 1000))
     plan: list[_Row] = []
@@ -115,33 +117,33 @@ def fast_samplers_table(
                            ("DPM-Solver++(2M)", "dpmsolver++")):
         plan += [_Row(label, n, "stage 1", m1, sampler, n) for n in nfes]
     if stage2 is not None:
-        m2 = _with_noise_scale(load(stage2, device)[0], noise_scale)
+        m2 = _with_noise_scale(load(stage2, device, shards)[0], noise_scale)
         plan.append(_Row("ADM", int(m2.config.gamma), "stage 2", m2, "adm", None))
     prior_nfes = [n for n in nfes if n <= gamma] or [gamma]
     if gamma not in prior_nfes:
         prior_nfes.append(gamma)
     priors: list[tuple[str, str, Any]] = []
-    if hivt is not None:
-        priors.append(("Gaussian prior (HiVT moments)", "stage 1 + HiVT",
-                       GaussianMarginalPrior(load(hivt, device)[0])))
+    mh = load(hivt, device, shards)[0] if hivt is not None else None
+    if mh is not None:
+        priors.append(("Gaussian prior (HiVT moments)", "stage 1 + HiVT", GaussianMarginalPrior(mh)))
     priors.append((f"anchored prior ({anchors_k}-means)", "stage 1 + anchors",
                    AnchoredPrior(anchors_for(stage1, shards, anchors_k))))
     for label, weights, prior in priors:
         pm = PriorForecaster(m1, prior, gamma).to(device)
         plan += [_Row(label, n, weights, pm, None, n) for n in sorted(prior_nfes)]
     if student is not None:
-        ms = _with_noise_scale(load(student, device)[0], noise_scale)
+        ms = _with_noise_scale(load(student, device, shards)[0], noise_scale)
         plan.append(_Row("one-step student (IMLE)", 1, "distilled from stage 1", ms, "student", None))
-    if hivt is not None:
-        plan.append(_Row("HiVT (one pass)", None, "HiVT", load(hivt, device)[0], None, None))
+    if mh is not None:
+        plan.append(_Row("HiVT (one pass)", None, "HiVT", mh, None, None))
 
     rows: list[dict[str, Any]] = []
     gt_values: list[float] = []
     for r in plan:
         per_seed = [measure(r.model, scenes, k=k, sampler=r.sampler, steps=r.steps, device=device,
                             batch_size=batch_size, seed=s) for s in seeds]
-        ms = time_predict(r.model, timed, device, k=k, sampler=r.sampler, steps=r.steps, warmup=warmup,
-                          seed=seeds[0])
+        ms = time_predict(r.model, timed, device, SamplerOptions(k=k, sampler=r.sampler, steps=r.steps),
+                          warmup=warmup, seed=seeds[0])
         fde = [m["minFDE"] for m in per_seed]
         gt_values = gt_values or [m["smooth_gt_m"] for m in per_seed if m.get("smooth_gt_m") is not None]
         rows.append({"method": r.method, "nfe": r.nfe, "weights": r.weights, "scenes": len(scenes),
