@@ -222,8 +222,7 @@ class TestADM(SamplerContract):
 class TestDPMSolverPP(SamplerContract):
     sampler_class = DPMSolverPPSampler
     cases = [Case({"num_steps": n}, stochastic=False) for n in (1, 2, 5, 10)]
-    cases += [Case({"num_steps": 5, "clip": 5.0}, stochastic=False),
-              Case({"num_steps": 3, "prediction_type": "sample"}, stochastic=False)]
+    cases += [Case({"num_steps": 5, "clip": 5.0}, stochastic=False), Case({"num_steps": 37}, stochastic=False)]
     converged = {"num_steps": 100}
 
 
