@@ -5,7 +5,8 @@ denoiser calls; DPM-Solver++ adds a few tensor axpys per step, so the difference
 the noise of a shared machine. To measure it fairly the samplers are called round-robin (DDIM-5,
 DPM++-5, DDIM-5, ...) on the same model, scene and process, so a burst of load hits all of them
 alike, and the ratio of medians is reported beside the machine and its load average. What is timed is
-``model.predict`` (encoder included, AGENT only, K modes), exactly as ``admbench bench inference``.
+:func:`admbench.inference.forecast.sample` (``model.predict``: encoder included, AGENT only, K modes),
+exactly as ``admbench bench inference`` and the tables time it.
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ def run_sampler_bench(specs: tuple[str, ...] = DEFAULT_SPECS, hidden: int = 128,
     from admbench.bench.inference import _scene
     from admbench.core.provenance import machine_description
     from admbench.data.batch import collate
+    from admbench.inference.forecast import sample, sync
+    from admbench.inference.options import SamplerOptions
     from admbench.models.zoo import build_model
 
     parsed = [(_parse(s), s) for s in specs]
@@ -51,14 +54,15 @@ def run_sampler_bench(specs: tuple[str, ...] = DEFAULT_SPECS, hidden: int = 128,
     batch = collate([scene]).to(device)
     model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
     gen = torch.Generator(device=device).manual_seed(seed)
-    sync = torch.cuda.synchronize if torch.device(device).type == "cuda" else (lambda: None)
+    dev = torch.device(device)
 
     def call(name: str, steps: int) -> float:
-        sync()
+        opts = SamplerOptions(k=k, sampler=name, steps=None if name == "adm" else steps)
+        sync(dev)
         t0 = time.perf_counter()
         with torch.inference_mode():
-            model.predict(batch, k=k, sampler=name, steps=None if name == "adm" else steps, generator=gen)
-        sync()
+            sample(model, batch, batch.agent_index, opts, gen)
+        sync(dev)
         return (time.perf_counter() - t0) * 1e3
 
     for _ in range(warmup):
