@@ -172,6 +172,9 @@ def fast_samplers_table(
         f"priors: gamma = NFE DDPM steps from x_(gamma-1) (ADM's tau at NFE {gamma}); anchors: K-means of the "
         "train split's focal-AGENT futures in the agent frame, stored beside the stage-1 checkpoint.",
         "pareto: no other row is both faster (median ms) and more accurate (minFDE).",
+        "DDIM uniform at NFE 1 visits t = 0 only (i * T // 1 = 0): it returns its starting noise, barely denoised "
+        "(the leading-spacing flaw in its extreme form); DDIM trailing and DPM-Solver++ at NFE 1 are the same "
+        "single step from t = T-1.",
         "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
         f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
