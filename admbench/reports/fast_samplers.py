@@ -216,8 +216,12 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     ax.scatter([r["ms"] for r in front], [r["minFDE"] for r in front], s=140, facecolors="none",
                edgecolors="black", zorder=3)
     ax.set_xscale("log")
+    fde = [r["minFDE"] for r in rows if r["minFDE"] and r["minFDE"] > 0]
+    wide = bool(fde) and max(fde) / min(fde) > 20  # a collapsed sampler would flatten the rest
+    if wide:
+        ax.set_yscale("log")
     ax.set_xlabel("latency per agent, batch 1 (ms, median; log scale)")
-    ax.set_ylabel("minFDE, K=6 (m)")
+    ax.set_ylabel("minFDE, K=6 (m" + ("; log scale)" if wide else ")"))
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, loc="best")
     ax.set_title("Accuracy against latency (numbers: NFE)")
