@@ -40,8 +40,8 @@ from admbench.models.base import Forecast, ForecastModel
 from admbench.models.hivt import HiVTModel
 from admbench.models.samplers import ADMSampler
 from admbench.models.targets import local_future
+from admbench.scene.contract import NUM_FUTURE
 
-NUM_FUTURE = 30
 ANCHORS_FORMAT = "admbench-anchors"
 
 

@@ -31,9 +31,10 @@ from torch import nn
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.models.adm import NUM_FUTURE, DiffusionForecaster
+from admbench.models.adm import DiffusionForecaster
 from admbench.models.base import Forecast
 from admbench.models.config import DiffusionConfig
+from admbench.scene.contract import NUM_FUTURE
 
 
 @dataclass
