@@ -206,6 +206,12 @@ class TestDDIM(ModelContract):
     variants = [Variant({}), Variant({"steps": 4})]
 
 
+class TestADMStudent(ModelContract):
+    name = "adm-student"
+    variants = [Variant({}), Variant({"sampler": "dpmsolver++", "steps": 3}, stochastic=True),
+                Variant({"sampler": "ddim-trailing", "steps": 2}, stochastic=True)]
+
+
 class TestHiVT(ModelContract):
     name = "hivt"
     variants = [Variant({}, stochastic=False)]
