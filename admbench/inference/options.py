@@ -14,7 +14,9 @@ from dataclasses import dataclass
 from admbench.core.options import option
 from admbench.errors import OptionError
 
-SAMPLERS = ("adm", "ddpm", "ddim")  # the diffusion models' samplers (models.samplers)
+# the diffusion models' samplers: models.samplers.SAMPLER_NAMES and the one-step student's (models.student);
+# written out so that building the CLI imports no torch (tests/test_samplers_fast.py checks they agree)
+SAMPLERS = ("adm", "ddpm", "ddim", "ddim-trailing", "dpmsolver++", "student")
 AGENT_MODES = ("focal", "all")
 
 
