@@ -28,6 +28,7 @@ def write_submission_for_checkpoint(
     opts = opts or PredictOptions()
     opts.agents = "focal"
     opts.device = resolve_device(opts.device)
+    opts.check()  # a bad option is reported before any input is read
     shardset = ShardSet.open(shards)
     model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
     with progress_bar(shardset.num_scenes(split), f"predict {split}") as bar:
