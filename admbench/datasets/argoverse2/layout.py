@@ -1,0 +1,63 @@
+"""The official Argoverse 2 on-disk layout, read in place: ``<root>/<split>/<scenario_id>/``.
+
+Each scenario folder holds exactly ``scenario_<id>.parquet`` and ``log_map_archive_<id>.json``,
+with ``<id>`` the folder's name (the av2-api and every AV2 data loader rely on that). A folder
+that lacks either file, or names a different id, is refused with one line naming it; other files
+in a folder are ignored (the official archives hold none, but a user's copy may hold notes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from admbench.errors import AdmbenchError
+
+SPLITS = ("train", "val", "test", "sample")
+
+
+@dataclass(frozen=True)
+class ScenarioFiles:
+    """One scenario folder: its id and its two files."""
+
+    scenario_id: str
+    split: str
+    scenario: Path  # scenario_<id>.parquet
+    map: Path  # log_map_archive_<id>.json
+
+
+def scenario_files(folder: str | Path, split: str) -> ScenarioFiles:
+    """The two files of one scenario folder, checked (see the module docstring)."""
+    folder = Path(folder)
+    sid = folder.name
+    parquet, archive = folder / f"scenario_{sid}.parquet", folder / f"log_map_archive_{sid}.json"
+    if not parquet.is_file():
+        others = sorted(p.name for p in folder.glob("scenario_*.parquet"))
+        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
+        raise AdmbenchError(f"no scenario_{sid}.parquet in the scenario folder{hint}", folder)
+    if not archive.is_file():
+        others = sorted(p.name for p in folder.glob("log_map_archive_*.json"))
+        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
+        raise AdmbenchError(f"map file log_map_archive_{sid}.json missing{hint}", folder)
+    return ScenarioFiles(sid, split, parquet, archive)
+
+
+def split_folders(root: str | Path, split: str) -> list[ScenarioFiles]:
+    """Every scenario of ``<root>/<split>/``, sorted by scenario id (a deterministic order)."""
+    if split not in SPLITS:
+        raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})")
+    base = Path(root) / split
+    if not base.is_dir():
+        raise AdmbenchError(f"split folder not found (expected <root>/{split}/<scenario_id>/)", base)
+    folders = sorted((p for p in base.iterdir() if p.is_dir()), key=lambda p: p.name)
+    if not folders:
+        raise AdmbenchError("no scenario folders", base)
+    return [scenario_files(f, split) for f in folders]
+
+
+def available_splits(root: str | Path) -> list[str]:
+    """The splits of :data:`SPLITS` that ``root`` has a folder for."""
+    root = Path(root)
+    if not root.is_dir():
+        raise AdmbenchError("AV2 root folder not found", root)
+    return [s for s in SPLITS if (root / s).is_dir()]
