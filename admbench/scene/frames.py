@@ -27,6 +27,13 @@ HiVT's code and tested in ``tests/test_frames.py``:
   float32 norm of ``segment start - actor position at 19`` is strictly below ``radius``.
 * HiVT crashes on a scene with no lane in range (``torch.cat`` of nothing); here such a scene is
   kept with empty lane arrays.
+
+The step numbers above are Argoverse 1's; every one of them comes from the raw scene's
+:class:`~admbench.scene.spec.DatasetSpec` (``now`` = ``num_history - 1``: 19 for AV1, 49 for AV2),
+so Argoverse 2 scenes (50 observed, 60 future) are framed by the same code: origin at the AV's row
+at step 49, heading from its 48 -> 49 displacement, lanes around the actors present at step 49 of
+the scenario's own map (:class:`~admbench.maps.argoverse2_json.Av2LogMap`). AV1 results are
+unchanged bit for bit (tests/test_frames.py, tests/test_av2_frames.py).
 """
 
 from __future__ import annotations
@@ -36,8 +43,9 @@ import dataclasses
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, NUM_STEPS, Scene
+from admbench.scene.contract import Scene
 from admbench.scene.raw import RawScene
+from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 
 _F32 = np.float32
 
@@ -53,7 +61,7 @@ def _city_map_for(city_map, city: str):
 
 
 def _last_two_valid(valid_hist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per actor: index of the last and second-to-last True in ``valid_hist`` [N, 20], and count."""
+    """Per actor: index of the last and second-to-last True in ``valid_hist`` [N, H], and count."""
     steps = np.arange(valid_hist.shape[1])
     count = valid_hist.sum(axis=1)
     marked = np.where(valid_hist, steps, -1)
@@ -63,15 +71,18 @@ def _last_two_valid(valid_hist: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return np.maximum(last, 0), np.maximum(second, 0), count
 
 
-def _frame(raw: RawScene) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
-    """HiVT's scene frame: float32 origin (AV's 20th row), theta (19th -> 20th), rotation matrix."""
+def _frame(raw: RawScene, spec: DatasetSpec) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """HiVT's scene frame: float32 origin (the AV's row number ``now``, counting from 0), theta
+    (from its row ``now - 1`` to that one), rotation matrix."""
     av_steps = np.flatnonzero(raw.valid[raw.av_index])
-    if av_steps.size < NUM_HISTORY:
-        raise AdmbenchError(f"the AV has {av_steps.size} rows; HiVT's frame needs at least 20", raw.source)
+    now = spec.now
+    if av_steps.size < spec.num_history:
+        raise AdmbenchError(f"the AV has {av_steps.size} rows; HiVT's frame needs at least "
+                            f"{spec.num_history}", raw.source)
     xy = raw.positions[raw.av_index]
-    origin64 = xy[av_steps[19]].astype(np.float64)
-    o32 = xy[av_steps[19]].astype(_F32)
-    heading = o32 - xy[av_steps[18]].astype(_F32)
+    origin64 = xy[av_steps[now]].astype(np.float64)
+    o32 = xy[av_steps[now]].astype(_F32)
+    heading = o32 - xy[av_steps[now - 1]].astype(_F32)
     theta = np.arctan2(heading[1], heading[0])  # float32
     c, s = np.cos(theta), np.sin(theta)
     rot = np.array([[c, -s], [s, c]], dtype=_F32)
@@ -126,65 +137,73 @@ def lane_actor_pairs(
     return index, diff[lane_idx, k]
 
 
-def local_frames(positions: np.ndarray, padding_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """HiVT's rewrite of positions [..., 50, 2] into history steps ``x`` [..., 20, 2] and future
-    offsets ``y`` [..., 30, 2] (zero where either end is padded). Bitwise reproducible, so shards
-    store positions only and readers call this again."""
+def local_frames(positions: np.ndarray, padding_mask: np.ndarray,
+                 num_history: int = ARGOVERSE1.num_history) -> tuple[np.ndarray, np.ndarray]:
+    """HiVT's rewrite of positions [..., S, 2] into history steps ``x`` [..., H, 2] and future
+    offsets ``y`` [..., S - H, 2] from step H - 1 (zero where either end is padded); H =
+    ``num_history`` (20 for AV1: S = 50). Bitwise reproducible, so shards store positions only
+    and readers call this again."""
     pad = padding_mask
     zero = _F32(0)
-    fut = np.where((pad[..., 19:20] | pad[..., 20:])[..., None], zero,
-                   positions[..., 20:, :] - positions[..., 19:20, :])
-    hist = np.empty(positions.shape[:-2] + (NUM_HISTORY, 2), dtype=_F32)
+    h, now = num_history, num_history - 1
+    fut = np.where((pad[..., now:h] | pad[..., h:])[..., None], zero,
+                   positions[..., h:, :] - positions[..., now:h, :])
+    hist = np.empty(positions.shape[:-2] + (h, 2), dtype=_F32)
     hist[..., 0, :] = 0
-    hist[..., 1:, :] = np.where((pad[..., :19] | pad[..., 1:20])[..., None], zero,
-                                positions[..., 1:20, :] - positions[..., :19, :])
+    hist[..., 1:, :] = np.where((pad[..., :now] | pad[..., 1:h])[..., None], zero,
+                                positions[..., 1:h, :] - positions[..., :now, :])
     return hist, fut.astype(_F32, copy=False)
 
 
 def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Scene:
-    """Frame one raw scene as HiVT's ``process_argoverse`` does (see the module docstring).
+    """Frame one raw scene as HiVT's ``process_argoverse`` does (see the module docstring), on the
+    time axis of ``raw.dataset``'s spec.
 
-    ``city_map`` is the map of ``raw.city`` (or a container indexable by city) exposing
+    ``city_map`` is the map of ``raw.city`` (or a container indexable by city; for AV2 the
+    scenario's own :class:`~admbench.maps.argoverse2_json.Av2LogMap`) exposing
     ``lane_rows_in_boxes(xy, radius) -> (query_index, lane_row)``, ``centerline_ptr``,
     ``centerline_points``, ``lane_ids``, ``is_intersections``, ``turn_directions``,
     ``traffic_controls``.
     """
+    spec = dataset_spec(raw.dataset)
+    hist, steps, now = spec.num_history, spec.num_steps, spec.now
     n = int(raw.num_observed)
     t = len(raw.timestamps)
-    if t not in (NUM_HISTORY, NUM_STEPS):
-        raise AdmbenchError(f"{t} unique timestamps; a scene has 50 (20 for the test split)", raw.source)
+    if t not in (hist, steps):
+        raise AdmbenchError(f"{t} unique timestamps; a {spec.name} scene has {steps} "
+                            f"({hist} for the test split)", raw.source)
     if not (0 <= raw.av_index < n and 0 <= raw.agent_index < n):
-        raise AdmbenchError("the AV or the AGENT has no row in the first 20 timestamps", raw.source)
-    valid = np.ascontiguousarray(raw.valid[:n, :NUM_STEPS])
-    city_xy = np.ascontiguousarray(raw.positions[:n, :NUM_STEPS], dtype=np.float64)
+        raise AdmbenchError(f"the AV or the scored agent has no row in the first {hist} timestamps", raw.source)
+    valid = np.ascontiguousarray(raw.valid[:n, :steps])
+    city_xy = np.ascontiguousarray(raw.positions[:n, :steps], dtype=np.float64)
     t = valid.shape[1]
-    origin64, theta, o32, rot = _frame(raw)
+    origin64, theta, o32, rot = _frame(raw, spec)
 
     # positions: scene frame wherever a row exists (HiVT's x before the rewrite, cloned)
     local = (city_xy.astype(_F32) - o32) @ rot
-    positions = np.zeros((n, NUM_STEPS, 2), dtype=_F32)
+    positions = np.zeros((n, steps, 2), dtype=_F32)
     positions[:, :t] = np.where(valid[..., None], local, _F32(0))
-    padding = np.ones((n, NUM_STEPS), dtype=bool)
+    padding = np.ones((n, steps), dtype=bool)
     padding[:, :t] = ~valid
 
-    last, second, count = _last_two_valid(valid[:, :NUM_HISTORY])
+    last, second, count = _last_two_valid(valid[:, :hist])
     ar = np.arange(n)
     heading = positions[ar, last] - positions[ar, second]
     rotate_angles = np.where(count > 1, np.arctan2(heading[:, 1], heading[:, 0]), _F32(0)).astype(_F32)
-    padding[padding[:, 19] | (count < 2), NUM_HISTORY:] = True
+    padding[padding[:, now] | (count < 2), hist:] = True
 
-    bos = np.zeros((n, NUM_HISTORY), dtype=bool)
+    bos = np.zeros((n, hist), dtype=bool)
     bos[:, 0] = ~padding[:, 0]
-    bos[:, 1:] = padding[:, :19] & ~padding[:, 1:20]
-    x, y = local_frames(positions, padding)
+    bos[:, 1:] = padding[:, :now] & ~padding[:, 1:hist]
+    x, y = local_frames(positions, padding, hist)
 
-    # lanes around the actors with a row at step 19, queried in CSV row order
+    # lanes around the actors with a row at step now, queried in CSV row order (AV1)
     if raw.rows_at_19 is not None:
         rows19 = np.asarray(raw.rows_at_19, dtype=np.int64)
     else:
-        rows19 = np.flatnonzero(valid[:, 19]).astype(np.int64)
+        rows19 = np.flatnonzero(valid[:, now]).astype(np.int64)
     cmap = _city_map_for(city_map, raw.city)
-    query_xy = city_xy[rows19, 19].astype(_F32).astype(np.float64)
+    query_xy = city_xy[rows19, now].astype(_F32).astype(np.float64)
     q_idx, l_row = cmap.lane_rows_in_boxes(query_xy, radius)
     q_idx, l_row = np.asarray(q_idx, dtype=np.int64), np.asarray(l_row, dtype=np.int64)
     if l_row.size:
@@ -194,14 +213,14 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
         lane_positions = np.zeros((0, 2), dtype=_F32)
         lane_vectors = np.zeros((0, 2), dtype=_F32)
         inter, turn, traffic = np.zeros(0, bool), np.zeros(0, np.int8), np.zeros(0, bool)
-    la_index, la_vectors = lane_actor_pairs(lane_positions, positions[rows19, 19], rows19, radius)
+    la_index, la_vectors = lane_actor_pairs(lane_positions, positions[rows19, now], rows19, radius)
 
     return Scene(
         seq_id=int(raw.seq_id),
         city=raw.city,
         split=split,
         source=raw.source,
-        timestamps=np.asarray(raw.timestamps[:NUM_STEPS], dtype=np.float64),
+        timestamps=np.asarray(raw.timestamps[:steps], dtype=np.float64),
         track_ids=list(raw.track_ids[:n]),
         object_types=np.asarray(raw.object_types[:n], dtype=np.int8),
         av_index=int(raw.av_index),
@@ -215,7 +234,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
         bos_mask=bos,
         rotate_angles=rotate_angles,
         x=x,
-        y=None if split == "test" else np.ascontiguousarray(y[:, :NUM_FUTURE]),
+        y=None if split == "test" else np.ascontiguousarray(y[:, :spec.num_future]),
         lane_positions=lane_positions,
         lane_vectors=lane_vectors,
         is_intersections=inter,
@@ -224,6 +243,9 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Sc
         lane_actor_index=la_index,
         lane_actor_vectors=np.ascontiguousarray(la_vectors, dtype=_F32),
         rows_at_19=rows19,
+        dataset=spec.name,
+        categories=None if raw.categories is None else np.asarray(raw.categories[:n], dtype=np.int8),
+        scenario_id=raw.scenario_id,
     )
 
 
@@ -243,15 +265,19 @@ def raw_from_scene(scene: Scene) -> RawScene:
         agent_index=scene.agent_index,
         num_observed=scene.num_actors,
         rows_at_19=None if scene.rows_at_19 is None else scene.rows_at_19.copy(),
+        dataset=scene.dataset,
+        categories=None if scene.categories is None else scene.categories.copy(),
+        scenario_id=scene.scenario_id,
     )
 
 
 def perturb_history(raw: RawScene, std: float, rng: np.random.Generator) -> RawScene:
     """A copy of ``raw`` with N(0, std^2) noise (metres, per coordinate) on every valid city position
-    of the first 20 steps; the future, the validity mask and the map are untouched."""
+    of the observed steps (20 for AV1); the future, the validity mask and the map are untouched."""
+    h = dataset_spec(raw.dataset).num_history
     positions = raw.positions.copy()
-    hist = positions[:, :NUM_HISTORY]
-    mask = raw.valid[:, :NUM_HISTORY]
+    hist = positions[:, :h]
+    mask = raw.valid[:, :h]
     noise = rng.normal(0.0, std, size=hist.shape)
     hist += np.where(mask[..., None], noise, 0.0)
     return dataclasses.replace(raw, positions=positions)  # everything else is shared, unchanged

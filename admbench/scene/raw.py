@@ -11,7 +11,7 @@ AV_TRACK_ID = "00000000-0000-0000-0000-000000000000"
 
 @dataclass
 class RawScene:
-    """One Argoverse 1 scenario exactly as its CSV says, as dense arrays.
+    """One scenario exactly as its file says, as dense arrays (AV1 CSV; AV2 via datasets.argoverse2).
 
     Tracks are ordered as HiVT orders actors: by first appearance (file row order) among the rows
     of the first 20 timestamps; tracks with no row there (seen only in the future) follow, by
@@ -33,3 +33,7 @@ class RawScene:
     # lanes and pairs lanes with actors in this order, and rows within a timestamp are not sorted in
     # real files). None = actors valid at step 19 in track order (exact only if the file agrees).
     rows_at_19: np.ndarray | None = None  # int64 [K]
+    # the dataset whose spec (admbench.scene.spec) gives H and F; AV2 adds categories and the UUID
+    dataset: str = "argoverse1"
+    categories: np.ndarray | None = None  # int8 [N], AV2 TrackCategory values
+    scenario_id: str | None = None

@@ -22,6 +22,8 @@ Everything is columnar (pyarrow -> numpy); there is no per-row Python.
 
 from __future__ import annotations
 
+import hashlib
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
@@ -33,6 +35,7 @@ import pyarrow.parquet as pq
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import TRACK_CATEGORIES
+from admbench.scene.raw import RawScene
 from admbench.scene.spec import ARGOVERSE2
 
 # column -> Arrow type, in the official files' order
@@ -300,3 +303,36 @@ class _Checker:
             map_id=None if meta.get("map_id") is None else int(meta["map_id"]),
             slice_id=meta.get("slice_id"),
         )
+
+
+def seq_id_of(scenario_id: str) -> int:
+    """The int64 ``seq_id`` shards index an AV2 scenario by: the first 60 bits of its UUID (so the id
+    is readable back as the UUID's first 15 hex digits), or of a BLAKE2b digest for a non-UUID id.
+    The full UUID is kept beside it (``Scene.scenario_id``)."""
+    try:
+        return uuid.UUID(scenario_id).int >> 68
+    except ValueError:
+        return int.from_bytes(hashlib.blake2b(scenario_id.encode(), digest_size=8).digest(), "big") >> 4
+
+
+def to_raw_scene(s: Av2Scenario) -> RawScene:
+    """The dataset-neutral raw scene the HiVT framing reads (focal track as the scored agent,
+    ``AV`` as the frame's AV); headings and velocities stay in the Av2Scenario."""
+    steps = s.positions.shape[1]
+    return RawScene(
+        seq_id=seq_id_of(s.scenario_id),
+        city=s.city,
+        source=s.source,
+        timestamps=np.ascontiguousarray(s.timestamps_ns[:steps], dtype=np.float64),
+        track_ids=list(s.track_ids),
+        object_types=s.object_types,
+        positions=s.positions,
+        valid=s.valid,
+        av_index=s.av_index,
+        agent_index=s.focal_index,
+        num_observed=s.num_observed,
+        rows_at_19=None,  # actors present at step 49, in track order
+        dataset=ARGOVERSE2.name,
+        categories=s.categories,
+        scenario_id=s.scenario_id,
+    )
