@@ -1,14 +1,25 @@
 """The Arrow schema of a scene row, and exact conversions Scene <-> Arrow (one row per scene).
 
-``SCHEMA`` is the one definition; every Parquet shard carries ``SCHEMA_VERSION`` and the admbench
-version in its file metadata, and readers refuse any other version.
+``SCHEMA`` is the one definition (of an Argoverse 1 shard; :func:`schema_for` derives the one of
+another dataset); every Parquet shard carries its schema version and the admbench version in its
+file metadata, and readers refuse any other version.
+
+Datasets. The time axis comes from the scenes' :class:`~admbench.scene.spec.DatasetSpec`: an
+Argoverse 2 shard (``schema_for(ARGOVERSE2)``) has 110-step ``positions`` / ``padding_mask`` and
+50-step ``bos_mask`` (shapes in the field metadata), two more columns (``categories``: the AV2
+track category of each actor; ``scenario_id``: the scenario's UUID) and the file metadata
+``admbench.dataset = argoverse2`` with schema version :data:`AV2_SCHEMA_VERSION` (5). Argoverse 1
+shards are unchanged, byte for byte: version 4, no dataset key (absent means argoverse1). A reader
+derives the dataset from the file and refuses a version that does not belong to it, so an older
+admbench refuses an AV2 shard with the usual "convert again" line instead of misreading it.
 
 Stored vs reconstructed. Three Scene fields are *not* stored, because they are pure float32
 functions of stored fields and are rebuilt bit for bit by the same code that built them:
 
 * ``x``, ``y``  = :func:`admbench.scene.frames.local_frames` of ``positions`` and
-  ``padding_mask`` (HiVT's rewrite: ``x[t] = p[t] - p[t-1]``, ``y[t] = p[t] - p[19]``, 0 where padded);
-* ``lane_actor_vectors[e] = lane_positions[lane] - positions[actor, 19]`` (HiVT subtracts the same
+  ``padding_mask`` (HiVT's rewrite: ``x[t] = p[t] - p[t-1]``, ``y[t] = p[t] - p[now]``, 0 where
+  padded; ``now`` = 19 for AV1, 49 for AV2);
+* ``lane_actor_vectors[e] = lane_positions[lane] - positions[actor, now]`` (HiVT subtracts the same
   two float32 values), for the pairs ``lane_actor_index`` (``lane_actor_lane``, ``lane_actor_actor``).
 
 and ``lane_vectors`` is stored only where it is not implied: HiVT's vector of segment i is
@@ -54,11 +65,15 @@ import pyarrow as pa
 
 from admbench import __version__
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import NUM_HISTORY, NUM_STEPS, Scene
+from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2, SPECS, DatasetSpec, dataset_spec
 
-SCHEMA_VERSION: int = 4
+SCHEMA_VERSION: int = 4  # Argoverse 1 shards (no dataset key)
+AV2_SCHEMA_VERSION: int = 5  # the first version with a dataset key; Argoverse 2 shards
+SCHEMA_VERSIONS: dict[str, int] = {ARGOVERSE1.name: SCHEMA_VERSION, ARGOVERSE2.name: AV2_SCHEMA_VERSION}
 VERSION_KEY = b"admbench.schema_version"
 ADMBENCH_VERSION_KEY = b"admbench.version"
+DATASET_KEY = b"admbench.dataset"
 
 
 def _xy(t: pa.DataType) -> pa.DataType:
@@ -101,6 +116,43 @@ _COLUMNS: list[pa.Field] = [
 SCHEMA: pa.Schema = pa.schema(_COLUMNS).with_metadata(
     {VERSION_KEY: str(SCHEMA_VERSION).encode(), ADMBENCH_VERSION_KEY: __version__.encode()}
 )
+# columns an AV2 shard adds after the AV1 ones
+_AV2_COLUMNS: list[pa.Field] = [
+    _arr("categories", pa.int8(), "N"),  # [N] TrackCategory value per actor
+    pa.field("scenario_id", pa.string(), nullable=False),
+]
+
+
+def _with_time_axis(field: pa.Field, spec: DatasetSpec) -> pa.Field:
+    """The AV1 field with its shape metadata on ``spec``'s time axis (50 -> S, 20 -> H)."""
+    shape = (field.metadata or {}).get(b"shape", b"").decode()
+    dims = [str(spec.num_steps) if d == "50" else str(spec.num_history) if d == "20" else d
+            for d in shape.split(",")]
+    if not shape or dims == shape.split(","):
+        return field
+    return field.with_metadata({**field.metadata, b"shape": ",".join(dims).encode()})
+
+
+def schema_for(spec: DatasetSpec | str) -> pa.Schema:
+    """The scene schema of a dataset: ``SCHEMA`` itself for Argoverse 1 (unchanged), else the same
+    columns on the dataset's time axis plus ``_AV2_COLUMNS``, with the dataset in the metadata."""
+    spec = dataset_spec(spec) if isinstance(spec, str) else spec
+    if spec.name == ARGOVERSE1.name:
+        return SCHEMA
+    return _SCHEMAS[spec.name]
+
+
+_SCHEMAS: dict[str, pa.Schema] = {
+    name: pa.schema([_with_time_axis(f, spec) for f in _COLUMNS] + _AV2_COLUMNS).with_metadata({
+        VERSION_KEY: str(SCHEMA_VERSIONS[name]).encode(), ADMBENCH_VERSION_KEY: __version__.encode(),
+        DATASET_KEY: name.encode()})
+    for name, spec in SPECS.items() if name != ARGOVERSE1.name
+}
+
+
+def schema_dataset(schema: pa.Schema) -> str:
+    """The dataset a shard's schema says it holds (no key: argoverse1, as every version-4 shard)."""
+    return (schema.metadata or {}).get(DATASET_KEY, ARGOVERSE1.name.encode()).decode(errors="replace")
 # what SceneLoader reads: everything a Batch needs (no raw tracks, ids, timestamps)
 BATCH_COLUMNS = ["seq_id", "city", "av_index", "agent_index", "origin", "theta", "positions", "padding_mask",
                  "bos_mask", "rotate_angles", "has_future", "lane_positions", "lane_flags",
@@ -185,8 +237,19 @@ def _u16_values(arr: pa.Array) -> tuple[np.ndarray, np.ndarray]:
     return (off - off[0]) // 2, values
 
 
+def scenes_dataset(scenes: Sequence[Scene]) -> DatasetSpec:
+    """The one dataset of ``scenes`` (a shard never mixes two; none: Argoverse 1)."""
+    names = sorted({s.dataset for s in scenes})
+    if len(names) > 1:
+        raise AdmbenchError(f"one shard cannot hold scenes of several datasets ({', '.join(names)})")
+    return dataset_spec(names[0]) if names else ARGOVERSE1
+
+
 def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
-    """One row per scene, in the given order, conforming to ``SCHEMA`` (metadata included)."""
+    """One row per scene, in the given order, conforming to ``schema_for`` their dataset (metadata
+    included; Argoverse 1: ``SCHEMA``)."""
+    spec = scenes_dataset(scenes)
+    steps, hist = spec.num_steps, spec.num_history
     for s in scenes:
         s.validate()
         if s.num_actors >= 2**16 or s.num_lanes >= 2**16:
@@ -220,12 +283,12 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "rows_at_19": rows19_arr,
         "origin": _fixed(_cat([s.origin for s in scenes], np.float64, (2,)), 2),
         "theta": pa.array([float(s.theta) for s in scenes], pa.float64()),
-        "positions": _list(pa.array(_cat([s.positions for s in scenes], np.float32, (NUM_STEPS, 2)).ravel()),
-                           2 * NUM_STEPS * n),
-        "padding_mask": _list(pa.array(_cat([s.padding_mask for s in scenes], bool, (NUM_STEPS,)).ravel()),
-                              NUM_STEPS * n),
-        "bos_mask": _list(pa.array(_cat([s.bos_mask for s in scenes], bool, (NUM_HISTORY,)).ravel()),
-                          NUM_HISTORY * n),
+        "positions": _list(pa.array(_cat([s.positions for s in scenes], np.float32, (steps, 2)).ravel()),
+                           2 * steps * n),
+        "padding_mask": _list(pa.array(_cat([s.padding_mask for s in scenes], bool, (steps,)).ravel()),
+                              steps * n),
+        "bos_mask": _list(pa.array(_cat([s.bos_mask for s in scenes], bool, (hist,)).ravel()),
+                          hist * n),
         "rotate_angles": _list(pa.array(_cat([s.rotate_angles for s in scenes], np.float32)), n),
         "has_future": pa.array([s.y is not None for s in scenes], pa.bool_()),
         "lane_positions": _list(pa.array(_cat([s.lane_positions for s in scenes], np.float32, (2,)).ravel()),
@@ -235,26 +298,45 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "lane_actor_lane": _u16_blobs([np.diff(s.lane_actor_index[0], prepend=0) for s in scenes]),
         "lane_actor_actor": _u16_blobs([s.lane_actor_index[1] for s in scenes]),
     }
-    return pa.Table.from_arrays([cols[f.name] for f in _COLUMNS], schema=SCHEMA)
+    schema = schema_for(spec)
+    if spec.name != ARGOVERSE1.name:
+        missing = [s.seq_id for s in scenes if s.categories is None or s.scenario_id is None]
+        if missing:
+            raise AdmbenchError(f"scene {missing[0]}: a {spec.name} scene needs categories and scenario_id")
+        cols["categories"] = _list(pa.array(_cat([s.categories for s in scenes], np.int8)), n)
+        cols["scenario_id"] = pa.array([s.scenario_id for s in scenes], pa.string())
+    return pa.Table.from_arrays([cols[f.name] for f in schema], schema=schema)
 
 
-def check_schema(schema: pa.Schema, where: str) -> None:
-    """Refuse a table/file written with another schema version or another column layout."""
+def check_schema(schema: pa.Schema, where: str, dataset: str | None = None) -> DatasetSpec:
+    """Refuse a table/file written with another schema version or another column layout, or (with
+    ``dataset``) holding another dataset's scenes; return the spec of the dataset it holds."""
     meta = schema.metadata or {}
     got = meta.get(VERSION_KEY)
     if got is None:
         raise AdmbenchError("not an admbench scene shard (no admbench.schema_version in its metadata)", where)
-    if got != str(SCHEMA_VERSION).encode():
+    name = schema_dataset(schema)
+    if name not in SCHEMA_VERSIONS:
+        raise AdmbenchError(f"shard of unknown dataset {name!r} (this admbench reads {', '.join(SCHEMA_VERSIONS)})",
+                            where)
+    want = SCHEMA_VERSIONS[name]
+    if got != str(want).encode():
         raise AdmbenchError(
             f"scene schema version {got.decode(errors='replace')} (written by admbench "
             f"{meta.get(ADMBENCH_VERSION_KEY, b'?').decode(errors='replace')}); this admbench reads "
-            f"version {SCHEMA_VERSION}: convert the data again", where)
+            f"version {want} for {name} shards: convert the data again", where)
+    spec = dataset_spec(name)
+    if dataset is not None and dataset_spec(dataset).name != spec.name:
+        raise AdmbenchError(f"shard holds {spec.name} scenes, but {dataset_spec(dataset).name} scenes were "
+                            "asked for (shards of two datasets cannot be mixed)", where)
+    expected = schema_for(spec)
     for field in schema:
-        if field.name not in SCHEMA.names or not field.type.equals(SCHEMA.field(field.name).type):
+        if field.name not in expected.names or not field.type.equals(expected.field(field.name).type):
             raise AdmbenchError(f"column {field.name} ({field.type}) is not in the scene schema of this version",
                                 where)
-    if len(schema.names) == len(SCHEMA.names) and schema.names != SCHEMA.names:
+    if len(schema.names) == len(expected.names) and schema.names != expected.names:
         raise AdmbenchError("columns are not in the scene schema's order", where)
+    return spec
 
 
 # ---- decoding ------------------------------------------------------------------------------------
@@ -283,6 +365,7 @@ class SceneColumns:
     concatenated over scenes, with offsets. Pair indices are scene-local. Fields marked ``| None``
     are None when the table was read without their columns (the loader reads BATCH_COLUMNS only)."""
 
+    dataset: str  # the spec name every scene shares (admbench.scene.spec)
     seq_id: np.ndarray  # int64 [S]
     city: list[str]
     split: list[str] | None
@@ -299,12 +382,12 @@ class SceneColumns:
     step_ptr: np.ndarray | None  # int64 [S+1] into valid / city_positions (N*T per scene)
     valid: np.ndarray | None  # bool [sum N*T]
     city_positions: np.ndarray | None  # float64 [sum N*T, 2]
-    positions: np.ndarray  # float32 [N, 50, 2]
-    padding_mask: np.ndarray  # bool [N, 50]
-    bos_mask: np.ndarray  # bool [N, 20]
+    positions: np.ndarray  # float32 [N, S, 2] (S = H + F of the dataset: 50 for AV1)
+    padding_mask: np.ndarray  # bool [N, S]
+    bos_mask: np.ndarray  # bool [N, H]
     rotate_angles: np.ndarray  # float32 [N]
-    x: np.ndarray  # float32 [N, 20, 2]
-    y: np.ndarray  # float32 [N, 30, 2] (zeros for scenes without future)
+    x: np.ndarray  # float32 [N, H, 2]
+    y: np.ndarray  # float32 [N, F, 2] (zeros for scenes without future)
     lane_ptr: np.ndarray  # int64 [S+1]
     lane_positions: np.ndarray  # float32 [L, 2]
     lane_vectors: np.ndarray  # float32 [L, 2]
@@ -319,19 +402,27 @@ class SceneColumns:
     rows_at_19: np.ndarray | None  # int64 [K]
     rows19_null: np.ndarray | None  # bool [S]
     track_ids: pa.Array | None  # ListArray<string> [S], decoded lazily (only Scene objects need it)
+    categories: np.ndarray | None = None  # int8 [N], AV2 only
+    scenario_id: list[str] | None = None  # AV2 only
+
+    @property
+    def spec(self) -> DatasetSpec:
+        return dataset_spec(self.dataset)
 
     @property
     def num_scenes(self) -> int:
         return len(self.seq_id)
 
 
-def _check_offsets(table: pa.Table, where: str, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr) -> None:
+def _check_offsets(table: pa.Table, where: str, spec: DatasetSpec, actor_ptr, lane_ptr, step_ptr, time_ptr,
+                   pair_ptr) -> None:
     """Every flat column must hold exactly (its width) x (its axis length) values in every row."""
     axes = {"N": actor_ptr, "L": lane_ptr, "NT": step_ptr, "E": pair_ptr}
     have = set(table.column_names)
-    expect = {"object_types": ("N", 1), "track_ids": ("N", 1), "positions": ("N", 2 * NUM_STEPS),
-              "padding_mask": ("N", NUM_STEPS), "bos_mask": ("N", NUM_HISTORY), "valid": ("NT", 1),
-              "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_flags": ("L", 1)}
+    expect = {"object_types": ("N", 1), "track_ids": ("N", 1), "positions": ("N", 2 * spec.num_steps),
+              "padding_mask": ("N", spec.num_steps), "bos_mask": ("N", spec.num_history), "valid": ("NT", 1),
+              "city_positions": ("NT", 2), "lane_positions": ("L", 2), "lane_flags": ("L", 1),
+              "categories": ("N", 1)}
     for name, (axis, width) in expect.items():
         if name not in have or axes[axis] is None:
             continue
@@ -373,15 +464,18 @@ def pair_vectors(lane_positions: np.ndarray, lane_ptr: np.ndarray, positions19: 
     return _take_rows(lane_positions, lane_global) - _take_rows(positions19, actor_global)
 
 
-def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool = True) -> SceneColumns:
+def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool = True,
+                 dataset: str | None = None) -> SceneColumns:
     """The rows of a scene table as :class:`SceneColumns` (vectorised; x, y, lane vectors and
     lane-actor vectors reconstructed as described in the module docstring). ``table`` may hold
     only a subset of the columns (at least :data:`BATCH_COLUMNS`); the missing ones are None.
     ``with_pair_vectors=False`` leaves ``lane_actor_vectors`` None for a consumer that computes them
-    for the pairs it gathers (the streaming loader: the same subtraction, on batch-sized arrays)."""
+    for the pairs it gathers (the streaming loader: the same subtraction, on batch-sized arrays).
+    ``dataset`` (a spec name) refuses a table of another dataset."""
     from admbench.scene.frames import local_frames  # the one definition of HiVT's rewrite
 
-    check_schema(table.schema, where)
+    spec = check_schema(table.schema, where, dataset)
+    steps, hist = spec.num_steps, spec.num_history
     have = set(table.column_names)
     missing = [c for c in BATCH_COLUMNS if c not in have]
     if missing:
@@ -395,13 +489,13 @@ def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool 
     pair_ptr, lane_delta = _u16_values(_column(table, "lane_actor_lane"))
     time_ptr, ts = _list_parts(_column(table, "timestamps")) if "timestamps" in have else (None, None)
     step_ptr, valid = _list_parts(_column(table, "valid")) if "valid" in have else (None, None)
-    _check_offsets(table, where, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
+    _check_offsets(table, where, spec, actor_ptr, lane_ptr, step_ptr, time_ptr, pair_ptr)
     rows19_col = _column(table, "rows_at_19") if "rows_at_19" in have else None
     rows19_ptr, rows19 = _list_parts(rows19_col) if rows19_col is not None else (None, None)
 
-    positions = _np(_list_parts(_column(table, "positions"))[1], np.float32, (NUM_STEPS, 2))
-    padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (NUM_STEPS,))
-    x, y = local_frames(positions, padding)
+    positions = _np(_list_parts(_column(table, "positions"))[1], np.float32, (steps, 2))
+    padding = _np(_list_parts(_column(table, "padding_mask"))[1], bool, (steps,))
+    x, y = local_frames(positions, padding, hist)
     lane_positions = _np(_list_parts(_column(table, "lane_positions"))[1], np.float32, (2,))
     flags = _np(flags, np.uint8)
     turn = ((flags >> FLAG_TURN_SHIFT) & 3).astype(np.int8)
@@ -411,9 +505,10 @@ def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool 
                                    _np(_list_parts(_column(table, "lane_vector_rest"))[1], np.float32, (2,)))
     pair_lane = _undelta(lane_delta, pair_ptr)
     pair_actor = _u16_values(_column(table, "lane_actor_actor"))[1].astype(np.int32)
-    lane_actor_vectors = pair_vectors(lane_positions, lane_ptr, positions[:, 19], actor_ptr, pair_ptr,
+    lane_actor_vectors = pair_vectors(lane_positions, lane_ptr, positions[:, spec.now], actor_ptr, pair_ptr,
                                       pair_lane, pair_actor) if with_pair_vectors else None
     return SceneColumns(
+        dataset=spec.name,
         seq_id=_np(_column(table, "seq_id"), np.int64),
         city=_column(table, "city").to_pylist(),
         split=opt("split", lambda c: c.to_pylist()),
@@ -432,7 +527,7 @@ def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool 
         city_positions=opt("city_positions", lambda c: _np(_list_parts(c)[1], np.float64, (2,))),
         positions=positions,
         padding_mask=padding,
-        bos_mask=_np(_list_parts(_column(table, "bos_mask"))[1], bool, (NUM_HISTORY,)),
+        bos_mask=_np(_list_parts(_column(table, "bos_mask"))[1], bool, (hist,)),
         rotate_angles=_np(angles, np.float32),
         x=x,
         y=y,
@@ -451,6 +546,8 @@ def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool 
         rows19_null=None if rows19_col is None
         else np.asarray(rows19_col.is_null().to_numpy(zero_copy_only=False), dtype=bool),
         track_ids=opt("track_ids", lambda c: c),
+        categories=opt("categories", lambda c: _np(_list_parts(c)[1], np.int8)),
+        scenario_id=opt("scenario_id", lambda c: c.to_pylist()),
     )
 
 
@@ -461,7 +558,11 @@ def concat_columns(parts: Sequence[SceneColumns]) -> SceneColumns:
     out = {}
     for f in dataclasses.fields(SceneColumns):
         values = [getattr(p, f.name) for p in parts]
-        if any(v is None for v in values):
+        if f.name == "dataset":
+            if len(set(values)) > 1:
+                raise AdmbenchError(f"cannot join scenes of several datasets ({', '.join(sorted(set(values)))})")
+            out[f.name] = values[0]
+        elif any(v is None for v in values):
             out[f.name] = None
         elif f.name.endswith("_ptr"):
             shifted, base = [values[0]], values[0][-1]
@@ -516,10 +617,13 @@ def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
             lane_actor_vectors=cols.lane_actor_vectors[e0:e1].copy(),
             rows_at_19=None if cols.rows19_null[i]
             else cols.rows_at_19[cols.rows19_ptr[i]:cols.rows19_ptr[i + 1]].copy(),
+            dataset=cols.dataset,
+            categories=None if cols.categories is None else cols.categories[a0:a1].copy(),
+            scenario_id=None if cols.scenario_id is None else cols.scenario_id[i],
         ))
     return out
 
 
-def table_to_scenes(table: pa.Table) -> list[Scene]:
+def table_to_scenes(table: pa.Table, dataset: str | None = None) -> list[Scene]:
     """The scenes of a table written by :func:`scenes_to_table`, identical to those given."""
-    return columns_to_scenes(decode_table(table))
+    return columns_to_scenes(decode_table(table, dataset=dataset))

@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
-from admbench.shards.arrow_schema import FLOAT_COLUMNS, SCHEMA, check_schema, scenes_to_table, table_to_scenes
+from admbench.shards.arrow_schema import FLOAT_COLUMNS, check_schema, scenes_to_table, table_to_scenes
 
 ZSTD_LEVEL = 3
 
@@ -110,7 +110,8 @@ def read_parquet_table(path: Path, seq_ids: Iterable[int] | None = None,
         wanted = np.unique(np.asarray(list(seq_ids), dtype=np.int64))
         groups = _row_groups_for(pf, wanted)
         if not groups:
-            return SCHEMA.empty_table() if columns is None else SCHEMA.empty_table().select(columns)
+            empty = pf.schema_arrow.empty_table()  # this file's schema (AV1: SCHEMA)
+            return empty if columns is None else empty.select(columns)
         table = pf.read_row_groups(groups, columns=columns)
         ids = table.column("seq_id").to_numpy() if "seq_id" in table.column_names else None
         if ids is None:
