@@ -42,7 +42,8 @@ from mcap.writer import CompressionType, Writer
 
 from admbench import __version__
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import NUM_HISTORY, OBJECT_TYPES, Scene
+from admbench.scene.contract import OBJECT_TYPES, Scene
+from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2
 from admbench.shards.manifest import tmp_name
 from admbench.shards.mcap_schema import (
     ACTORS_TOPIC,
@@ -61,9 +62,20 @@ from admbench.shards.mcap_schema import (
 
 SCENE_GAP_S = 1.0  # empty time between two scenes on the shard timeline
 TIMELINE_START_NS = 1_000_000_000  # the first scene starts at t = 1 s
-# box sizes (length, width, height) in metres and RGBA colours per object type (OBJECT_TYPES order)
-_BOX_SIZE = {"AV": (4.8, 2.0, 1.6), "AGENT": (4.5, 1.9, 1.5), "OTHERS": (4.2, 1.8, 1.4)}
-_COLOR = {"AV": (0.1, 0.5, 1.0, 1.0), "AGENT": (1.0, 0.2, 0.2, 1.0), "OTHERS": (0.6, 0.6, 0.6, 1.0)}
+# box sizes (length, width, height) in metres and RGBA colours per drawn type: AV1's OBJECT_TYPES
+# (an AV1 scene draws its own object types), then AV2's object types (an AV2 scene draws its AV as
+# "AV", its focal track as "AGENT" and every other track by its AV2 type)
+_BOX_SIZE = {"AV": (4.8, 2.0, 1.6), "AGENT": (4.5, 1.9, 1.5), "OTHERS": (4.2, 1.8, 1.4),
+             "vehicle": (4.2, 1.8, 1.4), "pedestrian": (0.6, 0.6, 1.7), "motorcyclist": (2.0, 0.8, 1.5),
+             "cyclist": (1.8, 0.6, 1.6), "bus": (12.0, 2.5, 3.2), "static": (1.0, 1.0, 1.0),
+             "background": (1.0, 1.0, 1.0), "construction": (1.0, 1.0, 1.0),
+             "riderless_bicycle": (1.8, 0.6, 1.0), "unknown": (1.0, 1.0, 1.0)}
+_COLOR = {"AV": (0.1, 0.5, 1.0, 1.0), "AGENT": (1.0, 0.2, 0.2, 1.0), "OTHERS": (0.6, 0.6, 0.6, 1.0),
+          "vehicle": (0.6, 0.6, 0.6, 1.0), "pedestrian": (0.2, 0.8, 0.3, 1.0), "motorcyclist": (0.9, 0.5, 0.1, 1.0),
+          "cyclist": (0.9, 0.8, 0.1, 1.0), "bus": (0.5, 0.3, 0.8, 1.0), "static": (0.4, 0.4, 0.4, 1.0),
+          "background": (0.4, 0.4, 0.4, 1.0), "construction": (0.8, 0.4, 0.0, 1.0),
+          "riderless_bicycle": (0.7, 0.7, 0.3, 1.0), "unknown": (0.5, 0.5, 0.5, 1.0)}
+_DRAWN_TYPES = OBJECT_TYPES + ARGOVERSE2.object_types
 _LANE_COLOR = (0.75, 0.75, 0.75, 1.0)
 _INTERSECTION_COLOR = (1.0, 0.7, 0.2, 1.0)
 _FUTURE_ALPHA = 0.35
@@ -153,11 +165,23 @@ def _scene_update(*entities: bytes) -> bytes:
     return b"".join(_field(2, e) for e in entities)
 
 
-_TYPE_COLORS = _color_table(7, [_COLOR[t] for t in OBJECT_TYPES]
-                            + [(*_COLOR[t][:3], _FUTURE_ALPHA) for t in OBJECT_TYPES])
+_TYPE_COLORS = _color_table(7, [_COLOR[t] for t in _DRAWN_TYPES]
+                            + [(*_COLOR[t][:3], _FUTURE_ALPHA) for t in _DRAWN_TYPES])
 # per type: the size and colour submessages of a CubePrimitive, ready to paste
-_CUBE_SIZE = np.array([_field(2, _doubles(_BOX_SIZE[t])) for t in OBJECT_TYPES], dtype="S29")
-_CUBE_COLOR = np.array([_field(3, _doubles(_COLOR[t])) for t in OBJECT_TYPES], dtype="S38")
+_CUBE_SIZE = np.array([_field(2, _doubles(_BOX_SIZE[t])) for t in _DRAWN_TYPES], dtype="S29")
+_CUBE_COLOR = np.array([_field(3, _doubles(_COLOR[t])) for t in _DRAWN_TYPES], dtype="S38")
+
+
+def _drawn_types(scene: Scene) -> np.ndarray:
+    """int64 [N] index into _DRAWN_TYPES: AV1 object types as they are; AV2 types shifted past them,
+    with the AV and the focal track drawn as AV1's AV and AGENT."""
+    types = scene.object_types.astype(np.int64)
+    if scene.dataset == ARGOVERSE1.name:
+        return types
+    types = types + len(OBJECT_TYPES)
+    types[scene.av_index] = OBJECT_TYPES.index("AV")
+    types[scene.agent_index] = OBJECT_TYPES.index("AGENT")
+    return types
 _CUBE_HEAD = bytes([8 << 3 | 2]) + _varint(136)  # SceneEntity.cubes, 136-byte CubePrimitive
 _POSE_HEAD = bytes([1 << 3 | 2, 67, 1 << 3 | 2, 27])  # pose { position { ... 27 bytes
 _ORIENT_HEAD = bytes([2 << 3 | 2, 36])  # orientation { ... 36 bytes
@@ -179,7 +203,7 @@ def _cubes(xy: np.ndarray, z: np.ndarray, yaw: np.ndarray, types: np.ndarray) ->
 
 
 def _headings(scene: Scene) -> np.ndarray:
-    """Yaw per actor and step [N, 50] in the scene frame: the last valid displacement, else rotate_angles."""
+    """Yaw per actor and step [N, S] in the scene frame: the last valid displacement, else rotate_angles."""
     pos = scene.positions.astype(np.float64)
     valid = ~scene.padding_mask
     d = np.zeros_like(pos)
@@ -213,7 +237,7 @@ def _tracks_entity(scene: Scene, t_ns: int) -> bytes:
     if len(actor) == 0:
         return _entity(t_ns, "tracks")
     seg = np.stack([scene.positions[actor, step], scene.positions[actor, step + 1]], axis=1)
-    palette = scene.object_types[actor].astype(np.int64) + len(OBJECT_TYPES) * (step + 1 >= NUM_HISTORY)
+    palette = _drawn_types(scene)[actor] + len(_DRAWN_TYPES) * (step + 1 >= scene.spec.num_history)
     colors = _TYPE_COLORS[np.repeat(palette, 2)]
     return _entity(t_ns, "tracks", [_line_list(seg, point_colors=colors, thickness=0.2)])
 
@@ -223,8 +247,8 @@ def _actor_updates(scene: Scene, steps_ns: Sequence[int]) -> list[bytes]:
     present = ~scene.padding_mask[:, : len(steps_ns)]
     step, actor = np.nonzero(present.T)  # step-major, so each step's boxes are contiguous
     yaw = _headings(scene)[actor, step]
-    types = scene.object_types[actor].astype(np.int64)
-    z = np.array([_BOX_SIZE[t][2] / 2 for t in OBJECT_TYPES])[types]
+    types = _drawn_types(scene)[actor]
+    z = np.array([_BOX_SIZE[t][2] / 2 for t in _DRAWN_TYPES])[types]
     cubes = _cubes(scene.positions[actor, step], z, yaw, types)
     ends = np.cumsum(np.bincount(step, minlength=len(steps_ns))) * _CUBE_BYTES
     starts = np.r_[0, ends[:-1]]
@@ -260,7 +284,9 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
         with open(tmp, "wb") as stream:
             writer = Writer(stream, chunk_size=1 << 30, compression=CompressionType.LZ4)
             writer.start(profile="", library=f"admbench {__version__}")
-            scene_schema = writer.register_schema(SCENE_MESSAGE, SchemaEncoding.Protobuf, scene_schema_data())
+            with_dataset = any(s.dataset != ARGOVERSE1.name for s in scenes)
+            scene_schema = writer.register_schema(SCENE_MESSAGE, SchemaEncoding.Protobuf,
+                                                  scene_schema_data(with_dataset))
             tf_schema = writer.register_schema(
                 "foxglove.FrameTransform", SchemaEncoding.Protobuf, file_descriptor_set(FrameTransform.DESCRIPTOR.file)
             )
@@ -293,6 +319,8 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
                         writer.add_message(ch_actors, t, update, t, sequence=step)
                 writer.flush()  # one chunk per scene
                 writer.add_metadata(METADATA_NAME, {
+                    **({"dataset": scene.dataset, "scenario_id": scene.scenario_id or ""}
+                       if scene.dataset != ARGOVERSE1.name else {}),
                     "index": str(index),
                     "seq_id": str(scene.seq_id),
                     "city": scene.city,

@@ -11,6 +11,11 @@ because encoding and decoding them is a memory copy (the converter writes this c
 with visualisation off), and because they keep float32 and int8 arrays exact without
 relying on how each protobuf runtime widens numbers.
 
+Datasets. Argoverse 1 scenes use message version 1, whose descriptor is unchanged (so AV1 MCAP
+shards stay byte for byte what they were). Scenes of another dataset (Argoverse 2) use version 2:
+the same fields plus ``dataset``, ``scenario_id`` and the ``categories`` tensor, appended after the
+version-1 field numbers; the dataset decides the time axis the arrays are checked against.
+
 Visualisation uses Foxglove's well-known schemas (``foxglove.SceneUpdate``,
 ``foxglove.FrameTransform``), also stored as ``FileDescriptorSet``s, so Foxglove needs no plugin.
 """
@@ -26,16 +31,18 @@ from google.protobuf.message import DecodeError, Message
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1
 
 SCENE_TOPIC = "/admbench/scene"
 LANES_TOPIC = "/scene/lanes"
 ACTORS_TOPIC = "/scene/actors"
 TF_TOPIC = "/tf"
 MAP_FRAME = "map"  # the city frame of Argoverse 1 (x east, y north, metres)
-SCENE_FRAME = "scene"  # HiVT's scene frame: AV at step 19, x along the AV heading
+SCENE_FRAME = "scene"  # HiVT's scene frame: AV at step now (19 for AV1, 49 for AV2), x along its heading
 
 SCENE_MESSAGE = "admbench.Scene"
-SCENE_MESSAGE_VERSION = 1  # bumped when the message's fields change meaning
+SCENE_MESSAGE_VERSION = 1  # bumped when the message's fields change meaning (Argoverse 1 scenes)
+DATASET_MESSAGE_VERSION = 2  # version 1 + dataset, scenario_id, categories (Argoverse 2 scenes)
 SCENE_PROTO_FILE = "admbench/scene.proto"
 METADATA_NAME = "admbench.scene"  # name of the per-scene MCAP metadata record
 
@@ -74,10 +81,14 @@ ARRAY_FIELDS: tuple[str, ...] = (
     "rows_at_19",  # optional (Scene.rows_at_19 may be None)
 )
 OPTIONAL_ARRAYS = frozenset({"y", "rows_at_19"})
+# version 2 appends these after the version-1 fields (string scalars, then tensors)
+DATASET_SCALARS: tuple[str, ...] = ("dataset", "scenario_id")
+DATASET_ARRAYS: tuple[str, ...] = ("categories",)
 
 
-def _scene_file_proto() -> descriptor_pb2.FileDescriptorProto:
-    """The descriptor of admbench/scene.proto, written out field by field."""
+def _scene_file_proto(with_dataset: bool = False) -> descriptor_pb2.FileDescriptorProto:
+    """The descriptor of admbench/scene.proto, written out field by field (version 2 with
+    ``with_dataset``)."""
     fdp = descriptor_pb2.FileDescriptorProto(name=SCENE_PROTO_FILE, package="admbench", syntax="proto3")
     t = descriptor_pb2.FieldDescriptorProto
     tensor = fdp.message_type.add(name="Tensor")
@@ -95,6 +106,13 @@ def _scene_file_proto() -> descriptor_pb2.FileDescriptorProto:
         scene.field.add(
             name=name, number=offset, type=t.TYPE_MESSAGE, type_name=".admbench.Tensor", label=t.LABEL_OPTIONAL
         )
+    if with_dataset:
+        number = len(_SCALARS) + len(ARRAY_FIELDS)
+        for offset, name in enumerate(DATASET_SCALARS, start=number + 1):
+            scene.field.add(name=name, number=offset, type=t.TYPE_STRING, label=t.LABEL_OPTIONAL)
+        for offset, name in enumerate(DATASET_ARRAYS, start=number + len(DATASET_SCALARS) + 1):
+            scene.field.add(name=name, number=offset, type=t.TYPE_MESSAGE, type_name=".admbench.Tensor",
+                            label=t.LABEL_OPTIONAL)
     return fdp
 
 
@@ -115,20 +133,21 @@ def file_descriptor_set(file: FileDescriptor) -> bytes:
     return fds.SerializeToString()
 
 
-@lru_cache(maxsize=1)
-def _scene_pool_file() -> FileDescriptor:
+@lru_cache(maxsize=2)
+def _scene_pool_file(with_dataset: bool = False) -> FileDescriptor:
     pool = descriptor_pool.DescriptorPool()
-    return pool.Add(_scene_file_proto())
+    return pool.Add(_scene_file_proto(with_dataset))
 
 
-def scene_schema_data() -> bytes:
-    """The FileDescriptorSet bytes stored as the schema of :data:`SCENE_TOPIC`."""
-    return _scene_schema_bytes()
+def scene_schema_data(with_dataset: bool = False) -> bytes:
+    """The FileDescriptorSet bytes stored as the schema of :data:`SCENE_TOPIC` (version 2: with
+    ``with_dataset``, for scenes of a dataset other than Argoverse 1)."""
+    return _scene_schema_bytes(with_dataset)
 
 
-@lru_cache(maxsize=1)
-def _scene_schema_bytes() -> bytes:
-    return file_descriptor_set(_scene_pool_file())
+@lru_cache(maxsize=2)
+def _scene_schema_bytes(with_dataset: bool = False) -> bytes:
+    return file_descriptor_set(_scene_pool_file(with_dataset))
 
 
 @lru_cache(maxsize=8)
@@ -141,9 +160,9 @@ def message_class_from_schema(schema_data: bytes, name: str = SCENE_MESSAGE) -> 
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
-def scene_message_class() -> type[Message]:
+def scene_message_class(with_dataset: bool = False) -> type[Message]:
     """The message class of :data:`SCENE_MESSAGE`, built from this module's own descriptor."""
-    return message_class_from_schema(scene_schema_data())
+    return message_class_from_schema(scene_schema_data(with_dataset))
 
 
 def _narrow(arr: np.ndarray) -> np.ndarray:
@@ -159,9 +178,11 @@ def _narrow(arr: np.ndarray) -> np.ndarray:
 
 
 def encode_scene(scene: Scene) -> bytes:
-    """Serialise a scene to an ``admbench.Scene`` message (arrays as dtype + shape + raw bytes)."""
-    msg = scene_message_class()(
-        version=SCENE_MESSAGE_VERSION,
+    """Serialise a scene to an ``admbench.Scene`` message (arrays as dtype + shape + raw bytes;
+    version 2 with the dataset fields for a scene that is not Argoverse 1)."""
+    extended = scene.dataset != ARGOVERSE1.name
+    msg = scene_message_class(extended)(
+        version=DATASET_MESSAGE_VERSION if extended else SCENE_MESSAGE_VERSION,
         seq_id=int(scene.seq_id),
         city=scene.city,
         split=scene.split,
@@ -171,7 +192,9 @@ def encode_scene(scene: Scene) -> bytes:
         agent_index=int(scene.agent_index),
         theta=float(scene.theta),
     )
-    for name in ARRAY_FIELDS:
+    if extended:
+        msg.dataset, msg.scenario_id = scene.dataset, scene.scenario_id or ""
+    for name in ARRAY_FIELDS + (DATASET_ARRAYS if extended else ()):
         arr = getattr(scene, name)
         if arr is None:
             continue
@@ -199,10 +222,14 @@ def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "sc
         msg = cls.FromString(data)
     except DecodeError as exc:
         raise AdmbenchError(f"{where}: not a valid {SCENE_MESSAGE} message ({exc})") from exc
-    if msg.version != SCENE_MESSAGE_VERSION:
-        raise AdmbenchError(f"{where}: {SCENE_MESSAGE} version {msg.version}, expected {SCENE_MESSAGE_VERSION}")
+    if msg.version not in (SCENE_MESSAGE_VERSION, DATASET_MESSAGE_VERSION):
+        raise AdmbenchError(f"{where}: {SCENE_MESSAGE} version {msg.version}, expected {SCENE_MESSAGE_VERSION} "
+                            f"or {DATASET_MESSAGE_VERSION}")
+    extended = msg.version == DATASET_MESSAGE_VERSION
+    if extended and not all(f in msg.DESCRIPTOR.fields_by_name for f in DATASET_SCALARS + DATASET_ARRAYS):
+        raise AdmbenchError(f"{where}: {SCENE_MESSAGE} version 2 without its dataset fields in the schema")
     arrays: dict[str, np.ndarray | None] = {}
-    for name in ARRAY_FIELDS:
+    for name in ARRAY_FIELDS + (DATASET_ARRAYS if extended else ()):
         if not msg.HasField(name):
             arrays[name] = None
             continue
@@ -213,7 +240,7 @@ def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "sc
         except (TypeError, ValueError) as exc:
             raise AdmbenchError(f"{where}: field {name} does not match its dtype/shape ({exc})") from exc
         arrays[name] = arr
-    missing = [n for n, a in arrays.items() if a is None and n not in OPTIONAL_ARRAYS]
+    missing = [n for n, a in arrays.items() if a is None and n not in OPTIONAL_ARRAYS | set(DATASET_ARRAYS)]
     if missing:
         raise AdmbenchError(f"{where}: fields missing: {', '.join(missing)}")
     scene = Scene(
@@ -226,6 +253,7 @@ def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "sc
         agent_index=int(msg.agent_index),
         theta=float(msg.theta),
         **arrays,  # type: ignore[arg-type]
+        **({"dataset": msg.dataset, "scenario_id": msg.scenario_id or None} if extended else {}),
     )
     scene.validate()
     return scene

@@ -323,7 +323,7 @@ def to_raw_scene(s: Av2Scenario) -> RawScene:
         seq_id=seq_id_of(s.scenario_id),
         city=s.city,
         source=s.source,
-        timestamps=np.ascontiguousarray(s.timestamps_ns[:steps], dtype=np.float64),
+        timestamps=s.timestamps_ns[:steps] * 1e-9,  # seconds, as AV1's TIMESTAMP (Scene.timestamps)
         track_ids=list(s.track_ids),
         object_types=s.object_types,
         positions=s.positions,
