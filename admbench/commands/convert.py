@@ -1,4 +1,4 @@
-"""``admbench convert``: raw Argoverse 1 -> shards; ``admbench convert merge``: join partitions.
+"""``admbench convert``: raw Argoverse 1 or 2 -> shards; ``admbench convert merge``: join partitions.
 
 A click group that runs the conversion when called without a subcommand, so the common case
 stays ``admbench convert --root R --maps M --out O`` while ``merge`` reads as its own verb.
@@ -43,10 +43,13 @@ class _ConvertGroup(click.Group):
 
 
 @click.group(cls=_ConvertGroup, invoke_without_command=True)
+@click.option("--dataset", type=click.Choice(["av1", "av2", "argoverse1", "argoverse2"]), default="av1",
+              show_default=True, help="av1: CSVs + --maps; av2: <root>/<split>/<scenario_id>/ folders (maps inside).")
 @click.option("--root", "roots", multiple=True, type=click.Path(path_type=Path),
-              help="Argoverse 1 root (folders train/data, val/data, ...) or official .tar.gz archive(s); repeatable, "
+              help="Argoverse 1 root (folders train/data, val/data, ...) or official .tar.gz archive(s); with "
+                   "--dataset av2 an Argoverse 2 root (train/, val/, test/ of scenario folders); repeatable, "
                    "and several may follow one --root.")
-@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities).")
+@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities; Argoverse 1 only).")
 @click.option("--out", type=click.Path(path_type=Path), help="Shard directory to write.")
 @click.option("--split", "splits", default=None,
               help="Comma-separated splits (train,val,test_obs,forecasting_sample or test,sample); default: all found.")
@@ -62,10 +65,11 @@ class _ConvertGroup(click.Group):
               help="fail: stop at the first bad scene; skip: convert the rest and list rejects in errors.jsonl.")
 @click.option("--overwrite", is_flag=True, help="Delete an existing run in --out and start over.")
 @click.pass_context
-def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out: Path | None, splits: str | None,
-            workers: int, shard_size: int, num_partitions: int, partition: int, formats: str, mcap_viz: bool,
-            on_error: str, overwrite: bool) -> None:
-    """Convert Argoverse 1 CSVs + HD maps to Parquet/MCAP scene shards with a manifest.
+def convert(ctx: click.Context, dataset: str, roots: tuple[Path, ...], maps: Path | None, out: Path | None,
+            splits: str | None, workers: int, shard_size: int, num_partitions: int, partition: int, formats: str,
+            mcap_viz: bool, on_error: str, overwrite: bool) -> None:
+    """Convert Argoverse 1 CSVs + HD maps (or Argoverse 2 scenario folders) to Parquet/MCAP scene
+    shards with a manifest.
 
     Rerunning the same command resumes: finished shards are verified (size + sha256) and kept.
     Extra paths after the options are taken as further roots (so `--root *.tar.gz` works).
@@ -73,13 +77,15 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
     if ctx.invoked_subcommand is not None:
         return
     roots = roots + tuple(Path(a) for a in ctx.meta.get("convert_extra_roots", []))
-    if not roots or maps is None or out is None:
-        raise click.UsageError("convert needs --root, --maps and --out (or the subcommand: merge)")
+    av2 = dataset in ("av2", "argoverse2")
+    if not roots or out is None or (maps is None and not av2):
+        raise click.UsageError("convert needs --root, --maps and --out (--dataset av2: --root and --out; "
+                               "or the subcommand: merge)")
     from admbench.convert.convert import convert as run
 
     manifest = run(roots, maps, out, splits=_csv_list(splits), workers=workers, shard_size=shard_size,
                    partition=(partition, num_partitions), formats=_csv_list(formats) or [], mcap_viz=mcap_viz,
-                   on_error=on_error, overwrite=overwrite)
+                   on_error=on_error, overwrite=overwrite, dataset=dataset)
     name = "manifest.json" if num_partitions == 1 else f"manifest.part-{partition}-of-{num_partitions}.json"
     click.echo(f"{out / name}: {_summary(manifest)}")
 

@@ -1,4 +1,5 @@
-"""``admbench convert``: Argoverse 1 CSVs (folders or official archives) -> scene shards + manifest.
+"""``admbench convert``: Argoverse 1 CSVs (folders or official archives) or Argoverse 2 scenario
+folders -> scene shards + manifest.
 
 How the work is cut and why:
 
@@ -18,6 +19,11 @@ How the work is cut and why:
   moment (``kill -9`` included) and started again redoes only unfinished shards.
 * ``on_error="fail"`` stops at the first bad scene, naming it, and never writes that shard;
   ``"skip"`` writes the shard without it and lists it in ``<split>/errors.jsonl``.
+* **Argoverse 2** (``dataset="argoverse2"``): the inputs are AV2 roots (``<split>/<scenario_id>/``)
+  and the maps come with the scenarios, so there is no ``maps`` argument and no map to load per
+  worker. The parent only lists the folders (seq id = the UUID's first 60 bits); a worker reads a
+  scenario's Parquet and map archive in place. Everything else (shards, sidecars, resume,
+  partitions, merge) is the same; the manifest and the options record the ``dataset``.
 """
 
 from __future__ import annotations
@@ -74,6 +80,7 @@ class ConvertOptions:
     radius: float = 50.0
     row_group_size: int = 1024
     limit: int | None = None  # first N scenes only (benchmarks, quick looks)
+    dataset: str = "argoverse1"  # a spec name (admbench.scene.spec); decides reader, time axis, schema
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -105,17 +112,18 @@ def normalise_splits(names: Iterable[str] | None) -> tuple[str, ...] | None:
     return tuple(s for s in SPLIT_ORDER if s in out)
 
 
-def _schema_version() -> Any:
-    from admbench.shards.arrow_schema import SCHEMA_VERSION
+def _schema_version(dataset: str = "argoverse1") -> Any:
+    from admbench.shards.arrow_schema import SCHEMA_VERSIONS
 
-    return SCHEMA_VERSION
+    return SCHEMA_VERSIONS[dataset]
 
 
-def _versions() -> dict[str, Any]:
+def _versions(dataset: str = "argoverse1") -> dict[str, Any]:
     """The on-disk format versions: shards written under other versions are not resumed."""
-    from admbench.shards.mcap_schema import SCENE_MESSAGE_VERSION
+    from admbench.shards.mcap_schema import DATASET_MESSAGE_VERSION, SCENE_MESSAGE_VERSION
 
-    return {"parquet_schema_version": _schema_version(), "mcap_scene_version": SCENE_MESSAGE_VERSION}
+    mcap = SCENE_MESSAGE_VERSION if dataset == "argoverse1" else DATASET_MESSAGE_VERSION
+    return {"parquet_schema_version": _schema_version(dataset), "mcap_scene_version": mcap}
 
 
 # --- worker side -----------------------------------------------------------------------------------
@@ -130,16 +138,28 @@ def _init_worker(hdmap: Any) -> None:
 
 def _load_maps() -> None:
     """Load every city of the worker's map now (the warm-up task), so the first shard does not wait."""
+    if _HDMAP is None:  # AV2: every scenario brings its own map
+        return
     for city in _HDMAP.available_cities():
         _HDMAP.city(city)
 
 
-def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float) -> Any:
-    """One CSV's bytes -> a validated Scene (the per-scene path every worker runs)."""
-    from admbench.datasets.argoverse1.csv_reader import read_scenario
+def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float,
+                  dataset: str = "argoverse1") -> Any:
+    """One CSV's bytes (AV1), or one scenario folder named ``name`` (AV2) -> a validated Scene (the
+    per-scene path every worker runs)."""
     from admbench.scene.frames import build_scene
 
-    raw = read_scenario(data, name=name, split=split, seq_id=seq_id)
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.load import load_scenario_folder
+
+        raw, hdmap = load_scenario_folder(name, split)
+        if raw.seq_id != seq_id:
+            raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {seq_id}", name)
+    else:
+        from admbench.datasets.argoverse1.csv_reader import read_scenario
+
+        raw = read_scenario(data, name=name, split=split, seq_id=seq_id)
     scene = build_scene(raw, hdmap, split, radius=radius)
     scene.validate()
     return scene
@@ -154,7 +174,7 @@ def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: An
         f, files[i] = files[i], None  # release each CSV's bytes as soon as it is parsed
         try:
             scenes.append(convert_scene(f.data, name=f.name, split=task.split, seq_id=f.seq_id, hdmap=hdmap,
-                                        radius=options.radius))
+                                        radius=options.radius, dataset=options.dataset))
         except Exception as exc:  # any failure of one file is that file's error, named with it
             reason = str(exc) if isinstance(exc, AdmbenchError) else f"{type(exc).__name__}: {exc}"
             if options.on_error == "fail":
@@ -197,7 +217,7 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                 shutil.rmtree(child)
             elif child.name.startswith("manifest") and child.suffix == ".json":
                 child.unlink()
-    want = {"options": {**_compatible(options.to_json()), **_versions()}, "inputs": inputs}
+    want = {"options": {**_compatible(options.to_json()), **_versions(options.dataset)}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
         if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
@@ -328,8 +348,8 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["admbench.convert.convert", "admbench.datasets.argoverse1.csv_reader",
-                                    "admbench.scene.frames", "admbench.shards.parquet",
-                                    "admbench.shards.mcap"])
+                                    "admbench.datasets.argoverse2.load", "admbench.scene.frames",
+                                    "admbench.shards.parquet", "admbench.shards.mcap"])
         return ctx
     return multiprocessing.get_context("spawn")
 
@@ -378,7 +398,7 @@ def _stream_split(source: Any, tasks: list[ShardTask], runner: _Runner, buffer_b
 
 def convert(
     roots: Sequence[Path],
-    maps: Path,
+    maps: Path | None,
     out: Path,
     *,
     splits: Iterable[str] | None = None,
@@ -394,8 +414,10 @@ def convert(
     buffer_bytes: int = BUFFER_BYTES,
     hdmap: Any = None,
     limit: int | None = None,
+    dataset: str = "argoverse1",
 ) -> dict[str, Any]:
-    """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
+    """Convert Argoverse 1 (or, with ``dataset="argoverse2"``/``"av2"``, Argoverse 2) scenes under
+    ``roots`` to shards in ``out``; return the manifest written. AV2 takes no ``maps``.
 
     ``partition=(I, P)`` converts every P-th shard starting at I and writes
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
@@ -403,9 +425,9 @@ def convert(
     :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests, benchmarks). ``limit`` keeps
     only the first ``limit`` scenes (sorted ids, splits in order), recorded in the options.
     """
-    from admbench.datasets.argoverse1.sources import discover_sources
-    from admbench.maps.hdmap import HDMap
+    from admbench.scene.spec import dataset_spec
 
+    dataset = dataset_spec(dataset).name
     if shard_size < 1:
         raise AdmbenchError(f"--shard-size must be at least 1 (got {shard_size})")
     if workers < 1:
@@ -422,24 +444,42 @@ def convert(
     for r in roots:
         if not r.exists():
             raise AdmbenchError("no such file or directory", r)
-    maps = Path(maps)
-    if not maps.is_dir():
-        raise AdmbenchError("map directory not found", maps)
     out = Path(out)
     wanted = normalise_splits(splits)
-    sources = discover_sources(roots, wanted)
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.layout import discover_av2_sources
+
+        if maps is not None:
+            raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
+        sources: dict[str, Any] = discover_av2_sources(roots, wanted)
+    else:
+        from admbench.datasets.argoverse1.sources import discover_sources
+
+        if maps is None:
+            raise AdmbenchError("Argoverse 1 conversion needs --maps (the map_files directory)")
+        maps = Path(maps)
+        if not maps.is_dir():
+            raise AdmbenchError("map directory not found", maps)
+        sources = discover_sources(roots, wanted)
     by_split = {SPLIT_ALIASES.get(k, k): v for k, v in sources.items()}
     if wanted is not None:
         missing = [s for s in wanted if s not in by_split]
         if missing:
             raise AdmbenchError(f"split(s) {', '.join(missing)} not found under {', '.join(map(str, roots))}")
     if not by_split:
-        raise AdmbenchError(f"no Argoverse 1 split found under {', '.join(map(str, roots))}")
+        raise AdmbenchError(f"no {dataset_spec(dataset).name} split found under {', '.join(map(str, roots))}")
     options = ConvertOptions(splits=tuple(s for s in SPLIT_ORDER if s in by_split), shard_size=shard_size,
-                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit)
-    inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
+                             formats=formats, mcap_viz=mcap_viz, on_error=on_error, radius=radius, limit=limit,
+                             dataset=dataset)
+    inputs = {"roots": [str(r.resolve()) for r in roots], "maps": None if maps is None else str(Path(maps).resolve())}
     started = time.perf_counter()
-    runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
+    if dataset == "argoverse2":
+        hdmap = None
+    elif hdmap is None:
+        from admbench.maps.hdmap import HDMap
+
+        hdmap = HDMap(maps)
+    runner = _Runner(workers, hdmap)
     try:
         seq_ids = {}
         listings: dict[str, dict[str, Any]] = {}
@@ -521,7 +561,8 @@ def _write_manifest(out: Path, options: ConvertOptions, inputs: dict[str, Any], 
         if part is not None:
             splits[split]["shard_indices"] = [r["index"] for r in records]
     manifest = {
-        "schema_version": _schema_version(),
+        "schema_version": _schema_version(options.dataset),
+        "dataset": options.dataset,
         **provenance(),
         "options": options.to_json(),
         "inputs": inputs,
@@ -591,7 +632,8 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
                          "shards": sorted(shards, key=lambda s: s["index"])}
     options = dict(first["options"])
     options["on_error"] = "skip" if any(m["options"]["on_error"] == "skip" for _, m in parts) else "fail"
-    manifest = {"schema_version": first["schema_version"], **provenance(), "options": options,
+    manifest = {"schema_version": first["schema_version"], "dataset": options.get("dataset", "argoverse1"),
+                **provenance(), "options": options,
                 "inputs": first.get("inputs"), "run": {"merged_from": [str(r) for r, _ in parts]},
                 "splits": splits}
     atomic_write_json(out / MANIFEST, manifest)

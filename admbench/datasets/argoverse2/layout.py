@@ -61,3 +61,62 @@ def available_splits(root: str | Path) -> list[str]:
     if not root.is_dir():
         raise AdmbenchError("AV2 root folder not found", root)
     return [s for s in SPLITS if (root / s).is_dir()]
+
+
+@dataclass(frozen=True)
+class Av2FolderRef:
+    """What the converter streams for one AV2 scenario: its seq id and folder. ``data`` is empty
+    because a worker reads the two small files in place (the parent only lists folders)."""
+
+    seq_id: int
+    name: str  # the scenario folder
+    data: bytes = b""
+
+
+class Av2SplitSource:
+    """One split of an AV2 root, ``<root>/<split>/<scenario_id>/``, in the converter's source API
+    (``split``, ``location``, ``seq_ids()``, ``iter_files(wanted)``)."""
+
+    def __init__(self, root: str | Path, split: str) -> None:
+        self.split = split
+        self.location = Path(root) / split
+        self._by_id: dict[int, Path] | None = None
+
+    def _index(self) -> dict[int, Path]:
+        if self._by_id is None:
+            from admbench.datasets.argoverse2.scenario import seq_id_of
+
+            by_id: dict[int, Path] = {}
+            for files in split_folders(self.location.parent, self.split):
+                sid = seq_id_of(files.scenario_id)
+                if sid in by_id:
+                    raise AdmbenchError(f"scenarios {by_id[sid].name} and {files.scenario_id} share seq id {sid} "
+                                        "(their UUIDs agree in the first 60 bits)", self.location)
+                by_id[sid] = files.scenario.parent
+            self._by_id = dict(sorted(by_id.items()))
+        return self._by_id
+
+    def seq_ids(self) -> list[int]:
+        return list(self._index())
+
+    def iter_files(self, wanted: set[int] | None = None):
+        for sid, folder in self._index().items():
+            if wanted is None or sid in wanted:
+                yield Av2FolderRef(sid, str(folder))
+
+    def __len__(self) -> int:
+        return len(self._index())
+
+
+def discover_av2_sources(roots: list[Path], splits: tuple[str, ...] | None = None) -> dict[str, Av2SplitSource]:
+    """{split: source} for the AV2 splits under ``roots`` (each an AV2 root holding split folders),
+    in train/val/test/sample order; a split found under two roots is an error."""
+    found: dict[str, Av2SplitSource] = {}
+    for root in roots:
+        for split in available_splits(root):
+            if splits is not None and split not in splits:
+                continue
+            if split in found:
+                raise AdmbenchError(f"split {split} found twice ({found[split].location} and {Path(root) / split})")
+            found[split] = Av2SplitSource(root, split)
+    return {s: found[s] for s in SPLITS if s in found}
