@@ -194,7 +194,8 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
         lane_actor_vectors = cat("lane_actor_vectors")
     else:  # HiVT's subtraction, on the batch's own arrays
         lane_actor_vectors = (_gather(lane_positions, lane_actor_index[0])
-                              - _gather(np.ascontiguousarray(positions[:, 19]), lane_actor_index[1]))
+                              - _gather(np.ascontiguousarray(positions[:, groups[0][0].spec.now]),
+                                        lane_actor_index[1]))
     t = torch.from_numpy
     return Batch(
         num_scenes=s,
