@@ -11,7 +11,9 @@ import click
 
 @click.command()
 @click.option("--out", required=True, type=click.Path(path_type=Path, file_okay=False),
-              help="Root to create: map_files/, train/data, val/data, test_obs/data.")
+              help="Root to create: map_files/, train/data, val/data, test_obs/data (av2: train/, val/, test/).")
+@click.option("--format", "fmt", type=click.Choice(["av1", "av2"]), default="av1", show_default=True,
+              help="av1: Argoverse 1 CSVs + city maps; av2: Argoverse 2 scenario folders (Parquet + map JSON).")
 @click.option("--scenes", default=2000, show_default=True, type=click.IntRange(min=1),
               help="Scenes over all splits.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Same seed, same bytes.")
@@ -23,9 +25,9 @@ import click
               help="Processes simulating and writing batches (output does not depend on it).")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty --out (only once the new root is complete).")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object.")
-def synth(out: Path, scenes: int, seed: int, val_fraction: float, test_fraction: float, workers: int,
+def synth(out: Path, fmt: str, scenes: int, seed: int, val_fraction: float, test_fraction: float, workers: int,
           overwrite: bool, as_json: bool) -> None:
-    """Write a synthetic city in the exact Argoverse 1 on-disk formats."""
+    """Write a synthetic city in the exact Argoverse 1 (or, --format av2, Argoverse 2) on-disk formats."""
     from admbench.datasets.synth import write_synthetic_root
     from admbench.errors import AdmbenchError
 
@@ -34,7 +36,7 @@ def synth(out: Path, scenes: int, seed: int, val_fraction: float, test_fraction:
         raise AdmbenchError(f"--val-fraction + --test-fraction = {val_fraction + test_fraction:g} exceeds 1")
     t0 = time.perf_counter()
     summary = write_synthetic_root(out, scenes, seed, (max(train, 0.0), val_fraction, test_fraction),
-                                   overwrite=overwrite, progress=not as_json, workers=workers)
+                                   overwrite=overwrite, progress=not as_json, workers=workers, fmt=fmt)
     seconds = time.perf_counter() - t0
     if as_json:
         click.echo(json.dumps(summary | {"seconds": round(seconds, 3)}))

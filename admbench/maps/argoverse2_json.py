@@ -208,7 +208,8 @@ class Av2LogMap:
             lengths.append(lens)
         flat = list(chain.from_iterable(chain.from_iterable(lines for _, lines, _ in groups)))
         try:
-            xyz = np.array(list(map(_XYZ, flat)), dtype=np.float64).reshape(-1, 3)
+            # one flat float stream (about twice as fast as np.array over a list of tuples)
+            xyz = np.fromiter(chain.from_iterable(map(_XYZ, flat)), dtype=np.float64, count=3 * len(flat)).reshape(-1, 3)
         except (KeyError, TypeError, ValueError):
             self._bad_point(groups, ids)
         if not np.isfinite(xyz).all():

@@ -8,9 +8,17 @@ Argoverse 1 root, so every reader sees the same files it would see on the real d
     <out>/val/data/<seq_id>.csv       50 timestamps
     <out>/test_obs/data/<seq_id>.csv  the first 20 timestamps only
 
+With ``fmt="av2"`` (``admbench synth --format av2``) the same city is written as an Argoverse 2
+root instead, 110 steps at 10 Hz per scenario (:mod:`.av2files`)::
+
+    <out>/train/<scenario_id>/scenario_<scenario_id>.parquet + log_map_archive_<scenario_id>.json
+    <out>/val/<scenario_id>/...
+    <out>/test/<scenario_id>/...      the first 50 steps only
+
 Modules: :mod:`.network` (road graph), :mod:`.traffic` (routes and actor kinematics),
-:mod:`.mapfiles` and :mod:`.csvfiles` (the on-disk formats). The output is a pure function of
-(scenes, seed, split fractions): the same arguments give byte-identical files.
+:mod:`.mapfiles` and :mod:`.csvfiles` (the AV1 on-disk formats), :mod:`.av2files` (AV2's). The
+output is a pure function of (format, scenes, seed, split fractions): the same arguments give
+byte-identical files.
 """
 
 from __future__ import annotations
@@ -23,13 +31,16 @@ import numpy as np
 
 from admbench.datasets.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.datasets.synth.mapfiles import write_map_files
-from admbench.datasets.synth.traffic import NUM_STEPS, route_library, simulate_batch
+from admbench.datasets.synth.traffic import AV2_ROUTES, NUM_STEPS, route_library, simulate_batch
 from admbench.errors import AdmbenchError
+from admbench.scene.spec import ARGOVERSE2
 
 SPLITS = ("train", "val", "test_obs")
 CITIES = ("PIT", "MIA")
 BATCH = 512  # scenes simulated together (fixed: it is part of what the seed means)
 OBS_STEPS = 20  # test_obs keeps the first 20 timestamps
+FORMATS = ("av1", "av2")
+AV2_SPLIT_NAMES = {"train": "train", "val": "val", "test_obs": "test"}  # AV1 split -> AV2 folder
 
 __all__ = ["write_synthetic_root", "split_counts", "CITIES", "SPLITS"]
 
@@ -56,14 +67,27 @@ def _prepare_target(out: Path, overwrite: bool) -> None:
         raise AdmbenchError("directory is not empty (pass --overwrite to replace it)", out)
 
 
-def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int]) -> tuple[str, int, int, int]:
+def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int, str]) -> tuple[str, int, int, int]:
     """Simulate and write one batch; returns (city, scenes, rows, bytes). Runs in a worker too."""
-    folder, seed, city, split_index, chunk, seq_ids, steps = task
+    folder, seed, city, split_index, chunk, seq_ids, steps, fmt = task
     city_index = CITIES.index(city)
     batch_rng = np.random.default_rng([seed, split_index, city_index, chunk])
+    if fmt == "av2":
+        return _write_av2_batch(folder, batch_rng, city, len(seq_ids), steps, area_base=int(seq_ids[0]))
     batch = simulate_batch(route_library(city), batch_rng, len(seq_ids))
     written = write_scene_files(folder, seq_ids, batch_csv_texts(batch, steps))
     return city, len(seq_ids), int(batch.valid[:, :steps].sum()), written
+
+
+def _write_av2_batch(folder: Path, rng: np.random.Generator, city: str, n: int, steps: int,
+                     area_base: int) -> tuple[str, int, int, int]:
+    from admbench.datasets.synth.av2files import scenario_ids, write_av2_batch
+
+    lib = route_library(city, **AV2_ROUTES)
+    ids = scenario_ids(rng, n)
+    batch = simulate_batch(lib, rng, n, num_steps=ARGOVERSE2.num_steps, present=ARGOVERSE2.now, uniform_time=True)
+    written = write_av2_batch(folder, batch, lib, ids, steps, area_base)
+    return city, n, int(batch.valid[:, :steps].sum()), written
 
 
 def write_synthetic_root(
@@ -75,8 +99,10 @@ def write_synthetic_root(
     overwrite: bool = False,
     progress: bool = False,
     workers: int = 1,
+    fmt: str = "av1",
 ) -> dict:
-    """Write a complete synthetic Argoverse 1 root at ``out``; returns what was written.
+    """Write a complete synthetic Argoverse 1 root (``fmt="av2"``: Argoverse 2 root) at ``out``;
+    returns what was written.
 
     ``split_fractions`` are the train / val / test_obs shares (normalised). The files depend only
     on (scenes, seed, split_fractions), not on ``workers``. Everything is written into a temporary
@@ -86,6 +112,9 @@ def write_synthetic_root(
     "map_files": [names]}``.
     """
     out = Path(out)
+    if fmt not in FORMATS:
+        raise AdmbenchError(f"unknown synth format {fmt!r} (expected one of {', '.join(FORMATS)})")
+    av2 = fmt == "av2"
     counts = split_counts(scenes, split_fractions)
     _prepare_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -98,27 +127,35 @@ def write_synthetic_root(
     city_of = rng.random(scenes) < 0.46  # True = PIT, about the real PIT / MIA mix
     summary: dict = {"root": str(out), "seed": seed, "scenes": scenes, "splits": counts,
                      "cities": dict.fromkeys(CITIES, 0), "rows": 0, "bytes": 0, "map_files": []}
+    if av2:
+        summary["format"] = "av2"
+        summary["splits"] = {AV2_SPLIT_NAMES[k]: v for k, v in counts.items()}
     tasks = []
     start = 0
     for split_index, split in enumerate(SPLITS):
         ids, pit = seq_ids[start : start + counts[split]], city_of[start : start + counts[split]]
         start += counts[split]
         steps = OBS_STEPS if split == "test_obs" else NUM_STEPS
+        folder = tmp / split / "data"
+        if av2:  # AV2: 110 steps (test: the 50 observed), one folder per scenario under <split>/
+            steps = ARGOVERSE2.num_history if split == "test_obs" else ARGOVERSE2.num_steps
+            folder = tmp / AV2_SPLIT_NAMES[split]
         for city in CITIES:
             city_ids = ids[pit] if city == "PIT" else ids[~pit]
             for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
-                tasks.append((tmp / split / "data", seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps))
+                tasks.append((folder, seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps, fmt))
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=scenes, unit="scene", desc="synth", disable=None)
     try:
-        map_dir = tmp / "map_files"
-        for city in CITIES:
-            summary["map_files"] += [p.name for p in write_map_files(city, map_dir)]
+        if not av2:  # AV2 maps come with each scenario
+            map_dir = tmp / "map_files"
+            for city in CITIES:
+                summary["map_files"] += [p.name for p in write_map_files(city, map_dir)]
         for split in SPLITS:
-            (tmp / split / "data").mkdir(parents=True, exist_ok=True)
+            (tmp / AV2_SPLIT_NAMES[split] if av2 else tmp / split / "data").mkdir(parents=True, exist_ok=True)
         if workers > 1 and len(tasks) > 1:
             import multiprocessing
 

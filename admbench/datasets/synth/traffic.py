@@ -6,6 +6,11 @@ occasional lane change on multi-lane roads) resampled every 0.5 m, so an actor i
 from one fancy-indexing interpolation. Many routes share a lane and then part at a junction, so
 the future of an actor approaching a fork is genuinely multimodal.
 
+The time axis is a parameter (``num_steps``, ``present``): Argoverse 1 scenes are 50 steps with
+the present at 19 (the defaults, unchanged bit for bit); the Argoverse 2 writer asks for 110 steps
+with the present at 49 on uniform 10 Hz timestamps, from a library of longer routes
+(:data:`AV2_ROUTES`) so that 5 s of history and 6 s of future fit on a route.
+
 Speeds are smooth closed-form profiles (cruise with slow random acceleration, brake to a stop,
 pull away from a stop line, parked), capped by a curvature speed limit that is itself smoothed so
 braking into a turn stays below ~2.5 m/s^2. Arc length is the trapezoid integral of speed over
@@ -34,6 +39,10 @@ CELL = 40.0  # m, spatial index cell
 MIN_GAP = 3.0  # m between the centres of two tracked actors
 AV_TRIES = 8  # candidate places tried for the AV
 AV, AGENT, OTHERS = 0, 1, 2  # object type codes (index into admbench.scene.OBJECT_TYPES)
+# route_library(route_len, fork margins before/after, candidate margins before/after) for AV2's
+# 11 s scenes: the AV1 values scaled by the longer history (4.9 s) and future (6 s)
+AV2_ROUTES = {"route_len": 560.0, "fork_before": 150.0, "fork_after": 170.0, "cand_before": 110.0,
+              "cand_after": 130.0}
 M_CRUISE, M_STOP, M_START, M_PARKED = 0, 1, 2, 3
 
 
@@ -120,14 +129,17 @@ def _smooth_limit(vlim: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=4)
-def route_library(city: str, num_routes: int = NUM_ROUTES, seed: int = 0) -> RouteLibrary:
-    """Build (once per process) the route library of ``city``; deterministic in ``seed``."""
+def route_library(city: str, num_routes: int = NUM_ROUTES, seed: int = 0, *, route_len: float = ROUTE_LEN,
+                  fork_before: float = 70.0, fork_after: float = 85.0, cand_before: float = 45.0,
+                  cand_after: float = 65.0) -> RouteLibrary:
+    """Build (once per process) the route library of ``city``; deterministic in ``seed``. Routes are
+    ``route_len`` m; forks and candidate places keep the given margins (m) from the route's ends."""
     net = build_network(city)
     rng = np.random.default_rng([seed, net.city_id])
     cl = net.centerlines
     lengths = net.lengths()
     road_lanes = np.flatnonzero(net.lane_junction < 0)
-    n_pts = int(round(ROUTE_LEN / DS)) + 1
+    n_pts = int(round(route_len / DS)) + 1
     xy = np.empty((num_routes, n_pts, 2))
     lane = np.empty((num_routes, n_pts), dtype=np.int32)
     stops = np.full((num_routes, MAX_STOPS), np.inf)
@@ -150,7 +162,7 @@ def route_library(city: str, num_routes: int = NUM_ROUTES, seed: int = 0) -> Rou
         total = length_l[cur]
         u = draws[r]
         step = 0
-        while total < ROUTE_LEN + 2 * DS:
+        while total < route_len + 2 * DS:
             u_change, u_side, u_exit = u[step % 256]
             step += 1
             nb = [n for n in (l_nb[cur], r_nb[cur]) if n >= 0]
@@ -198,10 +210,10 @@ def route_library(city: str, num_routes: int = NUM_ROUTES, seed: int = 0) -> Rou
     curvature = np.abs(pad[:, 2 * k :] - pad[:, : -2 * k]) / (2 * k * DS)
     vlim = _smooth_limit(np.minimum(V_MAX, np.sqrt(A_LAT / np.maximum(curvature, 1e-6))))
     # usable forks: enough route before (history, braking) and after (future)
-    ok = is_fork & (stops >= 70.0) & (stops <= ROUTE_LEN - 85.0)
+    ok = is_fork & (stops >= fork_before) & (stops <= route_len - fork_after)
     fr, fj = np.nonzero(ok)
     # candidate places every 4 m with room for 2 s of history and 3 s of future at top speed
-    arcs = np.arange(45.0, ROUTE_LEN - 65.0, 4.0)
+    arcs = np.arange(cand_before, route_len - cand_after, 4.0)
     cr = np.repeat(np.arange(num_routes), len(arcs))
     ca = np.tile(arcs, num_routes)
     cxy = xy[cr, np.round(ca / DS).astype(np.int64)]
@@ -248,11 +260,15 @@ class SceneBatch:
         return len(self.timestamps)
 
 
-def _timestamps(rng: np.random.Generator, b: int) -> np.ndarray:
-    """Log-like float seconds: ~10 Hz with +-12 ms jitter and, in some scenes, dropped frames."""
-    dt = 0.1 + rng.uniform(-0.012, 0.012, (b, NUM_STEPS - 1))
+def _timestamps(rng: np.random.Generator, b: int, num_steps: int = NUM_STEPS, uniform: bool = False) -> np.ndarray:
+    """Log-like float seconds: ~10 Hz with +-12 ms jitter and, in some scenes, dropped frames (AV1);
+    ``uniform``: exactly 10 Hz, as AV2 stores time (start, end and a count)."""
+    if uniform:
+        t0 = rng.uniform(315_966_000.0, 315_985_000.0, b)
+        return t0[:, None] + 0.1 * np.arange(num_steps)[None, :]
+    dt = 0.1 + rng.uniform(-0.012, 0.012, (b, num_steps - 1))
     gappy = rng.random(b) < 0.2  # about the real share of scenes with a gap over 0.15 s
-    where = rng.integers(0, NUM_STEPS - 1, b)
+    where = rng.integers(0, num_steps - 1, b)
     dt[np.arange(b), where] += np.where(gappy, 0.1 * rng.integers(1, 4, b), 0.0)
     t0 = rng.uniform(315_966_000.0, 315_985_000.0, b)
     return t0[:, None] + np.concatenate([np.zeros((b, 1)), np.cumsum(dt, axis=1)], axis=1)
@@ -337,7 +353,7 @@ def _conflicts(clean: np.ndarray, valid: np.ndarray, kind: np.ndarray, slot: np.
     and only the survivors are compared step by step.
     """
     na = len(kind)
-    sub = np.round(np.linspace(0, NUM_STEPS - 1, 16)).astype(np.int64)  # every ~0.33 s
+    sub = np.round(np.linspace(0, clean.shape[1] - 1, 16)).astype(np.int64)  # 16 steps spread over the scene
     x = clean[:, sub, 0].astype(np.float32)  # [A, 16]; float32 is ample for a 3 m test
     y = clean[:, sub, 1].astype(np.float32)
     seen = np.ascontiguousarray(valid[:, sub])
@@ -368,10 +384,12 @@ def _conflicts(clean: np.ndarray, valid: np.ndarray, kind: np.ndarray, slot: np.
     return out & (kind == OTHERS)
 
 
-def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: float = 0.06) -> SceneBatch:
-    """Simulate ``b`` scenes of ``lib``'s city: AGENT at a fork, AV nearby, OTHERS around the AV."""
-    ts = _timestamps(rng, b)
-    tau_s = ts - ts[:, PRESENT : PRESENT + 1]  # [B, T], 0 at the present
+def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: float = 0.06, *,
+                   num_steps: int = NUM_STEPS, present: int = PRESENT, uniform_time: bool = False) -> SceneBatch:
+    """Simulate ``b`` scenes of ``lib``'s city: AGENT at a fork, AV nearby, OTHERS around the AV.
+    ``num_steps`` timestamps with the present at step ``present`` (AV1 defaults: 50, 19)."""
+    ts = _timestamps(rng, b, num_steps, uniform_time)
+    tau_s = ts - ts[:, present : present + 1]  # [B, T], 0 at the present
     n_tracks = np.clip(np.round(rng.lognormal(np.log(54.0), 0.6, b)), 6, 200).astype(np.int64)
     first = np.concatenate([[0], np.cumsum(n_tracks)[:-1]])
     na = int(n_tracks.sum())
@@ -401,7 +419,7 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     t_pull = np.maximum(rng.uniform(2.5, 4.5, na), 1.5 * v0 / 3.0)
     tau_p = rng.uniform(-1.5, 1.5, na)
 
-    v = np.zeros((na, NUM_STEPS))
+    v = np.zeros((na, num_steps))
     sel = mode == M_CRUISE
     t = tau[sel]
     v[sel] = v0[sel, None] + a0[sel, None] * t + amp[sel, None] * (
@@ -416,13 +434,13 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     # --- places: AGENT at a fork, AV near the AGENT, OTHERS near the AV ---------------------------
     route = np.zeros(na, dtype=np.int64)
     base_arc = np.zeros(na)
-    anchor = np.full(na, PRESENT, dtype=np.int64)
+    anchor = np.full(na, present, dtype=np.int64)
     f = rng.integers(0, len(lib.fork_route), b)
     route[agent] = lib.fork_route[f]
     fork_arc = lib.fork_arc[f]
     am = mode[agent]
     gap = rng.uniform(1.0, 4.0, b)
-    fut = _travel(v[agent], tau_s, np.full(b, PRESENT))[:, -1]
+    fut = _travel(v[agent], tau_s, np.full(b, present))[:, -1]
     ahead = np.where(rng.random(b) < 0.85, rng.uniform(0.0, 0.85, b) * fut, -rng.uniform(0.0, 4.0, b))
     agent_arc = np.where(am == M_CRUISE, fork_arc - ahead, 0.0)
     # brake so that the car comes to rest `gap` before the junction entry (anchored at the last step)
@@ -434,21 +452,21 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     done = v0[agent] * t_pull[agent] * _start_done(u_0)
     agent_arc = np.where(am == M_START, fork_arc - gap + done, agent_arc)
     base_arc[agent] = agent_arc
-    anchor[agent] = np.where(am == M_STOP, NUM_STEPS - 1, np.where(am == M_START, 0, PRESENT))
+    anchor[agent] = np.where(am == M_STOP, num_steps - 1, np.where(am == M_START, 0, present))
     agent_xy = lib.position(route[agent][:, None], agent_arc[:, None] + _travel(v[agent], tau_s, anchor[agent]))
-    agent_now = agent_xy[:, PRESENT]
+    agent_now = agent_xy[:, present]
 
     # the AV: one of AV_TRIES candidate places near the AGENT whose (uncapped) track keeps 5 m
     # from the AGENT's; the AV and the AGENT are never dropped, so they must not collide
     _, cand_r, cand_s = lib.sample_near(rng, np.repeat(agent_now, AV_TRIES, axis=0), np.ones(b * AV_TRIES, np.int64))
     cand_r, cand_s = cand_r.reshape(b, AV_TRIES), cand_s.reshape(b, AV_TRIES)
-    av_travel = _travel(v[first], tau_s, np.full(b, PRESENT))
+    av_travel = _travel(v[first], tau_s, np.full(b, present))
     cand_xy = lib.position(cand_r[..., None], cand_s[..., None] + av_travel[:, None, :])  # [B, K, T, 2]
     clearance = np.linalg.norm(cand_xy - agent_xy[:, None], axis=-1).min(axis=-1)  # [B, K]
     clear = clearance > 5.0
     # among the clear ones, the one nearest a log-normal target distance (real median ~24 m)
     target = rng.lognormal(np.log(24.0), 0.6, b)
-    now_gap = np.linalg.norm(cand_xy[:, :, PRESENT] - agent_now[:, None], axis=-1)
+    now_gap = np.linalg.norm(cand_xy[:, :, present] - agent_now[:, None], axis=-1)
     score = np.where(clear, np.abs(now_gap - target[:, None]), np.inf)
     pick = np.where(clear.any(axis=1), score.argmin(axis=1), clearance.argmax(axis=1))
     av_r, av_s = cand_r[np.arange(b), pick], cand_s[np.arange(b), pick]
@@ -471,16 +489,16 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
         clean[parked] += right * rng.uniform(3.0, 3.6, len(parked))[:, None, None]
 
     # --- which rows exist -------------------------------------------------------------------------
-    on_route = (s >= 0.0) & (s <= ROUTE_LEN)
+    on_route = (s >= 0.0) & (s <= (lib.xy.shape[1] - 1) * DS)
     rel = clean - clean[first][scene]
     seen = np.hypot(rel[..., 0], rel[..., 1]) <= rng.uniform(45.0, 85.0, na)[:, None]
-    steps = np.arange(NUM_STEPS)[None, :]
+    steps = np.arange(num_steps)[None, :]
     # like real logs, most OTHERS are tracked for part of the scene only: enter late, leave early, or both
     cut = rng.random(na)[:, None]
-    k_in = rng.integers(1, 45, na)[:, None]
-    k_len = (2 + 46 * rng.random(na) ** 2).astype(np.int64)[:, None]  # skewed short, like real tracks
-    window = np.where(cut < 0.22, True, (steps >= np.where(cut < 0.5, 0, k_in)) & (steps < np.where(cut < 0.5, k_len, np.where(cut < 0.78, k_in + k_len, NUM_STEPS))))
-    h0 = rng.integers(0, NUM_STEPS - 6, na)[:, None]
+    k_in = rng.integers(1, num_steps - 5, na)[:, None]
+    k_len = (2 + (num_steps - 4) * rng.random(na) ** 2).astype(np.int64)[:, None]  # skewed short, like real tracks
+    window = np.where(cut < 0.22, True, (steps >= np.where(cut < 0.5, 0, k_in)) & (steps < np.where(cut < 0.5, k_len, np.where(cut < 0.78, k_in + k_len, num_steps))))
+    h0 = rng.integers(0, num_steps - 6, na)[:, None]
     holes = (rng.random(na) < 0.05)[:, None] & (steps >= h0) & (steps < h0 + rng.integers(2, 7, na)[:, None])
     valid = on_route & seen & window & ~holes
     valid[kind != OTHERS] = True
@@ -505,7 +523,7 @@ def simulate_batch(lib: RouteLibrary, rng: np.random.Generator, b: int, noise: f
     # does the AGENT's future pass a fork (a junction entry with >= 2 exits) between steps 19 and 49?
     sa = s[agent]
     ra = route[agent]
-    agent_fork = (lib.is_fork[ra] & (lib.stops[ra] > sa[:, PRESENT, None]) & (lib.stops[ra] <= sa[:, -1, None])).any(axis=1)
+    agent_fork = (lib.is_fork[ra] & (lib.stops[ra] > sa[:, present, None]) & (lib.stops[ra] <= sa[:, -1, None])).any(axis=1)
 
     idx = np.flatnonzero(keep)
     remap = np.cumsum(keep) - 1
