@@ -13,7 +13,7 @@ import pytest
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
-from admbench.convert.convert import convert
+from admbench.convert.convert import ConvertOptions, convert
 from admbench.datasets.argoverse2.load import load_scenario_folder
 from admbench.errors import AdmbenchError
 from admbench.scene.frames import build_scene
@@ -23,6 +23,8 @@ from admbench.shards.mcap import read_mcap_scenes, write_mcap_shard
 from admbench.shards.mcap_schema import message_class_from_schema, scene_schema_data
 from admbench.shards.parquet import read_parquet_shard, write_parquet_shard
 from tests.av2_support import real_av2_root, real_cases
+
+AV2 = ConvertOptions(dataset="av2", progress=False)
 
 
 def _real_scenes() -> list:
@@ -45,7 +47,7 @@ def _assert_same(a, b) -> None:
 
 def test_convert_real_av2_root(tmp_path: Path) -> None:
     root = real_av2_root()
-    manifest = convert([root], None, tmp_path / "out", dataset="av2", progress=False)
+    manifest = convert([root], None, tmp_path / "out", AV2)
     assert manifest["dataset"] == "argoverse2" and manifest["schema_version"] == schema.AV2_SCHEMA_VERSION
     assert manifest["options"]["dataset"] == "argoverse2"
     assert {s: v["num_scenes"] for s, v in manifest["splits"].items()} == {"train": 1, "val": 1, "test": 1,
@@ -70,14 +72,14 @@ def test_convert_real_av2_root(tmp_path: Path) -> None:
 def test_convert_refuses_maps_and_skips_bad_folders(tmp_path: Path) -> None:
     root = real_av2_root()
     with pytest.raises(AdmbenchError, match="carry their own maps"):
-        convert([root], root, tmp_path / "o1", dataset="av2")
+        convert([root], root, tmp_path / "o1", AV2)
     copy = tmp_path / "av2"
     shutil.copytree(root / "train", copy / "train")
     (folder,) = list((copy / "train").iterdir())
     (folder / f"log_map_archive_{folder.name}.json").write_text("{broken")
     with pytest.raises(AdmbenchError, match="not valid JSON"):
-        convert([copy], None, tmp_path / "o2", dataset="av2")
-    manifest = convert([copy], None, tmp_path / "o3", dataset="av2", on_error="skip")
+        convert([copy], None, tmp_path / "o2", AV2)
+    manifest = convert([copy], None, tmp_path / "o3", ConvertOptions(dataset="av2", on_error="skip"))
     assert manifest["splits"]["train"]["num_errors"] == 1
 
 
@@ -141,7 +143,7 @@ def test_mcap_av2_opens_as_foxglove(tmp_path: Path) -> None:
 def test_loader_batches_on_the_av2_axis(tmp_path: Path) -> None:
     from admbench.data.reader import SceneLoader
 
-    convert([real_av2_root()], None, tmp_path / "out", dataset="av2", splits=["train", "val"], progress=False)
+    convert([real_av2_root()], None, tmp_path / "out", ConvertOptions(dataset="av2", splits=("train", "val"), progress=False))
     batch = next(iter(SceneLoader(tmp_path / "out", "val", batch_size=1)))
     assert batch.x.shape[1:] == (50, 2) and batch.y.shape[1:] == (60, 2) and batch.positions.shape[1] == 110
     (scene,) = read_parquet_shard(next((tmp_path / "out" / "val").glob("*.parquet")))

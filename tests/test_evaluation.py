@@ -13,9 +13,13 @@ import torch
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.evaluation.evaluate import EvalOptions, evaluate, predict, score, write_eval_outputs
+from admbench.evaluation.evaluate import EvalOptions, evaluate
+from admbench.evaluation.outputs import write_eval_outputs
+from admbench.evaluation.score import score
+from admbench.inference.predict import predict
 from admbench.models.base import Forecast, ForecastModel, rotation_matrices
 from admbench.models.random_scene import random_scenes
+from tests.helpers.maps import NoLanes
 
 OFFSETS = torch.tensor([3.0, 0.0, 1.0, 2.0, 4.0, 5.0])  # metres, along the actor's local x axis
 PROBS = torch.tensor([0.4, 0.05, 0.2, 0.15, 0.1, 0.1])  # ranked: 3 m, 1 m, 2 m, 4 m, 5 m, 0 m
@@ -33,22 +37,6 @@ class Oracle(ForecastModel):
         traj = local[:, None].repeat(1, k, 1, 1)
         traj[..., 0] += OFFSETS[:k].view(1, k, 1)
         return Forecast(actor_index=idx, trajectories=traj, probabilities=PROBS[:k].expand(len(idx), k).clone())
-
-
-class NoLanes:
-    """A city map with no lanes (build_scene keeps such a scene) and drivable area where x > limit."""
-
-    def __init__(self, limit: float = -np.inf) -> None:
-        self.limit = limit
-
-    def lane_rows_in_boxes(self, xy, radius):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-
-    def on_drivable_area(self, xy: np.ndarray) -> np.ndarray:
-        return xy[:, 0] > self.limit
-
-    def __getitem__(self, city: str) -> NoLanes:
-        return self
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +148,7 @@ def test_zoo_model_end_to_end(scenes) -> None:
 def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real_maps: Path, tmp_path: Path) -> None:
     """On the five real sample scenes: city-frame metrics equal scene-frame ones (HiVT's y), DAC runs on
     the real raster, and noise through the real map's framing is seeded and leaves the truth clean."""
-    from admbench.convert.convert import convert
+    from admbench.convert.convert import ConvertOptions, convert
     from admbench.data.batch import collate
     from admbench.maps.hdmap import HDMap
     from admbench.metrics.argoverse1 import forecasting_metrics
@@ -168,7 +156,8 @@ def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real
     from admbench.models.zoo import build_model
     from admbench.shards.catalog import iter_shard_scenes
 
-    convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards", formats=("parquet",), progress=False)
+    convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards",
+            ConvertOptions(formats=("parquet",), progress=False))
     scenes = list(iter_shard_scenes(tmp_path / "shards", "sample"))
     assert len(scenes) == 5
     cv, hd = build_model("cv"), HDMap(real_maps)
@@ -188,3 +177,18 @@ def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real
     clean = evaluate(cv, scenes, EvalOptions())
     np.testing.assert_array_equal(noisy.predictions.ground_truth, clean.predictions.ground_truth)
     assert noisy.summary["metrics"]["K=1"]["minFDE"] != clean.summary["metrics"]["K=1"]["minFDE"]
+
+
+def test_a_model_with_another_radius_than_its_shards_is_refused(tmp_path: Path) -> None:
+    """The shards keep lanes within the radius they were converted with; a model configured with
+    another radius would silently see lanes cut there, so loading it against them is refused."""
+    from admbench.inference.load import check_fits_shards, load_model_or_baseline
+    from admbench.models.zoo import build_model
+
+    (tmp_path / "manifest.json").write_text(json.dumps({"options": {"radius": 30.0}}))
+    with pytest.raises(AdmbenchError, match=r"manifest.json: model 'adm' uses a lane radius of 50 m but these "
+                                            r"shards were converted with radius 30 m"):
+        check_fits_shards(build_model("adm", {"hidden": 16}), tmp_path)
+    check_fits_shards(build_model("adm", {"hidden": 16, "radius": 30.0}), tmp_path)  # same radius: fine
+    model, meta = load_model_or_baseline("cv", "cpu", shards=tmp_path)  # no lanes, no radius: fine
+    assert meta["checkpoint"] is None and model.name == "cv"

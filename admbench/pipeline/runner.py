@@ -34,7 +34,6 @@ from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
 
 MARKERS = ".pipeline"
-TABLE_NAMES = ("inference-time", "accuracy", "ablation", "robustness")
 PUBLISHED_SUFFIXES = (".md", ".csv", ".png")  # what goes from work/tables to out/tables
 
 
@@ -59,10 +58,9 @@ class PipelineResult:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
-    os.replace(tmp, path)
+    from admbench.core.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
 
 
 class _Steps:
@@ -254,11 +252,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
 
     def convert() -> dict[str, Any]:
+        from admbench.convert.convert import ConvertOptions
         from admbench.convert.convert import convert as run_convert
 
-        man = run_convert([root], maps, shards, splits=("train", "val", "test"), workers=workers,
-                          formats=("parquet",), mcap_viz=False, progress=False,
-                          overwrite=redo_shards and shards.is_dir())
+        opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
+                              progress=False, overwrite=redo_shards and shards.is_dir())
+        man = run_convert([root], maps, shards, opts)
         return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()}}
 
     steps.run("convert", [shards / "manifest.json"], convert, clear=False)
@@ -345,12 +344,13 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     h5 = work / "submission" / "test.h5"
 
     def submission() -> dict[str, Any]:
-        from admbench.evaluation.evaluate import EvalOptions, write_submission_for_checkpoint
+        from admbench.inference.options import PredictOptions
         from admbench.shards.catalog import manifest_seq_ids
         from admbench.submission.argoverse1_h5 import validate_submission
+        from admbench.submission.predict import write_submission_for_checkpoint
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
-                                        opts=EvalOptions(device=device, seed=prof.seed))
+                                        opts=PredictOptions(device=device, seed=prof.seed))
         expected = manifest_seq_ids(shards, "test")
         problems = validate_submission(h5, expected, num_modes=6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
@@ -368,11 +368,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     files = [renders / f"val-{i}.png" for i in ids] + ([renders / f"val-{ids[0]}.mcap"] if prof.render_mcap else [])
 
     def render_all() -> dict[str, Any]:
+        from admbench.inference.options import PredictOptions
         from admbench.render import render_checkpoint
 
         for f in files:
-            render_checkpoint(adm2, shards, int(f.stem.split("-", 1)[1]), f, split="val", seed=prof.seed,
-                              device=device)
+            render_checkpoint(adm2, shards, int(f.stem.split("-", 1)[1]), f, split="val",
+                              opts=PredictOptions(seed=prof.seed, device=device, batch_size=1))
         return {"files": [str(f) for f in files]}
 
     steps.run("render", files, render_all)

@@ -25,6 +25,7 @@ from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 NUM_HISTORY = ARGOVERSE1.num_history
 NUM_FUTURE = ARGOVERSE1.num_future
 NUM_STEPS = ARGOVERSE1.num_steps
+RADIUS = 50.0  # metres: HiVT's local radius (lanes kept near actors; lane-actor and actor-actor edges)
 OBJECT_TYPES = ARGOVERSE1.object_types  # AV1's object_types hold indices into this tuple
 TURN_DIRECTIONS = ("NONE", "LEFT", "RIGHT")  # turn_directions holds indices (HiVT: 0, 1, 2)
 # av2.datasets.motion_forecasting.data_schema.TrackCategory values (index = value)

@@ -43,7 +43,7 @@ import dataclasses
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import Scene
+from admbench.scene.contract import RADIUS, Scene
 from admbench.scene.raw import RawScene
 from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 
@@ -155,7 +155,7 @@ def local_frames(positions: np.ndarray, padding_mask: np.ndarray,
     return hist, fut.astype(_F32, copy=False)
 
 
-def build_scene(raw: RawScene, city_map, split: str, radius: float = 50.0) -> Scene:
+def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> Scene:
     """Frame one raw scene as HiVT's ``process_argoverse`` does (see the module docstring), on the
     time axis of ``raw.dataset``'s spec.
 
