@@ -117,7 +117,8 @@ def read_av2_scenario(path: str | Path, *, split: str = "train") -> Av2Scenario:
         raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})", name)
     file_id = scenario_id_from_name(path)
     try:
-        table = pq.read_table(path)
+        with pq.ParquetFile(path) as pf:  # cheaper than read_table's dataset machinery for one small file
+            table = pf.read()
     except FileNotFoundError:
         raise AdmbenchError("scenario file not found", name) from None
     except (OSError, pa.ArrowException) as exc:
