@@ -46,7 +46,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex
+from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
 
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")  # av2.map.lane_segment.LaneType
 LANE_MARK_TYPES: tuple[str, ...] = (  # av2.map.lane_segment.LaneMarkType, declaration order
@@ -258,17 +258,7 @@ class Av2LogMap:
 
     def row_of(self, lane_ids: np.ndarray | list[int] | int, *, strict: bool = True) -> np.ndarray:
         """Rows of lane ids (vectorised). Unknown ids raise KeyError, or give -1 if not strict."""
-        ids = np.asarray(lane_ids, dtype=np.int64)
-        if self.num_lanes == 0:
-            if strict and ids.size:
-                raise KeyError(f"lane id {ids.ravel()[0]} is not in {self.name}")
-            return np.full(ids.shape, -1, dtype=np.int64)
-        srt = self.lane_ids[self._sorted_ids]
-        pos = np.minimum(np.searchsorted(srt, ids), len(srt) - 1)
-        found = srt[pos] == ids
-        if strict and not found.all():
-            raise KeyError(f"lane id {ids[~found].ravel()[0]} is not in {self.name}")
-        return np.where(found, self._sorted_ids[pos], -1)
+        return rows_of_ids(self.lane_ids, self._sorted_ids, lane_ids, strict=strict, where=self.name)
 
     def centerline(self, row: int) -> np.ndarray:
         """float64 [n, 3] JSON centerline of lane row ``row`` (a view)."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from admbench.errors import AdmbenchError
 from admbench.maps.argoverse1_xml import TURN_NAMES, XmlLanes, read_vector_map
-from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex
+from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
 
 CITY_IDS: dict[str, int] = {"PIT": 10314, "MIA": 10316}
 TURN_NONE, TURN_LEFT, TURN_RIGHT = 0, 1, 2
@@ -168,13 +168,7 @@ class CityMap:
 
     def row_of(self, lane_ids: np.ndarray | list[int] | int, *, strict: bool = True) -> np.ndarray:
         """Table rows of lane ids (vectorised). Unknown ids raise KeyError, or give -1 if not strict."""
-        ids = np.asarray(lane_ids, dtype=np.int64)
-        srt = self.lane_ids[self._sorted_ids]
-        pos = np.minimum(np.searchsorted(srt, ids), len(srt) - 1)
-        found = srt[pos] == ids
-        if strict and not found.all():
-            raise KeyError(f"lane id {ids[~found].ravel()[0]} is not in the {self.name} map")
-        return np.where(found, self._sorted_ids[pos], -1)
+        return rows_of_ids(self.lane_ids, self._sorted_ids, lane_ids, strict=strict, where=f"the {self.name} map")
 
     def centerline(self, row: int) -> np.ndarray:
         """float64 [n, 2] centerline of table row ``row`` (a view)."""

@@ -163,3 +163,21 @@ class LaneBoxIndex:
         rows = self.cell_rows[idx]
         key = np.sort(q[hit] * len(self.bboxes) + rows[hit])
         return qid[key // len(self.bboxes)], key % len(self.bboxes)
+
+
+def rows_of_ids(lane_ids: np.ndarray, order: np.ndarray, wanted: np.ndarray | list[int] | int, *,
+                strict: bool, where: str) -> np.ndarray:
+    """Rows of ``wanted`` lane ids in a table whose ``lane_ids[order]`` is sorted (vectorised; one
+    definition for the AV1 city map and the AV2 scenario map). Unknown ids raise KeyError naming
+    ``where``, or give -1 if not strict."""
+    ids = np.asarray(wanted, dtype=np.int64)
+    if len(lane_ids) == 0:
+        if strict and ids.size:
+            raise KeyError(f"lane id {ids.ravel()[0]} is not in {where}")
+        return np.full(ids.shape, -1, dtype=np.int64)
+    srt = lane_ids[order]
+    pos = np.minimum(np.searchsorted(srt, ids), len(srt) - 1)
+    found = srt[pos] == ids
+    if strict and not found.all():
+        raise KeyError(f"lane id {ids[~found].ravel()[0]} is not in {where}")
+    return np.where(found, order[pos], -1)
