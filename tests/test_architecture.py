@@ -126,7 +126,7 @@ def flow_violations() -> tuple[list[str], set[str]]:
 
 def test_the_checker_sees_relative_and_lazy_imports() -> None:
     """The import reader itself: lazy (function-level), relative and TYPE_CHECKING imports are found."""
-    assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors"}
+    assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors", "scene"}
     code = ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from admbench.render import render\n"
             "def f():\n    from admbench.models.zoo import build_model\n\nfrom .frames import build_scene\n")
     got = sorted((name, room) for _, name, room in imports_of(code, "admbench.scene"))
@@ -187,8 +187,8 @@ CONCEPTS = {
                        ("metrics/argoverse1.py",)),
     "lane radius 50 m": (r"\b50\.0\b(?!\s*\*)", ("scene/contract.py", "datasets/synth/network.py")),
     "split aliases": (r"[\"'](forecasting_sample|test_obs)[\"']\s*:\s*[\"'](sample|test)[\"']", ("scene/splits.py",)),
-    "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d",
-                                ("scene/contract.py",)),
+    "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d"
+                                r"|\bnum_(history|future)=\d", ("scene/contract.py", "scene/spec.py")),
     "model.predict outside inference": (r"\.predict\(", ("inference/", "models/")),
     "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),

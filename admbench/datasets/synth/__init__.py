@@ -35,13 +35,13 @@ from admbench.datasets.synth.traffic import AV2_ROUTES, NUM_STEPS, route_library
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_HISTORY
 from admbench.scene.spec import ARGOVERSE2
+from admbench.scene.splits import split_name
 
 SPLITS = ("train", "val", "test_obs")
 CITIES = ("PIT", "MIA")
 BATCH = 512  # scenes simulated together (fixed: it is part of what the seed means)
 OBS_STEPS = NUM_HISTORY  # test_obs keeps the observed timestamps only
 FORMATS = ("av1", "av2")
-AV2_SPLIT_NAMES = {"train": "train", "val": "val", "test_obs": "test"}  # AV1 split -> AV2 folder
 
 __all__ = ["write_synthetic_root", "split_counts", "CITIES", "SPLITS"]
 
@@ -130,7 +130,7 @@ def write_synthetic_root(
                      "cities": dict.fromkeys(CITIES, 0), "rows": 0, "bytes": 0, "map_files": []}
     if av2:
         summary["format"] = "av2"
-        summary["splits"] = {AV2_SPLIT_NAMES[k]: v for k, v in counts.items()}
+        summary["splits"] = {split_name(k): v for k, v in counts.items()}
     tasks = []
     start = 0
     for split_index, split in enumerate(SPLITS):
@@ -140,7 +140,7 @@ def write_synthetic_root(
         folder = tmp / split / "data"
         if av2:  # AV2: 110 steps (test: the 50 observed), one folder per scenario under <split>/
             steps = ARGOVERSE2.num_history if split == "test_obs" else ARGOVERSE2.num_steps
-            folder = tmp / AV2_SPLIT_NAMES[split]
+            folder = tmp / split_name(split)  # AV2 folders are the shard split names (test_obs -> test)
         for city in CITIES:
             city_ids = ids[pit] if city == "PIT" else ids[~pit]
             for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
@@ -156,7 +156,7 @@ def write_synthetic_root(
             for city in CITIES:
                 summary["map_files"] += [p.name for p in write_map_files(city, map_dir)]
         for split in SPLITS:
-            (tmp / AV2_SPLIT_NAMES[split] if av2 else tmp / split / "data").mkdir(parents=True, exist_ok=True)
+            (tmp / split_name(split) if av2 else tmp / split / "data").mkdir(parents=True, exist_ok=True)
         if workers > 1 and len(tasks) > 1:
             import multiprocessing
 

@@ -12,7 +12,7 @@ types and values follow the official format (:data:`admbench.datasets.argoverse2
 * heading is the route's tangent at the actor's place (the direction of its lane), velocity the
   central difference of the noise-free track over the 0.1 s steps.
 
-The map archive holds the lane segments whose box comes within :data:`MAP_RADIUS` of the AV's
+The map archive holds the lane segments whose box comes within :data:`MAP_MARGIN` of the AV's
 drive (as the real archives hold the lanes around the log; 50 m gives archives of about the
 real files' size, ~100 KB): the synthetic centerline (rounded to
 cm, as the real files are), boundaries 1.75 m to either side, mark types from the neighbours
@@ -43,7 +43,7 @@ from admbench.maps.argoverse2_json import map_archive_name
 from admbench.scene.spec import ARGOVERSE2
 
 CITY_NAMES = {"PIT": "pittsburgh", "MIA": "miami"}
-MAP_RADIUS = 50.0  # m (L-inf) around the box of the AV's positions: ~100 KB archives, as the real ones
+MAP_MARGIN = 50  # m (L-inf) around the box of the AV's positions: archives of about the real files' size
 FOCAL, SCORED, UNSCORED, FRAGMENT = 3, 2, 1, 0
 UNSCORED_MIN_STEPS = 30
 _SCHEMA = pa.schema([pa.field(name, t) for name, t in COLUMNS.items()])
@@ -101,11 +101,11 @@ def _map_text(city: str, rows: np.ndarray, area_id: int) -> str:
 
 
 def _map_rows(city: str, batch: SceneBatch) -> list[np.ndarray]:
-    """Per scene: the lanes whose box is within MAP_RADIUS (L-inf) of the AV's box over the scene."""
+    """Per scene: the lanes whose box is within MAP_MARGIN (L-inf) of the AV's box over the scene."""
     _, boxes = _lane_json(city)
     av = np.flatnonzero(batch.kind == AV)
     av_xy = batch.clean[av]  # [B, T, 2], one AV per scene in scene order
-    lo, hi = av_xy.min(axis=1) - MAP_RADIUS, av_xy.max(axis=1) + MAP_RADIUS
+    lo, hi = av_xy.min(axis=1) - MAP_MARGIN, av_xy.max(axis=1) + MAP_MARGIN
     near = ((boxes[None, :, 0] <= hi[:, None, 0]) & (boxes[None, :, 2] >= lo[:, None, 0])
             & (boxes[None, :, 1] <= hi[:, None, 1]) & (boxes[None, :, 3] >= lo[:, None, 1]))
     return [np.flatnonzero(row) for row in near]
