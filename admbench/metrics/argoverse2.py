@@ -38,10 +38,11 @@ from __future__ import annotations
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.metrics.argoverse1 import prune
+from admbench.metrics.argoverse1 import MISS_THRESHOLD, prune
+from admbench.scene.spec import ARGOVERSE2
 
-HORIZON = 60  # AV2: 50 observed + 60 future steps at 10 Hz
-MISS_THRESHOLD = 2.0  # av2's compute_is_missed_prediction default, the leaderboard setting
+HORIZON = ARGOVERSE2.num_future  # AV2: 50 observed + 60 future steps at 10 Hz
+# MISS_THRESHOLD (2.0 m, from metrics.argoverse1) is also av2's compute_is_missed_prediction default
 MAX_GUESSES = 6
 LEADERBOARD_KS = (6, 1)
 

@@ -32,10 +32,11 @@ import numpy as np
 
 from admbench.core.atomic import write_atomic
 from admbench.errors import AdmbenchError
+from admbench.scene.spec import ARGOVERSE2
 
 SUBMISSION_COLUMNS = ("scenario_id", "track_id", "probability", "predicted_trajectory_x", "predicted_trajectory_y")
 ANNOTATION_COLUMNS = ("scenario_id", "track_id", "is_focal_track", "gt_trajectory_x", "gt_trajectory_y")
-HORIZON = 60
+HORIZON = ARGOVERSE2.num_future  # 60 steps at 10 Hz
 NUM_MODES = 6
 # av2's __post_init__ accepts a sum s when np.isclose(1, s): |s - 1| <= atol + rtol * |s|
 ISCLOSE_RTOL, ISCLOSE_ATOL = 1e-5, 1e-8
