@@ -51,12 +51,16 @@ class ScenePrediction:
     sampler: str | None = None
 
 
-def predict_scene(model: ForecastModel, scene: Scene, k: int = 6, sampler: str | None = None,
-                  steps: int | None = None, seed: int = 2022, device: str = "cpu") -> ScenePrediction:
-    """The AGENT's K forecasts for one scene (seeded), in the scene frame, by descending probability."""
-    opts = PredictOptions(k=k, sampler=sampler, steps=steps, seed=seed, device=device, batch_size=1)
+def predict_scene(model: ForecastModel, scene: Scene, opts: PredictOptions | None = None,
+                  **fields: object) -> ScenePrediction:
+    """The AGENT's K forecasts for one scene (seeded), in the scene frame, by descending probability.
+
+    ``opts`` (default :class:`PredictOptions`), with ``fields`` replaced (e.g. ``k=6, seed=7``)."""
+    from dataclasses import replace
+
+    opts = replace(opts or PredictOptions(batch_size=1), **fields)
     traj, probs = predict_agent(model, scene, opts)
-    return ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), sampler)
+    return ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)
 
 
 # --- geometry in the chosen frame ----------------------------------------------------------------
@@ -235,16 +239,15 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     from dataclasses import replace
 
     from admbench.core.device import resolve_device
-    from admbench.data.reader import load_scenes
     from admbench.inference.load import load_model_or_baseline
+    from admbench.shards.shardset import ShardSet
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))
     opts.check()
-    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shards)
-    (scene,) = load_scenes(shards, split, [int(seq_id)])
-    traj, probs = predict_agent(model, scene, opts)
-    pred = ScenePrediction(scene, traj, probs, getattr(model, "name", type(model).__name__), opts.sampler)
-    return render(pred, out, frame=frame)
+    shardset = ShardSet.open(shards)
+    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
+    (scene,) = shardset.load_scenes(split, [int(seq_id)])
+    return render(predict_scene(model, scene, opts), out, frame=frame)

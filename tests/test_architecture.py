@@ -42,10 +42,7 @@ FLOW: list[tuple[str, ...]] = [
 ]
 # Imports against the flow that another task is removing: file -> (imported module, why). The test
 # fails once such an import is gone, so this list cannot go stale.
-KNOWN_EXCEPTIONS: dict[str, tuple[str, str]] = {
-    "admbench/shards/catalog.py": ("admbench.data.reader", "temporary home of the split catalogue; ShardSet "
-                                   "(task shards) replaces it"),
-}
+KNOWN_EXCEPTIONS: dict[str, tuple[str, str]] = {}
 RANK = {room: i for i, rooms in enumerate(FLOW) for room in rooms}
 MAX_SHARE = 0.25  # no room may hold more than this share of the package's lines
 
@@ -221,26 +218,41 @@ def test_the_one_definitions_exist() -> None:
 
 
 def test_option_defaults_live_on_the_dataclasses() -> None:
-    """The click layer restates no default of an options dataclass (e.g. ``--shard-size`` 512)."""
+    """The click layer restates no default, help text or choice of an options dataclass: each flag
+    of convert, eval, submit, render and train is built from its field (train's are layered: no click
+    default, the help states the dataclass's)."""
+    import dataclasses
+
     import click
 
     from admbench.commands.convert import convert
     from admbench.commands.eval import eval_
+    from admbench.commands.render import render
+    from admbench.commands.submit import submit
+    from admbench.commands.train import train
     from admbench.convert.convert import ConvertOptions
     from admbench.inference.options import PredictOptions
+    from admbench.training.config import TrainConfig
 
-    for command, cls in ((convert, ConvertOptions), (eval_, PredictOptions)):
+    checked = 0
+    for command, cls, layered in ((convert, ConvertOptions, False), (eval_, PredictOptions, False),
+                                  (submit, PredictOptions, False), (render, PredictOptions, False),
+                                  (train, TrainConfig, True)):
         params = {p.name: p for p in command.params if isinstance(p, click.Option)}
-        for f in __import__("dataclasses").fields(cls):
-            if not f.metadata.get("cli"):
+        for f in dataclasses.fields(cls):
+            if f.name not in params:  # eval and convert expose every CLI field, the others a subset
+                full = command in (eval_, convert)
+                assert not (full and f.metadata.get("cli")), f"{cls.__name__}.{f.name} has no flag on {command.name}"
                 continue
-            assert f.name in params, f"{cls.__name__}.{f.name} has no flag on {command.name}"
-            default = params[f.name].default
+            param, checked = params[f.name], checked + 1
             want = ",".join(f.default) if isinstance(f.default, tuple) else f.default
-            assert default == want, f"{command.name} {params[f.name].opts[0]}: default {default!r} != {want!r}"
-            assert params[f.name].help == f.metadata["help"]
-    assert not grep(r"default=512\b|DEFAULT_SHARD_SIZE", exclude_comments=True) or all(
-        "convert/convert.py" in h for h in grep(r"default=512\b|DEFAULT_SHARD_SIZE"))
+            assert param.default == (None if layered else want), f"{command.name} {param.opts[0]}: {param.default!r}"
+            assert param.help.startswith(f.metadata["help"]), f"{command.name} {param.opts[0]}: help restated"
+            if "choices" in f.metadata:
+                assert tuple(param.type.choices) == f.metadata["choices"]
+    assert checked > 30
+    stray = _only_in(grep(r"default=512\b|DEFAULT_SHARD_SIZE"), "convert/convert.py")
+    assert not stray, "the shard size's default is restated:\n" + "\n".join(stray)
 
 
 def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> None:
@@ -267,7 +279,17 @@ def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> N
     }
     for message, args in runs.items():
         res = CliRunner().invoke(cli, args)
-        # the CLI maps the field to the flag and ends in one line, exit 2 (admbench.cli)
-        assert res.exit_code == 2, res.output
-        assert res.output.strip().splitlines() == [f"admbench: error: {message}"], res.output
+        assert res.exit_code == 2 and res.output.strip().splitlines() == [f"admbench: error: {message}"], res.output
     assert not list((tmp_path).glob("o*")), "nothing may be written for a bad option"
+
+
+def test_the_sampler_choices_are_the_models_samplers() -> None:
+    """``--sampler``'s choices (inference.options.SAMPLERS, kept torch-free for the CLI) are exactly
+    the samplers the zoo defines, so a new sampler cannot be left out of the flags."""
+    from admbench.inference.options import SAMPLERS
+    from admbench.models import samplers
+
+    defined = {cls.name for cls in vars(samplers).values()
+               if isinstance(cls, type) and issubclass(cls, samplers.Sampler) and cls is not samplers.Sampler
+               and isinstance(getattr(cls, "name", None), str)}
+    assert set(SAMPLERS) == defined

@@ -154,11 +154,11 @@ def test_real_sample_city_frame_equals_local_frame_and_dac(real_root: Path, real
     from admbench.metrics.argoverse1 import forecasting_metrics
     from admbench.models.base import local_to_scene
     from admbench.models.zoo import build_model
-    from admbench.shards.catalog import iter_shard_scenes
+    from admbench.shards.shardset import ShardSet
 
     convert([real_root / "forecasting_sample"], real_maps, tmp_path / "shards",
             ConvertOptions(formats=("parquet",), progress=False))
-    scenes = list(iter_shard_scenes(tmp_path / "shards", "sample"))
+    scenes = list(ShardSet.open(tmp_path / "shards").iter_scenes("sample"))
     assert len(scenes) == 5
     cv, hd = build_model("cv"), HDMap(real_maps)
     res = evaluate(cv, scenes, EvalOptions(agents="all"), city_map=hd)
@@ -183,11 +183,13 @@ def test_a_model_with_another_radius_than_its_shards_is_refused(tmp_path: Path) 
     """The shards keep lanes within the radius they were converted with; a model configured with
     another radius would silently see lanes cut there, so loading it against them is refused."""
     from admbench.inference.load import check_fits_shards, load_model_or_baseline
+    from admbench.models.random_scene import random_scene
     from admbench.models.zoo import build_model
+    from admbench.shards.write import write_shard_set
 
-    (tmp_path / "manifest.json").write_text(json.dumps({"options": {"radius": 30.0}}))
-    with pytest.raises(AdmbenchError, match=r"manifest.json: model 'adm' uses a lane radius of 50 m but these "
-                                            r"shards were converted with radius 30 m"):
+    rng = np.random.default_rng(0)
+    write_shard_set(tmp_path, {"train": [random_scene(rng, 3, 4, seq_id=1, radius=30.0)]}, radius=30.0)
+    with pytest.raises(AdmbenchError, match=r"model 'adm' was configured with radius 50.0 \(shards: 30.0\)"):
         check_fits_shards(build_model("adm", {"hidden": 16}), tmp_path)
     check_fits_shards(build_model("adm", {"hidden": 16, "radius": 30.0}), tmp_path)  # same radius: fine
     model, meta = load_model_or_baseline("cv", "cpu", shards=tmp_path)  # no lanes, no radius: fine

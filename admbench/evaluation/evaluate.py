@@ -80,17 +80,19 @@ def evaluate_checkpoint(
     ``per_actor.parquet``, ``summary.json`` and ``summary.md`` there."""
     from admbench.core.progress import progress_bar
     from admbench.maps.load import load_city_maps
-    from admbench.shards.catalog import iter_shard_scenes, split_size
+    from admbench.shards.shardset import ShardSet
 
     opts = opts or PredictOptions()
+    opts.check()  # a bad option is reported before any file is opened
     opts.device = resolve_device(opts.device)
-    model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shards)
+    shardset = ShardSet.open(shards)
+    model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
     city_map = load_city_maps(maps)
-    total = split_size(shards, split)
+    total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
-        total = min(total, opts.max_scenes) if total is not None else opts.max_scenes
+        total = min(total, opts.max_scenes)
     with progress_bar(total, f"eval {split}") as bar:
-        result = evaluate(model, iter_shard_scenes(shards, split), opts, city_map=city_map, progress=bar.update)
+        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update)
     result.summary.update(_provenance(checkpoint, meta, shards, split, maps, command, opts.device))
     if out is not None:
         write_eval_outputs(result, Path(out))

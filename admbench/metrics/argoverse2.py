@@ -42,7 +42,8 @@ from admbench.metrics.argoverse1 import MISS_THRESHOLD, prune
 from admbench.scene.spec import ARGOVERSE2
 
 HORIZON = ARGOVERSE2.num_future  # AV2: 50 observed + 60 future steps at 10 Hz
-# MISS_THRESHOLD (2.0 m, from metrics.argoverse1) is also av2's compute_is_missed_prediction default
+# MISS_THRESHOLD (2.0 m) is av2's compute_is_missed_prediction default and the leaderboard setting, the
+# same value as Argoverse 1's: one definition, in metrics.argoverse1.
 MAX_GUESSES = 6
 LEADERBOARD_KS = (6, 1)
 
