@@ -123,7 +123,7 @@ def flow_violations() -> tuple[list[str], set[str]]:
 
 def test_the_checker_sees_relative_and_lazy_imports() -> None:
     """The import reader itself: lazy (function-level), relative and TYPE_CHECKING imports are found."""
-    assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors"}
+    assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors", "scene"}
     code = ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from admbench.render import render\n"
             "def f():\n    from admbench.models.zoo import build_model\n\nfrom .frames import build_scene\n")
     got = sorted((name, room) for _, name, room in imports_of(code, "admbench.scene"))
@@ -184,8 +184,8 @@ CONCEPTS = {
                        ("metrics/argoverse1.py",)),
     "lane radius 50 m": (r"\b50\.0\b(?!\s*\*)", ("scene/contract.py", "datasets/synth/network.py")),
     "split aliases": (r"[\"'](forecasting_sample|test_obs)[\"']\s*:\s*[\"'](sample|test)[\"']", ("scene/splits.py",)),
-    "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d",
-                                ("scene/contract.py",)),
+    "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d"
+                                r"|\bnum_(history|future)=\d", ("scene/contract.py", "scene/spec.py")),
     "model.predict outside inference": (r"\.predict\(", ("inference/", "models/")),
     "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
@@ -285,11 +285,14 @@ def test_library_errors_name_the_field_and_the_cli_the_flag(tmp_path: Path) -> N
 
 def test_the_sampler_choices_are_the_models_samplers() -> None:
     """``--sampler``'s choices (inference.options.SAMPLERS, kept torch-free for the CLI) are exactly
-    the samplers the zoo defines, so a new sampler cannot be left out of the flags."""
+    the names ``models.samplers.make_sampler`` knows plus the one-step student's, and every Sampler
+    class is reachable by one of them, so a new sampler cannot be left out of the flags."""
     from admbench.inference.options import SAMPLERS
     from admbench.models import samplers
+    from admbench.models.student import StudentConfig
 
-    defined = {cls.name for cls in vars(samplers).values()
+    classes = {cls.name for cls in vars(samplers).values()
                if isinstance(cls, type) and issubclass(cls, samplers.Sampler) and cls is not samplers.Sampler
                and isinstance(getattr(cls, "name", None), str)}
-    assert set(SAMPLERS) == defined
+    assert classes <= set(samplers.SAMPLER_NAMES)
+    assert set(SAMPLERS) == set(samplers.SAMPLER_NAMES) | {StudentConfig().sampler}

@@ -1,4 +1,4 @@
-"""``admbench convert``: raw Argoverse 1 -> shards; ``admbench convert merge``: join partitions.
+"""``admbench convert``: raw Argoverse 1 or 2 -> shards; ``admbench convert merge``: join partitions.
 
 A click group that runs the conversion when called without a subcommand, so the common case
 stays ``admbench convert --root R --maps M --out O`` while ``merge`` reads as its own verb.
@@ -43,14 +43,16 @@ class _ConvertGroup(click.Group):
 
 @click.group(cls=_ConvertGroup, invoke_without_command=True)
 @click.option("--root", "roots", multiple=True, type=click.Path(path_type=Path),
-              help="Argoverse 1 root (folders train/data, val/data, ...) or official .tar.gz archive(s); repeatable, "
+              help="Argoverse 1 root (folders train/data, val/data, ...) or official .tar.gz archive(s); with "
+                   "--dataset av2 an Argoverse 2 root (train/, val/, test/ of scenario folders); repeatable, "
                    "and several may follow one --root.")
-@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities).")
+@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities; Argoverse 1 only).")
 @click.option("--out", type=click.Path(path_type=Path), help="Shard directory to write.")
 @click_options(ConvertOptions)
 @click.pass_context
 def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out: Path | None, **options: Any) -> None:
-    """Convert Argoverse 1 CSVs + HD maps to Parquet/MCAP scene shards with a manifest.
+    """Convert Argoverse 1 CSVs + HD maps (or, --dataset av2, Argoverse 2 scenario folders) to
+    Parquet/MCAP scene shards with a manifest.
 
     Rerunning the same command resumes: finished shards are verified (size + sha256) and kept.
     Extra paths after the options are taken as further roots (so `--root *.tar.gz` works).
@@ -58,8 +60,10 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
     if ctx.invoked_subcommand is not None:
         return
     roots = roots + tuple(Path(a) for a in ctx.meta.get("convert_extra_roots", []))
-    if not roots or maps is None or out is None:
-        raise click.UsageError("convert needs --root, --maps and --out (or the subcommand: merge)")
+    av2 = options.get("dataset") in ("av2", "argoverse2")
+    if not roots or out is None or (maps is None and not av2):
+        raise click.UsageError("convert needs --root, --maps and --out (--dataset av2: --root and --out; "
+                               "or the subcommand: merge)")
     from admbench.convert.convert import convert as run
 
     opts = pop_options(ConvertOptions, options)

@@ -1,4 +1,5 @@
-"""``admbench convert``: Argoverse 1 CSVs (folders or official archives) -> scene shards + manifest.
+"""``admbench convert``: Argoverse 1 CSVs (folders or official archives) or Argoverse 2 scenario
+folders -> scene shards + manifest.
 
 How the work is cut and why:
 
@@ -18,6 +19,11 @@ How the work is cut and why:
   moment (``kill -9`` included) and started again redoes only unfinished shards.
 * ``on_error="fail"`` stops at the first bad scene, naming it, and never writes that shard;
   ``"skip"`` writes the shard without it and lists it in ``<split>/errors.jsonl``.
+* **Argoverse 2** (``dataset="av2"``): the inputs are AV2 roots (``<split>/<scenario_id>/``) and
+  the maps come with the scenarios, so there is no ``maps`` argument and no map to load per
+  worker. The parent only lists the folders (seq id = the UUID's first 60 bits); a worker reads a
+  scenario's Parquet and map archive in place. Everything else (shards, sidecars, resume,
+  partitions, merge) is the same; the manifest and the recorded options carry the ``dataset``.
 """
 
 from __future__ import annotations
@@ -65,7 +71,9 @@ DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0
 
 ON_ERROR = ("fail", "skip")
 # the options that decide the bytes of the output: recorded in the manifest as ``options``, in this order
-RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius", "row_group_size", "limit")
+RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius", "row_group_size", "limit",
+            "dataset")
+DATASETS = ("av1", "av2", "argoverse1", "argoverse2")
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,8 @@ class ConvertOptions:
                                cli=False)
     progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
+    dataset: str = option("argoverse1", "av1: Argoverse 1 CSVs + --maps; av2: Argoverse 2 roots "
+                          "(<split>/<scenario_id>/ folders, maps inside).", choices=DATASETS)
 
     def check(self) -> None:
         """Reject values that cannot convert, naming the field."""
@@ -111,6 +121,8 @@ class ConvertOptions:
             raise OptionError("on_error", f"must be fail or skip (got {self.on_error!r})")
         if self.limit is not None and self.limit < 1:
             raise OptionError("limit", f"must be at least 1 (got {self.limit})")
+        if self.dataset not in DATASETS:
+            raise OptionError("dataset", f"must be one of {', '.join(DATASETS)} (got {self.dataset!r})")
 
     def to_json(self) -> dict[str, Any]:
         """The recorded options, as the manifest stores them."""
@@ -139,17 +151,18 @@ def normalise_splits(names: Iterable[str] | None) -> tuple[str, ...] | None:
     return tuple(s for s in SPLIT_ORDER if s in out)
 
 
-def _schema_version() -> Any:
-    from admbench.shards.arrow_schema import SCHEMA_VERSION
+def _schema_version(dataset: str = "argoverse1") -> Any:
+    from admbench.shards.arrow_schema import SCHEMA_VERSIONS
 
-    return SCHEMA_VERSION
+    return SCHEMA_VERSIONS[dataset]
 
 
-def _versions() -> dict[str, Any]:
+def _versions(dataset: str = "argoverse1") -> dict[str, Any]:
     """The on-disk format versions: shards written under other versions are not resumed."""
-    from admbench.shards.mcap_schema import SCENE_MESSAGE_VERSION
+    from admbench.shards.mcap_schema import DATASET_MESSAGE_VERSION, SCENE_MESSAGE_VERSION
 
-    return {"parquet_schema_version": _schema_version(), "mcap_scene_version": SCENE_MESSAGE_VERSION}
+    mcap = SCENE_MESSAGE_VERSION if dataset == "argoverse1" else DATASET_MESSAGE_VERSION
+    return {"parquet_schema_version": _schema_version(dataset), "mcap_scene_version": mcap}
 
 
 # --- worker side -----------------------------------------------------------------------------------
@@ -164,16 +177,28 @@ def _init_worker(hdmap: Any) -> None:
 
 def _load_maps() -> None:
     """Load every city of the worker's map now (the warm-up task), so the first shard does not wait."""
+    if _HDMAP is None:  # AV2: every scenario brings its own map
+        return
     for city in _HDMAP.available_cities():
         _HDMAP.city(city)
 
 
-def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float) -> Any:
-    """One CSV's bytes -> a validated Scene (the per-scene path every worker runs)."""
-    from admbench.datasets.argoverse1.csv_reader import read_scenario
+def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float,
+                  dataset: str = "argoverse1") -> Any:
+    """One CSV's bytes (AV1), or one scenario folder named ``name`` (AV2) -> a validated Scene (the
+    per-scene path every worker runs)."""
     from admbench.scene.frames import build_scene
 
-    raw = read_scenario(data, name=name, split=split, seq_id=seq_id)
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.load import load_scenario_folder
+
+        raw, hdmap = load_scenario_folder(name, split)
+        if raw.seq_id != seq_id:
+            raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {seq_id}", name)
+    else:
+        from admbench.datasets.argoverse1.csv_reader import read_scenario
+
+        raw = read_scenario(data, name=name, split=split, seq_id=seq_id)
     scene = build_scene(raw, hdmap, split, radius=radius)
     scene.validate()
     return scene
@@ -188,7 +213,7 @@ def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: An
         f, files[i] = files[i], None  # release each CSV's bytes as soon as it is parsed
         try:
             scenes.append(convert_scene(f.data, name=f.name, split=task.split, seq_id=f.seq_id, hdmap=hdmap,
-                                        radius=options.radius))
+                                        radius=options.radius, dataset=options.dataset))
         except Exception as exc:  # any failure of one file is that file's error, named with it
             reason = str(exc) if isinstance(exc, AdmbenchError) else f"{type(exc).__name__}: {exc}"
             if options.on_error == "fail":
@@ -231,7 +256,7 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                 shutil.rmtree(child)
             elif child.name.startswith("manifest") and child.suffix == ".json":
                 child.unlink()
-    want = {"options": {**_compatible(options.to_json()), **_versions()}, "inputs": inputs}
+    want = {"options": {**_compatible(options.to_json()), **_versions(options.dataset)}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
         if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
@@ -362,6 +387,7 @@ def _mp_context() -> multiprocessing.context.BaseContext:
     if "forkserver" in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["admbench.convert.convert", "admbench.datasets.argoverse1.csv_reader",
+                                    "admbench.datasets.argoverse2.load",
                                     "admbench.scene.frames", "admbench.shards.parquet",
                                     "admbench.shards.mcap"])
         return ctx
@@ -412,24 +438,26 @@ def _stream_split(source: Any, tasks: list[ShardTask], runner: _Runner, buffer_b
 
 def convert(
     roots: Sequence[Path],
-    maps: Path,
+    maps: Path | None,
     out: Path,
     options: ConvertOptions | None = None,
     *,
     hdmap: Any = None,
 ) -> dict[str, Any]:
-    """Convert Argoverse 1 scenes under ``roots`` to shards in ``out``; return the manifest written.
+    """Convert Argoverse 1 (``options.dataset`` av2: Argoverse 2) scenes under ``roots`` to shards in
+    ``out``; return the manifest written. Argoverse 2 takes no ``maps`` (None).
 
     ``options.partition`` of ``num_partitions`` converts every P-th shard starting at I and writes
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
     ``hdmap`` reuses an already opened :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests,
     benchmarks). Errors in ``options`` name the field (:class:`~admbench.errors.OptionError`).
     """
-    from admbench.datasets.argoverse1.sources import discover_sources
-    from admbench.maps.hdmap import HDMap
+    from admbench.scene.spec import dataset_spec
 
     options = options or ConvertOptions()
     options.check()
+    options = replace(options, dataset=dataset_spec(options.dataset).name)
+    dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
     overwrite, progress, buffer_bytes = options.overwrite, options.progress, options.buffer_bytes
     partition = (options.partition, options.num_partitions)
@@ -438,23 +466,40 @@ def convert(
     for r in roots:
         if not r.exists():
             raise AdmbenchError("no such file or directory", r)
-    maps = Path(maps)
-    if not maps.is_dir():
-        raise AdmbenchError("map directory not found", maps)
     out = Path(out)
     wanted = normalise_splits(options.splits)
-    sources = discover_sources(roots, wanted)
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.layout import discover_av2_sources
+
+        if maps is not None:
+            raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
+        sources: dict[str, Any] = discover_av2_sources(roots, wanted)
+    else:
+        from admbench.datasets.argoverse1.sources import discover_sources
+
+        if maps is None:
+            raise AdmbenchError("Argoverse 1 conversion needs --maps (the map_files directory)")
+        maps = Path(maps)
+        if not maps.is_dir():
+            raise AdmbenchError("map directory not found", maps)
+        sources = discover_sources(roots, wanted)
     by_split = {canonical_split(k): v for k, v in sources.items()}
     if wanted is not None:
         missing = [s for s in wanted if s not in by_split]
         if missing:
             raise AdmbenchError(f"split(s) {', '.join(missing)} not found under {', '.join(map(str, roots))}")
     if not by_split:
-        raise AdmbenchError(f"no Argoverse 1 split found under {', '.join(map(str, roots))}")
+        raise AdmbenchError(f"no {dataset} split found under {', '.join(map(str, roots))}")
     options = replace(options, splits=tuple(s for s in SPLIT_ORDER if s in by_split), formats=formats)
-    inputs = {"roots": [str(r.resolve()) for r in roots], "maps": str(maps.resolve())}
+    inputs = {"roots": [str(r.resolve()) for r in roots], "maps": None if maps is None else str(maps.resolve())}
     started = time.perf_counter()
-    runner = _Runner(workers, hdmap if hdmap is not None else HDMap(maps))
+    if dataset == "argoverse2":
+        hdmap = None
+    elif hdmap is None:
+        from admbench.maps.hdmap import HDMap
+
+        hdmap = HDMap(maps)
+    runner = _Runner(workers, hdmap)
     try:
         seq_ids = {}
         listings: dict[str, dict[str, Any]] = {}
@@ -536,7 +581,8 @@ def _write_manifest(out: Path, options: ConvertOptions, inputs: dict[str, Any], 
         if part is not None:
             splits[split]["shard_indices"] = [r["index"] for r in records]
     manifest = {
-        "schema_version": _schema_version(),
+        "schema_version": _schema_version(options.dataset),
+        "dataset": options.dataset,
         **provenance(),
         "options": options.to_json(),
         "inputs": inputs,
@@ -606,7 +652,8 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
                          "shards": sorted(shards, key=lambda s: s["index"])}
     options = dict(first["options"])
     options["on_error"] = "skip" if any(m["options"]["on_error"] == "skip" for _, m in parts) else "fail"
-    manifest = {"schema_version": first["schema_version"], **provenance(), "options": options,
+    manifest = {"schema_version": first["schema_version"], "dataset": options.get("dataset", "argoverse1"),
+                **provenance(), "options": options,
                 "inputs": first.get("inputs"), "run": {"merged_from": [str(r) for r, _ in parts]},
                 "splits": splits}
     atomic_write_json(out / MANIFEST, manifest)

@@ -32,7 +32,7 @@ def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, 
 
     ``radius`` is the one the scenes were framed with (recorded, and checked against models).
     Each split is sorted by seq id and cut into shards of ``shard_size`` scenes, as convert does."""
-    from admbench.shards.arrow_schema import SCHEMA_VERSION
+    from admbench.shards.arrow_schema import SCHEMA_VERSIONS, scenes_dataset
     from admbench.shards.mcap import write_mcap_shard
     from admbench.shards.parquet import write_parquet_shard
 
@@ -61,6 +61,7 @@ def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, 
                          "num_shards_planned": len(records), "shards": records}
     options = {"splits": list(scenes), "shard_size": shard_size, "formats": list(formats), "mcap_viz": mcap_viz,
                "on_error": "fail", "radius": float(radius), "row_group_size": row_group_size, "limit": None}
-    atomic_write_json(root / MANIFEST, {"schema_version": SCHEMA_VERSION, **provenance(), "options": options,
-                                        "inputs": {"scenes": "in memory"}, "splits": splits})
+    dataset = scenes_dataset([s for items in scenes.values() for s in items]).name
+    atomic_write_json(root / MANIFEST, {"schema_version": SCHEMA_VERSIONS[dataset], "dataset": dataset, **provenance(),
+                                        "options": options, "inputs": {"scenes": "in memory"}, "splits": splits})
     return ShardSet.open(root)
