@@ -65,6 +65,7 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
     disturbed by other processes."""
     import torch
 
+    from admbench.bench.timing_worker import component_split
     from admbench.core.provenance import machine_description
     from admbench.data.batch import collate
     from admbench.errors import AdmbenchError
@@ -79,10 +80,7 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
     gen = torch.Generator(device=device).manual_seed(seed)
     results: dict[str, dict[str, float]] = {}
     for spec in samplers:
-        name, _, steps_s = spec.partition("-")
-        if name not in ("ddpm", "ddim", "adm") or not steps_s.isdigit():
-            raise AdmbenchError(f"sampler spec {spec!r} should look like ddpm-1000, ddim-50 or adm-5")
-        steps = int(steps_s)
+        name, steps = _spec(spec)
         if name == "ddpm" and steps != model.config.diffusion_steps:
             raise AdmbenchError(f"ddpm runs all {model.config.diffusion_steps} steps, not {steps}")
         if name == "adm" and steps != model.config.gamma:
@@ -97,11 +95,95 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
         results[spec] = {"median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)),
                          "min_ms": float(ms.min()),
                          "steps": steps, "repeats": int(ms.size)}
-    return {"machine": machine_description(), "device": device,
+    split = component_split(model, batch, k, gen, warmup) if any(s.startswith("adm-") for s in samplers) else {}
+    import os
+
+    return {"machine": machine_description(), "device": device, "split_ms": split,
+            "load_avg_1m": round(os.getloadavg()[0], 2),
             "scene": {"seq_id": int(scene.seq_id), "actors": scene.num_actors, "lanes": scene.num_lanes,
                       "lane_actor_pairs": int(scene.lane_actor_index.shape[1]),
                       "source": "synthetic" if shards is None else str(scene.source)},
             "hidden": hidden, "k": k, "results": results}
+
+
+def _spec(spec: str) -> tuple[str, int]:
+    name, _, steps_s = spec.partition("-")
+    if name not in ("ddpm", "ddim", "adm") or not steps_s.isdigit():
+        from admbench.errors import AdmbenchError
+
+        raise AdmbenchError(f"sampler spec {spec!r} should look like ddpm-1000, ddim-50 or adm-5")
+    return name, int(steps_s)
+
+
+def run_side_by_side(baseline: Path, hidden: int = 128, k: int = 6, actors: int = 33, lanes: int = 450,
+                     repeats: int = 30, warmup: int = 3, slow_repeats: int = 3, rounds: int = 6,
+                     samplers: tuple[str, ...] = DEFAULT_SAMPLERS, threads: int | None = None,
+                     seed: int = 0) -> dict[str, object]:
+    """This checkout against ``baseline`` (another checkout's root), each in its own process,
+    synthetic scene, CPU: every sampler's calls are split into ``rounds`` blocks that alternate
+    between the two (which goes first alternates too), so both see the same load; the component
+    split is taken ``rounds`` times each way. Returns medians per side and their ratios."""
+    import os
+
+    from admbench.bench.baseline import interleaved, pair
+    from admbench.core.provenance import machine_description
+
+    load = [os.getloadavg()[0]]
+    workers = pair(baseline, threads)
+    try:
+        setup = {"hidden": hidden, "k": k, "actors": actors, "lanes": lanes, "seed": seed}
+        for w in workers:
+            w.call("setup_inference", **setup)
+        results: dict[str, dict[str, float]] = {}
+        for spec in samplers:
+            name, steps = _spec(spec)
+            slow = steps > 100
+            r = min(rounds, slow_repeats) if slow else rounds  # a slow sampler: one call per round
+            n = 1 if slow else max(1, repeats // rounds)
+            per = interleaved(workers, r, "time_inference", sampler=name, steps=steps,
+                              warmup=0 if slow else warmup, n=n)
+            row: dict[str, float] = {"steps": steps, "repeats": n * r}
+            for side, blocks in zip(("now", "base"), per):
+                wall = np.concatenate([b["wall"] for b in blocks])
+                cpu = np.concatenate([b["cpu"] for b in blocks])
+                row[f"{side}_median_ms"] = float(np.median(wall))
+                row[f"{side}_min_ms"] = float(wall.min())
+                row[f"{side}_cpu_ms"] = float(np.median(cpu))
+            row["ratio"] = row["now_median_ms"] / row["base_median_ms"]
+            results[spec] = row
+            load.append(os.getloadavg()[0])
+        splits = interleaved(workers, rounds, "split_inference", warmup=1)
+        split = {part: {"now": float(np.median([s[part] for s in splits[0]])),
+                        "base": float(np.median([s[part] for s in splits[1]]))} for part in splits[0][0]}
+    finally:
+        for w in workers:
+            w.close()
+    load.append(os.getloadavg()[0])
+    return {"machine": machine_description(), "device": "cpu", "baseline": str(baseline), "hidden": hidden,
+            "k": k, "actors": actors, "lanes": lanes, "threads": threads, "rounds": rounds, "results": results,
+            "split_ms": split, "load_avg_1m": [round(x, 2) for x in load]}
+
+
+def _print_side_by_side(out: dict) -> None:  # noqa: ANN001
+    import json
+
+    click.echo(f"machine: {json.dumps(out['machine'])}  device: cpu, threads {out['threads']}")
+    click.echo(f"synthetic scene, {out['actors']} actors, {out['lanes']} lane segments; hidden {out['hidden']}, "
+               f"K {out['k']}, AGENT only; baseline {out['baseline']}; {out['rounds']} interleaved rounds")
+    res = out["results"]
+    now_adm = res.get("adm-5", {}).get("now_median_ms")
+    base_adm = res.get("adm-5", {}).get("base_median_ms")
+    click.echo(f"{'sampler':>10s} {'base ms':>9s} {'now ms':>9s} {'now/base':>9s} {'base CPU':>9s} {'now CPU':>9s} "
+               f"{'base xADM':>9s} {'now xADM':>9s} {'n':>4s}")
+    for spec, r in res.items():
+        bx = f"{r['base_median_ms'] / base_adm:9.1f}" if base_adm else f"{'-':>9s}"
+        nx = f"{r['now_median_ms'] / now_adm:9.1f}" if now_adm else f"{'-':>9s}"
+        click.echo(f"{spec:>10s} {r['base_median_ms']:>9.1f} {r['now_median_ms']:>9.1f} {r['ratio']:>9.2f} "
+                   f"{r['base_cpu_ms']:>9.1f} {r['now_cpu_ms']:>9.1f} {bx} {nx} {r['repeats']:>4d}")
+    click.echo("ADM-5 split (median wall ms over the rounds):")
+    for part, v in out["split_ms"].items():
+        click.echo(f"  {part:>15s} base {v['base']:8.1f}  now {v['now']:8.1f}  now/base {v['now'] / v['base']:5.2f}")
+    click.echo(f"load average (1 min) during the run: {out['load_avg_1m']}")
 
 
 @click.command("inference")
@@ -119,13 +201,25 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
 @click.option("--split", default="val", show_default=True, help="Split of --shards to take the scene from.")
 @click.option("--device", default="cpu", show_default=True, help="torch device.")
 @click.option("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's).")
+@click.option("--baseline", type=click.Path(path_type=Path, file_okay=False, exists=True), default=None,
+              help="Root of another admbench checkout: time it side by side with this one (synthetic scene, "
+              "CPU, interleaved rounds) and print both with their ratio.")
+@click.option("--rounds", default=6, show_default=True, help="Interleaved blocks per sampler with --baseline.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: int, slow_repeats: int,
             samplers: tuple[str, ...], shards: Path | None, split: str, device: str, threads: int | None,
-            as_json: bool) -> None:
+            baseline: Path | None, rounds: int, as_json: bool) -> None:
     """ADM inference latency (AGENT, K modes, encoder included) beside DDPM/DDIM on the same model."""
     import json
 
+    if baseline is not None:
+        out = run_side_by_side(baseline, hidden, k, actors, lanes, repeats, warmup, slow_repeats, rounds,
+                               samplers or DEFAULT_SAMPLERS, threads)
+        if as_json:
+            click.echo(json.dumps(out, indent=2))
+        else:
+            _print_side_by_side(out)
+        return
     out = run_inference_bench(hidden, k, actors, lanes, repeats, warmup, slow_repeats, samplers or DEFAULT_SAMPLERS,
                               shards, split, device, threads)
     if as_json:
@@ -144,3 +238,6 @@ def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: 
         ratio = f"{r['median_ms'] / base:8.2f}" if base else f"{'-':>8s}"
         click.echo(f"{spec:>10s} {r['steps']:>6d} {r['median_ms']:>10.1f} {r['p90_ms']:>9.1f} {r['min_ms']:>8.1f} "
                    f"{ratio} {r['repeats']:>4d}")
+    for part, ms in out["split_ms"].items():
+        click.echo(f"  ADM split: {part:>15s} {ms:8.1f} ms")
+    click.echo(f"load average (1 min) at the end: {out['load_avg_1m']}")

@@ -65,7 +65,7 @@ class AgentAgentLayer(nn.Module):
 
     def forward(self, center: torch.Tensor, nbr_inputs: list[torch.Tensor], dst: torch.Tensor) -> torch.Tensor:
         nbr = self.nbr_embed(nbr_inputs)
-        x = center + self.block.attend(self.block.norm1(center), self.lin_k(nbr), self.lin_v(nbr), dst)
+        x = center + self.block.attend_features(self.block.norm1(center), nbr, dst, self.lin_k, self.lin_v)
         return self.block.feed_forward(x)
 
 
@@ -83,11 +83,13 @@ class AgentLaneLayer(nn.Module):
         self.block = GatedGraphAttention(dim, heads, dropout)
 
     def forward(self, x: torch.Tensor, lane_inputs: list[torch.Tensor], categorical: list[torch.Tensor],
-                dst: torch.Tensor) -> torch.Tensor:
-        cats = [self.is_intersection_embed(categorical[0]), self.turn_direction_embed(categorical[1]),
-                self.traffic_control_embed(categorical[2])]
-        lane = self.lane_embed(lane_inputs, cats)
-        x = x + self.block.attend(self.block.norm1(x), self.lin_k(lane), self.lin_v(lane), dst)
+                lane: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+        """``categorical`` holds each lane segment's attributes [L], ``lane`` the segment of each edge:
+        the three embeddings are summed once per segment and gathered per edge."""
+        cats = (self.is_intersection_embed(categorical[0]) + self.turn_direction_embed(categorical[1])
+                + self.traffic_control_embed(categorical[2]))
+        emb = self.lane_embed(lane_inputs, cats.index_select(0, lane))
+        x = x + self.block.attend_features(self.block.norm1(x), emb, dst, self.lin_k, self.lin_v)
         return self.block.feed_forward(x)
 
 
@@ -102,13 +104,17 @@ class GlobalLayer(nn.Module):
         self.lin_v_edge = nn.Linear(dim, dim)
         self.block = GatedGraphAttention(dim, heads, dropout)
 
-    def forward(self, x: torch.Tensor, edge: torch.Tensor, src: torch.Tensor, dst: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, edge: torch.Tensor, src: torch.Tensor, dst: torch.Tensor,
+                rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Updated x; with ``rows`` only those rows are updated and returned (edges into them only).
+
+        The node halves of keys and values are projected per node, then gathered per edge."""
         h = self.block.norm1(x)
-        hj = h.index_select(0, src)
-        key = self.lin_k_node(hj) + self.lin_k_edge(edge)
-        value = self.lin_v_node(hj) + self.lin_v_edge(edge)
-        x = x + self.block.attend(h, key, value, dst)
-        return self.block.feed_forward(x)
+        key = self.lin_k_node(h).index_select(0, src) + self.lin_k_edge(edge)
+        value = self.lin_v_node(h).index_select(0, src) + self.lin_v_edge(edge)
+        if rows is None:
+            return self.block.feed_forward(x + self.block.attend(h, key, value, dst))
+        return self.block.feed_forward(x[rows] + self.block.attend(h[rows], key, value, dst))
 
 
 class HiVTEncoder(nn.Module):
@@ -141,8 +147,9 @@ class HiVTEncoder(nn.Module):
     def forward(self, batch: Batch, targets: torch.Tensor | None = None) -> EncoderOutput:
         """Embeddings of all actors, or (``targets`` given, e.g. the AGENTs at inference) only of the
         actors the targets depend on: those of the targets' scenes valid at step 19 (the global
-        graph) plus the targets. Rows outside that set are zero; computed rows are identical to a
-        full pass (agent-agent neighbours enter through raw inputs only, so they need no embedding)."""
+        graph) plus the targets. Local rows outside that set are zero, and global rows are computed
+        for the targets alone (the last global layer updates only them); computed rows equal a full
+        pass (agent-agent neighbours enter through raw inputs only, so they need no embedding)."""
         cos, sin = torch.cos(batch.rotate_angles), torch.sin(batch.rotate_angles)
         n = batch.num_actors
         if targets is None:
@@ -154,11 +161,11 @@ class HiVTEncoder(nn.Module):
             mask[targets] = True
             need = mask.nonzero(as_tuple=True)[0]
         local = self.local(batch, cos, sin, need)
-        glob = self.global_(batch, local, cos, sin, need)
+        glob = self.global_(batch, local, cos, sin, need, targets)
         if need is None:
             return EncoderOutput(local=local, global_=glob)
         full_l = local.new_zeros((n, self.dim)).index_copy_(0, need, local)
-        full_g = glob.new_zeros((n, self.dim)).index_copy_(0, need, glob)
+        full_g = glob.new_zeros((n, self.dim)).index_copy_(0, targets, glob)
         return EncoderOutput(local=full_l, global_=full_g)
 
     def temporal_cls(self, h: torch.Tensor) -> torch.Tensor:
@@ -235,13 +242,16 @@ class HiVTEncoder(nn.Module):
         lane_inputs = [rotate(batch.lane_vectors[lane], c, s), rotate(vec, c, s)]
         cats = [batch.is_intersections[lane], batch.turn_directions[lane], batch.traffic_controls[lane]]
         dst_al = actor if inv is None else inv[actor]
+        cats = [batch.is_intersections, batch.turn_directions, batch.traffic_controls]
         for layer in self.al_layers:
-            h = layer(h, lane_inputs, cats, dst_al)
+            h = layer(h, lane_inputs, cats, lane, dst_al)
         return h
 
     def global_(self, batch: Batch, local: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor,
-                need: torch.Tensor | None = None) -> torch.Tensor:
-        """Global embeddings for the rows of ``local`` (all actors, or ``need``)."""
+                need: torch.Tensor | None = None, targets: torch.Tensor | None = None) -> torch.Tensor:
+        """Global embeddings for the rows of ``local`` (all actors, or ``need``), or with ``targets``
+        (a subset of ``need``) [len(targets), D] for them alone: the last layer's output is read
+        only there, so it attends and runs its MLP for those rows only."""
         valid19 = ~batch.padding_mask[:, NUM_HISTORY - 1]
         src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
         keep = valid19[src] & valid19[dst]
@@ -256,6 +266,15 @@ class HiVTEncoder(nn.Module):
         if inv is not None:
             src, dst = inv[src], inv[dst]
         h = local
-        for layer in self.global_layers:
+        layers = list(self.global_layers)
+        last = layers.pop() if targets is not None and inv is not None and layers else None
+        for layer in layers:
             h = layer(h, edge, src, dst)
-        return self.global_norm(h)
+        if last is None:
+            return self.global_norm(h)
+        rows, back = torch.unique(inv[targets], return_inverse=True)
+        pos = torch.full((h.shape[0],), -1, dtype=torch.long, device=h.device)
+        pos[rows] = torch.arange(rows.shape[0], device=h.device)
+        on = pos[dst] >= 0
+        h = last(h, edge[on], src[on], pos[dst[on]], rows)
+        return self.global_norm(h)[back]

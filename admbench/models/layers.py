@@ -61,13 +61,22 @@ class MultipleInputEmbedding(nn.Module):
         )
         self.aggr = nn.Sequential(nn.LayerNorm(dim), nn.ReLU(inplace=True), nn.Linear(dim, dim), nn.LayerNorm(dim))
 
-    def forward(self, inputs: list[torch.Tensor], categorical: list[torch.Tensor] | None = None) -> torch.Tensor:
-        out = self.branches[0](inputs[0])
-        for branch, x in zip(self.branches[1:], inputs[1:]):
-            out = out + branch(x)
-        if categorical:
-            for c in categorical:
-                out = out + c
+    def forward(self, inputs: list[torch.Tensor], extra: torch.Tensor | None = None) -> torch.Tensor:
+        """Embed rows of ``inputs`` (one [E, d_i] tensor per branch); ``extra`` [E, D] is added before
+        the aggregation (e.g. the summed categorical embeddings).
+
+        The branches' last Linears accumulate into one buffer (``addmm_``) that starts from the summed
+        biases and ``extra``: the same sum as branch by branch, with fewer passes over [E, D]."""
+        bias = sum(b[3].bias for b in self.branches)
+        out: torch.Tensor | None = None
+        for branch, x in zip(self.branches, inputs):
+            first, norm, _, last = branch
+            h = torch.relu_(norm(first(x)))
+            if out is None:
+                base = bias.expand(h.shape[0], -1) if extra is None else extra + bias
+                out = torch.addmm(base, h, last.weight.t())
+            else:
+                out = out.addmm_(h, last.weight.t())
         return self.aggr(out)
 
 
@@ -120,6 +129,17 @@ class GatedGraphAttention(nn.Module):
         alpha = self.attn_drop(scatter_softmax(scores, dst, m))
         weighted = v * alpha[..., None]
         msg = weighted.new_zeros((m, h, dh)).index_add_(0, dst, weighted).view(m, self.dim)
+        return self.update(center, msg)
+
+    def attend_features(self, center: torch.Tensor, feats: torch.Tensor, dst: torch.Tensor, lin_k: nn.Linear,
+                        lin_v: nn.Linear) -> torch.Tensor:
+        """``attend(center, lin_k(feats), lin_v(feats), dst)`` with keys and values from one GEMM
+        ([E, D] x [D, 2D]: one pass over the edge features instead of two)."""
+        kv = torch.addmm(torch.cat([lin_k.bias, lin_v.bias]), feats, torch.cat([lin_k.weight, lin_v.weight]).t())
+        return self.attend(center, kv[:, :self.dim], kv[:, self.dim:], dst)
+
+    def update(self, center: torch.Tensor, msg: torch.Tensor) -> torch.Tensor:
+        """The gated blend of the aggregated message with the node, then out_proj and dropout."""
         gate = torch.sigmoid(self.lin_ih(msg) + self.lin_hh(center))
         out = msg + gate * (self.lin_self(center) - msg)
         return self.proj_drop(self.out_proj(out))
