@@ -78,6 +78,47 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
             "data_share": data_s / total_s, "parameters": sum(p.numel() for p in params)}
 
 
+def side_by_side(shards: Path, baseline: Path, model_name: str, hidden: int, *, stage: int = 1, steps: int = 6,
+                 warmup: int = 1, rounds: int = 3, batch_size: int = 32, split: str = "train",
+                 threads: int | None = None, seed: int = 0) -> dict[str, Any]:
+    """This checkout against ``baseline`` on CPU, each in its own process: the same first batches of
+    the shuffled loader (decoded once, cycled), the same seeds per step, ``rounds`` interleaved blocks
+    of ``steps // rounds`` steps each. Per side: median ms of forward, backward and optimiser step,
+    scenes/s, and the step losses (which must agree: the same seed gives the same loss)."""
+    import os
+
+    import numpy as np
+
+    from admbench.bench.baseline import interleaved, pair
+
+    load = [os.getloadavg()[0]]
+    workers = pair(baseline, threads)
+    try:
+        setup = {"shards": str(shards), "split": split, "model": model_name, "hidden": hidden, "stage": stage,
+                 "batch_size": batch_size, "seed": seed, "distinct_batches": max(1, steps)}
+        info = [w.call("setup_train", **setup) for w in workers]
+        for w in workers:
+            if warmup:
+                w.call("time_train", warmup=warmup, n=0)
+        per = interleaved(workers, rounds, "time_train", warmup=0, n=max(1, steps // rounds))
+    finally:
+        for w in workers:
+            w.close()
+    load.append(os.getloadavg()[0])
+    out: dict[str, Any] = {"model": model_name, "hidden": hidden, "stage": stage, "batch_size": batch_size,
+                           "parameters": info[0]["parameters"], "load_avg_1m": [round(x, 2) for x in load]}
+    for side, blocks in zip(("now", "base"), per):
+        rows = [r for b in blocks for r in b["rows"]]
+        parts = {k: float(np.median([r[k] for r in rows])) for k in ("forward", "backward", "optimizer")}
+        total = sum(r["forward"] + r["backward"] + r["optimizer"] for r in rows) / 1000.0
+        out[side] = {**parts, "steps": len(rows), "scenes_per_s": sum(r["scenes"] for r in rows) / total,
+                     "losses": [r["loss"] for r in rows]}
+    out["speedup"] = out["now"]["scenes_per_s"] / out["base"]["scenes_per_s"]
+    n = min(len(out["now"]["losses"]), len(out["base"]["losses"]))
+    out["max_loss_diff"] = float(max(abs(a - b) for a, b in zip(out["now"]["losses"][:n], out["base"]["losses"][:n])))
+    return out
+
+
 def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
     base = rows[0]["scenes_per_s"]
     lines = ["| model | hidden | stage | batch | trainable params | scenes/s | ms/step | data share | vs first |",
@@ -103,8 +144,13 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads (default: torch's).")
 @click.option("--out", type=click.Path(path_type=Path), help="Also write the figures as JSON here.")
+@click.option("--baseline", type=click.Path(path_type=Path, file_okay=False, exists=True), default=None,
+              help="Root of another admbench checkout: time its training step side by side with this one's "
+              "(CPU, interleaved rounds, same batches and seeds) and print both.")
+@click.option("--rounds", default=3, show_default=True, type=int, help="Interleaved blocks with --baseline.")
 def command(shards: Path, split: str, hidden: str, models: str, stage: int, steps: int, warmup: int,
-            batch_size: int, device: str, num_threads: int | None, out: Path | None) -> None:
+            batch_size: int, device: str, num_threads: int | None, out: Path | None, baseline: Path | None,
+            rounds: int) -> None:
     """Training throughput in scenes/s per (model, hidden), with the data-loading share."""
     import json
     import os
@@ -122,6 +168,19 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
         raise AdmbenchError(f"--hidden must be comma-separated integers, got {hidden!r}") from exc
     if steps < 1 or not sizes:
         raise AdmbenchError("--steps must be >= 1 and --hidden must name at least one size")
+    if baseline is not None:
+        click.echo(f"machine: {json.dumps(machine_description())}  device: cpu, threads {num_threads}; "
+                   f"baseline {baseline}; {rounds} interleaved rounds, batch {batch_size}, stage {stage}")
+        for m in (m.strip() for m in models.split(",") if m.strip()):
+            for h in sizes:
+                r = side_by_side(shards, baseline, m, h, stage=stage, steps=steps, warmup=warmup, rounds=rounds,
+                                 batch_size=batch_size, split=split, threads=num_threads)
+                click.echo(f"{m} hidden {h}: scenes/s base {r['base']['scenes_per_s']:.2f} now "
+                           f"{r['now']['scenes_per_s']:.2f} (x{r['speedup']:.2f}); max |loss now - base| "
+                           f"{r['max_loss_diff']:.2e}; load {r['load_avg_1m']}")
+                for part in ("forward", "backward", "optimizer"):
+                    click.echo(f"  {part:>9s} ms/step base {r['base'][part]:8.1f}  now {r['now'][part]:8.1f}")
+        return
     rows = [measure(shards, m.strip(), h, stage=stage, steps=steps, warmup=warmup, batch_size=batch_size,
                     split=split, device=device)
             for m in models.split(",") if m.strip() for h in sizes]

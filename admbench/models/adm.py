@@ -19,7 +19,7 @@ from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.base import Forecast, ForecastModel
 from admbench.models.config import DiffusionConfig
-from admbench.models.denoiser import Aggregator, TransformerDenoiser
+from admbench.models.denoiser import Aggregator, Conditioning, TransformerDenoiser
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.encoder import HiVTEncoder
 from admbench.models.estimator import MLPEstimator, MotionEstimator
@@ -29,6 +29,7 @@ from admbench.models.samplers import ADMSampler, Sampler, make_sampler
 from admbench.models.targets import local_future
 
 NUM_FUTURE = 30
+CONDITION_ROWS = 8192  # rows of denoiser conditioning computed in one batch
 
 
 def build_encoder(c) -> HiVTEncoder:  # noqa: ANN001 - any EncoderConfig
@@ -108,13 +109,26 @@ class DiffusionForecaster(ForecastModel):
         local, glob = out.local[targets], out.global_[targets]
         return local, glob, self.aggregator(local, glob)
 
-    def denoise_fn(self, phi: torch.Tensor, k: int):  # noqa: ANN201 - closure for run_sampler
-        """model_fn(x_t [A*K, 30, 2], t) for actors with context phi [A, D], K samples each."""
-        cond = phi.repeat_interleave(k, dim=0)
+    def denoise_fn(self, phi: torch.Tensor, k: int, timesteps: list[int]):  # noqa: ANN201 - closure for run_sampler
+        """model_fn(x_t [A*K, 30, 2], t) for actors with context phi [A, D], K samples each, at the
+        steps ``timesteps``. Their conditioning does not depend on x_t: it is computed per actor (not
+        per sample) for blocks of steps at once (all 5 of ADM in one batch; ~8k rows per block, so
+        DDPM-1000 over many actors stays small), then sliced per call."""
+        a = phi.shape[0]
+        block = max(1, CONDITION_ROWS // max(a, 1))
+        row = {t: i for i, t in enumerate(timesteps)}
+        cache: dict[int, Conditioning] = {}
 
         def fn(x_t: torch.Tensor, t: int) -> torch.Tensor:
-            steps = torch.full((x_t.shape[0],), t, dtype=torch.long, device=x_t.device)
-            return self.denoiser(x_t, steps, cond)
+            i = row[t]
+            first = i - i % block
+            if first not in cache:
+                cache.clear()
+                ts = timesteps[first:first + block]
+                steps = torch.tensor(ts, dtype=torch.long, device=phi.device).repeat_interleave(a)
+                cache[first] = self.denoiser.condition(steps, phi.repeat(len(ts), 1))
+            j = i - first
+            return self.denoiser.denoise(x_t, cache[first].rows(slice(j * a, (j + 1) * a), k))
 
         return fn
 
@@ -140,7 +154,7 @@ class DiffusionForecaster(ForecastModel):
             start = torch.randn((a * k, NUM_FUTURE, 2), generator=generator, device=dev, dtype=phi.dtype)
             start = start.to(phi.device)
         x = start.reshape(a * k, NUM_FUTURE, 2)
-        fn = self.denoise_fn(phi, k)
+        fn = self.denoise_fn(phi, k, list(sampler.timesteps))
         for t in sampler.timesteps:
             x = sampler.step(fn(x, t), t, x, generator).prev_sample
         return x.view(a, k, NUM_FUTURE, 2) * self.config.trajectory_scale

@@ -9,12 +9,29 @@ standard pre-LN transformer encoder over the 30 positions.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import nn
 
 from admbench.models.layers import init_weights, mlp, sinusoidal_embedding
 
 NUM_FUTURE = 30
+
+
+@dataclass
+class Conditioning:
+    """The context's terms of one batch of rows: ContextSquash gates and shifts [B, 1, width]."""
+
+    inp_gate: torch.Tensor
+    inp_shift: torch.Tensor
+    mid_gate: torch.Tensor
+    mid_shift: torch.Tensor
+
+    def rows(self, index: slice, repeats: int) -> Conditioning:
+        """The rows ``index``, each repeated ``repeats`` times in place (one per sample of an actor)."""
+        return Conditioning(*(x[index].repeat_interleave(repeats, 0) for x in
+                              (self.inp_gate, self.inp_shift, self.mid_gate, self.mid_shift)))
 
 
 class ContextSquash(nn.Module):
@@ -26,9 +43,16 @@ class ContextSquash(nn.Module):
         self.gate = nn.Linear(ctx_dim, out_dim)
         self.shift = nn.Linear(ctx_dim, out_dim, bias=False)
 
+    def modulation(self, ctx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(gate [B, 1, out], shift [B, 1, out]) of the context ctx [B, ctx]."""
+        return torch.sigmoid(self.gate(ctx))[:, None], self.shift(ctx)[:, None]
+
+    def modulate(self, x: torch.Tensor, mod: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        return self.lin(x) * mod[0] + mod[1]
+
     def forward(self, x: torch.Tensor, ctx: torch.Tensor) -> torch.Tensor:
         # x [B, T, in], ctx [B, ctx]
-        return self.lin(x) * torch.sigmoid(self.gate(ctx))[:, None] + self.shift(ctx)[:, None]
+        return self.modulate(x, self.modulation(ctx))
 
 
 class Aggregator(nn.Module):
@@ -60,8 +84,18 @@ class TransformerDenoiser(nn.Module):
         self.apply(init_weights)
         nn.init.normal_(self.pos_embed, std=0.02)
 
-    def forward(self, x_t: torch.Tensor, t: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+    def condition(self, t: torch.Tensor, phi: torch.Tensor) -> Conditioning:
+        """Everything the context decides (step embedding, the four gate/shift terms) for rows with
+        steps t [B] and contexts phi [B, D]: a sampler computes it for all its steps at once and
+        reuses it, since it does not depend on the noisy sample."""
         ctx = torch.cat([phi, self.time_mlp(sinusoidal_embedding(t, self.dim))], dim=-1)
-        h = self.inp(x_t, ctx) + self.pos_embed[None]
+        return Conditioning(*self.inp.modulation(ctx), *self.mid.modulation(ctx))
+
+    def denoise(self, x_t: torch.Tensor, cond: Conditioning) -> torch.Tensor:
+        """The network on x_t [B, 30, 2] with precomputed conditioning (one row per trajectory)."""
+        h = self.inp.modulate(x_t, (cond.inp_gate, cond.inp_shift)) + self.pos_embed[None]
         h = self.transformer(h)
-        return self.out(torch.relu(self.mid(h, ctx)))
+        return self.out(torch.relu(self.mid.modulate(h, (cond.mid_gate, cond.mid_shift))))
+
+    def forward(self, x_t: torch.Tensor, t: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+        return self.denoise(x_t, self.condition(t, phi))
