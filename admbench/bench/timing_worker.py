@@ -117,7 +117,7 @@ def time_train(a: dict[str, Any]) -> dict[str, list[dict[str, float]]]:
         _, step, _ = timed(opt.step)
         if i >= a["warmup"]:
             rows.append({"forward": fwd, "backward": bwd, "optimizer": step, "scenes": batch.num_scenes,
-                         "loss": float(loss)})
+                         "loss": loss.item()})
     return {"rows": rows}
 
 
