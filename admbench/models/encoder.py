@@ -240,7 +240,6 @@ class HiVTEncoder(nn.Module):
             lane, actor, vec = lane[near], actor[near], vec[near]
         c, s = cos[actor], sin[actor]
         lane_inputs = [rotate(batch.lane_vectors[lane], c, s), rotate(vec, c, s)]
-        cats = [batch.is_intersections[lane], batch.turn_directions[lane], batch.traffic_controls[lane]]
         dst_al = actor if inv is None else inv[actor]
         cats = [batch.is_intersections, batch.turn_directions, batch.traffic_controls]
         for layer in self.al_layers:
