@@ -76,7 +76,8 @@ class MultipleInputEmbedding(nn.Module):
                 base = bias.expand(h.shape[0], -1) if extra is None else extra + bias
                 out = torch.addmm(base, h, last.weight.t())
             else:
-                out = out.addmm_(h, last.weight.t())
+                # in place is outside autocast: cast as autocast's addmm did for the first branch
+                out = out.addmm_(h.to(out.dtype), last.weight.t().to(out.dtype))
         return self.aggr(out)
 
 
