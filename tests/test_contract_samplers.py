@@ -45,6 +45,7 @@ from admbench.models.samplers import (
     ADMSampler,
     DDIMSampler,
     DDPMSampler,
+    DPMSolverPPSampler,
     Sampler,
     StepOutput,
     make_sampler,
@@ -197,7 +198,8 @@ class SamplerContract:
 
 class TestDDPM(SamplerContract):
     sampler_class = DDPMSampler
-    cases = [Case({}), Case({"variance": "posterior"}), Case({"timesteps": [40, 20, 3, 0]}), Case({"clip": 5.0})]
+    cases = [Case({}), Case({"variance": "posterior"}), Case({"timesteps": [40, 20, 3, 0]}), Case({"clip": 5.0}),
+             Case({"noise_scale": 1e-5}), Case({"noise_scale": 0.0}, stochastic=False)]
     converged: ClassVar[dict[str, Any]] = {}
 
 
@@ -212,8 +214,16 @@ class TestDDIM(SamplerContract):
 
 class TestADM(SamplerContract):
     sampler_class = ADMSampler
-    cases = [Case({}), Case({"gamma": 1}, stochastic=False), Case({"gamma": 20, "variance": "posterior"})]
+    cases = [Case({}), Case({"gamma": 1}, stochastic=False), Case({"gamma": 20, "variance": "posterior"}),
+             Case({"noise_scale": 1e-5})]
     converged: ClassVar[dict[str, Any]] = {}
+
+
+class TestDPMSolverPP(SamplerContract):
+    sampler_class = DPMSolverPPSampler
+    cases = [Case({"num_steps": n}, stochastic=False) for n in (1, 2, 5, 10)]
+    cases += [Case({"num_steps": 5, "clip": 5.0}, stochastic=False), Case({"num_steps": 37}, stochastic=False)]
+    converged = {"num_steps": 100}
 
 
 def _all_subclasses(cls: type) -> set[type]:

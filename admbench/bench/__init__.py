@@ -10,5 +10,6 @@ BENCHMARKS: dict[str, str] = {
     "loader": "admbench.bench.loader",
     "inference": "admbench.bench.inference",
     "train": "admbench.bench.train",
+    "samplers": "admbench.bench.samplers",
     "gpu": "admbench.bench.gpu",
 }

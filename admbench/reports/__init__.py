@@ -11,6 +11,7 @@ from typing import Any
 TABLES: dict[str, tuple[str, str]] = {
     "accuracy": ("admbench.reports.accuracy", "accuracy_table"),
     "inference-time": ("admbench.reports.inference_time", "inference_time_table"),
+    "fast-samplers": ("admbench.reports.fast_samplers", "fast_samplers_table"),
     "ablation": ("admbench.reports.ablation", "ablation_table"),
     "robustness": ("admbench.reports.robustness", "robustness_table"),
 }

@@ -37,7 +37,8 @@ from typing import Any, TypeVar
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, Scene
+from admbench.scene.contract import Scene
+from admbench.scene.spec import SPECS
 from admbench.scene.splits import canonical_split
 from admbench.shards.errors import (
     ManifestError,
@@ -282,15 +283,18 @@ def _options(manifest: Mapping[str, Any], file: Path) -> BuildOptions:
         raise ManifestError(f"options.formats must list formats among {', '.join(FORMAT_SUFFIX)} (got {formats!r})",
                             file)
     dataset = manifest.get("dataset", opts.get("dataset", DEFAULT_DATASET))
+    if dataset not in SPECS:
+        raise ManifestError(f"dataset {dataset!r} is none this admbench knows ({', '.join(SPECS)})", file)
+    spec = SPECS[dataset]  # the time axis of the shards' dataset (admbench.scene.spec)
     shard_size = opts.get("shard_size")
     return BuildOptions(
         dataset=str(dataset),
         schema_version=manifest["schema_version"],
         radius=float(radius),
-        # schema versions up to 4 store Argoverse 1's fixed 20 + 30 steps; a manifest that records
-        # its own lengths (another dataset) is taken at its word
-        num_history=_int(opts.get("num_history", NUM_HISTORY), "options.num_history", file),
-        num_future=_int(opts.get("num_future", NUM_FUTURE), "options.num_future", file),
+        # the lengths are the dataset's (20 + 30 for argoverse1, 50 + 60 for argoverse2); a manifest
+        # that records its own lengths is taken at its word
+        num_history=_int(opts.get("num_history", spec.num_history), "options.num_history", file),
+        num_future=_int(opts.get("num_future", spec.num_future), "options.num_future", file),
         formats=tuple(formats),
         mcap_viz=bool(opts.get("mcap_viz", False)),
         shard_size=shard_size if isinstance(shard_size, int) else None,
@@ -356,13 +360,14 @@ class ShardSet:
     # ---- compatibility ---------------------------------------------------------------------------
 
     def require_readable(self) -> None:
-        """Refuse shards of another scene schema version than this admbench reads."""
-        from admbench.shards.arrow_schema import SCHEMA_VERSION
+        """Refuse shards of another scene schema version than this admbench reads (for their dataset)."""
+        from admbench.shards.arrow_schema import SCHEMA_VERSIONS
 
-        if self.schema_version != SCHEMA_VERSION:
+        want = SCHEMA_VERSIONS[self.options.dataset]
+        if self.schema_version != want:
             raise SchemaMismatch(f"shards written with scene schema version {self.schema_version}; this admbench "
-                                 f"reads version {SCHEMA_VERSION}: convert the data again (admbench convert "
-                                 "--overwrite)", self.root / MANIFEST)
+                                 f"reads version {want} for {self.options.dataset}: convert the data again "
+                                 "(admbench convert --overwrite)", self.root / MANIFEST)
 
     def check_model(self, model: Any, where: str | Path | None = None) -> None:
         """Refuse a model whose radius or history/horizon length differs from these shards'.
