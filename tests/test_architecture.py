@@ -186,7 +186,9 @@ CONCEPTS = {
     "split aliases": (r"[\"'](forecasting_sample|test_obs)[\"']\s*:\s*[\"'](sample|test)[\"']", ("scene/splits.py",)),
     "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d"
                                 r"|\bnum_(history|future)=\d", ("scene/contract.py", "scene/spec.py")),
-    "model.predict outside inference": (r"\.predict\(", ("inference/", "models/")),
+    # bench/timing_worker.py runs in a *baseline* checkout too (bench --baseline), which may predate
+    # admbench.inference, so it calls the model interface that every version has
+    "model.predict outside inference": (r"\.predict\(", ("inference/", "models/", "bench/timing_worker.py")),
     "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
     "benchmark registry": (r"^\s*BENCHMARKS\s*[:=]", ("bench/__init__.py",)),

@@ -59,9 +59,8 @@ def test_reference_is_sensitive() -> None:
 
 def test_conditioning_blocks_change_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
     """DDIM-7 with the conditioning in blocks of one step equals it in one batch of all steps."""
-    from tests.helpers.speed_reference import inputs
-
     import admbench.models.adm as adm
+    from tests.helpers.speed_reference import inputs
 
     small, batch, _, _ = inputs()
 
