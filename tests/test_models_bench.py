@@ -86,7 +86,7 @@ def test_models_command_lists_zoo() -> None:
     res = CliRunner().invoke(models, ["--json"])
     assert res.exit_code == 0, res.output
     rows = json.loads(res.output)
-    assert list(rows) == ["adm", "adm-mlp", "ddpm", "ddim", "hivt", "cv"]
+    assert list(rows) == ["adm", "adm-mlp", "ddpm", "ddim", "adm-student", "hivt", "cv"]
     assert rows["adm"]["stages"] == [1, 2] and rows["cv"]["parameters"] == {"total": 0}
     assert 1.55e6 < rows["adm"]["parameters"]["estimator"] < 1.65e6
     for row in rows.values():  # the total is the sum of the components
