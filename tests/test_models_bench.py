@@ -53,8 +53,13 @@ def test_inference_bench_table_is_its_measurements() -> None:
     assert "5 actors" in lines[1]
     header = lines[2].split()
     assert header[:2] == ["sampler", "steps"] and "ADM" in header
-    rows = {line.split()[0]: line.split() for line in lines[3:]}
+    rows = {line.split()[0]: line.split() for line in lines[3:5]}
     assert list(rows) == ["adm-5", "ddim-2"]
+    # then ADM's split per component (summing to about its median) and the load line
+    split = [line for line in lines[5:] if line.strip().startswith("ADM split:")]
+    assert [" ".join(line.split(":")[1].split()[:-2]) for line in split] == [
+        "encoder", "estimator", "denoiser steps", "heads"]
+    assert lines[-1].startswith("load average (1 min) at the end: ")
     for spec, steps in (("adm-5", "5"), ("ddim-2", "2")):
         cols = rows[spec]
         assert cols[1] == steps and cols[-1] == "2"  # steps run, timed repeats

@@ -36,6 +36,25 @@ def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):
     return min(scenes, key=lambda s: abs(s.num_actors - actors))
 
 
+def bench_setup(shards: Path | None, split: str, actors: int, lanes: int, seed: int, hidden: int, k: int,
+                device: str, threads: int | None):  # noqa: ANN201 - (Scene, Batch, model, Generator)
+    """What every latency bench times on: one scene (random, or the one of ``shards`` nearest to
+    ``actors`` actors) as a batch of one, an untrained ADM of width ``hidden`` and a seeded generator."""
+    import torch
+
+    from admbench.data.batch import collate
+    from admbench.models.zoo import build_model
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    scene = _scene(shards, split, actors, lanes, seed)
+    batch = collate([scene]).to(device)
+    model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
+    gen = torch.Generator(device=device).manual_seed(seed)
+    return scene, batch, model, gen
+
+
 def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: int = 450, repeats: int = 30,
                         warmup: int = 3, slow_repeats: int = 3, samplers: tuple[str, ...] = DEFAULT_SAMPLERS,
                         shards: Path | None = None, split: str = "val", device: str = "cpu",
@@ -47,20 +66,12 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
 
     from admbench.bench.timing_worker import component_split
     from admbench.core.provenance import machine_description
-    from admbench.data.batch import collate
     from admbench.errors import AdmbenchError
     from admbench.inference.forecast import sample
     from admbench.inference.options import SamplerOptions
     from admbench.inference.timing import time_calls
-    from admbench.models.zoo import build_model
 
-    if threads is not None:
-        torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    scene = _scene(shards, split, actors, lanes, seed)
-    batch = collate([scene]).to(device)
-    model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
-    gen = torch.Generator(device=device).manual_seed(seed)
+    scene, batch, model, gen = bench_setup(shards, split, actors, lanes, seed, hidden, k, device, threads)
     results: dict[str, dict[str, float]] = {}
     for spec in samplers:
         name, steps = _spec(spec)

@@ -39,21 +39,13 @@ def run_sampler_bench(specs: tuple[str, ...] = DEFAULT_SPECS, hidden: int = 128,
     spec called once per round, in turn."""
     import torch
 
-    from admbench.bench.inference import _scene
+    from admbench.bench.inference import bench_setup
     from admbench.core.provenance import machine_description
-    from admbench.data.batch import collate
     from admbench.inference.forecast import sample, sync
     from admbench.inference.options import SamplerOptions
-    from admbench.models.zoo import build_model
 
     parsed = [(_parse(s), s) for s in specs]
-    if threads is not None:
-        torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    scene = _scene(shards, split, actors, lanes, seed)
-    batch = collate([scene]).to(device)
-    model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
-    gen = torch.Generator(device=device).manual_seed(seed)
+    scene, batch, model, gen = bench_setup(shards, split, actors, lanes, seed, hidden, k, device, threads)
     dev = torch.device(device)
 
     def call(name: str, steps: int) -> float:
