@@ -149,13 +149,13 @@ def test_prior_forecaster_runs_gamma_steps_on_a_real_model() -> None:
     hivt = build_model("hivt", SMALL)
     batch = collate(random_scenes(5, 3, num_actors=6, num_lanes=30))
     calls = []
-    orig = diff.denoiser.forward
+    orig = diff.denoiser.condition
 
-    def spy(x, t, cond):  # noqa: ANN001, ANN202
-        calls.append(int(t[0]))
-        return orig(x, t, cond)
+    def spy(steps, phi):  # noqa: ANN001, ANN202 - the denoiser conditions once per step it will run
+        calls.extend(torch.unique_consecutive(steps).tolist())
+        return orig(steps, phi)
 
-    diff.denoiser.forward = spy
+    diff.denoiser.condition = spy
     for prior in (GaussianMarginalPrior(hivt), AnchoredPrior(torch.randn(6, 30, 2) * 5)):
         model = PriorForecaster(diff, prior)
         calls.clear()

@@ -82,15 +82,17 @@ def test_imle_loss_is_the_nearest_candidate_per_teacher_sample_and_trains_only_t
 def test_student_predicts_with_one_network_call(tmp_path: Path) -> None:
     model, _ = load_model(derive_student(_teacher(tmp_path, "ddpm"), tmp_path / "s" / "stage1.pt"))
     calls = {"student": 0, "denoiser": 0}
-    for name in calls:
+    # the student network runs through forward; the teacher's denoiser once per step through denoise
+    # (its conditioning is computed once per forecast, TransformerDenoiser.condition)
+    for name, method in (("student", "forward"), ("denoiser", "denoise")):
         mod = getattr(model, name)
-        orig = mod.forward
+        orig = getattr(mod, method)
 
         def spy(*args, _orig=orig, _name=name):  # noqa: ANN002, ANN202
             calls[_name] += 1
             return _orig(*args)
 
-        mod.forward = spy
+        setattr(mod, method, spy)
     batch = collate(random_scenes(4, 2, num_actors=5, num_lanes=20))
     fc = model.predict(batch, k=6, generator=torch.Generator().manual_seed(0))
     assert calls == {"student": 1, "denoiser": 0}

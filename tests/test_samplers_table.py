@@ -19,7 +19,7 @@ TINY = dict(hidden=16, num_heads=2, num_temporal_layers=1, num_global_layers=1, 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    from admbench.shards.parquet import write_parquet_shard
+    from admbench.shards.write import write_shard_set
     from admbench.training.distill import distill
     from admbench.training.loop import train
 
@@ -30,8 +30,7 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     for split, scenes in parts.items():
         for i, s in enumerate(scenes):
             s.split, s.seq_id = split, {"train": 0, "val": 1000}[split] + i
-        (shards / split).mkdir(parents=True)
-        write_parquet_shard(scenes, shards / split / f"{split}-00000.parquet")
+    write_shard_set(shards, parts, radius=50.0)  # a complete folder: every reader checks its manifest
     tc = dict(epochs=1, max_steps=1, batch_size=6, val_split=None, device="cpu", progress=False, num_threads=1)
     train(shards, root / "adm", stage=1, model="adm", model_config=TINY, config=tc)
     train(shards, root / "adm", stage=2, init_from=root / "adm" / "stage1.pt", config=tc)
