@@ -92,6 +92,13 @@ def prune(forecasts: np.ndarray, probabilities: np.ndarray | None, k: int
     return kept, p, order
 
 
+def point_distances(forecasts: np.ndarray, ground_truth: np.ndarray) -> np.ndarray:
+    """Euclidean error of every forecast point [S, K, H] from forecasts [S, K, H, 2] and ground truth
+    [S, H, 2] (sqrt of dx^2 + dy^2, the official codes' formula; both benchmarks use it)."""
+    diff = forecasts - ground_truth[:, None]
+    return np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+
+
 def per_scene_metrics(
     forecasts: np.ndarray,
     ground_truth: np.ndarray,
@@ -107,8 +114,7 @@ def per_scene_metrics(
     (renormalised) and the ``p-``/``brier-`` values."""
     f, gt, p = _check(forecasts, ground_truth, probabilities, k, horizon)
     kept, pk, order = prune(f, p, k)
-    diff = kept[:, :, :horizon] - gt[:, None, :horizon]  # [S, K', H, 2]
-    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)  # [S, K', H]
+    dist = point_distances(kept[:, :, :horizon], gt[:, :horizon])  # [S, K', H]
     fde_all = dist[:, :, -1]
     best = np.argmin(fde_all, axis=1)  # first minimum, as the official strict "<" scan
     rows = np.arange(f.shape[0])

@@ -38,7 +38,7 @@ from __future__ import annotations
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.metrics.argoverse1 import MISS_THRESHOLD, prune
+from admbench.metrics.argoverse1 import MISS_THRESHOLD, point_distances, prune
 from admbench.scene.spec import ARGOVERSE2
 
 HORIZON = ARGOVERSE2.num_future  # AV2: 50 observed + 60 future steps at 10 Hz
@@ -105,8 +105,7 @@ def per_scenario_metrics(
     # the top min(K, M) by descending probability, stable (ties keep the given order): the same
     # selection as Argoverse 1's; its renormalisation over the top K is not AV2's, so it is not used
     kept, _, order = prune(f, p, k)  # [S, K', H, 2], [S, K']
-    diff = kept - gt[:, None]
-    dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)  # [S, K', H]
+    dist = point_distances(kept, gt)  # [S, K', H]
     fde_all = dist[:, :, -1]
     ade_all = dist.mean(axis=2)
     rows = np.arange(s)

@@ -31,11 +31,6 @@ def headline(tables: Path) -> dict[str, Any]:
             "hivt_minFDE": rows.get("HiVT", {}).get("minFDE"), "mlp_minFDE": rows.get("ADM-MLP", {}).get("minFDE")}
 
 
-def _rel(path: Path | str, start: Path) -> str:
-    """A link target in report.md: relative to the report's folder (so it resolves when browsed)."""
-    return os.path.relpath(Path(path).resolve(), start.resolve())
-
-
 def _shown_detail(value: Any) -> Any:
     return shown_path(value) if isinstance(value, str) and os.path.isabs(value) else value
 
@@ -165,7 +160,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
     ]
     for r in renders:
         if r.suffix == ".png" and same:
-            lines += [f"![{r.stem}]({_rel(r, out)})", ""]
+            lines += [f"![{r.stem}]({shown_path(r, out)})", ""]
         else:
             lines += [f"- `{shown_path(r)}`" + ("" if same else " (work directory: images of real scenes are not committed)"), ""]
     path = out / "report.md"
