@@ -1,9 +1,12 @@
 """Per-epoch metrics as JSON lines (the record) and CSV (for spreadsheets), one row per epoch.
 
-The JSONL file is appended; the CSV is regenerated from it after every epoch (atomically), so its
-columns are the union of every epoch's keys even when, say, validation starts late.  A resumed run
-first drops rows of epochs at or after the one it resumes, which a killed run may have logged
-before its last checkpoint landed.
+Both files are rewritten whole and atomically after every epoch (a few hundred bytes per epoch, so
+rewriting costs nothing next to an epoch): a kill at any moment leaves the previous complete file,
+never a torn last line that the resumed run would choke on.  The CSV's columns are the union of
+every epoch's keys even when, say, validation starts late.  A resumed run first drops rows of
+epochs at or after the one it resumes, which a killed run may have logged before its last
+checkpoint landed.  A JSONL file torn by an older admbench (which appended in place) loses only its
+unparseable last line, with a note on stderr; a bad line elsewhere is refused naming the file.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from admbench.errors import AdmbenchError
+
 
 class MetricsLog:
     def __init__(self, run_dir: Path, stage: int) -> None:
@@ -23,7 +28,22 @@ class MetricsLog:
     def rows(self) -> list[dict[str, Any]]:
         if not self.jsonl.exists():
             return []
-        return [json.loads(line) for line in self.jsonl.read_text().splitlines() if line.strip()]
+        lines = [line for line in self.jsonl.read_text(errors="replace").splitlines() if line.strip()]
+        rows = []
+        for number, line in enumerate(lines, 1):
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                row = None
+            if isinstance(row, dict) and "epoch" in row:
+                rows.append(row)
+            elif number == len(lines):  # the torn last line of a run killed mid-append
+                import sys
+
+                print(f"note: {self.jsonl}: dropped an incomplete last line (a killed run's)", file=sys.stderr)
+            else:
+                raise AdmbenchError(f"line {number} is not an epoch record (corrupt metrics log)", self.jsonl)
+        return rows
 
     def truncate_from(self, epoch: int) -> None:
         """Keep only rows of epochs before ``epoch`` (0-based)."""
@@ -34,9 +54,9 @@ class MetricsLog:
         self._write_csv(rows)
 
     def append(self, row: dict[str, Any]) -> None:
-        with open(self.jsonl, "a") as fh:
-            fh.write(json.dumps(row) + "\n")
-        self._write_csv(self.rows())
+        rows = [*self.rows(), row]
+        _write_atomic(self.jsonl, "".join(json.dumps(r) + "\n" for r in rows))
+        self._write_csv(rows)
 
     def _write_csv(self, rows: list[dict[str, Any]]) -> None:
         columns: list[str] = []

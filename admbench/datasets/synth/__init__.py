@@ -187,16 +187,12 @@ def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, t
 
 def _remove_stale_temporaries(out: Path) -> None:
     """Delete temporary trees left by killed runs (their process id is no longer alive)."""
+    from admbench.core.atomic import pid_alive
+
     for old in out.parent.glob(f".{out.name}.synth-*-*"):
         pid = old.name.rsplit("-", 1)[-1]
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
+        if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(old, ignore_errors=True)
-        except PermissionError:  # alive, someone else's
-            continue
 
 
 def _publish(tmp: Path, out: Path) -> None:
