@@ -186,6 +186,21 @@ def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapp
     return cfg
 
 
+def set_deterministic(mode: bool, warn_only: bool) -> None:
+    """``torch.use_deterministic_algorithms(mode, warn_only=...)`` without its import of TorchInductor.
+
+    The public call imports ``torch._inductor.config`` (and with it TorchDynamo) to set inductor's
+    own flag: 5 s of a 2-core CPU on every ``admbench train``, for a compiler training never uses.
+    The flag that eager kernels read is set the same way here; inductor's is set too when inductor
+    is already loaded (something compiled in this process), so nothing that compiles loses it."""
+    import sys
+
+    torch._C._set_deterministic_algorithms(mode, warn_only=warn_only)
+    inductor_config = sys.modules.get("torch._inductor.config")
+    if inductor_config is not None:
+        inductor_config.deterministic = mode
+
+
 def train(
     shards: str | Path | None = None,
     out: str | Path | None = None,
@@ -240,7 +255,7 @@ def train(
         if cfg.num_threads:
             torch.set_num_threads(cfg.num_threads)
         if cfg.deterministic and ctx.device.type == "cpu":
-            torch.use_deterministic_algorithms(True, warn_only=True)
+            set_deterministic(True, warn_only=True)
         run = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
                    train_loader, val_loader, argv)
         result = run.run()
@@ -256,7 +271,7 @@ def train(
             run = None
             gc.collect()
         torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(deterministic[0], warn_only=deterministic[1])
+        set_deterministic(deterministic[0], warn_only=deterministic[1])
         ctx.close()
 
 
