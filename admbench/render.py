@@ -29,7 +29,7 @@ from admbench.inference.forecast import FRAMES
 from admbench.inference.options import PredictOptions
 from admbench.inference.predict import predict_agent
 from admbench.models.base import ForecastModel, scene_to_city
-from admbench.scene.contract import NUM_HISTORY, Scene
+from admbench.scene.contract import Scene
 
 PREDICTIONS_TOPIC = "/predictions"
 FORMATS = (".png", ".mcap")
@@ -45,7 +45,7 @@ class ScenePrediction:
     """A scene and the AGENT's K forecasts, in the scene frame, by descending probability."""
 
     scene: Scene
-    trajectories: np.ndarray  # float64 [K, 30, 2], scene frame
+    trajectories: np.ndarray  # float64 [K, F, 2], scene frame
     probabilities: np.ndarray  # float64 [K], sums to 1
     model: str
     sampler: str | None = None
@@ -77,15 +77,15 @@ def _to_city(scene: Scene, points: np.ndarray) -> np.ndarray:
 class _Drawing:
     lanes: np.ndarray  # [L, 2, 2] segment end points
     tracks: np.ndarray  # [N, 50, 2] positions
-    valid: np.ndarray  # bool [N, 50]
-    predictions: np.ndarray  # [K, 31, 2]: the AGENT at step 19, then the forecast
+    valid: np.ndarray  # bool [N, S]
+    predictions: np.ndarray  # [K, F + 1, 2]: the AGENT at step now (H - 1), then the forecast
 
 
 def _drawing(pred: ScenePrediction, frame: str) -> _Drawing:
     s = pred.scene
     lanes = np.stack([s.lane_positions, s.lane_positions + s.lane_vectors], axis=1).astype(np.float64)
     tracks = s.positions.astype(np.float64)
-    start = np.broadcast_to(tracks[s.agent_index, NUM_HISTORY - 1], (len(pred.trajectories), 1, 2))
+    start = np.broadcast_to(tracks[s.agent_index, s.spec.now], (len(pred.trajectories), 1, 2))
     preds = np.concatenate([start, pred.trajectories], axis=1)
     if frame == "city":
         lanes, tracks, preds = (_to_city(s, a) for a in (lanes, tracks, preds))
@@ -123,26 +123,26 @@ def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", ti
     if frame not in FRAMES:
         raise AdmbenchError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
     s, d = pred.scene, _drawing(pred, frame)
-    agent, hist = s.agent_index, slice(0, NUM_HISTORY)
+    agent, hist, now = s.agent_index, slice(0, s.spec.num_history), s.spec.now
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     ax.add_collection(LineCollection(d.lanes, colors=[_LANE_COLOR], linewidths=1.0, zorder=1, label="lanes"))
     # every other actor's observed history (segments between consecutive valid steps)
-    both = d.valid[:, 1:NUM_HISTORY] & d.valid[:, : NUM_HISTORY - 1]
+    both = d.valid[:, 1:now + 1] & d.valid[:, :now]
     both[agent] = False
     actor, step = np.nonzero(both)
     segs = np.stack([d.tracks[actor, step], d.tracks[actor, step + 1]], axis=1)
     ax.add_collection(LineCollection(segs, colors=[_OTHER_COLOR], linewidths=1.2, alpha=0.8, zorder=2,
                                      label="other actors (history)"))
-    last = d.valid[:, NUM_HISTORY - 1].copy()
+    last = d.valid[:, now].copy()
     last[agent] = False
-    ax.scatter(d.tracks[last, NUM_HISTORY - 1, 0], d.tracks[last, NUM_HISTORY - 1, 1], s=10, color=_OTHER_COLOR,
+    ax.scatter(d.tracks[last, now, 0], d.tracks[last, now, 1], s=10, color=_OTHER_COLOR,
                zorder=2)
     h = d.valid[agent, hist]
     ax.plot(d.tracks[agent, hist][h, 0], d.tracks[agent, hist][h, 1], color=_AGENT_HISTORY_COLOR, lw=2.5,
             zorder=4, label="AGENT history")
     if s.y is not None:
-        fut = d.valid[agent, NUM_HISTORY - 1:]
-        gt = d.tracks[agent, NUM_HISTORY - 1:][fut]
+        fut = d.valid[agent, now:]
+        gt = d.tracks[agent, now:][fut]
         ax.plot(gt[:, 0], gt[:, 1], color=_GT_COLOR, lw=2.5, zorder=5, label="AGENT ground truth")
         ax.scatter(gt[-1:, 0], gt[-1:, 1], color=_GT_COLOR, marker="*", s=90, zorder=6)
     pmax = float(pred.probabilities.max())
@@ -151,7 +151,7 @@ def render_png(pred: ScenePrediction, path: str | Path, frame: str = "scene", ti
         ax.plot(traj[:, 0], traj[:, 1], color=_PRED_COLOR, alpha=shade, lw=1.0 + 1.5 * shade, zorder=3,
                 label=f"prediction {i + 1} (p={p:.2f})")
         ax.scatter(traj[-1, 0], traj[-1, 1], color=_PRED_COLOR, alpha=shade, s=18, zorder=3)
-    ax.scatter(*d.tracks[agent, NUM_HISTORY - 1], color=_AGENT_HISTORY_COLOR, s=40, zorder=6)
+    ax.scatter(*d.tracks[agent, now], color=_AGENT_HISTORY_COLOR, s=40, zorder=6)
     x0, x1, y0, y1 = _crop(d, agent)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)

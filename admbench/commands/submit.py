@@ -1,4 +1,5 @@
-"""``admbench submit``: write an Argoverse 1 leaderboard h5 from a checkpoint; ``validate`` and ``score``
+"""``admbench submit``: write an Argoverse 1 leaderboard h5 (from AV1 shards) or an Argoverse 2 challenge
+Parquet (from AV2 shards) from a checkpoint; ``validate`` and ``score``
 check a file of either benchmark, picking the format from the file itself: an HDF5 file is an
 Argoverse 1 leaderboard file (admbench.submission.argoverse1_h5), a Parquet file an Argoverse 2
 challenge file (admbench.submission.argoverse2_parquet).
@@ -51,34 +52,47 @@ def _refuse(fmt: str, given: dict[str, object]) -> None:
 @click.option("--checkpoint", help="Checkpoint to predict with (or 'cv').")
 @click.option("--shards", type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="test", show_default=True, help="Split to predict (test for the leaderboard).")
-@click.option("--out", type=click.Path(path_type=Path), help="The .h5 file to write.")
+@click.option("--out", type=click.Path(path_type=Path),
+              help="The file to write: .h5 (Argoverse 1 shards) or .parquet (Argoverse 2 shards).")
 @click_options(PredictOptions, ["sampler", "steps", "k", "seed", "batch_size", "device"])
 @click.pass_context
 def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, split: str, out: Path | None,
            **options: Any) -> None:
-    """Write Argoverse 1 leaderboard h5 files; validate and score Argoverse 1 h5 or Argoverse 2 Parquet files."""
+    """Write a leaderboard h5 (Argoverse 1) or challenge Parquet (Argoverse 2); validate and score either."""
     if ctx.invoked_subcommand is not None:
         return
-    from admbench.shards.shardset import ShardSet
-    from admbench.submission.argoverse1_h5 import validate_submission
-    from admbench.submission.predict import write_submission_for_checkpoint
+    from admbench.submission.predict import checkpoint_predictions, write_predictions
 
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
-    if out.suffix.lower() == ".parquet":
-        raise AdmbenchError("writing an Argoverse 2 challenge file from a checkpoint needs Argoverse 2 shards "
-                            "(admbench.submission.argoverse2_parquet.write_submission_parquet writes one "
-                            "from predictions)", out)
     opts = pop_options(PredictOptions, options)
     with flags_for_options(ctx):
-        path = write_submission_for_checkpoint(checkpoint, shards, out, split=split, opts=opts)
-    problems = validate_submission(path, ShardSet.open(shards).seq_ids(split), num_modes=opts.k)
+        pred = checkpoint_predictions(checkpoint, shards, split, opts, out=out)
+    path = write_predictions(pred, out)
+    problems = _check_written(path, pred, shards, split, opts.k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)
-    click.echo("note: the Argoverse 1 test server is gone (EvalAI shut down); score locally with "
-               "`admbench submit score` on a split with futures.")
+    if pred.dataset == "argoverse2":
+        click.echo("note: the Argoverse 2 server is gone too; score the test split locally with "
+                   "`admbench submit score FILE --annotations` on the released test annotations.")
+    else:
+        click.echo("note: the Argoverse 1 test server is gone (EvalAI shut down); score locally with "
+                   "`admbench submit score` on a split with futures.")
+
+
+def _check_written(path: Path, pred: Any, shards: Path, split: str, modes: int) -> list[str]:
+    """The validator's problems with the file just written (every scene of the split covered)."""
+    if pred.dataset == "argoverse2":
+        from admbench.submission.argoverse2_parquet import validate_submission_parquet
+        from admbench.submission.predict import focal_tracks
+
+        return validate_submission_parquet(path, focal_tracks(pred), num_modes=modes)
+    from admbench.shards.shardset import ShardSet
+    from admbench.submission.argoverse1_h5 import validate_submission
+
+    return validate_submission(path, ShardSet.open(shards).seq_ids(split), num_modes=modes)
 
 
 @submit.command()

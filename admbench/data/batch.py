@@ -5,6 +5,10 @@ per-lane tensors along one lane axis, and every index that points at actors or l
 to the batch-global numbering (as PyG's ``__inc__`` does for HiVT's ``TemporalData``). Agent-agent
 edges are not stored; the encoder builds them from ``positions``/``padding_mask`` and
 ``actor_scene`` (only actors of the same scene interact).
+
+Time axis: H = ``num_history`` observed steps, F = ``num_future`` future steps, S = H + F, read from
+the arrays themselves (20 / 30 for Argoverse 1, 50 / 60 for Argoverse 2); every scene of a batch
+belongs to one dataset (``dataset``, a key of :data:`admbench.scene.spec.SPECS`).
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
+from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 
 
 @dataclass
@@ -25,12 +31,12 @@ class Batch:
     num_scenes: int
     actor_ptr: torch.Tensor  # int64 [S+1]: actors of scene s are actor_ptr[s]:actor_ptr[s+1]
     actor_scene: torch.Tensor  # int64 [N]: scene of each actor
-    x: torch.Tensor  # float32 [N, 20, 2]
-    positions: torch.Tensor  # float32 [N, 50, 2]
-    padding_mask: torch.Tensor  # bool [N, 50]
-    bos_mask: torch.Tensor  # bool [N, 20]
+    x: torch.Tensor  # float32 [N, H, 2]
+    positions: torch.Tensor  # float32 [N, S, 2]
+    padding_mask: torch.Tensor  # bool [N, S]
+    bos_mask: torch.Tensor  # bool [N, H]
     rotate_angles: torch.Tensor  # float32 [N]
-    y: torch.Tensor | None  # float32 [N, 30, 2] (None for test)
+    y: torch.Tensor | None  # float32 [N, F, 2] (None for test)
     agent_index: torch.Tensor  # int64 [S], global actor index of each scene's AGENT
     av_index: torch.Tensor  # int64 [S], global actor index of each scene's AV
     lane_ptr: torch.Tensor  # int64 [S+1]
@@ -45,6 +51,21 @@ class Batch:
     theta: torch.Tensor  # float64 [S]
     seq_id: torch.Tensor  # int64 [S]
     city: list[str]  # [S]
+    dataset: str = ARGOVERSE1.name  # the scenes' dataset (admbench.scene.spec)
+
+    @property
+    def spec(self) -> DatasetSpec:
+        return dataset_spec(self.dataset)
+
+    @property
+    def num_history(self) -> int:
+        """Observed steps H (the last, ``num_history - 1``, is the frame of the local forecasts)."""
+        return int(self.x.shape[1])
+
+    @property
+    def num_future(self) -> int:
+        """Future steps F = S - H."""
+        return int(self.positions.shape[1]) - int(self.x.shape[1])
 
     @property
     def num_actors(self) -> int:
@@ -76,6 +97,9 @@ def collate(scenes: Sequence[Scene]) -> Batch:
     n_lane = np.array([s.num_lanes for s in scenes], dtype=np.int64)
     actor_ptr, lane_ptr = _offsets(n_act), _offsets(n_lane)
     has_future = all(s.y is not None for s in scenes)
+    datasets = sorted({s.dataset for s in scenes})
+    if len(datasets) > 1:
+        raise AdmbenchError(f"one batch cannot mix datasets ({', '.join(datasets)})")
     lai = np.concatenate(
         [s.lane_actor_index + np.array([[lane_ptr[i]], [actor_ptr[i]]]) for i, s in enumerate(scenes)], axis=1
     )
@@ -108,5 +132,6 @@ def collate(scenes: Sequence[Scene]) -> Batch:
         theta=t(np.array([s.theta for s in scenes], dtype=np.float64)),
         seq_id=t(np.array([s.seq_id for s in scenes], dtype=np.int64)),
         city=[s.city for s in scenes],
+        dataset=datasets[0],
     )
 

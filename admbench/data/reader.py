@@ -178,6 +178,7 @@ def batch_from_columns(groups: list[tuple[SceneColumns, np.ndarray]]) -> Batch:
         theta=t(np.ascontiguousarray(cat("theta"), dtype=np.float64)),
         seq_id=t(cat("seq_id")),
         city=[c for part in parts["city"] for c in part],
+        dataset=groups[0][0].dataset,
     )
 
 

@@ -2,7 +2,7 @@
 
 The chain is :func:`admbench.inference.predict` (scenes -> optional history noise -> batches ->
 city-frame forecasts by descending probability) then :func:`admbench.evaluation.score.score`
-(:mod:`admbench.metrics.argoverse1`'s definitions), then, for ``admbench eval --out``,
+(the official definitions of the scenes' dataset, Argoverse 1 or 2), then, for ``admbench eval --out``,
 :mod:`admbench.evaluation.outputs`.
 """
 
@@ -52,6 +52,7 @@ def evaluate(
     per_actor, metrics = score(pred, ks, city_maps=city_map)
     summary: dict[str, Any] = {
         "model": getattr(model, "name", type(model).__name__),
+        "dataset": pred.dataset,
         "num_scenes": int(len(np.unique(pred.seq_id))),
         "num_actors": int(pred.num_actors),
         "num_scored": int(pred.has_ground_truth.sum()),

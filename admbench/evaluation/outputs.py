@@ -8,9 +8,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from admbench.core.atomic import write_atomic
+from admbench.metrics.by_dataset import DEFINITIONS
+from admbench.scene.spec import ARGOVERSE1
 
 if TYPE_CHECKING:
     from admbench.evaluation.evaluate import EvalResult
+
+
+def _definitions(dataset: str) -> str:
+    """Whose metric definitions the summary's numbers follow (AV1's sentence unchanged)."""
+    if dataset == ARGOVERSE1.name:
+        return "Official Argoverse 1 definitions; K = top-K by probability."
+    return DEFINITIONS[dataset] + " K = top-K by probability (K=1: the most probable forecast)."
 
 
 def summary_markdown(summary: Mapping[str, Any]) -> str:
@@ -24,7 +33,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
         f"{summary['num_scenes']} scenes, {summary['num_scored']} actors scored "
         f"(agents: {opts.get('agents')}, sampler: {opts.get('sampler') or 'model default'}, "
         f"steps: {opts.get('steps') or 'default'}, noise std: {opts.get('noise_std')} m). "
-        "Official Argoverse 1 definitions; K = top-K by probability.",
+        + _definitions(summary.get("dataset", ARGOVERSE1.name)),
         "",
         "| K | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),

@@ -17,7 +17,6 @@ from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.inference.options import SamplerOptions
 from admbench.models.base import Forecast, ForecastModel, local_to_scene, scene_to_city
-from admbench.scene.contract import NUM_HISTORY
 
 FRAMES = ("scene", "city")
 
@@ -27,7 +26,7 @@ class BatchForecast:
     """K forecasts per selected actor in one frame, by descending probability (stable)."""
 
     actor_index: torch.Tensor  # int64 [A], batch-global
-    trajectories: np.ndarray  # float64 [A, K, 30, 2], scene or city frame
+    trajectories: np.ndarray  # float64 [A, K, F, 2], scene or city frame
     probabilities: np.ndarray | None  # float64 [A, K] as the model gave them (None: no ranking)
 
 
@@ -36,7 +35,7 @@ def select_actors(batch: Batch, agents: str) -> torch.Tensor:
     observed step with the whole future (the actors the training loss and ``--agents all`` score)."""
     if agents == "focal":
         return batch.agent_index
-    return torch.nonzero(~batch.padding_mask[:, NUM_HISTORY - 1:].any(dim=1)).flatten()
+    return torch.nonzero(~batch.padding_mask[:, batch.num_history - 1:].any(dim=1)).flatten()
 
 
 def sample(model: ForecastModel, batch: Batch, actor_index: torch.Tensor | None, sampling: SamplerOptions,
@@ -64,11 +63,11 @@ def forecast_batch(model: ForecastModel, batch: Batch, actor_index: torch.Tensor
 
 
 def scene_frame_truth(batch: Batch, actor_index: torch.Tensor) -> np.ndarray:
-    """float64 [A, 30, 2]: the actors' futures in the scene frame (offsets from the last observed step)."""
+    """float64 [A, F, 2]: the actors' futures in the scene frame (offsets from the last observed step)."""
     if batch.y is None:
         raise AdmbenchError("this batch has no future (test split)")
     idx = actor_index
-    return (batch.y[idx] + batch.positions[idx, NUM_HISTORY - 1][:, None, :]).double().cpu().numpy()
+    return (batch.y[idx] + batch.positions[idx, batch.num_history - 1][:, None, :]).double().cpu().numpy()
 
 
 def sync(device: torch.device) -> None:

@@ -23,6 +23,13 @@ def check_fits_shards(model: ForecastModel, shards: str | Path | ShardSet, where
     ShardSet.open(shards).check_model(model, where)
 
 
+def shard_lengths(shards: str | Path | ShardSet) -> dict[str, int]:
+    """``{"num_history": H, "num_future": F}`` of the shards (20 / 30 Argoverse 1, 50 / 60 Argoverse 2):
+    the model config keys a model built for these shards takes from them."""
+    o = ShardSet.open(shards).options
+    return {"num_history": int(o.num_history), "num_future": int(o.num_future)}
+
+
 def load_model_or_baseline(checkpoint: str | Path, device: str, shards: str | Path | ShardSet | None = None
                            ) -> tuple[ForecastModel, dict[str, Any]]:
     """A checkpoint path, or the name of a zoo model that needs no training (``cv``): ``(model in
@@ -32,7 +39,8 @@ def load_model_or_baseline(checkpoint: str | Path, device: str, shards: str | Pa
 
     spec = str(checkpoint)
     if not Path(spec).exists() and spec in BASELINES:
-        model = build_model_from_dict(spec, {})
+        # a baseline has nothing trained: it takes the history / horizon of the shards it will read
+        model = build_model_from_dict(spec, {} if shards is None else shard_lengths(shards))
         model.to(device).eval()
         meta: dict[str, Any] = {"model_name": model.name, "stage": 0, "checkpoint": None}
     else:

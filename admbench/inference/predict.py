@@ -26,7 +26,8 @@ from admbench.errors import AdmbenchError
 from admbench.inference.forecast import BatchForecast, forecast_batch, select_actors, sync
 from admbench.inference.options import PredictOptions
 from admbench.models.base import ForecastModel
-from admbench.scene.contract import NUM_HISTORY, NUM_STEPS, Scene
+from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1
 
 
 @dataclass
@@ -38,11 +39,13 @@ class Predictions:
     track_id: list[str]  # [A]
     actor: np.ndarray  # int64 [A], index of the actor within its scene
     is_focal: np.ndarray  # bool [A]
-    trajectories: np.ndarray  # float64 [A, K, 30, 2], city frame, by descending probability
+    trajectories: np.ndarray  # float64 [A, K, F, 2], city frame, by descending probability
     probabilities: np.ndarray | None  # float64 [A, K] as the model gave them (None: no ranking)
-    ground_truth: np.ndarray | None  # float64 [A, 30, 2], clean city-frame future (None: test split)
-    has_ground_truth: np.ndarray  # bool [A], all 30 future steps observed
+    ground_truth: np.ndarray | None  # float64 [A, F, 2], clean city-frame future (None: test split)
+    has_ground_truth: np.ndarray  # bool [A], all F future steps observed
     seconds: float = 0.0  # wall time spent inside model.predict
+    dataset: str = ARGOVERSE1.name  # the scenes' dataset: picks the metrics (admbench.evaluation.score)
+    scenario_id: list[str] | None = None  # [A], AV2's scenario UUIDs (None for AV1 scenes)
 
     @property
     def num_actors(self) -> int:
@@ -84,7 +87,8 @@ def predict(
     gen.manual_seed(opts.seed)
     rng = np.random.default_rng(opts.seed)
     sampling = opts.sampling
-    parts: dict[str, list] = {k: [] for k in ("seq", "city", "track", "actor", "focal", "traj", "prob", "gt", "has")}
+    parts: dict[str, list] = {k: [] for k in ("seq", "city", "track", "actor", "focal", "traj", "prob", "gt", "has",
+                                              "scenario", "dataset")}
     seconds = 0.0
     if opts.max_scenes is not None:
         scenes = itertools.islice(scenes, opts.max_scenes)
@@ -117,7 +121,17 @@ def predict(
         ground_truth=np.concatenate(parts["gt"]) if has_gt else None,
         has_ground_truth=np.concatenate(parts["has"]) if has_gt else np.zeros(sum(map(len, parts["seq"])), bool),
         seconds=seconds,
+        dataset=_one_dataset(parts["dataset"]),
+        scenario_id=None if any(s is None for s in parts["scenario"]) else [s for part in parts["scenario"] for s in part],
     )
+
+
+def _one_dataset(names: list[str]) -> str:
+    """The dataset every predicted scene belongs to (one run never mixes them)."""
+    found = sorted(set(names))
+    if len(found) != 1:
+        raise AdmbenchError(f"the scenes belong to several datasets ({', '.join(found)}): predict one at a time")
+    return found[0]
 
 
 def _collect(parts: dict[str, list], clean: Sequence[Scene], batch: Batch, fc: BatchForecast) -> None:
@@ -133,9 +147,14 @@ def _collect(parts: dict[str, list], clean: Sequence[Scene], batch: Batch, fc: B
     parts["focal"].append(idx == agent[scene_of])
     parts["traj"].append(fc.trajectories)
     parts["prob"].append(fc.probabilities)
-    if all(len(s.timestamps) >= NUM_STEPS for s in clean):
-        pos = np.concatenate([s.city_positions[:, NUM_HISTORY:NUM_STEPS] for s in clean])  # clean, raw
-        val = np.concatenate([s.valid[:, NUM_HISTORY:NUM_STEPS] for s in clean])
+    parts["dataset"].append(batch.dataset)
+    ids = [s.scenario_id for s in clean]
+    parts["scenario"].append(None if any(i is None for i in ids) else np.asarray(ids, dtype=object)[scene_of].tolist())
+    spec = clean[0].spec
+    hist, steps = spec.num_history, spec.num_steps
+    if all(len(s.timestamps) >= steps for s in clean):
+        pos = np.concatenate([s.city_positions[:, hist:steps] for s in clean])  # clean, raw
+        val = np.concatenate([s.valid[:, hist:steps] for s in clean])
         parts["gt"].append(pos[idx].astype(np.float64))
         parts["has"].append(val[idx].all(axis=1))
     else:
@@ -144,7 +163,7 @@ def _collect(parts: dict[str, list], clean: Sequence[Scene], batch: Batch, fc: B
 
 
 def predict_agent(model: ForecastModel, scene: Scene, opts: PredictOptions) -> tuple[np.ndarray, np.ndarray]:
-    """One scene's AGENT: ``(K forecasts [K,30,2] in the scene frame by descending probability,
+    """One scene's AGENT: ``(K forecasts [K,F,2] in the scene frame by descending probability,
     probabilities [K] summing to 1)``; uniform probabilities for a model that does not rank."""
     opts.check()
     device = torch.device(resolve_device(opts.device))

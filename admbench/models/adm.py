@@ -27,14 +27,13 @@ from admbench.models.heads import ModeHeads
 from admbench.models.losses import best_of_k, laplace_nll, masked_mean, soft_target_ce, summed_l2
 from admbench.models.samplers import ADMSampler, Sampler, make_sampler
 from admbench.models.targets import local_future
-from admbench.scene.contract import NUM_FUTURE
 
 CONDITION_ROWS = 8192  # rows of denoiser conditioning computed in one batch
 
 
 def build_encoder(c) -> HiVTEncoder:  # noqa: ANN001 - any EncoderConfig
     return HiVTEncoder(c.hidden, c.num_heads, c.num_aa_layers, c.num_temporal_layers, c.num_al_layers,
-                       c.num_global_layers, c.radius, c.dropout)
+                       c.num_global_layers, c.radius, c.dropout, c.num_history)
 
 
 class DiffusionForecaster(ForecastModel):
@@ -47,17 +46,17 @@ class DiffusionForecaster(ForecastModel):
         self.schedule = NoiseSchedule(c.diffusion_steps, c.beta_schedule, c.beta_start, c.beta_end)
         self.encoder = build_encoder(c)
         self.aggregator = Aggregator(c.hidden)
-        self.denoiser = TransformerDenoiser(c.hidden, c.denoiser_layers, c.denoiser_heads, c.dropout)
+        self.denoiser = TransformerDenoiser(c.hidden, c.denoiser_layers, c.denoiser_heads, c.dropout, c.num_future)
         if c.estimator == "adm":
             self.estimator: nn.Module | None = MotionEstimator(c.hidden, c.num_modes, c.estimator_enc_width,
-                                                               c.estimator_dec_width)
+                                                               c.estimator_dec_width, c.num_future)
         elif c.estimator == "mlp":
-            self.estimator = MLPEstimator(c.hidden, c.num_modes, c.mlp_estimator_width)
+            self.estimator = MLPEstimator(c.hidden, c.num_modes, c.mlp_estimator_width, c.num_future)
         elif c.estimator == "none":
             self.estimator = None
         else:
             raise AdmbenchError(f"model {name}: estimator must be adm, mlp or none, got {c.estimator!r}")
-        self.heads = ModeHeads(c.hidden, c.num_modes)
+        self.heads = ModeHeads(c.hidden, c.num_modes, c.num_future)
         self.stages = (1, 2) if self.estimator is not None else (1,)
         self._frozen: list[nn.Module] = []
 
@@ -147,17 +146,17 @@ class DiffusionForecaster(ForecastModel):
 
     def run(self, sampler: Sampler, phi: torch.Tensor, k: int, start: torch.Tensor | None = None,
             generator: torch.Generator | None = None) -> torch.Tensor:
-        """[A, K, 30, 2] samples in metres; ``start`` [A, K, 30, 2] (normalised) or noise."""
-        a = phi.shape[0]
+        """[A, K, F, 2] samples in metres; ``start`` [A, K, F, 2] (normalised) or noise."""
+        a, f = phi.shape[0], self.config.num_future
         if start is None:
             dev = generator.device if generator is not None else phi.device
-            start = torch.randn((a * k, NUM_FUTURE, 2), generator=generator, device=dev, dtype=phi.dtype)
+            start = torch.randn((a * k, f, 2), generator=generator, device=dev, dtype=phi.dtype)
             start = start.to(phi.device)
-        x = start.reshape(a * k, NUM_FUTURE, 2)
+        x = start.reshape(a * k, f, 2)
         fn = self.denoise_fn(phi, k, list(sampler.timesteps))
         for t in sampler.timesteps:
             x = sampler.step(fn(x, t), t, x, generator).prev_sample
-        return x.view(a, k, NUM_FUTURE, 2) * self.config.trajectory_scale
+        return x.view(a, k, f, 2) * self.config.trajectory_scale
 
     # ------------------------------------------------------------------ training
     def losses(self, batch: Batch, stage: int) -> dict[str, torch.Tensor]:
@@ -187,7 +186,7 @@ class DiffusionForecaster(ForecastModel):
         result = {"eps_mse" if c.prediction_type == "epsilon" else "x0_mse": mse}
         loss = c.stage1_eps_weight * mse
         if c.stage1_nll_weight > 0:
-            traj = (x0_hat * c.trajectory_scale).view(a, n_s, NUM_FUTURE, 2)
+            traj = (x0_hat * c.trajectory_scale).view(a, n_s, c.num_future, 2)
             l2 = summed_l2(traj, y, mask)
             l2 = l2.masked_fill((t >= c.stage1_nll_max_t).view(a, n_s), float("inf"))
             ok = torch.isfinite(l2).any(-1)

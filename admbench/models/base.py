@@ -23,7 +23,7 @@ class Forecast:
     """K trajectories per selected actor, in each actor's local frame."""
 
     actor_index: torch.Tensor  # int64 [A], batch-global actors these forecasts are for
-    trajectories: torch.Tensor  # float32 [A, K, 30, 2]
+    trajectories: torch.Tensor  # float32 [A, K, F, 2]
     probabilities: torch.Tensor | None  # float32 [A, K], sums to 1 (None: no ranking, use order)
 
 
@@ -34,10 +34,10 @@ def rotation_matrices(angles: torch.Tensor) -> torch.Tensor:
 
 
 def local_to_scene(forecast: Forecast, batch: Batch) -> torch.Tensor:
-    """[A, K, 30, 2] forecast in the scene frame: pred @ R_iᵀ + positions[i, 19]."""
+    """[A, K, F, 2] forecast in the scene frame: pred @ R_iᵀ + positions[i, now] (now = H - 1)."""
     idx = forecast.actor_index
     rot = rotation_matrices(batch.rotate_angles[idx].to(forecast.trajectories.dtype))  # [A,2,2]
-    origin = batch.positions[idx, 19].to(forecast.trajectories.dtype)  # [A,2]
+    origin = batch.positions[idx, batch.num_history - 1].to(forecast.trajectories.dtype)  # [A,2]
     return torch.einsum("akti,aji->aktj", forecast.trajectories, rot) + origin[:, None, None, :]
 
 

@@ -8,12 +8,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from admbench.scene.contract import RADIUS
+from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, RADIUS
 
 
 @dataclass
 class EncoderConfig:
-    """HiVT-128 encoder (argoverse1.md §4, adm-paper.md §7)."""
+    """HiVT-128 encoder (argoverse1.md §4, adm-paper.md §7).
+
+    ``num_history``/``num_future``: the time axis the model is built for (observed steps it encodes,
+    future steps it forecasts). The defaults are Argoverse 1's 20 / 30, so every checkpoint written
+    before these keys existed rebuilds as it was trained; ``admbench train`` sets them from the shards
+    it trains on (50 / 60 on Argoverse 2), and :meth:`~admbench.shards.shardset.ShardSet.check_model`
+    refuses a model whose lengths are not its shards'."""
 
     hidden: int = 128
     num_heads: int = 8
@@ -24,6 +30,8 @@ class EncoderConfig:
     radius: float = RADIUS
     dropout: float = 0.1
     num_modes: int = 6
+    num_history: int = NUM_HISTORY
+    num_future: int = NUM_FUTURE
 
 
 @dataclass
@@ -76,6 +84,9 @@ class HiVTConfig(EncoderConfig):
 
 @dataclass
 class CVConfig:
-    """Constant velocity: K identical copies of the last observed velocity, uniform probabilities."""
+    """Constant velocity: K identical copies of the last observed velocity, uniform probabilities
+    (``num_history``/``num_future`` as :class:`EncoderConfig`'s)."""
 
     num_modes: int = 6
+    num_history: int = NUM_HISTORY
+    num_future: int = NUM_FUTURE

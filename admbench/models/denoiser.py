@@ -67,15 +67,16 @@ class Aggregator(nn.Module):
 
 
 class TransformerDenoiser(nn.Module):
-    """Predicts epsilon (or x0) for [B, 30, 2] noisy trajectories given step t [B] and phi [B, D]."""
+    """Predicts epsilon (or x0) for [B, F, 2] noisy trajectories (F = ``num_future``, 30 on AV1) given step t [B] and phi [B, D]."""
 
-    def __init__(self, dim: int = 128, layers: int = 3, heads: int = 4, dropout: float = 0.1) -> None:
+    def __init__(self, dim: int = 128, layers: int = 3, heads: int = 4, dropout: float = 0.1,
+                 num_future: int = NUM_FUTURE) -> None:
         super().__init__()
         self.dim = dim
         self.time_mlp = nn.Sequential(nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
         ctx = 2 * dim
         self.inp = ContextSquash(2, dim, ctx)
-        self.pos_embed = nn.Parameter(torch.empty(NUM_FUTURE, dim))
+        self.pos_embed = nn.Parameter(torch.empty(num_future, dim))
         layer = nn.TransformerEncoderLayer(dim, heads, dim * 4, dropout, batch_first=True, norm_first=True)
         self.transformer = nn.TransformerEncoder(layer, layers, norm=nn.LayerNorm(dim), enable_nested_tensor=False)
         self.mid = ContextSquash(dim, dim // 2, ctx)

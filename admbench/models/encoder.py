@@ -1,6 +1,7 @@
 """HiVT-style scene encoder: local (agent-agent, temporal, agent-lane) then global interaction.
 
-Frames follow HiVT: the batch is already in each scene's frame (AV at step 19), and every input an
+Frames follow HiVT: the batch is already in each scene's frame (AV at step now = H - 1: 19 on Argoverse 1, 49 on
+Argoverse 2; "step 19" below is AV1's spelling of it), and every input an
 actor i sees is rotated by i's own ``R_i`` (``rotation_matrices(rotate_angles)``), so the local
 embedding is invariant to rotating the scene about any point as long as ``rotate_angles`` rotate
 with it (translation invariance holds exactly because only displacements enter).
@@ -8,7 +9,7 @@ with it (translation invariance holds exactly because only displacements enter).
 Edges are built here from the batch (never stored): agent-agent edges per observed step among
 actors of the same scene that are both valid and closer than ``radius``; agent-lane edges from
 ``lane_actor_index``; global edges between all actors of a scene valid at step 19. Attention over
-all 20 steps runs as one sparse pass (node id = t * N + i).
+all H observed steps runs as one sparse pass (node id = t * N + i).
 """
 
 from __future__ import annotations
@@ -19,16 +20,14 @@ import torch
 from torch import nn
 
 from admbench.data.batch import Batch
+from admbench.errors import AdmbenchError
 from admbench.models.layers import (
     GatedGraphAttention,
     MultipleInputEmbedding,
     SingleInputEmbedding,
     init_weights,
 )
-from admbench.scene.contract import (
-    NUM_HISTORY,  # noqa: E402
-    RADIUS,
-)
+from admbench.scene.contract import NUM_HISTORY, RADIUS
 
 
 @dataclass
@@ -124,19 +123,19 @@ class HiVTEncoder(nn.Module):
 
     def __init__(self, dim: int = 128, heads: int = 8, num_aa_layers: int = 1, num_temporal_layers: int = 4,
                  num_al_layers: int = 1, num_global_layers: int = 3, radius: float = RADIUS,
-                 dropout: float = 0.1) -> None:
+                 dropout: float = 0.1, num_history: int = NUM_HISTORY) -> None:
         super().__init__()
-        self.dim, self.radius = dim, radius
+        self.dim, self.radius, self.num_history = dim, radius, num_history
         self.center_embed = SingleInputEmbedding(2, dim)
-        self.bos_token = nn.Parameter(torch.empty(NUM_HISTORY, dim))
+        self.bos_token = nn.Parameter(torch.empty(num_history, dim))
         self.aa_layers = nn.ModuleList(AgentAgentLayer(dim, heads, dropout) for _ in range(num_aa_layers))
-        self.padding_token = nn.Parameter(torch.empty(NUM_HISTORY, dim))
+        self.padding_token = nn.Parameter(torch.empty(num_history, dim))
         self.cls_token = nn.Parameter(torch.empty(1, dim))
-        self.pos_embed = nn.Parameter(torch.empty(NUM_HISTORY + 1, dim))
+        self.pos_embed = nn.Parameter(torch.empty(num_history + 1, dim))
         layer = nn.TransformerEncoderLayer(dim, heads, dim * 4, dropout, batch_first=True, norm_first=True)
         self.temporal = nn.TransformerEncoder(layer, num_temporal_layers, norm=nn.LayerNorm(dim),
                                               enable_nested_tensor=False)
-        mask = torch.triu(torch.full((NUM_HISTORY + 1, NUM_HISTORY + 1), float("-inf")), diagonal=1)
+        mask = torch.triu(torch.full((num_history + 1, num_history + 1), float("-inf")), diagonal=1)
         self.register_buffer("causal_mask", mask, persistent=False)
         self.al_layers = nn.ModuleList(AgentLaneLayer(dim, heads, dropout) for _ in range(num_al_layers))
         self.rel_embed = MultipleInputEmbedding([2, 2], dim)
@@ -152,6 +151,9 @@ class HiVTEncoder(nn.Module):
         graph) plus the targets. Local rows outside that set are zero, and global rows are computed
         for the targets alone (the last global layer updates only them); computed rows equal a full
         pass (agent-agent neighbours enter through raw inputs only, so they need no embedding)."""
+        if batch.num_history != self.num_history:
+            raise AdmbenchError(f"the encoder was built for {self.num_history} observed steps, the batch has "
+                                f"{batch.num_history} ({batch.dataset} scenes): use a model trained on these shards")
         cos, sin = torch.cos(batch.rotate_angles), torch.sin(batch.rotate_angles)
         n = batch.num_actors
         if targets is None:
@@ -159,7 +161,7 @@ class HiVTEncoder(nn.Module):
         else:
             scene_on = torch.zeros(batch.num_scenes, dtype=torch.bool, device=cos.device)
             scene_on[batch.actor_scene[targets]] = True
-            mask = scene_on[batch.actor_scene] & ~batch.padding_mask[:, NUM_HISTORY - 1]
+            mask = scene_on[batch.actor_scene] & ~batch.padding_mask[:, self.num_history - 1]
             mask[targets] = True
             need = mask.nonzero(as_tuple=True)[0]
         local = self.local(batch, cos, sin, need)
@@ -199,7 +201,7 @@ class HiVTEncoder(nn.Module):
     def local(self, batch: Batch, cos: torch.Tensor, sin: torch.Tensor,
               need: torch.Tensor | None = None) -> torch.Tensor:
         """[N, D] local embeddings ([len(need), D] for the actors ``need`` when given)."""
-        n_all, t_obs = batch.num_actors, NUM_HISTORY
+        n_all, t_obs = batch.num_actors, self.num_history
         inv = self._positions(need, n_all, cos.device)
         rows = slice(None) if need is None else need
         n = n_all if need is None else need.shape[0]
@@ -253,14 +255,14 @@ class HiVTEncoder(nn.Module):
         """Global embeddings for the rows of ``local`` (all actors, or ``need``), or with ``targets``
         (a subset of ``need``) [len(targets), D] for them alone: the last layer's output is read
         only there, so it attends and runs its MLP for those rows only."""
-        valid19 = ~batch.padding_mask[:, NUM_HISTORY - 1]
+        valid19 = ~batch.padding_mask[:, self.num_history - 1]
         src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
         keep = valid19[src] & valid19[dst]
         inv = self._positions(need, batch.num_actors, cos.device)
         if inv is not None:
             keep &= inv[dst] >= 0  # then src (same scene, valid at 19) is needed too
         src, dst = src[keep], dst[keep]
-        pos = batch.positions[:, NUM_HISTORY - 1]
+        pos = batch.positions[:, self.num_history - 1]
         rel_pos = rotate(pos[src] - pos[dst], cos[dst], sin[dst])
         dtheta = batch.rotate_angles[src] - batch.rotate_angles[dst]
         edge = self.rel_embed([rel_pos, torch.stack([torch.cos(dtheta), torch.sin(dtheta)], -1)])

@@ -35,10 +35,11 @@ def _enc(in_dim: int, out_dim: int) -> nn.Sequential:
 
 
 class MotionEstimator(nn.Module):
-    def __init__(self, dim: int, num_modes: int, enc_width: int = 256, dec_width: int = 664) -> None:
+    def __init__(self, dim: int, num_modes: int, enc_width: int = 256, dec_width: int = 664,
+                 num_future: int = NUM_FUTURE) -> None:
         super().__init__()
-        self.num_modes = num_modes
-        out = NUM_FUTURE * 2
+        self.num_modes, self.num_future = num_modes, num_future
+        out = num_future * 2
         self.mean_enc = _enc(dim, enc_width)
         self.mean_dec = mlp([enc_width, dec_width, dec_width, out])
         self.var_enc = _enc(dim, enc_width)
@@ -49,9 +50,9 @@ class MotionEstimator(nn.Module):
 
     def forward(self, phi: torch.Tensor) -> EstimatorOutput:
         a, k = phi.shape[0], self.num_modes
-        mean = self.mean_dec(self.mean_enc(phi)).view(a, NUM_FUTURE, 2)
+        mean = self.mean_dec(self.mean_enc(phi)).view(a, self.num_future, 2)
         log_var = self.var_out(self.var_enc(phi))  # [A, 1]
-        offsets = self.offset_dec(self.offset_enc(torch.cat([phi, log_var], -1))).view(a, k, NUM_FUTURE, 2)
+        offsets = self.offset_dec(self.offset_enc(torch.cat([phi, log_var], -1))).view(a, k, self.num_future, 2)
         if k > 1:
             offsets = offsets / offsets.std(dim=1).mean(dim=(1, 2)).clamp_min(1e-6)[:, None, None, None]
         prior = mean[:, None] + torch.exp(log_var / 2)[:, :, None, None] * offsets
@@ -59,15 +60,15 @@ class MotionEstimator(nn.Module):
 
 
 class MLPEstimator(nn.Module):
-    def __init__(self, dim: int, num_modes: int, width: int = 344) -> None:
+    def __init__(self, dim: int, num_modes: int, width: int = 344, num_future: int = NUM_FUTURE) -> None:
         super().__init__()
-        self.num_modes = num_modes
+        self.num_modes, self.num_future = num_modes, num_future
         self.mode_embed = nn.Parameter(torch.empty(num_modes, dim))
-        self.net = mlp([2 * dim, width, width, NUM_FUTURE * 2])
+        self.net = mlp([2 * dim, width, width, num_future * 2])
         self.apply(init_weights)
         nn.init.normal_(self.mode_embed, std=0.02)
 
     def forward(self, phi: torch.Tensor) -> EstimatorOutput:
         a, k, d = phi.shape[0], self.num_modes, phi.shape[1]
         h = torch.cat([phi[:, None].expand(a, k, d), self.mode_embed[None].expand(a, k, d)], dim=-1)
-        return EstimatorOutput(prior=self.net(h).view(a, k, NUM_FUTURE, 2))
+        return EstimatorOutput(prior=self.net(h).view(a, k, self.num_future, 2))

@@ -24,11 +24,12 @@ def positive_scale(x: torch.Tensor) -> torch.Tensor:
 class ModeHeads(nn.Module):
     """g_proj, g_prob (logits [N, K]) and g_laplace (scale [N, 30, 2], metres)."""
 
-    def __init__(self, dim: int, num_modes: int) -> None:
+    def __init__(self, dim: int, num_modes: int, num_future: int = NUM_FUTURE) -> None:
         super().__init__()
+        self.num_future = num_future
         self.proj = nn.Linear(dim, dim)
         self.prob = mlp([2 * dim, dim, num_modes])
-        self.laplace = mlp([2 * dim, dim, NUM_FUTURE * 2])
+        self.laplace = mlp([2 * dim, dim, num_future * 2])
         self.apply(init_weights)
 
     def features(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
@@ -38,19 +39,19 @@ class ModeHeads(nn.Module):
         return self.prob(feats)
 
     def scale(self, feats: torch.Tensor) -> torch.Tensor:
-        return positive_scale(self.laplace(feats)).view(-1, NUM_FUTURE, 2)
+        return positive_scale(self.laplace(feats)).view(-1, self.num_future, 2)
 
 
 class HiVTDecoder(nn.Module):
     """HiVT's MLP decoder: global -> K mode embeddings, loc/scale per mode, pi logits."""
 
-    def __init__(self, dim: int, num_modes: int) -> None:
+    def __init__(self, dim: int, num_modes: int, num_future: int = NUM_FUTURE) -> None:
         super().__init__()
-        self.dim, self.num_modes = dim, num_modes
+        self.dim, self.num_modes, self.num_future = dim, num_modes, num_future
         self.multihead_proj = nn.Linear(dim, num_modes * dim)
         self.aggr_embed = nn.Sequential(nn.Linear(2 * dim, dim), nn.LayerNorm(dim), nn.ReLU(inplace=True))
-        self.loc = mlp([dim, dim, NUM_FUTURE * 2])
-        self.scale = mlp([dim, dim, NUM_FUTURE * 2])
+        self.loc = mlp([dim, dim, num_future * 2])
+        self.scale = mlp([dim, dim, num_future * 2])
         self.pi = mlp([2 * dim, dim, dim, 1])
         self.apply(init_weights)
 
@@ -61,6 +62,6 @@ class HiVTDecoder(nn.Module):
         loc_local = local[:, None].expand(n, k, d)
         pi = self.pi(torch.cat([loc_local, modes], dim=-1)).squeeze(-1)
         h = self.aggr_embed(torch.cat([modes, loc_local], dim=-1))
-        loc = self.loc(h).view(n, k, NUM_FUTURE, 2)
-        scale = positive_scale(self.scale(h)).view(n, k, NUM_FUTURE, 2)
+        loc = self.loc(h).view(n, k, self.num_future, 2)
+        scale = positive_scale(self.scale(h)).view(n, k, self.num_future, 2)
         return loc, scale, pi

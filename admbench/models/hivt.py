@@ -25,7 +25,7 @@ class HiVTModel(ForecastModel):
         super().__init__()
         self.name, self.config, self.stages = name, config, (1,)
         self.encoder = build_encoder(config)
-        self.decoder = HiVTDecoder(config.hidden, config.num_modes)
+        self.decoder = HiVTDecoder(config.hidden, config.num_modes, config.num_future)
 
     def configure_stage(self, stage: int) -> list[nn.Parameter]:
         if stage != 1:

@@ -81,7 +81,7 @@ class GaussianMarginalPrior(nn.Module):
         x0 = mean[:, None] + torch.einsum("akm,amd->akd", e_modes, factors) + diag.sqrt()[:, None] * e_diag
         noise = _randn(x0.shape, x0, generator)
         xt = math.sqrt(alpha_bar) * x0 + math.sqrt(1 - alpha_bar) * noise
-        return xt.view(a, k, NUM_FUTURE, 2)
+        return xt.view(a, k, -1, 2)
 
 
 class AnchoredPrior(nn.Module):
@@ -89,10 +89,10 @@ class AnchoredPrior(nn.Module):
 
     name = "anchored"
 
-    def __init__(self, anchors: torch.Tensor) -> None:
+    def __init__(self, anchors: torch.Tensor, num_future: int = NUM_FUTURE) -> None:
         super().__init__()
-        if anchors.dim() != 3 or tuple(anchors.shape[1:]) != (NUM_FUTURE, 2):
-            raise AdmbenchError(f"anchors must be [K, {NUM_FUTURE}, 2], got {tuple(anchors.shape)}")
+        if anchors.dim() != 3 or tuple(anchors.shape[1:]) != (num_future, 2):
+            raise AdmbenchError(f"anchors must be [K, {num_future}, 2], got {tuple(anchors.shape)}")
         self.register_buffer("anchors", anchors.float())
 
     def sample(self, batch: Batch, idx: torch.Tensor, k: int, alpha_bar: float, unit: float,
@@ -100,7 +100,7 @@ class AnchoredPrior(nn.Module):
         n = self.anchors.shape[0]
         pick = self.anchors[torch.arange(k, device=self.anchors.device) % n] / unit  # [k, 30, 2]
         a = idx.shape[0]
-        noise = _randn((a, k, NUM_FUTURE, 2), pick, generator)
+        noise = _randn((a, k, *pick.shape[1:]), pick, generator)
         return math.sqrt(alpha_bar) * pick[None] + math.sqrt(1 - alpha_bar) * noise
 
 
@@ -173,7 +173,7 @@ def kmeans(points: torch.Tensor, k: int, seed: int = 0, iters: int = 100) -> tor
 
 
 def training_futures(shards: str | Path, split: str = "train", batch_size: int = 64) -> torch.Tensor:
-    """[N, 30, 2] local-frame futures (metres) of every scene's focal AGENT with all 30 steps observed."""
+    """[N, F, 2] local-frame futures (metres) of every scene's focal AGENT with all F steps observed."""
     from admbench.data.reader import SceneLoader
 
     out = []
@@ -189,7 +189,7 @@ def training_futures(shards: str | Path, split: str = "train", batch_size: int =
 def compute_anchors(shards: str | Path, k: int = 6, split: str = "train", seed: int = 0) -> dict[str, Any]:
     """K-means anchors of the training futures, with what they were computed from."""
     futures = training_futures(shards, split)
-    centres = kmeans(futures.reshape(futures.shape[0], -1), k, seed).view(k, NUM_FUTURE, 2)
+    centres = kmeans(futures.reshape(futures.shape[0], -1), k, seed).view(k, futures.shape[1], 2)
     return {"format": ANCHORS_FORMAT, "anchors": centres, "split": split, "futures": int(futures.shape[0]),
             "k": k, "seed": seed}
 
@@ -200,8 +200,8 @@ def save_anchors(path: str | Path, record: dict[str, Any]) -> Path:
     return write_atomic(Path(path), lambda tmp: torch.save(record, tmp))
 
 
-def load_anchors(path: str | Path) -> torch.Tensor:
-    """[K, 30, 2] anchors from ``save_anchors``' file (``weights_only=True``; anything else refused)."""
+def load_anchors(path: str | Path, num_future: int = NUM_FUTURE) -> torch.Tensor:
+    """[K, F, 2] anchors (F = ``num_future``) from ``save_anchors``' file (``weights_only=True``; anything else refused)."""
     path = Path(path)
     if not path.is_file():
         raise AdmbenchError("anchor file not found", path)
@@ -212,18 +212,19 @@ def load_anchors(path: str | Path) -> torch.Tensor:
     if not isinstance(data, dict) or data.get("format") != ANCHORS_FORMAT or not torch.is_tensor(data.get("anchors")):
         raise AdmbenchError("not an admbench anchor file (no 'format' marker or no anchors tensor)", path)
     anchors = data["anchors"]
-    if anchors.dim() != 3 or tuple(anchors.shape[1:]) != (NUM_FUTURE, 2) or not torch.isfinite(anchors).all():
-        raise AdmbenchError(f"anchors must be finite [K, {NUM_FUTURE}, 2], got {tuple(anchors.shape)}", path)
+    if anchors.dim() != 3 or tuple(anchors.shape[1:]) != (num_future, 2) or not torch.isfinite(anchors).all():
+        raise AdmbenchError(f"anchors must be finite [K, {num_future}, 2], got {tuple(anchors.shape)}", path)
     return anchors
 
 
-def anchors_for(stage1: str | Path, shards: str | Path, k: int = 6, seed: int = 0) -> torch.Tensor:
+def anchors_for(stage1: str | Path, shards: str | Path, k: int = 6, seed: int = 0,
+                num_future: int = NUM_FUTURE) -> torch.Tensor:
     """The anchors stored beside a stage-1 checkpoint (``RUN/anchors.pt``), computed from the train
     split of ``shards`` and stored there on first use."""
     path = Path(stage1).parent / "anchors.pt"
     if not path.is_file():
         save_anchors(path, compute_anchors(shards, k, "train", seed))
-    anchors = load_anchors(path)
+    anchors = load_anchors(path, num_future)
     if anchors.shape[0] != k:
         raise AdmbenchError(f"stored anchors have K={anchors.shape[0]}, not {k}; delete the file to recompute", path)
     return anchors

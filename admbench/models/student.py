@@ -34,7 +34,6 @@ from admbench.errors import AdmbenchError
 from admbench.models.adm import DiffusionForecaster
 from admbench.models.base import Forecast
 from admbench.models.config import DiffusionConfig
-from admbench.scene.contract import NUM_FUTURE
 
 
 @dataclass
@@ -84,9 +83,9 @@ class StudentForecaster(DiffusionForecaster):
         """[A, m, 30, 2] student samples in the normalised space, one network call."""
         a = phi.shape[0]
         dev = generator.device if generator is not None else phi.device
-        z = torch.randn((a * m, NUM_FUTURE, 2), generator=generator, device=dev, dtype=phi.dtype).to(phi.device)
+        z = torch.randn((a * m, self.config.num_future, 2), generator=generator, device=dev, dtype=phi.dtype).to(phi.device)
         t = torch.full((a * m,), self.schedule.num_steps - 1, dtype=torch.long, device=phi.device)
-        return self.student(z, t, phi.repeat_interleave(m, dim=0)).view(a, m, NUM_FUTURE, 2)
+        return self.student(z, t, phi.repeat_interleave(m, dim=0)).view(a, m, self.config.num_future, 2)
 
     def losses(self, batch: Batch, stage: int) -> dict[str, torch.Tensor]:
         if stage == 1:
@@ -102,7 +101,7 @@ class StudentForecaster(DiffusionForecaster):
         x = self.generate(phi, c.distill_student_samples)  # [A, M, 30, 2]
         a = idx.shape[0]
         d2 = torch.cdist(y.reshape(a, y.shape[1], -1), x.reshape(a, x.shape[1], -1)).square()  # [A, K, M]
-        imle = d2.min(-1).values.mean() / (NUM_FUTURE * 2)
+        imle = d2.min(-1).values.mean() / (c.num_future * 2)
         return {"loss": imle, "imle": imle}
 
     @torch.inference_mode()

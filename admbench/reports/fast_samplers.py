@@ -127,7 +127,8 @@ def fast_samplers_table(
     if mh is not None:
         priors.append(("Gaussian prior (HiVT moments)", "stage 1 + HiVT", GaussianMarginalPrior(mh)))
     priors.append((f"anchored prior ({anchors_k}-means)", "stage 1 + anchors",
-                   AnchoredPrior(anchors_for(stage1, shards, anchors_k))))
+                   AnchoredPrior(anchors_for(stage1, shards, anchors_k, num_future=m1.config.num_future),
+                                 m1.config.num_future)))
     for label, weights, prior in priors:
         pm = PriorForecaster(m1, prior, gamma).to(device)
         plan += [_Row(label, n, weights, pm, None, n) for n in sorted(prior_nfes)]

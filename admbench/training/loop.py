@@ -348,6 +348,12 @@ class _Run:
                                         self.init_from)
             load_state(net, src["model_state"], self.init_from)
             return net
+        # a fresh model takes its time axis from the shards it trains on (50 / 60 steps on Argoverse 2);
+        # a [model] config that names other lengths is kept, and refused by check_fits_shards below
+        if self.shards is not None:
+            from admbench.inference.load import shard_lengths
+
+            overrides = {**shard_lengths(self.shards), **(overrides or {})}
         return build_model_from_dict(name or DEFAULT_MODEL, overrides)
 
     def _restore(self, s: dict[str, Any]) -> None:

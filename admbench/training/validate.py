@@ -1,9 +1,10 @@
 """Cheap validation during training: AGENT minADE / minFDE / MR at K from the inference path.
 
 The forecasts come from :func:`admbench.inference.forecast_batch` (the call evaluation makes) and
-the numbers from :func:`admbench.metrics.argoverse1.per_scene_metrics` (the package's only
-definitions: best of K by final displacement, minADE is that trajectory's ADE, miss when
-FDE > 2 m strictly), in the scene frame, where the batch's futures already are. This is the
+the numbers from the official definitions of the batch's dataset
+(:func:`admbench.metrics.by_dataset.per_actor_metrics`: on Argoverse 1 best of K by final
+displacement, minADE is that trajectory's ADE; on Argoverse 2 minADE is the smallest ADE of the K;
+miss when FDE > 2 m strictly), in the scene frame, where the batch's futures already are. This is the
 per-epoch signal that picks the ``-best`` checkpoint, not the evaluation that the tables report
 (``admbench eval`` does that). Sampling uses a generator seeded the same way every epoch, so
 epochs are compared on equal noise.
@@ -19,7 +20,7 @@ import torch
 from admbench.data.batch import Batch
 from admbench.inference.forecast import forecast_batch, scene_frame_truth
 from admbench.inference.options import SamplerOptions
-from admbench.metrics.argoverse1 import per_scene_metrics
+from admbench.metrics.by_dataset import per_actor_metrics
 from admbench.models.base import ForecastModel
 
 
@@ -52,7 +53,8 @@ def validate(
             batch = batch.to(device)
             fc = forecast_batch(model, batch, batch.agent_index[:take], sampling, generator, frame="scene")
             # the model's K modes, unranked: the official definitions without probabilities
-            metrics = per_scene_metrics(fc.trajectories, scene_frame_truth(batch, fc.actor_index), None, k=k)
+            metrics = per_actor_metrics(batch.dataset, fc.trajectories, scene_frame_truth(batch, fc.actor_index),
+                                        None, k=k)
             for name, values in per.items():
                 values.append(metrics[name])
             count += take

@@ -1,0 +1,50 @@
+"""Which official definitions score a dataset's forecasts: Argoverse 1's or Argoverse 2's.
+
+Evaluation (:mod:`admbench.evaluation.score`) and training validation
+(:mod:`admbench.training.validate`) call these, so a dataset's metric names, its leaderboard K and
+its per-actor values are chosen in one place. The definitions themselves stay in
+:mod:`admbench.metrics.argoverse1` and :mod:`admbench.metrics.argoverse2`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from admbench.metrics import argoverse1, argoverse2
+from admbench.metrics.argoverse1 import MISS_THRESHOLD
+from admbench.scene.spec import ARGOVERSE2, dataset_spec
+
+# one line for reports: whose definitions the numbers follow
+DEFINITIONS = {
+    "argoverse1": "Official Argoverse 1 definitions (argoverse-api): minADE is the ADE of the min-FDE forecast.",
+    "argoverse2": "Official Argoverse 2 definitions (av2's challenge script): minADE is the smallest ADE of the "
+                  "K (the default, as the challenge); minADE@FDE is the ADE of the min-FDE forecast (QCNet's); "
+                  "brier-minFDE normalises the probabilities over the forecasts given.",
+}
+
+
+def _is_av2(dataset: str) -> bool:
+    return dataset_spec(dataset).name == ARGOVERSE2.name
+
+
+def leaderboard_ks(dataset: str, k: int) -> tuple[int, ...]:
+    """The leaderboard's K (AV1: 1, 3, 6; AV2: 1, 6) that fit under the model's K, and K itself."""
+    board = argoverse2.LEADERBOARD_KS if _is_av2(dataset) else argoverse1.LEADERBOARD_KS
+    return tuple(sorted({kk for kk in board if kk <= k} | {k}))
+
+
+def metric_names(dataset: str, ranked: bool) -> tuple[str, ...]:
+    """The per-actor metrics of ``dataset`` (with the probability-aware ones when ``ranked``)."""
+    mod = argoverse2 if _is_av2(dataset) else argoverse1
+    return mod.METRIC_NAMES + (mod.PROB_METRIC_NAMES if ranked else ())
+
+
+def per_actor_metrics(dataset: str, forecasts: np.ndarray, ground_truth: np.ndarray,
+                      probabilities: np.ndarray | None, k: int,
+                      miss_threshold: float = MISS_THRESHOLD) -> dict[str, np.ndarray]:
+    """Per-actor values of :func:`metric_names` plus ``best_index`` (the min-FDE forecast), by the
+    dataset's official definitions (AV1 on its 30-step horizon, AV2 on its 60 steps)."""
+    if _is_av2(dataset):
+        return argoverse2.per_scenario_metrics(forecasts, ground_truth, probabilities, k=k,
+                                               miss_threshold=miss_threshold)
+    return argoverse1.per_scene_metrics(forecasts, ground_truth, probabilities, k=k, miss_threshold=miss_threshold)
