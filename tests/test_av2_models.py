@@ -160,7 +160,7 @@ def test_submit_writes_a_challenge_parquet_that_validates(shards: Path, adm_run:
     submission = pytest.importorskip("av2.datasets.motion_forecasting.eval.submission")
     read = submission.ChallengeSubmission.from_parquet(out)
     assert set(read.predictions) == set(expected)
-    for sid, (worlds, probs) in read.predictions.items():
+    for sid, (probs, worlds) in read.predictions.items():  # av2: (probabilities, {track: trajectories})
         (track,) = expected[sid]
         assert worlds[track].shape == (6, F, 2) and np.isclose(probs.sum(), 1.0)
 
