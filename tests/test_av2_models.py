@@ -171,10 +171,16 @@ def test_tables_and_render_run_on_av2_shards(shards: Path, adm_run: Path, tmp_pa
     table, _ = make_table("accuracy", out=tmp_path / "t", checkpoints=[("ADM", str(adm_run / "stage2.pt"))],
                           shards=shards, device="cpu")
     assert [r["method"] for r in table.rows] == ["ADM", "constant velocity"]
-    assert all(np.isfinite(r["minFDE"]) for r in table.rows) and table.rows[1]["p-minFDE"] is None
+    assert all(np.isfinite(r["minFDE"]) and r["minADE"] <= r["minADE@FDE"] for r in table.rows)
+    assert "p-minFDE" not in table.columns and table.paper_rows == []
+    assert any("Official Argoverse 2 definitions" in n for n in table.notes)
     table, _ = make_table("ablation", out=tmp_path / "t", stage1=str(adm_run / "stage1.pt"), mlp=None,
                           adm=str(adm_run / "stage2.pt"), shards=shards, ks=(6,), ddim_steps=2, device="cpu")
     assert [r["estimator"] for r in table.rows] == ["none (DDIM from i.i.d. noise)", "ADM"]
+    table, _ = make_table("robustness", out=tmp_path / "t", checkpoints=[("CV", "cv")], shards=shards,
+                          maps=shards.parent / "root", stds=(0.0, 0.5), device="cpu")
+    clean, noisy = table.rows
+    assert clean["minFDE"] != noisy["minFDE"] and "50 observed city positions" in table.notes[0]
     seq = ShardSet.open(shards).seq_ids("val")[0]
     res = run_admbench("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene", seq,
                        "--out", tmp_path / "s.png", "--device", "cpu")

@@ -16,7 +16,8 @@ from admbench.inference.options import PredictOptions
 @click.option("--checkpoint", required=True, help="Checkpoint (.pt), or 'cv' for the constant-velocity baseline.")
 @click.option("--shards", required=True, type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="val", show_default=True, help="Shard split with futures (val, train, sample).")
-@click.option("--maps", type=click.Path(path_type=Path), help="map_files directory: adds DAC, enables --noise-std.")
+@click.option("--maps", type=click.Path(path_type=Path),
+              help="map_files directory (AV1: adds DAC, enables --noise-std) or the AV2 raw root (enables --noise-std).")
 @click.option("--out", type=click.Path(path_type=Path), help="Write per_actor.parquet, summary.json, summary.md here.")
 @click_options(PredictOptions)
 def eval_(checkpoint: str, shards: Path, split: str, maps: Path | None, out: Path | None, **options: Any) -> None:

@@ -90,7 +90,8 @@ def ablation(stage1: str, mlp: str | None, adm: str | None, ks: str, ddim_steps:
 
 @table.command()
 @click.option("--checkpoint", "checkpoints", multiple=True, required=True, help="NAME=CHECKPOINT (repeatable).")
-@click.option("--maps", required=True, type=click.Path(path_type=Path), help="map_files (noisy scenes are re-framed).")
+@click.option("--maps", required=True, type=click.Path(path_type=Path),
+              help="map_files (Argoverse 1) or the raw root the AV2 shards came from (noisy scenes are re-framed).")
 @click.option("--stds", default="0,0.2,0.4,0.6,0.8,1.0", show_default=True, help="Noise std values (m).")
 @_common
 def robustness(checkpoints: tuple[str, ...], maps: Path, stds: str, out: Path, shards: Path, split: str,

@@ -23,6 +23,7 @@ from admbench.inference.options import PredictOptions
 from admbench.inference.predict import Predictions, predict
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1
 
 EvalOptions = PredictOptions  # eval scores exactly what it predicted: its options are the prediction's
 
@@ -49,7 +50,8 @@ def evaluate(
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))  # the summary records the device used
     pred = predict(model, scenes, opts, city_map=city_map, progress=progress)
-    per_actor, metrics = score(pred, ks, city_maps=city_map)
+    # DAC needs Argoverse 1's city maps; an AV2 map container only serves the re-framing of noisy scenes
+    per_actor, metrics = score(pred, ks, city_maps=city_map if pred.dataset == ARGOVERSE1.name else None)
     summary: dict[str, Any] = {
         "model": getattr(model, "name", type(model).__name__),
         "dataset": pred.dataset,
@@ -80,7 +82,6 @@ def evaluate_checkpoint(
     """``admbench eval``: load, run over ``shards/<split>``, score, and (with ``out``) write
     ``per_actor.parquet``, ``summary.json`` and ``summary.md`` there."""
     from admbench.core.progress import progress_bar
-    from admbench.maps.load import load_city_maps
     from admbench.shards.shardset import ShardSet
 
     opts = opts or PredictOptions()
@@ -88,7 +89,7 @@ def evaluate_checkpoint(
     opts.device = resolve_device(opts.device)
     shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
-    city_map = load_city_maps(maps)
+    city_map = load_maps(maps, shardset.options.dataset)
     total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
         total = min(total, opts.max_scenes)
@@ -98,6 +99,20 @@ def evaluate_checkpoint(
     if out is not None:
         write_eval_outputs(result, Path(out))
     return result
+
+
+def load_maps(maps: str | Path | None, dataset: str) -> Any:
+    """The maps named by ``--maps`` for shards of ``dataset``: Argoverse 1's ``map_files`` folder (both
+    cities; DAC and noise), or an Argoverse 2 raw root (each scenario's own map; noise only); None: none."""
+    if maps is None:
+        return None
+    if dataset == ARGOVERSE1.name:
+        from admbench.maps.load import load_city_maps
+
+        return load_city_maps(maps)
+    from admbench.datasets.argoverse2.maps import ScenarioMaps
+
+    return ScenarioMaps(maps)
 
 
 def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[str, Any]:  # noqa: ANN001

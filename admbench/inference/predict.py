@@ -53,10 +53,16 @@ class Predictions:
 
 
 def noisy_scenes(scenes: Sequence[Scene], std: float, rng: np.random.Generator, city_map: Any) -> list[Scene]:
-    """The converter's path: RawScene -> N(0, std²) on the observed steps -> HiVT framing again."""
+    """The converter's path: RawScene -> N(0, std²) on the observed steps -> HiVT framing again.
+
+    ``city_map`` is an HD map container (Argoverse 1: both cities) or, for Argoverse 2 scenes, which
+    carry a map each, anything with ``for_scene(scene)`` (:class:`admbench.datasets.argoverse2.maps.ScenarioMaps`)."""
     from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
 
-    return [build_scene(perturb_history(raw_from_scene(s), std, rng), city_map, s.split) for s in scenes]
+    def map_of(s: Scene) -> Any:
+        return city_map.for_scene(s) if hasattr(city_map, "for_scene") else city_map
+
+    return [build_scene(perturb_history(raw_from_scene(s), std, rng), map_of(s), s.split) for s in scenes]
 
 
 def _chunks(scenes: Iterable[Scene], size: int) -> Iterator[list[Scene]]:

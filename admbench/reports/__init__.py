@@ -30,6 +30,12 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
         raise AdmbenchError(f"unknown table {name!r} (have {', '.join(TABLES)})")
     module, attr = TABLES[name]
     table = getattr(importlib.import_module(module), attr)(**kwargs)
+    if kwargs.get("shards") is not None:
+        from admbench.shards.shardset import ShardSet
+
+        dataset = ShardSet.open(kwargs["shards"]).options.dataset
+        if dataset != "argoverse1":  # the paper's numbers are Argoverse 1's: never beside another dataset's
+            table.paper_rows, table.paper_source = [], f"ADM paper: Argoverse 1 only (no published {dataset} numbers)"
     paths = {}
     if out is not None:
         from admbench.core.device import resolve_device

@@ -11,7 +11,7 @@ from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
-from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 
 COLUMNS = ["estimator", "params", "K", "sampler", "scenes", "minADE", "minFDE", "MR"]
 
@@ -49,6 +49,7 @@ def ablation_table(
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, official definitions.",
         "params: the estimator module's parameters only (the encoder and denoiser are shared).",
         "The paper trains these on 20% of the training data; the rows here use whatever the checkpoints saw.",
+        *dataset_notes(scenes),
     ]
     return Table("ablation", "Estimator ablation (ADM paper Table III)", COLUMNS, rows, notes=notes,
                  paper_rows=paper.TABLE_III, paper_source=paper.TABLE_III_SOURCE)

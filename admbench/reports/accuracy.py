@@ -11,9 +11,12 @@ from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
-from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
+from admbench.scene.spec import ARGOVERSE1
 
 COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "MR", "brier-minFDE", "p-minFDE"]
+# Argoverse 2 has no p-minFDE; both minADE readings are shown (minADE, the challenge's, is the default)
+AV2_COLUMNS = ["method", "model", "params", "scenes", "minADE", "minADE@FDE", "minFDE", "MR", "brier-minFDE"]
 
 
 def accuracy_table(
@@ -30,22 +33,24 @@ def accuracy_table(
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     specs = list(checkpoints) + ([("constant velocity", "cv")] if include_cv else [])
+    columns = COLUMNS if scenes[0].spec.name == ARGOVERSE1.name else AV2_COLUMNS
     rows = []
     for name, ck in specs:
         model, _ = load(ck, device, shards)
         met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed)
         rows.append({"method": name, "model": model.name, "params": parameter_count(model), "scenes": len(scenes),
-                     **{c: met.get(c) for c in COLUMNS[4:]}})
+                     **{c: met.get(c) for c in columns[4:]}})
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}, each model's default sampler.",
         "brier-minFDE / p-minFDE need ranked forecasts; they are '–' for a model without probabilities.",
         "The paper's Table I is the *test* leaderboard; its val numbers come from Table II (ADM) and the "
         "released HiVT-128 log. Different splits: compare with care.",
+        *dataset_notes(scenes),
     ]
     paper_rows = [{**r, "method": f"{r['method']} (test)"} for r in paper.TABLE_I]
     paper_rows += [
         {"method": "ADM (val, Table II)", "minADE": 0.616, "minFDE": 0.875, "MR": 0.082},
         {"method": "HiVT-128 (val, released log)", "minADE": 0.6611, "minFDE": 0.9692, "MR": 0.0920},
     ]
-    return Table("accuracy", f"Accuracy on {split} (K={k})", COLUMNS, rows, notes=notes, paper_rows=paper_rows,
+    return Table("accuracy", f"Accuracy on {split} (K={k})", columns, rows, notes=notes, paper_rows=paper_rows,
                  paper_source=paper.TABLE_I_SOURCE + "; val rows from Table II and HiVT's log")

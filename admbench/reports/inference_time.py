@@ -19,7 +19,7 @@ from admbench.inference.options import SamplerOptions
 from admbench.inference.timing import time_predict
 from admbench.reports import paper
 from admbench.reports.common import Table
-from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 
 COLUMNS = ["method", "steps", "model", "scenes", "minADE", "minFDE", "MR", "ms", "ms_p90", "timed_scenes"]
 
@@ -70,6 +70,7 @@ def inference_time_table(
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m).",
         f"ms: `model.predict` for one scene's AGENT (batch 1, encoder included, on {device}), median and p90 "
         f"over the timed scenes after {warmup} warm-up calls.",
+        *dataset_notes(scenes),
     ]
     if n_ddpm < len(scenes):
         notes.append(f"DDPM-{ddpm_steps} is evaluated on the first {n_ddpm} scenes only (it is "

@@ -10,10 +10,13 @@ from pathlib import Path
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.errors import AdmbenchError
+from admbench.evaluation.evaluate import load_maps
 from admbench.maps.load import load_city_maps
 from admbench.reports import paper
 from admbench.reports.common import Table
-from admbench.reports.scenes import load, load_eval_scenes, run_metrics
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
+from admbench.scene.spec import ARGOVERSE1
+from admbench.shards.shardset import ShardSet
 
 COLUMNS = ["method", "noise_std", "scenes", "minADE", "minFDE", "MR"]
 DEFAULT_STDS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
@@ -35,7 +38,8 @@ def robustness_table(
         raise AdmbenchError("the robustness table needs --maps: noisy scenes are framed again with the map")
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)
-    city_map = load_city_maps(maps)
+    dataset = ShardSet.open(shards).options.dataset
+    city_map = load_city_maps(maps) if dataset == ARGOVERSE1.name else load_maps(maps, dataset)
     rows = []
     for name, ck in checkpoints:
         model, _ = load(ck, device, shards)
@@ -45,9 +49,10 @@ def robustness_table(
             rows.append({"method": name, "noise_std": float(std), "scenes": len(scenes),
                          **{m: met[m] for m in ("minADE", "minFDE", "MR")}})
     notes = [
-        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' 20 observed "
-        "city positions (std in metres per coordinate), map and ground truth clean.",
+        f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' "
+        f"{scenes[0].spec.num_history} observed city positions (std in metres per coordinate), map and ground truth clean.",
         paper.ROBUSTNESS_NOTE,
+        *dataset_notes(scenes),
     ]
     return Table("robustness", f"Robustness to observation noise ({split}, K={k})", COLUMNS, rows, notes=notes,
                  paper_rows=[], paper_source="ADM paper, Fig. 4", figure=lambda path: plot(rows, path))

@@ -11,8 +11,10 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import evaluate
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
+from admbench.metrics.by_dataset import DEFINITIONS
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
+from admbench.scene.spec import ARGOVERSE1
 from admbench.shards.shardset import ShardSet
 
 # Up to this many scenes a table holds them in memory (~140 KB each decoded: ~290 MB); more are streamed
@@ -65,6 +67,16 @@ def load_eval_scenes(shards: str | Path, split: str, max_scenes: int | None) -> 
     if any(s.y is None for s in scenes):
         raise AdmbenchError(f"split {split!r} has no futures: tables need train/val/sample scenes", shards)
     return scenes
+
+
+def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
+    """The note a table on other than Argoverse 1 scenes carries: whose definitions its numbers follow
+    (an AV1 table's notes are as they always were)."""
+    spec = scenes[0].spec
+    if spec.name == ARGOVERSE1.name:
+        return []
+    return [f"{spec.name}: {spec.num_history} observed / {spec.num_future} future steps at {spec.hz:g} Hz; "
+            + DEFINITIONS[spec.name]]
 
 
 def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,

@@ -1,0 +1,40 @@
+"""The maps of Argoverse 2 scenes, found again in the raw root they were converted from.
+
+An AV2 scenario carries its own map archive (``<split>/<scenario_id>/log_map_archive_<id>.json``), so
+there is no ``map_files`` folder as in Argoverse 1. Anything that frames a converted scene again (the
+history noise of ``eval --noise-std`` and the robustness table) needs that scenario's map: it takes
+:class:`ScenarioMaps` of the raw root where a map container is asked for, and asks
+:meth:`ScenarioMaps.for_scene` for each scene.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from admbench.datasets.argoverse2.layout import scenario_files
+from admbench.errors import AdmbenchError
+from admbench.maps.argoverse2_json import Av2LogMap, read_av2_map
+from admbench.scene.contract import Scene
+
+CACHED_MAPS = 64  # maps kept decoded (a table reads each scene's map once per noise level and model)
+
+
+class ScenarioMaps:
+    """The map of every scene of an AV2 raw root (folders ``<split>/<scenario_id>/``), read on demand."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise AdmbenchError("Argoverse 2 root not found (expected <root>/<split>/<scenario_id>/)", self.root)
+        self._read = lru_cache(maxsize=CACHED_MAPS)(self._load)
+
+    def _load(self, split: str, scenario_id: str) -> Av2LogMap:
+        files = scenario_files(self.root / split / scenario_id, split)
+        return read_av2_map(files.map, scenario_id=files.scenario_id)
+
+    def for_scene(self, scene: Scene) -> Av2LogMap:
+        """The map of ``scene`` (an AV2 scene: its ``scenario_id`` names the folder)."""
+        if scene.scenario_id is None:
+            raise AdmbenchError(f"scene {scene.seq_id} has no scenario id: not an Argoverse 2 scene", self.root)
+        return self._read(scene.split, scene.scenario_id)  # AV2 shard splits are the folder names
