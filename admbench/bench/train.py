@@ -30,13 +30,15 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
 
     from admbench.core.device import resolve_device
     from admbench.errors import AdmbenchError
+    from admbench.inference.load import shard_lengths
     from admbench.models.checkpoint import build_model_from_dict
     from admbench.training.loop import open_loader
     from admbench.training.optim import build_optimizer
 
     dev = torch.device(resolve_device(device))
     torch.manual_seed(seed)
-    model = build_model_from_dict(model_name, {**(model_config or {}), "hidden": hidden})
+    # the model is built for the shards' time axis (20 / 30 steps on Argoverse 1, 50 / 60 on Argoverse 2)
+    model = build_model_from_dict(model_name, {**shard_lengths(shards), **(model_config or {}), "hidden": hidden})
     if stage not in model.stages:
         raise AdmbenchError(f"model {model_name!r} has no stage {stage}")
     params = model.configure_stage(stage)

@@ -84,11 +84,13 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     runs): one timed training step without warm-up and two scenes, one repeat: every measurement is
     still made, but the predicted times are rough."""
     from admbench.bench.train import measure
+    from admbench.evaluation.evaluate import load_maps
+    from admbench.inference.load import shard_lengths
     from admbench.inference.options import SamplerOptions
     from admbench.inference.timing import time_predict
-    from admbench.maps.load import load_city_maps
     from admbench.models.checkpoint import build_model_from_dict
     from admbench.reports.scenes import load_eval_scenes, run_metrics
+    from admbench.shards.shardset import ShardSet
 
     t0 = time.perf_counter()
     step_s = {}
@@ -102,7 +104,7 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     scenes = list(load_eval_scenes(shards, "val", 2 if quick else CALIBRATION_SCENES))
     repeats = 1 if quick else 2
     n = len(scenes)
-    adm = build_model_from_dict("adm", profile.adm_config)
+    adm = build_model_from_dict("adm", {**shard_lengths(shards), **profile.adm_config})
 
     def per_scene(model: Any, **kw: Any) -> float:
         """Best of ``repeats`` (the least disturbed by other load on the machine)."""
@@ -122,8 +124,9 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     b1 = float(time_predict(adm, one, device, SamplerOptions(sampler="ddim", steps=15), warmup=0).min()) / 1e3
     den1 = max(b1 - a1, 0.0) / 10
     enc1 = max(a1 - 5 * den1, 0.0)
-    city_map = load_city_maps(maps)
-    reframe = per_scene(build_model_from_dict("cv", {}), noise_std=0.5, city_map=city_map)  # 1st loads the map
+    city_map = load_maps(maps, ShardSet.open(shards).options.dataset)
+    cv = build_model_from_dict("cv", shard_lengths(shards))
+    reframe = per_scene(cv, noise_std=0.5, city_map=city_map)  # 1st loads the map
     return Costs(step_s, enc, den, enc1, den1, reframe, time.perf_counter() - t0)
 
 

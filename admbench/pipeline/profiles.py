@@ -98,6 +98,7 @@ class Profile:
     # torch threads of a pinned run unless --num-threads says otherwise (None: chosen from the load)
     pinned_threads: int | None = None
     checkpoint_every: int = 0  # training steps between mid-epoch checkpoints (0: epoch ends only)
+    dataset: str = "argoverse1"  # the synthetic city's format and the shards' dataset (a key of scene.spec.SPECS)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -118,6 +119,24 @@ DEMO = Profile(
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
+# demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz).
+# A scene is 2.5x as long, so a training step and every table cost about 2.5x AV1's: fewer scenes (400:
+# 280 train at batch 16 is 18 steps an epoch), fewer pinned steps and fewer table scenes than the AV1 demo,
+# to stay under 10 minutes on the 2-core VM (the measured time is in docs/demo.md). Same model sizes,
+# learning rate and thread pinning as the AV1 demo.
+PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 2, "adm-mlp-stage2": 1, "hivt": 5}
+PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 10}
+DEMO_AV2 = Profile(
+    name="demo-av2", budget_minutes=9.0, synth_scenes=400, dataset="argoverse2",
+    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    eval_scenes=40, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
+    render_scenes=2, fast_scenes=8, fast_nfes=(1, 5, 10), fast_seeds=(2022,), distill_max_steps=12,
+    pinned_epochs=dict(PINNED_DEMO_AV2_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_AV2_STEP_CAPS), pinned_threads=1,
+)
+QUICK_AV2 = dataclasses.replace(
+    QUICK, name="demo-av2-quick", synth_scenes=160, dataset="argoverse2", eval_scenes=12, fast_scenes=3,
+    ablation_ks=(6,), robustness_stds=(0.0, 1.0), distill_max_steps=2,
+)
 # reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
 # that give none, i.e. never by default.
 PINNED_REAL_EPOCHS: dict[str, int] = {"adm-stage1": 10, "adm-stage2": 3, "adm-mlp-stage2": 3, "hivt": 10}
@@ -128,7 +147,7 @@ REAL = Profile(
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
     fast_scenes=200, fast_seeds=(2022, 2023, 2024), distill_epochs=3,
 )
-PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL)}
+PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL, QUICK_AV2, DEMO_AV2)}
 
 
 # -- paper: the paper's own run (issue 12) ---------------------------------------------------------

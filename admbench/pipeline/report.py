@@ -75,7 +75,8 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         lines += [
             "## Headline",
             "",
-            f"ADM minFDE (K=6, val) **{head['adm_minFDE']:.3f} m** vs constant velocity "
+            f"ADM minFDE (K=6, val{'' if profile.dataset == 'argoverse1' else ', ' + profile.dataset + ' definitions'}) "
+            f"**{head['adm_minFDE']:.3f} m** vs constant velocity "
             f"**{head['cv_minFDE']:.3f} m** (ratio {head['ratio']:.2f}: ADM is {verdict}); "
             f"HiVT {head['hivt_minFDE']:.3f} m, ADM-MLP {head['mlp_minFDE']:.3f} m.",
             "",
@@ -152,8 +153,11 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"`{shown_path(d['file'])}`{'' if same else ' (work directory, not committed)'}: {d['sequences']} sequences, "
         f"{d['bytes']:,} bytes, validation: **{'valid' if d['valid'] else 'INVALID'}**"
         + ("" if d["valid"] else " — " + "; ".join(d["problems"])),
-        "(`admbench submit validate` checks: the official layout, 6x30 rows per sequence, every test id once, "
-        "probabilities summing to 1).",
+        ("(`admbench submit validate` checks: the official layout, 6x30 rows per sequence, every test id once, "
+         "probabilities summing to 1)." if profile.dataset == "argoverse1" else
+         "(the Argoverse 2 challenge Parquet, as av2's `ChallengeSubmission.from_parquet` reads it; `admbench submit "
+         "validate` checks: the official columns and types, 6 rows of 60 positions per focal track, every test "
+         "scenario once, probabilities summing to 1 per scenario, no tie at the top probability)."),
         "",
         "## Rendered val scenes (ADM, K=6)",
         "",

@@ -222,7 +222,8 @@ def run_pipeline(
     started = time.perf_counter()
     root, out = Path(root), Path(out)
     work = Path(work) if work is not None else out
-    maps = Path(maps) if maps is not None else root / "map_files"
+    # Argoverse 1 reads map_files; an Argoverse 2 scenario carries its own map, found in the raw root
+    maps = Path(maps) if maps is not None else root / "map_files" if prof.dataset == "argoverse1" else root
     pinned = budget_minutes is None and bool(prof.pinned_epochs)
     budget_s = 60.0 * (budget_minutes if budget_minutes is not None else prof.budget_minutes)
     if budget_s <= 0:
@@ -260,6 +261,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
          device: str, workers: int, resume: bool, command: str | None, say: Callable[[str], None],
          started: float, max_steps: int | None = None, bf16: bool = False) -> PipelineResult:
     steps = _Steps(work, resume, say)
+    av1 = prof.dataset == "argoverse1"
     shards = work / "shards"
     runs = work / "runs"
     tables = work / "tables"
@@ -273,10 +275,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         def synth() -> dict[str, Any]:
             from admbench.datasets.synth import write_synthetic_root
 
-            s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers)
+            s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers,
+                                     fmt="av1" if av1 else "av2")
             return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
 
-        steps.run("synth", [root / "map_files", root / "train", root / "val", root / "test_obs"], synth, clear=False)
+        folders = ["map_files", "train", "val", "test_obs"] if av1 else ["train", "val", "test"]
+        steps.run("synth", [root / f for f in folders], synth, clear=False)
     elif not maps.is_dir():
         raise AdmbenchError("map directory not found (expected <root>/map_files or --maps)", maps)
 
@@ -287,9 +291,9 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         from admbench.convert.convert import convert as run_convert
 
         opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
-                              progress=False, overwrite=redo_shards and shards.is_dir())
+                              progress=False, overwrite=redo_shards and shards.is_dir(), dataset=prof.dataset)
         before = _manifest_splits(shards)
-        man = run_convert([root], maps, shards, opts)
+        man = run_convert([root], maps if av1 else None, shards, opts)
         # shards converted beforehand (e.g. for torchrun training) and only verified here: the
         # checkpoints trained on them are kept
         return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()},
@@ -389,18 +393,26 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
                 shutil.copyfile(p, out / "tables" / p.name)
 
     # 5. submission ------------------------------------------------------------------------------
-    h5 = work / "submission" / "test.h5"
+    h5 = work / "submission" / ("test.h5" if av1 else "test.parquet")
 
     def submission() -> dict[str, Any]:
         from admbench.inference.options import PredictOptions
         from admbench.shards.shardset import ShardSet
-        from admbench.submission.argoverse1_h5 import validate_submission
         from admbench.submission.predict import write_submission_for_checkpoint
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
                                         opts=PredictOptions(device=device, seed=prof.seed))
-        expected = ShardSet.open(shards).seq_ids("test")
-        problems = validate_submission(h5, expected, num_modes=6)
+        if av1:
+            from admbench.submission.argoverse1_h5 import validate_submission
+
+            expected = ShardSet.open(shards).seq_ids("test")
+            problems = validate_submission(h5, expected, num_modes=6)
+        else:
+            from admbench.submission.argoverse2_parquet import validate_submission_parquet
+
+            scenes = ShardSet.open(shards).load_scenes("test")
+            expected = {s.scenario_id: {s.track_ids[s.agent_index]} for s in scenes}
+            problems = validate_submission_parquet(h5, expected, num_modes=6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
                 "valid": not problems}
 
