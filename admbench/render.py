@@ -232,7 +232,15 @@ def render(pred: ScenePrediction, out: str | Path, frame: str = "scene") -> Path
     raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
 
 
-def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, out: str | Path, *,
+def scene_key(scene: int | str) -> int:
+    """The shards' seq id of ``scene``: an int (or its digits), or an Argoverse 2 scenario id (UUID)."""
+    from admbench.datasets.argoverse2.scenario import seq_id_of
+
+    text = str(scene).strip()
+    return int(text) if text.lstrip("-").isdigit() else seq_id_of(text)
+
+
+def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int | str, out: str | Path, *,
                       split: str = "val", frame: str = "scene", opts: PredictOptions | None = None) -> Path:
     """``admbench render``: load the checkpoint (or ``cv``), read scene ``seq_id`` of ``shards/<split>``,
     predict its AGENT with ``opts`` (K, sampler, steps, seed, device) and write ``out`` (.png or .mcap)."""
@@ -249,5 +257,5 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int, o
     opts.check()
     shardset = ShardSet.open(shards)
     model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
-    (scene,) = shardset.load_scenes(split, [int(seq_id)])
+    (scene,) = shardset.load_scenes(split, [scene_key(seq_id)])
     return render(predict_scene(model, scene, opts), out, frame=frame)

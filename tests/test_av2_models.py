@@ -181,7 +181,7 @@ def test_tables_and_render_run_on_av2_shards(shards: Path, adm_run: Path, tmp_pa
                           maps=shards.parent / "root", stds=(0.0, 0.5), device="cpu")
     clean, noisy = table.rows
     assert clean["minFDE"] != noisy["minFDE"] and "50 observed city positions" in table.notes[0]
-    seq = ShardSet.open(shards).seq_ids("val")[0]
-    res = run_admbench("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene", seq,
+    scenario = ShardSet.open(shards).load_scenes("val")[0].scenario_id  # AV2: --scene takes the UUID too
+    res = run_admbench("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene", scenario,
                        "--out", tmp_path / "s.png", "--device", "cpu")
     assert res.code == 0 and (tmp_path / "s.png").stat().st_size > 1000, res

@@ -16,13 +16,14 @@ from admbench.inference.options import PredictOptions
 @click.option("--checkpoint", required=True, help="Checkpoint (.pt), or 'cv' for constant velocity.")
 @click.option("--shards", required=True, type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="val", show_default=True, help="Shard split holding the scene.")
-@click.option("--scene", "seq_id", required=True, type=int, help="Sequence id (the CSV file stem).")
+@click.option("--scene", "seq_id", required=True,
+              help="Sequence id (AV1: the CSV file stem), or an Argoverse 2 scenario id (its UUID).")
 @click.option("--out", required=True, type=click.Path(path_type=Path), help="scene.png or scene.mcap.")
 @click_options(PredictOptions, ["k", "sampler", "steps"])
 @click.option("--frame", type=click.Choice(list(FRAMES)), default=FRAMES[0], show_default=True,
               help="PNG coordinates: HiVT scene frame or the city frame.")
 @click_options(PredictOptions, ["seed", "device"])
-def render(checkpoint: str, shards: Path, split: str, seq_id: int, out: Path, frame: str, **options: Any) -> None:
+def render(checkpoint: str, shards: Path, split: str, seq_id: str, out: Path, frame: str, **options: Any) -> None:
     """Render a scene with predictions to PNG or MCAP (Foxglove: /predictions)."""
     from admbench.render import render_checkpoint
 

@@ -30,7 +30,7 @@ from admbench.inference.timing import time_predict
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
 from admbench.reports.common import Table
-from admbench.reports.scenes import load, load_eval_scenes
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes
 from admbench.scene.contract import Scene
 
 COLUMNS = ["method", "nfe", "weights", "scenes", "seeds", "minADE", "minFDE", "MR", "brier-minFDE",
@@ -179,6 +179,7 @@ def fast_samplers_table(
         "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
         f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
+        *dataset_notes(scenes),
     ]
     paper_rows = [{**p, "nfe": p.get("steps")} for p in [*paper.TABLE_II, paper.TABLE_II_HIVT]]
     return Table("fast-samplers", f"Few-step samplers on one stage-1 denoiser ({split}, K={k})", COLUMNS, rows,
