@@ -25,8 +25,11 @@ def test_demo_av2_quick_writes_everything(tmp_path: Path) -> None:
     shards = ShardSet.open(out / "shards")
     assert (shards.options.dataset, shards.options.num_history, shards.options.num_future) == ("argoverse2", 50, 60)
     for run in ("adm", "adm-mlp", "hivt", "adm-student"):
-        cfg = json.loads((out / "runs" / run / "config.json").read_text())["model_config"]
-        assert (cfg["num_history"], cfg["num_future"]) == (50, 60), run
+        stages = json.loads((out / "runs" / run / "config.json").read_text())  # {"stage1": {...}, ...}
+        assert stages, run
+        for stage in stages.values():
+            cfg = stage["model_config"]
+            assert (cfg["num_history"], cfg["num_future"]) == (50, 60), run
     for name in ("inference-time", "accuracy", "ablation", "robustness", "fast-samplers"):
         table = json.loads((out / "tables" / f"{name}.json").read_text())
         assert table["rows"] and all(r.get("minFDE") is not None for r in table["rows"]), name
