@@ -30,7 +30,7 @@ from admbench.inference.timing import time_predict
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
 from admbench.reports.common import Table
-from admbench.reports.scenes import load, load_eval_scenes
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes
 from admbench.scene.contract import Scene
 
 COLUMNS = ["method", "nfe", "weights", "scenes", "seeds", "minADE", "minFDE", "MR", "brier-minFDE",
@@ -127,7 +127,8 @@ def fast_samplers_table(
     if mh is not None:
         priors.append(("Gaussian prior (HiVT moments)", "stage 1 + HiVT", GaussianMarginalPrior(mh)))
     priors.append((f"anchored prior ({anchors_k}-means)", "stage 1 + anchors",
-                   AnchoredPrior(anchors_for(stage1, shards, anchors_k))))
+                   AnchoredPrior(anchors_for(stage1, shards, anchors_k, num_future=m1.config.num_future),
+                                 m1.config.num_future)))
     for label, weights, prior in priors:
         pm = PriorForecaster(m1, prior, gamma).to(device)
         plan += [_Row(label, n, weights, pm, None, n) for n in sorted(prior_nfes)]
@@ -178,6 +179,7 @@ def fast_samplers_table(
         "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
         f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
+        *dataset_notes(scenes),
     ]
     paper_rows = [{**p, "nfe": p.get("steps")} for p in [*paper.TABLE_II, paper.TABLE_II_HIVT]]
     return Table("fast-samplers", f"Few-step samplers on one stage-1 denoiser ({split}, K={k})", COLUMNS, rows,
