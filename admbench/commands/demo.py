@@ -23,7 +23,7 @@ import click
               "future steps, a smaller city, the challenge Parquet as submission).")
 def demo(out: Path, quick: bool, budget_minutes: float | None, seed: int, device: str, num_threads: int | None,
          fresh: bool, dataset: str) -> None:
-    """Run the whole pipeline on a synthetic city: about 10 minutes on an idle 2-core CPU.
+    """Run the whole pipeline on a synthetic city: about 25 minutes on an idle 2-core CPU.
 
     The training steps and torch threads are pinned, so the result does not depend on the speed or
     load of the machine. Everything goes to --out: report.md, tables/, renders/, submission/,

@@ -24,9 +24,11 @@ HiVT the same 10 (same encoder size, same passes over the data); ADM-MLP the sam
 torch threads (1, :attr:`Profile.pinned_threads`), so that its verdict does not depend on the machine:
 fitted to a 9-minute budget, a fresh clone on a busy 2-core machine once planned 31 stage-1 steps and
 reported ADM 8.86 m against constant velocity's 7.33 m (and DDPM-1000 at 1000.7 m). The pinned counts
-are those of the good budget-fitted run at revision 47d8514 (9.0 min on the 2-core VM, 1 thread: ADM
-4.71 m, constant velocity 7.36 m): ADM stage 1 6 epochs (264 steps of the 700-scene train split at
-batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. One thread, because torch splits
+are those of the good budget-fitted run at revision 47d8514 (9.0 min on a faster 2-core VM, 1 thread:
+ADM 4.71 m, constant velocity 7.36 m): ADM stage 1 6 epochs (264 steps of the 700-scene train split at
+batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. On the project's current VM
+they take 23.4 min idle and give ADM 4.820 m against 7.359 m; shorter pinned settings lost the verdict
+(stage 2 at 44 steps: ADM 10.15 m against 7.00 m; at 88: 6.54 m against 7.00 m; docs/demo.md). One thread, because torch splits
 reductions by thread: runs with 1 and with 2 threads differ in the last bits, and after hundreds of steps
 in the weights. On a loaded machine 1 thread is also the faster (:func:`admbench.pipeline.runner.default_threads`).
 
