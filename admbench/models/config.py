@@ -54,7 +54,7 @@ class DiffusionConfig(EncoderConfig):
     beta_start: float = 1e-4
     beta_end: float = 0.02
     prediction_type: str = "epsilon"
-    trajectory_scale: float = 10.0
+    trajectory_scale: float = 1.0  # chosen on train scenes over 10 m (docs/models.md, "End of the chain")
     denoiser_layers: int = 3
     denoiser_heads: int = 4
     estimator: str = "adm"

@@ -9,8 +9,11 @@ DDPM steps feed the network t = 4, 3, 2, 1, 0 (adm-paper.md reading 5).
 All tables are float64 (exactness of the identities); :meth:`at` gathers them as the caller's dtype.
 
 Trajectory normalisation: the diffusion runs on local-frame future offsets divided by a fixed
-scale (``trajectory_scale`` metres, default 10 m in the zoo configs) so that 3 s futures of
-Argoverse actors (mostly under 40 m) sit in a few units, comparable with N(0, I).
+scale (``trajectory_scale`` metres). The zoo default is 1 m, chosen on train scenes against 10 m. With
+10 m, 3 s futures (mostly under 40 m) sit in a few units, comparable with N(0, I), but the
+beta-noise of ADM's last steps is 10x larger in metres. On the demo city's train scenes, 1 m gave
+ADM-5 minFDE 4.31 m against 4.79 m and forecasts 5x smoother (docs/models.md, "End of the chain").
+The demo and reproduce profiles pin 10 m, the scale of their verified and committed runs.
 """
 
 from __future__ import annotations

@@ -54,6 +54,9 @@ _SMALL: dict[str, Any] = {
 _DIFFUSION: dict[str, Any] = {
     "denoiser_layers": 2, "denoiser_heads": 4, "estimator_enc_width": 64, "estimator_dec_width": 128,
     "mlp_estimator_width": 48,
+    # the demo's verified runs and the committed real-mini runs diffuse in 10 m units; the zoo default
+    # is now 1 m (docs/models.md, "End of the chain"): pinned here so that they stay the runs they are
+    "trajectory_scale": 10.0,
 }
 
 # Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).

@@ -20,7 +20,7 @@ from admbench.models.random_scene import random_scene, random_scenes
 from admbench.models.zoo import build_model
 
 PATH = Path(__file__).resolve().parent.parent / "data" / "speed_reference.npz"
-SMALL = {"hidden": 32, "num_modes": 6, "num_heads": 4, "denoiser_heads": 4}
+SMALL = {"hidden": 32, "num_modes": 6, "num_heads": 4, "denoiser_heads": 4, "trajectory_scale": 10.0}  # as saved
 
 
 def inputs():  # noqa: ANN201 - (small model, small batch, paper-size model, median scene)
@@ -29,7 +29,7 @@ def inputs():  # noqa: ANN201 - (small model, small batch, paper-size model, med
     small = build_model("adm", SMALL)
     batch = collate(random_scenes(3, 3, num_actors=14, num_lanes=60))
     torch.manual_seed(1)
-    paper = build_model("adm", {"hidden": 128, "num_modes": 6}).eval()
+    paper = build_model("adm", {"hidden": 128, "num_modes": 6, "trajectory_scale": 10.0}).eval()
     scene = collate([random_scene(np.random.default_rng(0), num_actors=33, num_lanes=450, extent=60.0)])
     return small, batch, paper, scene
 
