@@ -185,3 +185,19 @@ def test_tables_and_render_run_on_av2_shards(shards: Path, adm_run: Path, tmp_pa
     res = run_admbench("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene", scenario,
                        "--out", tmp_path / "s.png", "--device", "cpu")
     assert res.code == 0 and (tmp_path / "s.png").stat().st_size > 1000, res
+
+
+def test_latency_benches_run_on_av2_shards(shards: Path) -> None:
+    """``bench inference`` / ``bench samplers --shards`` build their model for the shards' 50 / 60 steps
+    (an AV1-sized model refuses an AV2 batch) and say which scenario they timed."""
+    from admbench.bench.inference import run_inference_bench
+    from admbench.bench.samplers import run_sampler_bench
+
+    out = run_inference_bench(hidden=16, k=2, repeats=1, warmup=0, slow_repeats=1, samplers=("adm-5", "ddim-2"),
+                              shards=shards, split="val", threads=1)
+    assert out["scene"]["dataset"] == ARGOVERSE2.name and out["scene"]["scenario_id"]
+    assert set(out["results"]) == {"adm-5", "ddim-2"}
+    assert all(r["median_ms"] > 0 for r in out["results"].values())
+    res = run_sampler_bench(("ddim-2", "adm-5"), hidden=16, k=2, rounds=1, warmup=0, shards=shards, split="val",
+                            threads=1)
+    assert set(res["results"]) == {"ddim-2", "adm-5"}

@@ -39,7 +39,8 @@ def _scene(shards: Path | None, split: str, actors: int, lanes: int, seed: int):
 def bench_setup(shards: Path | None, split: str, actors: int, lanes: int, seed: int, hidden: int, k: int,
                 device: str, threads: int | None):  # noqa: ANN201 - (Scene, Batch, model, Generator)
     """What every latency bench times on: one scene (random, or the one of ``shards`` nearest to
-    ``actors`` actors) as a batch of one, an untrained ADM of width ``hidden`` and a seeded generator."""
+    ``actors`` actors) as a batch of one, an untrained ADM of width ``hidden`` built for that scene's
+    time axis (20 / 30 steps on Argoverse 1, 50 / 60 on Argoverse 2) and a seeded generator."""
     import torch
 
     from admbench.data.batch import collate
@@ -50,7 +51,9 @@ def bench_setup(shards: Path | None, split: str, actors: int, lanes: int, seed: 
     torch.manual_seed(seed)
     scene = _scene(shards, split, actors, lanes, seed)
     batch = collate([scene]).to(device)
-    model = build_model("adm", {"hidden": hidden, "num_modes": k}).to(device).eval()
+    spec = scene.spec
+    model = build_model("adm", {"hidden": hidden, "num_modes": k, "num_history": spec.num_history,
+                                "num_future": spec.num_future}).to(device).eval()
     gen = torch.Generator(device=device).manual_seed(seed)
     return scene, batch, model, gen
 
@@ -96,7 +99,8 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
 
     return {"machine": machine_description(), "device": device, "split_ms": split,
             "load_avg_1m": round(os.getloadavg()[0], 2),
-            "scene": {"seq_id": int(scene.seq_id), "actors": scene.num_actors, "lanes": scene.num_lanes,
+            "scene": {"seq_id": int(scene.seq_id), "scenario_id": scene.scenario_id, "dataset": scene.dataset,
+                      "actors": scene.num_actors, "lanes": scene.num_lanes,
                       "lane_actor_pairs": int(scene.lane_actor_index.shape[1]),
                       "source": "synthetic" if shards is None else str(scene.source)},
             "hidden": hidden, "k": k, "results": results}
@@ -224,7 +228,8 @@ def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: 
     m = out["machine"]
     click.echo(f"machine: {json.dumps(m)}  device: {out['device']}")
     sc = out["scene"]
-    click.echo(f"scene: {sc['source']} seq {sc['seq_id']}, {sc['actors']} actors, {sc['lanes']} lane segments, "
+    which = f"scenario {sc['scenario_id']}" if sc.get("scenario_id") else f"seq {sc['seq_id']}"
+    click.echo(f"scene: {sc['source']} ({sc['dataset']}) {which}, {sc['actors']} actors, {sc['lanes']} lane segments, "
                f"{sc['lane_actor_pairs']} lane-actor pairs; hidden {out['hidden']}, K {out['k']}, AGENT only")
     res = out["results"]
     base = res.get("adm-5", {}).get("median_ms")
