@@ -12,4 +12,5 @@ BENCHMARKS: dict[str, str] = {
     "train": "admbench.bench.train",
     "samplers": "admbench.bench.samplers",
     "gpu": "admbench.bench.gpu",
+    "eval": "admbench.bench.eval",
 }
