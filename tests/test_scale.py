@@ -66,9 +66,26 @@ def test_paper_profile_is_the_papers_run() -> None:
                                                             "weight_decay": 1e-4}
 
 
+def test_smoke_run_shrinks_the_papers_run_and_skips_nothing() -> None:
+    """``--max-scenes`` cuts scene counts, training batches and repeated timings; every model, epoch plan,
+    sampler, table row, seed and noise level of the paper run stays."""
+    import dataclasses
+
+    from admbench.pipeline.profiles import PAPER
+    from admbench.pipeline.runner import shrunk_profile
+
+    smoke = shrunk_profile(PAPER, 2)
+    changed = {k for k, v in dataclasses.asdict(smoke).items() if v != getattr(PAPER, k)}
+    assert changed == {"eval_scenes", "ddpm_scenes", "timing_scenes", "timing_warmup", "render_scenes", "batch_size"}
+    assert (smoke.eval_scenes, smoke.ddpm_scenes, smoke.render_scenes, smoke.batch_size) == (2, 2, 2, 2)
+    assert (smoke.timing_scenes, smoke.timing_warmup) == (1, 0)
+    assert shrunk_profile(PAPER, 64).batch_size == 32  # never more than the run's own
+
+
 @pytest.mark.slow
 def test_paper_profile_smoke_run(tmp_path: Path) -> None:
-    """``reproduce --profile paper --max-steps 1 --max-scenes 2``: every step at the paper's model size."""
+    """``reproduce --profile paper --max-steps 1 --max-scenes 2``: every step at the paper's model size
+    (under 3 minutes on the 2-core CPU, docs/scale.md "Smoke run")."""
     from admbench.datasets.synth import write_synthetic_root
     from admbench.pipeline import run_pipeline
     from admbench.shards.shardset import ShardSet
@@ -80,13 +97,20 @@ def test_paper_profile_smoke_run(tmp_path: Path) -> None:
                        max_scenes=2, num_threads=1, workers=1, log=lambda _m: None)
     assert res.plan.eval_scenes == 2 and res.plan.mode == "pinned"
     assert all(tp.epochs == 64 for tp in res.plan.train.values())
-    for run in ("adm/stage1.pt", "adm/stage2.pt", "adm-mlp/stage2.pt", "hivt/stage1.pt"):
+    for run in ("adm/stage1.pt", "adm/stage2.pt", "adm-mlp/stage2.pt", "hivt/stage1.pt", "adm-student/stage2.pt"):
         data = torch.load(res.work / "runs" / run, weights_only=True)
-        assert data["step"] == 1 and data["model_config"]["hidden"] == 128
+        assert data["step"] == 1 and data["model_config"]["hidden"] == 128, run
+        assert data["train_config"]["batch_size"] == 2, run
     tables = res.out / "tables"
     assert {p.name for p in tables.glob("*.md")} >= {"inference-time.md", "accuracy.md", "ablation.md",
-                                                      "robustness.md"}
-    assert (tables / "robustness.png").is_file()
+                                                      "robustness.md", "fast-samplers.md"}
+    assert (tables / "robustness.png").is_file() and (tables / "fast-samplers.png").is_file()
+    rows = json.loads((res.work / "tables" / "fast-samplers.json").read_text())["rows"]
+    assert rows[0]["method"] == "DDPM (reference)" and rows[0]["nfe"] == 1000 and rows[0]["seeds"] == 2
+    infer = json.loads((res.work / "tables" / "inference-time.json").read_text())["rows"]
+    assert [(r["method"], r["steps"]) for r in infer] == [("DDPM", 1000), ("DDIM", 50), ("DDIM", 30), ("DDIM", 20),
+                                                          ("DDIM", 5), ("ADM", 5), ("HiVT", None)]
+    assert all(r["timed_scenes"] == 1 for r in infer)
     h5 = res.work / "submission" / "test.h5"
     assert validate_submission(h5, ShardSet.open(res.work / "shards").seq_ids("test"), num_modes=6) == []
     assert res.report.is_file()

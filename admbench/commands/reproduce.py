@@ -31,7 +31,8 @@ import click
 @click.option("--max-steps", type=click.IntRange(min=1),
               help="Smoke run: stop every training after this many optimiser steps.")
 @click.option("--max-scenes", type=click.IntRange(min=1),
-              help="Smoke run: every table, the DDPM subset, timing rows and renders take at most this many scenes.")
+              help="Smoke run: every table, the DDPM subset, renders and training batches take at most this many "
+                   "scenes; each latency row is timed on one call.")
 @click.option("--bf16/--no-bf16", default=False, show_default=True, help="bfloat16 autocast in training (CUDA).")
 def reproduce(root: Path, maps: Path | None, out: Path | None, work: Path | None, budget_minutes: float | None,
               seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool,

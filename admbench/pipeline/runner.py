@@ -139,13 +139,22 @@ def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) ->
 
 
 def shrunk_profile(prof: Profile, max_scenes: int) -> Profile:
-    """``prof`` with every table, DDPM subset, timing row and render cut to ``max_scenes`` scenes."""
+    """``prof`` for a smoke run (``--max-scenes``): every table, DDPM subset, render and training batch cut
+    to ``max_scenes`` scenes, and each latency row timed on one call with no untimed warm-up.
+
+    Nothing is skipped: every step, table row and sampler of the full run still runs, at the profile's
+    model size, on fewer scenes. What a paper-size smoke run spent its time on (2-core CPU, ``reproduce
+    --profile paper --max-steps 1 --max-scenes 2``, 469 s before): the training steps at batch 32 (a
+    stage-2 step backpropagates through ADM's denoising chain for every actor of the batch: ~70 s, made
+    four times with the calibration's and the student's) and the repeated batch-1 timing calls (a
+    DDPM-1000 call is ~10 s at hidden 128). Repeated timings are statistics, not steps: one call
+    exercises the path."""
     if max_scenes < 1:
         raise AdmbenchError(f"--max-scenes must be >= 1, got {max_scenes}")
     cap = lambda n: max_scenes if n is None else min(n, max_scenes)  # noqa: E731
     return dataclasses.replace(prof, eval_scenes=cap(prof.eval_scenes), ddpm_scenes=cap(prof.ddpm_scenes),
-                               timing_scenes=cap(prof.timing_scenes), timing_warmup=min(prof.timing_warmup, 1),
-                               render_scenes=cap(prof.render_scenes))
+                               timing_scenes=1, timing_warmup=0,
+                               render_scenes=cap(prof.render_scenes), batch_size=cap(prof.batch_size))
 
 
 def default_threads() -> int:
@@ -205,8 +214,9 @@ def run_pipeline(
     (machine-independent), any other profile fits its own ``budget_minutes``. ``seed``: the training and
     evaluation seed (default: the profile's). ``num_threads``: torch threads (default: a pinned run's
     ``pinned_threads``, else :func:`default_threads`). ``max_steps`` / ``max_scenes`` shrink a run for a
-    smoke test (every step still runs): each training stops after ``max_steps`` optimiser steps, and every
-    table, DDPM subset, timing row and render takes at most ``max_scenes`` scenes. ``bf16``: bfloat16
+    smoke test (every step still runs): each training (the student's distillation included) stops after
+    ``max_steps`` optimiser steps, and every table, DDPM subset, render and training batch takes at most
+    ``max_scenes`` scenes, each latency row one timed call (:func:`shrunk_profile`). ``bf16``: bfloat16
     autocast in training."""
     import torch
 
@@ -356,7 +366,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     def distil() -> dict[str, Any]:
         from admbench.training.distill import distill
 
-        cfg = {**tcfg("adm-stage2"), "epochs": prof.distill_epochs, "max_steps": prof.distill_max_steps}
+        caps = [c for c in (prof.distill_max_steps, max_steps) if c is not None]
+        cfg = {**tcfg("adm-stage2"), "epochs": prof.distill_epochs, "max_steps": min(caps) if caps else None}
         return trained(distill(shards, student.parent, adm1, config=cfg, resume=True))
 
     steps.run("train adm-student (distill)", [student.parent / "stage1.pt", student], distil)
