@@ -76,10 +76,14 @@ def test_smoke_run_shrinks_the_papers_run_and_skips_nothing() -> None:
 
     smoke = shrunk_profile(PAPER, 2)
     changed = {k for k, v in dataclasses.asdict(smoke).items() if v != getattr(PAPER, k)}
-    assert changed == {"eval_scenes", "ddpm_scenes", "timing_scenes", "timing_warmup", "render_scenes", "batch_size"}
-    assert (smoke.eval_scenes, smoke.ddpm_scenes, smoke.render_scenes, smoke.batch_size) == (2, 2, 2, 2)
-    assert (smoke.timing_scenes, smoke.timing_warmup) == (1, 0)
-    assert shrunk_profile(PAPER, 64).batch_size == 32  # never more than the run's own
+    assert changed == {"eval_scenes", "ddpm_scenes", "fast_scenes", "timing_scenes", "timing_warmup",
+                       "render_scenes", "batch_size"}
+    assert (smoke.eval_scenes, smoke.render_scenes, smoke.batch_size) == (2, 2, 2)
+    # the subsets of the tables' scenes stay subsets, as in the full run
+    assert (smoke.ddpm_scenes, smoke.fast_scenes, smoke.timing_scenes, smoke.timing_warmup) == (1, 1, 1, 0)
+    big = shrunk_profile(PAPER, 64)
+    assert (big.batch_size, big.fast_scenes, big.ddpm_scenes, big.timing_scenes) == (32, 24, 32, 32)
+    assert shrunk_profile(PAPER, 1).ddpm_scenes == 1
 
 
 @pytest.mark.slow
@@ -107,9 +111,11 @@ def test_paper_profile_smoke_run(tmp_path: Path) -> None:
     assert (tables / "robustness.png").is_file() and (tables / "fast-samplers.png").is_file()
     rows = json.loads((res.work / "tables" / "fast-samplers.json").read_text())["rows"]
     assert rows[0]["method"] == "DDPM (reference)" and rows[0]["nfe"] == 1000 and rows[0]["seeds"] == 2
+    assert all(r["scenes"] == 1 for r in rows)
     infer = json.loads((res.work / "tables" / "inference-time.json").read_text())["rows"]
-    assert [(r["method"], r["steps"]) for r in infer] == [("DDPM", 1000), ("DDIM", 50), ("DDIM", 30), ("DDIM", 20),
-                                                          ("DDIM", 5), ("ADM", 5), ("HiVT", None)]
+    assert [(r["method"], r["steps"], r["scenes"]) for r in infer] == [
+        ("DDPM", 1000, 1), ("DDIM", 50, 2), ("DDIM", 30, 2), ("DDIM", 20, 2), ("DDIM", 5, 2), ("ADM", 5, 2),
+        ("HiVT", None, 2)]
     assert all(r["timed_scenes"] == 1 for r in infer)
     h5 = res.work / "submission" / "test.h5"
     assert validate_submission(h5, ShardSet.open(res.work / "shards").seq_ids("test"), num_modes=6) == []

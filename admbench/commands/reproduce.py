@@ -31,8 +31,8 @@ import click
 @click.option("--max-steps", type=click.IntRange(min=1),
               help="Smoke run: stop every training after this many optimiser steps.")
 @click.option("--max-scenes", type=click.IntRange(min=1),
-              help="Smoke run: every table, the DDPM subset, renders and training batches take at most this many "
-                   "scenes; each latency row is timed on one call.")
+              help="Smoke run: every table, render and training batch takes at most this many scenes; the DDPM "
+                   "subset, the fast-samplers table and the timed scenes half as many.")
 @click.option("--bf16/--no-bf16", default=False, show_default=True, help="bfloat16 autocast in training (CUDA).")
 def reproduce(root: Path, maps: Path | None, out: Path | None, work: Path | None, budget_minutes: float | None,
               seed: int | None, device: str, num_threads: int | None, workers: int, fresh: bool,

@@ -139,22 +139,26 @@ def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) ->
 
 
 def shrunk_profile(prof: Profile, max_scenes: int) -> Profile:
-    """``prof`` for a smoke run (``--max-scenes``): every table, DDPM subset, render and training batch cut
-    to ``max_scenes`` scenes, and each latency row timed on one call with no untimed warm-up.
+    """``prof`` for a smoke run (``--max-scenes``): the tables' scenes, renders and training batches cut to
+    ``max_scenes`` scenes; the subsets the full run takes of the tables' scenes (the DDPM subset, the
+    fast-samplers table's scenes, the timed scenes) to half of them (at least one), so that they stay
+    subsets as in the full run; no untimed warm-up calls before the timed ones.
 
-    Nothing is skipped: every step, table row and sampler of the full run still runs, at the profile's
-    model size, on fewer scenes. What a paper-size smoke run spent its time on (2-core CPU, ``reproduce
-    --profile paper --max-steps 1 --max-scenes 2``, 469 s before): the training steps at batch 32 (a
-    stage-2 step backpropagates through ADM's denoising chain for every actor of the batch: ~70 s, made
-    four times with the calibration's and the student's) and the repeated batch-1 timing calls (a
-    DDPM-1000 call is ~10 s at hidden 128). Repeated timings are statistics, not steps: one call
-    exercises the path."""
+    Nothing is skipped: every step, table row, sampler and seed of the full run still runs, at the
+    profile's model size. Where a paper-size smoke run spent its time (2-core CPU, ``reproduce --profile
+    paper --max-steps 1 --max-scenes 2``, 469 s before these cuts): training steps at batch 32 (a stage-2
+    step backpropagates through ADM's denoising chain for every actor of the batch: ~70 s, made four
+    times with the calibration's and the student's), DDPM-1000 chains (~14 s per scene at hidden 128, in
+    both the inference-time and the fast-samplers tables, the latter once per seed) and the repeated
+    batch-1 timing calls."""
     if max_scenes < 1:
         raise AdmbenchError(f"--max-scenes must be >= 1, got {max_scenes}")
     cap = lambda n: max_scenes if n is None else min(n, max_scenes)  # noqa: E731
-    return dataclasses.replace(prof, eval_scenes=cap(prof.eval_scenes), ddpm_scenes=cap(prof.ddpm_scenes),
-                               timing_scenes=1, timing_warmup=0,
-                               render_scenes=cap(prof.render_scenes), batch_size=cap(prof.batch_size))
+    sub = lambda n: min(n, max(1, max_scenes // 2))  # noqa: E731
+    return dataclasses.replace(prof, eval_scenes=cap(prof.eval_scenes), render_scenes=cap(prof.render_scenes),
+                               batch_size=cap(prof.batch_size), ddpm_scenes=sub(prof.ddpm_scenes),
+                               fast_scenes=sub(prof.fast_scenes), timing_scenes=sub(prof.timing_scenes),
+                               timing_warmup=0)
 
 
 def default_threads() -> int:
@@ -215,8 +219,8 @@ def run_pipeline(
     evaluation seed (default: the profile's). ``num_threads``: torch threads (default: a pinned run's
     ``pinned_threads``, else :func:`default_threads`). ``max_steps`` / ``max_scenes`` shrink a run for a
     smoke test (every step still runs): each training (the student's distillation included) stops after
-    ``max_steps`` optimiser steps, and every table, DDPM subset, render and training batch takes at most
-    ``max_scenes`` scenes, each latency row one timed call (:func:`shrunk_profile`). ``bf16``: bfloat16
+    ``max_steps`` optimiser steps, and every table, render and training batch takes at most ``max_scenes`` scenes, the
+    DDPM subset, fast-samplers table and timed scenes half as many (:func:`shrunk_profile`). ``bf16``: bfloat16
     autocast in training."""
     import torch
 
