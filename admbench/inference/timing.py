@@ -3,6 +3,12 @@
 Both time the same call as evaluation makes (:func:`admbench.inference.forecast.sample`, encoder
 included, focal AGENT, batch of one scene already on the device), with CUDA synchronised around
 each call so the wall clock measures the work and not its launch.
+
+A table compares its rows' latencies, so :func:`time_predict_interleaved` times them round-robin
+(scene 0 of every row, then scene 1 of every row, ...): a change of machine load while the table
+runs then hits every row alike. Timed one row after another, the demo's own table once showed
+ADM-5 at 80 ms against DDIM-5's 53 ms on an idle VM, when the same two calls interleaved take the
+same time (ADM-5 runs the same five denoiser calls plus a small estimator).
 """
 
 from __future__ import annotations
@@ -52,3 +58,39 @@ def time_predict(model: ForecastModel, scenes: Sequence[Scene], device: str, sam
         sample(model, batches[i], batches[i].agent_index, sampling, gen)
 
     return time_calls(call, len(batches), dev, warmup=warmup)
+
+
+def time_predict_interleaved(runs: Sequence[tuple[ForecastModel, SamplerOptions, int]], scenes: Sequence[Scene],
+                             device: str, warmup: int = 3, seed: int = 2022) -> list[np.ndarray]:
+    """Milliseconds per scene of each run ``(model, sampling, n)`` on its first ``n`` of ``scenes``
+    (batch 1, AGENT, encoder included, as :func:`time_predict`), the runs' calls interleaved: every
+    run makes ``warmup`` untimed calls (over its first scenes, wrapping), then scene ``i`` is timed
+    for every run before scene ``i + 1`` for any. Each run draws from its own generator seeded with
+    ``seed``, as if timed alone."""
+    dev = torch.device(device)
+    batches = [collate([s]).to(dev) for s in scenes]
+    plans = []
+    for model, sampling, n in runs:
+        model.eval().to(dev)
+        gen = torch.Generator(device=dev)
+        gen.manual_seed(seed)
+        plans.append((model, sampling, min(int(n), len(batches)), gen))
+
+    def call(plan: tuple[ForecastModel, SamplerOptions, int, torch.Generator], i: int) -> float:
+        model, sampling, _, gen = plan
+        sync(dev)
+        t0 = time.perf_counter()
+        sample(model, batches[i], batches[i].agent_index, sampling, gen)
+        sync(dev)
+        return (time.perf_counter() - t0) * 1e3
+
+    for w in range(warmup):
+        for plan in plans:
+            if plan[2]:
+                call(plan, w % plan[2])
+    ms: list[list[float]] = [[] for _ in plans]
+    for i in range(max((p[2] for p in plans), default=0)):
+        for j, plan in enumerate(plans):
+            if i < plan[2]:
+                ms[j].append(call(plan, i))
+    return [np.asarray(m, dtype=float) for m in ms]

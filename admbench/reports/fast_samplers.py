@@ -11,7 +11,8 @@ in its latency).
 Accuracy is the mean over ``seeds`` sampling seeds (batched over the scenes), with the standard
 deviation of minFDE over those seeds beside it (the seed spread at fixed weights); latency is
 ``model.predict`` for one scene's AGENT at batch 1 on the named device, median and p90 after warm-up
-(:func:`~admbench.reports.common.time_predict`). The figure plots minFDE against median latency with
+(:func:`~admbench.inference.timing.time_predict_interleaved`: every row's calls interleaved scene by
+scene, so the rows share the machine's load). The figure plots minFDE against median latency with
 the Pareto front (no other row both faster and more accurate) marked.
 """
 
@@ -26,7 +27,7 @@ import numpy as np
 
 from admbench.core.device import resolve_device
 from admbench.inference.options import PredictOptions, SamplerOptions
-from admbench.inference.timing import time_predict
+from admbench.inference.timing import time_predict_interleaved
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
 from admbench.reports.common import Table
@@ -138,13 +139,13 @@ def fast_samplers_table(
     if mh is not None:
         plan.append(_Row("HiVT (one pass)", None, "HiVT", mh, None, None))
 
+    measured = [[measure(r.model, scenes, k=k, sampler=r.sampler, steps=r.steps, device=device,
+                         batch_size=batch_size, seed=s) for s in seeds] for r in plan]
+    timings = time_predict_interleaved([(r.model, SamplerOptions(k=k, sampler=r.sampler, steps=r.steps), len(timed))
+                                        for r in plan], timed, device, warmup=warmup, seed=seeds[0])
     rows: list[dict[str, Any]] = []
     gt_values: list[float] = []
-    for r in plan:
-        per_seed = [measure(r.model, scenes, k=k, sampler=r.sampler, steps=r.steps, device=device,
-                            batch_size=batch_size, seed=s) for s in seeds]
-        ms = time_predict(r.model, timed, device, SamplerOptions(k=k, sampler=r.sampler, steps=r.steps),
-                          warmup=warmup, seed=seeds[0])
+    for r, per_seed, ms in zip(plan, measured, timings, strict=True):
         fde = [m["minFDE"] for m in per_seed]
         gt_values = gt_values or [m["smooth_gt_m"] for m in per_seed if m.get("smooth_gt_m") is not None]
         rows.append({"method": r.method, "nfe": r.nfe, "weights": r.weights, "scenes": len(scenes),
@@ -166,7 +167,8 @@ def fast_samplers_table(
         f"accuracy: mean over sampling seeds {seeds}; minFDE_seed_sd: its standard deviation over them "
         "(same weights, new noise; training seeds are not varied here).",
         f"ms: `model.predict` for one scene's AGENT (batch 1, encoder included, on {device}), median and p90 over "
-        f"{len(timed)} scenes after {warmup} warm-up calls. NFE: denoiser calls.",
+        f"{len(timed)} scenes after {warmup} warm-up calls, every row's calls interleaved scene by scene. "
+        "NFE: denoiser calls.",
         f"injected-noise scale of the stochastic steps (DDPM, ADM, priors): {scale:g}.",
         "brier-minFDE uses each method's probabilities: ADM's g_prob and HiVT's pi; every sampler from noise or "
         "from a prior without ranking gives uniform 1/K, i.e. minFDE + (1 - 1/K)^2.",

@@ -3,7 +3,9 @@ i.i.d. noise; ADM-5 runs the stage-2 model from its estimated prior (optionally 
 
 Accuracy is measured batched over the evaluation scenes; time is measured separately, one scene per
 ``predict`` call (the focal AGENT's K=6 trajectories, encoder included), median and p90 after
-warm-up, because that is what "ms to infer one agent's trajectories" means.
+warm-up, because that is what "ms to infer one agent's trajectories" means. The rows' timed calls
+are interleaved scene by scene (:func:`~admbench.inference.timing.time_predict_interleaved`), so
+the rows are compared under the same machine load.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.inference.options import SamplerOptions
-from admbench.inference.timing import time_predict
+from admbench.inference.timing import time_predict_interleaved
 from admbench.reports import paper
 from admbench.reports.common import Table
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
@@ -54,22 +56,22 @@ def inference_time_table(
     if hivt is not None:
         mh, _ = load(hivt, device, shards)
         plan.append(("HiVT", None, mh, "one pass", None, len(scenes)))
+    metrics = [run_metrics(model, scenes[:n], k=k, sampler=sampler, steps=steps, device=device,
+                           batch_size=batch_size, seed=seed) for _, steps, model, _, sampler, n in plan]
+    timings = time_predict_interleaved(
+        [(model, SamplerOptions(k=k, sampler=sampler, steps=steps), min(len(timed), n))
+         for _, steps, model, _, sampler, n in plan], timed, device, warmup=warmup, seed=seed)
     rows = []
-    for method, steps, model, which, sampler, n in plan:
-        met = run_metrics(model, scenes[:n], k=k, sampler=sampler, steps=steps, device=device,
-                          batch_size=batch_size, seed=seed)
-        t_scenes = timed[: min(len(timed), n)]
-        ms = time_predict(model, t_scenes, device, SamplerOptions(k=k, sampler=sampler, steps=steps), warmup=warmup,
-                          seed=seed)
+    for (method, steps, model, which, sampler, n), met, ms in zip(plan, metrics, timings, strict=True):
         shown = ddpm_steps if sampler == "ddpm" else steps if steps is not None else _default_steps(model, sampler)
         rows.append({"method": method, "steps": shown,
                      "model": which, "scenes": n, "minADE": met["minADE"], "minFDE": met["minFDE"],
                      "MR": met["MR"], "ms": float(np.median(ms)), "ms_p90": float(np.percentile(ms, 90)),
-                     "timed_scenes": len(t_scenes)})
+                     "timed_scenes": len(ms)})
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m).",
         f"ms: `model.predict` for one scene's AGENT (batch 1, encoder included, on {device}), median and p90 "
-        f"over the timed scenes after {warmup} warm-up calls.",
+        f"over the timed scenes after {warmup} warm-up calls, every row's calls interleaved scene by scene.",
         *dataset_notes(scenes),
     ]
     if n_ddpm < len(scenes):
