@@ -121,3 +121,11 @@ def test_train_stage_distill_runs_the_loop_and_resumes(tmp_path: Path) -> None:
     assert again.step == 4 and not again.losses  # finished run: nothing left to do
     with pytest.raises(AdmbenchError, match="needs --from"):
         distill(None, tmp_path / "x", None)
+
+
+def test_default_student_folder_is_the_teachers_sibling_as_spelled() -> None:
+    from admbench.training.distill import default_student_dir
+
+    assert default_student_dir("runs/adm/stage1.pt") == Path("runs/adm-student")
+    assert default_student_dir("stage1.pt") == Path("../adm-student")
+    assert default_student_dir("/data/runs/adm/stage1.pt") == Path("/data/runs/adm-student")

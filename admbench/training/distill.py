@@ -8,6 +8,7 @@ training loop's stage 2 on it, so resume, DDP, checkpoints and logs are the loop
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -20,8 +21,10 @@ STUDENT = "adm-student"
 
 
 def default_student_dir(teacher: str | Path) -> Path:
-    """``RUN/../adm-student`` for a teacher at ``RUN/stage1.pt``."""
-    return Path(teacher).resolve().parent.parent / STUDENT
+    """``RUN/../adm-student`` for a teacher at ``RUN/stage1.pt``, spelled as the teacher was (relative
+    stays relative: the path is printed and recorded, and a report must not hold this machine's
+    absolute paths)."""
+    return Path(os.path.normpath(Path(teacher).parent / os.pardir / STUDENT))
 
 
 def distill(shards: str | Path | None, out: str | Path | None, teacher: str | Path | None, *,
