@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -38,8 +39,6 @@ class MetricsLog:
             if isinstance(row, dict) and "epoch" in row:
                 rows.append(row)
             elif number == len(lines):  # the torn last line of a run killed mid-append
-                import sys
-
                 print(f"note: {self.jsonl}: dropped an incomplete last line (a killed run's)", file=sys.stderr)
             else:
                 raise AdmbenchError(f"line {number} is not an epoch record (corrupt metrics log)", self.jsonl)
