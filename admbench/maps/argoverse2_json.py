@@ -46,7 +46,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from admbench.errors import AdmbenchError
-from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
+from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, query_all, rows_of_ids
 
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")  # av2.map.lane_segment.LaneType
 LANE_MARK_TYPES: tuple[str, ...] = (  # av2.map.lane_segment.LaneMarkType, declaration order
@@ -60,6 +60,9 @@ LANE_KEYS: tuple[str, ...] = (
     "is_intersection", "lane_type",
 )
 _XYZ = itemgetter("x", "y", "z")
+BRUTE_FORCE_LANES = 1024
+"""Up to this many lanes the box query tests every lane (a scenario map has a few hundred): the same
+pairs as the grid index, without the cost of building one per scenario."""
 
 
 def map_archive_name(scenario_id: str) -> str:
@@ -139,9 +142,33 @@ class Av2LogMap:
             (self.right_ptr, self.right_points), (self.drivable_ptr, self.drivable_points), \
             (self.edge1_ptr, self.edge1_points), (self.edge2_ptr, self.edge2_points) = self._polylines(groups, ids)
 
+        self._finish(cell_size)
+
+    @classmethod
+    def from_arrays(cls, name: str, arrays: dict[str, np.ndarray], cell_size: float = DEFAULT_CELL_SIZE) -> Av2LogMap:
+        """The map from its checked arrays (the attributes listed in the class docstring, less
+        ``bboxes``), as :func:`~admbench.maps.argoverse2_plain.read_plain_map` builds them."""
+        self = cls.__new__(cls)
+        self.name = name
+        for key, value in arrays.items():
+            setattr(self, key, value)
+        self._finish(cell_size)
+        return self
+
+    def _finish(self, cell_size: float) -> None:
+        """What follows from the parsed arrays: lane boxes, the id lookup, the box query."""
         self.bboxes = self._lane_boxes()
         self._sorted_ids = np.argsort(self.lane_ids, kind="stable")
-        self.index = LaneBoxIndex(self.bboxes, cell_size)
+        self.cell_size = cell_size
+        self._index: LaneBoxIndex | None = None
+
+    @property
+    def index(self) -> LaneBoxIndex:
+        """The grid index over the lane boxes, built on first use (the box query of a map this
+        small compares every lane instead, see :meth:`lane_rows_in_boxes`)."""
+        if self._index is None:
+            self._index = LaneBoxIndex(self.bboxes, self.cell_size)
+        return self._index
 
     # ---- parsing helpers (each error names the file and the element) --------------------------
 
@@ -289,7 +316,10 @@ class Av2LogMap:
     def lane_rows_in_boxes(self, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All (query_index, lane_row) pairs whose lane box overlaps the square of half-side
         ``radius`` around ``xy[q]``; int64 [M] each, sorted by query then row (JSON order)."""
-        return self.index.query(np.asarray(xy, dtype=np.float64).reshape(-1, 2), radius)
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if self.num_lanes <= BRUTE_FORCE_LANES:
+            return query_all(self.bboxes, xy, radius)
+        return self.index.query(xy, radius)
 
     def __repr__(self) -> str:
         return (f"Av2LogMap({self.name!r}, lanes={self.num_lanes}, drivable_areas={len(self.drivable_ids)}, "
@@ -304,9 +334,18 @@ def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
         raise AdmbenchError(f"map file name does not match scenario {scenario_id} "
                             f"(expected {map_archive_name(scenario_id)})", path)
     try:
-        doc = json.loads(path.read_bytes())
+        data = path.read_bytes()
     except FileNotFoundError:
         raise AdmbenchError("map file not found", path) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except OSError as exc:
+        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+    from admbench.maps.argoverse2_plain import read_plain_map
+
+    fast = read_plain_map(data, str(path), cell_size)
+    if fast is not None:
+        return fast
+    try:  # anything the fast reader does not take: Python's json, whose checks name every defect
+        doc = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AdmbenchError(f"not valid JSON ({exc})", path) from None
     return Av2LogMap(doc, str(path), cell_size)

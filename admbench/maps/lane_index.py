@@ -85,12 +85,7 @@ class LaneBoxIndex:
 
         ``radius``: a scalar, one per query [Q], or one per query and axis [Q, 2] (the half-widths
         of a query rectangle: how a caller states float32-rounded official bounds exactly)."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        r = np.asarray(radius, dtype=np.float64)
-        r = np.broadcast_to(r[:, None] if r.ndim == 1 else r, (len(xy), 2))
-        qmin = xy - r
-        qmax = xy + r
-        live = np.flatnonzero(np.all(qmin <= qmax, axis=1))  # official: empty (or NaN) square -> nothing
+        qmin, qmax, live = query_squares(xy, radius)
         if len(live) == 0 or len(self.bboxes) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         # the same monotone map as _cells, for [xmin, ymin, xmax, ymax] of all queries at once
@@ -114,18 +109,7 @@ class LaneBoxIndex:
         return self._query_grid(live, qmin[live], qmax[live], qx0, qx1, qy0, qy1, ncell)
 
     def _query_all(self, qid, qmin, qmax) -> tuple[np.ndarray, np.ndarray]:
-        """The overlap test against every box, in chunks of queries."""
-        b = self.bboxes
-        step = max(1, _MAX_PAIRS_PER_CHUNK // max(1, len(b)))
-        out_q, out_r = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-        for s in range(0, len(qid), step):
-            lo, hi = qmin[s:s + step, None, :], qmax[s:s + step, None, :]
-            hit = (b[None, :, 0] <= hi[..., 0]) & (b[None, :, 2] >= lo[..., 0]) & \
-                (b[None, :, 1] <= hi[..., 1]) & (b[None, :, 3] >= lo[..., 1])
-            qi, ri = np.nonzero(hit)
-            out_q.append(qid[s + qi])
-            out_r.append(ri.astype(np.int64))
-        return np.concatenate(out_q), np.concatenate(out_r)
+        return pairs_all(self.bboxes, qid, qmin, qmax)
 
     def _query_grid(self, qid, qmin, qmax, qx0, qx1, qy0, qy1, ncell) -> tuple[np.ndarray, np.ndarray]:
         if len(qid) == 0:
@@ -167,6 +151,43 @@ class LaneBoxIndex:
         rows = self.cell_rows[idx]
         key = np.sort(q[hit] * len(self.bboxes) + rows[hit])
         return qid[key // len(self.bboxes)], key % len(self.bboxes)
+
+
+def query_squares(xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """float64 ``xy - r`` and ``xy + r`` [Q, 2] of the official query squares, and the queries whose
+    square is not empty (official: an empty or NaN square finds nothing). ``radius`` as in
+    :meth:`LaneBoxIndex.query`."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    r = np.asarray(radius, dtype=np.float64)
+    r = np.broadcast_to(r[:, None] if r.ndim == 1 else r, (len(xy), 2))
+    qmin = xy - r
+    qmax = xy + r
+    return qmin, qmax, np.flatnonzero(np.all(qmin <= qmax, axis=1))
+
+
+def pairs_all(bboxes: np.ndarray, qid: np.ndarray, qmin: np.ndarray, qmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The overlap test of queries ``qid`` (ascending; bounds ``qmin``/``qmax``) against every box,
+    in chunks of queries: (query, row) pairs sorted by query then row."""
+    b = bboxes
+    step = max(1, _MAX_PAIRS_PER_CHUNK // max(1, len(b)))
+    out_q, out_r = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for s in range(0, len(qid), step):
+        lo, hi = qmin[s:s + step, None, :], qmax[s:s + step, None, :]
+        hit = (b[None, :, 0] <= hi[..., 0]) & (b[None, :, 2] >= lo[..., 0]) & \
+            (b[None, :, 1] <= hi[..., 1]) & (b[None, :, 3] >= lo[..., 1])
+        qi, ri = np.nonzero(hit)
+        out_q.append(qid[s + qi])
+        out_r.append(ri.astype(np.int64))
+    return np.concatenate(out_q), np.concatenate(out_r)
+
+
+def query_all(bboxes: np.ndarray, xy: np.ndarray, radius: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs ``LaneBoxIndex(bboxes).query(xy, radius)`` gives, without building the grid: every
+    query against every box (cheaper for the few hundred lanes of an Argoverse 2 scenario map)."""
+    qmin, qmax, live = query_squares(xy, radius)
+    if len(live) == 0 or len(bboxes) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return pairs_all(np.ascontiguousarray(bboxes, dtype=np.float64), live, qmin[live], qmax[live])
 
 
 def rows_of_ids(lane_ids: np.ndarray, order: np.ndarray, wanted: np.ndarray | list[int] | int, *,
