@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import uuid
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import NoReturn
 
@@ -118,12 +119,33 @@ def read_av2_scenario(path: str | Path, *, split: str = "train") -> Av2Scenario:
     file_id = scenario_id_from_name(path)
     try:
         with pq.ParquetFile(path) as pf:  # cheaper than read_table's dataset machinery for one small file
-            table = pf.read()
+            table = pf.read(use_threads=False)  # one small file: a thread pool costs more than it saves
     except FileNotFoundError:
         raise AdmbenchError("scenario file not found", name) from None
     except (OSError, pa.ArrowException) as exc:
         raise AdmbenchError(f"not a readable Parquet file ({exc})", name) from None
     return _Checker(table, name).scenario(split, file_id)
+
+
+@lru_cache(maxsize=16)
+def _value_set(vocabulary: tuple[str, ...], type_: pa.DataType) -> pa.Array:
+    return pa.array(vocabulary, type_)
+
+
+def _all_equal(arr: pa.Array) -> bool:
+    """Whether every value of a null-free array equals the first, in numpy (a per-scenario column:
+    cheaper than an Arrow kernel call per column); False only means "check row by row"."""
+    if pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type):
+        width = np.int64 if pa.types.is_large_string(arr.type) else np.int32
+        offsets = np.frombuffer(arr.buffers()[1], dtype=width)[arr.offset : arr.offset + len(arr) + 1]
+        lengths = np.diff(offsets)
+        if (lengths != lengths[0]).any():
+            return False
+        data = np.frombuffer(arr.buffers()[2], dtype=np.uint8)[offsets[0] : offsets[-1]]
+        rows = data.reshape(len(arr), int(lengths[0]))
+        return bool((rows == rows[:1]).all())
+    values = arr.to_numpy(zero_copy_only=False)
+    return bool((values == values[:1]).all())
 
 
 class _Checker:
@@ -159,7 +181,8 @@ class _Checker:
                 self.fail(f"column {col} has type {got}, expected {want}")
 
     def column(self, col: str) -> pa.Array:
-        arr = self.table.column(col).combine_chunks()
+        chunks = self.table.column(col)
+        arr = chunks.chunk(0) if chunks.num_chunks == 1 else chunks.combine_chunks()
         if arr.null_count:
             row = int(np.flatnonzero(arr.is_null().to_numpy(zero_copy_only=False))[0])
             self.fail(f"row {row}: column {col} is null")
@@ -176,6 +199,8 @@ class _Checker:
         """The one value a per-scenario column holds (every row must agree)."""
         arr = self.column(col)
         first = arr[0]
+        if _all_equal(arr):
+            return first.as_py()
         differs = pc.not_equal(arr, first).to_numpy(zero_copy_only=False)
         if differs.any():
             row = int(np.flatnonzero(differs)[0])
@@ -185,7 +210,7 @@ class _Checker:
     def codes(self, col: str, vocabulary: tuple[str, ...]) -> np.ndarray:
         """Each row's index into ``vocabulary``; an unknown word is a user error."""
         arr = self.column(col)
-        index = pc.index_in(arr, value_set=pa.array(vocabulary, arr.type)).to_numpy(zero_copy_only=False)
+        index = pc.index_in(arr, value_set=_value_set(vocabulary, arr.type)).to_numpy(zero_copy_only=False)
         unknown = np.isnan(index) if index.dtype.kind == "f" else index < 0
         if unknown.any():
             row = int(np.flatnonzero(unknown)[0])
