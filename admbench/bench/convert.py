@@ -2,12 +2,15 @@
 
 Runs, on the same inputs and in the same process:
 
-1. **floor** -- the CSV parse alone (``read_scenario``), fed by the converter's own streaming and
-   worker pool, so the difference to (2) is exactly what framing, map queries and writers cost;
+1. **floor** -- the reading alone (Argoverse 1: the CSV parse, ``read_scenario``; Argoverse 2,
+   ``--dataset av2``: the scenario Parquet and its map archive, ``load_scenario_folder``), fed by
+   the same worker pool in shards, so the difference to (2) is what framing, map queries and
+   writers cost;
 2. **convert, MCAP visualisation off** and **3. on** -- the real ``convert()`` into a fresh
-   temporary directory each (worker start-up and map loading included: that is what a user waits
-   for);
-4. a **single-process stage profile** over the first scenes (parse, frames, Parquet, MCAP
+   temporary directory each: its wall clock (worker start-up and map loading included: that is
+   what a user waits for), the start-up (until the workers' warm-up tasks returned: process
+   start, imports, map loading) and the **steady rate**, scenes / (wall - start-up);
+4. a **single-process stage profile** over the first scenes (read, frames, Parquet, MCAP
    off/on, ms per scene) naming where the time goes.
 
 Peak memory is the largest sum of resident set sizes over this process and all its descendants
@@ -95,24 +98,44 @@ class TreeRSS:
             self.peak = max(self.peak, self._tree_rss())
 
 
-def _parse_only(files: list[Any], split: str) -> tuple[int, int]:
+def _parse_only(files: list[Any], split: str, dataset: str = "argoverse1") -> tuple[int, int]:
+    """Read ``files`` as the converter's workers do, without framing: (scenes, raw bytes)."""
+    nbytes = 0
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.layout import scenario_files
+        from admbench.datasets.argoverse2.load import load_scenario_folder
+
+        for f in files:
+            load_scenario_folder(f.name, split)
+            paths = scenario_files(f.name, split)
+            nbytes += paths.scenario.stat().st_size + paths.map.stat().st_size
+        return len(files), nbytes
     from admbench.datasets.argoverse1.csv_reader import read_scenario
 
-    nbytes = 0
     for f in files:
         read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id)
         nbytes += len(f.data)
     return len(files), nbytes
 
 
-def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: int) -> dict[str, float]:
-    """CSV parse alone over the same stream: scenes, raw bytes, seconds."""
+def _sources(roots: Sequence[Path], dataset: str) -> dict[str, Any]:
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.layout import discover_av2_sources
+
+        return discover_av2_sources(list(roots))
+    from admbench.datasets.argoverse1.sources import discover_sources
+
+    return discover_sources(list(roots))
+
+
+def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: int,
+                dataset: str = "argoverse1") -> dict[str, float]:
+    """The reading alone over the same inputs, in shards of ``chunk``: scenes, raw bytes, seconds."""
     from concurrent.futures import ProcessPoolExecutor
 
     from admbench.convert.convert import _mp_context
-    from admbench.datasets.argoverse1.sources import discover_sources
 
-    sources = discover_sources(list(roots))
+    sources = _sources(roots, dataset)
     start = time.perf_counter()
     totals = [0, 0]
     left = limit
@@ -125,9 +148,9 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
 
     def submit(buf: list[Any], split: str) -> None:
         if pool is None:
-            add(_parse_only(buf, split))
+            add(_parse_only(buf, split, dataset))
             return
-        futures.append(pool.submit(_parse_only, buf, split))
+        futures.append(pool.submit(_parse_only, buf, split, dataset))
         while len(futures) > workers + 1:  # the converter's bound on work in flight
             add(futures.pop(0).result())
 
@@ -156,31 +179,37 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
     return {"scenes": scenes, "bytes": nbytes, "seconds": time.perf_counter() - start}
 
 
-def stage_profile(roots: Sequence[Path], maps: Path, count: int) -> dict[str, float]:
-    """Milliseconds per scene of each stage, in this process, over the first ``count`` scenes."""
-    from admbench.datasets.argoverse1.csv_reader import read_scenario
-    from admbench.datasets.argoverse1.sources import discover_sources
-    from admbench.maps.hdmap import HDMap
+def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
+                  dataset: str = "argoverse1") -> dict[str, float]:
+    """Milliseconds per scene of each stage, in this process, over the first ``count`` scenes
+    (Argoverse 2: ``parse_ms`` is the scenario Parquet, ``map_ms`` its map archive)."""
     from admbench.scene.frames import build_scene
     from admbench.shards.mcap import write_mcap_shard
     from admbench.shards.parquet import write_parquet_shard
 
     files = []
-    for split, source in discover_sources(list(roots)).items():
+    for split, source in _sources(roots, dataset).items():
         for f in source.iter_files(set(sorted(source.seq_ids())[: count - len(files)])):
             files.append((split, f))
         if len(files) >= count:
             break
-    hdmap = HDMap(maps)
+    if dataset == "argoverse2":
+        out, raws = _read_av2_stages(files)
+    else:
+        from admbench.datasets.argoverse1.csv_reader import read_scenario
+        from admbench.maps.hdmap import HDMap
+
+        hdmap = HDMap(maps)
+        t = time.perf_counter()
+        for city in hdmap.available_cities():
+            hdmap.city(city)
+        out = {"map_load_s": time.perf_counter() - t}
+        t = time.perf_counter()
+        raws = [(split, read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id), hdmap)
+                for split, f in files]
+        out["parse_ms"] = (time.perf_counter() - t) / len(files) * 1e3
     t = time.perf_counter()
-    for city in hdmap.available_cities():
-        hdmap.city(city)
-    out = {"map_load_s": time.perf_counter() - t}
-    t = time.perf_counter()
-    raws = [(split, read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id)) for split, f in files]
-    out["parse_ms"] = (time.perf_counter() - t) / len(files) * 1e3
-    t = time.perf_counter()
-    scenes = [build_scene(raw, hdmap, split) for split, raw in raws]
+    scenes = [build_scene(raw, city_map, split) for split, raw, city_map in raws]
     out["frames_ms"] = (time.perf_counter() - t) / len(files) * 1e3
     t = time.perf_counter()
     for s in scenes:
@@ -198,33 +227,53 @@ def stage_profile(roots: Sequence[Path], maps: Path, count: int) -> dict[str, fl
     return out
 
 
+def _read_av2_stages(files: list[tuple[str, Any]]) -> tuple[dict[str, float], list[tuple[str, Any, Any]]]:
+    """The two reads of each AV2 scenario folder, timed apart: (ms per scene, [(split, raw, map)])."""
+    from admbench.datasets.argoverse2.layout import scenario_files
+    from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
+    from admbench.maps.argoverse2_json import read_av2_map
+
+    paths = [(split, scenario_files(f.name, split)) for split, f in files]
+    t = time.perf_counter()
+    raws = [to_raw_scene(read_av2_scenario(p.scenario, split=split)) for split, p in paths]
+    out = {"parse_ms": (time.perf_counter() - t) / len(files) * 1e3}
+    t = time.perf_counter()
+    maps = [read_av2_map(p.map, scenario_id=p.scenario_id) for _, p in paths]
+    out["map_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+    return out, [(split, raw, m) for (split, _), raw, m in zip(paths, raws, maps)]
+
+
 def _bytes(manifest: dict[str, Any], fmt: str) -> int:
     return sum(sh["files"][fmt]["bytes"] for s in manifest["splits"].values() for sh in s["shards"]
                if fmt in sh["files"])
 
 
-def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None, shard_size: int,
-              profile_scenes: int = 200) -> dict[str, Any]:
+def run_bench(roots: Sequence[Path], maps: Path | None, workers: int, limit: int | None, shard_size: int,
+              profile_scenes: int = 200, dataset: str = "argoverse1") -> dict[str, Any]:
     from admbench.convert.convert import ConvertOptions, convert
     from admbench.core.provenance import machine_description
 
-    result: dict[str, Any] = {"workers": workers, "shard_size": shard_size, "load_average_before": os.getloadavg()}
+    result: dict[str, Any] = {"workers": workers, "shard_size": shard_size, "dataset": dataset,
+                              "load_average_before": os.getloadavg()}
     with TreeRSS() as mem:
-        floor = parse_floor(roots, workers, limit, shard_size)
+        floor = parse_floor(roots, workers, limit, shard_size, dataset)
     floor["peak_rss"], floor["cpu_seconds"] = mem.peak, mem.cpu_seconds
     result["floor"] = floor
     for viz in (False, True):
+        timings: dict[str, float] = {}
         with tempfile.TemporaryDirectory(prefix="admbench-bench-") as tmp, TreeRSS() as mem:
             t = time.perf_counter()
-            opts = ConvertOptions(workers=workers, shard_size=shard_size, mcap_viz=viz, limit=limit, progress=False)
-            manifest = convert(list(roots), maps, Path(tmp) / "out", opts)
+            opts = ConvertOptions(workers=workers, shard_size=shard_size, mcap_viz=viz, limit=limit, progress=False,
+                                  dataset=dataset)
+            manifest = convert(list(roots), maps, Path(tmp) / "out", opts, timings=timings)
             seconds = time.perf_counter() - t
         scenes = sum(s["num_scenes"] for s in manifest["splits"].values())
         result["viz_on" if viz else "viz_off"] = {
             "scenes": scenes, "seconds": seconds, "peak_rss": mem.peak, "cpu_seconds": mem.cpu_seconds,
+            "startup_seconds": timings["startup_seconds"] + seconds - timings["seconds"],
             "parquet_bytes": _bytes(manifest, "parquet"), "mcap_bytes": _bytes(manifest, "mcap"),
         }
-    result["profile"] = stage_profile(roots, maps, profile_scenes)
+    result["profile"] = stage_profile(roots, maps, profile_scenes, dataset)
     result["load_average_after"] = os.getloadavg()
     result["machine"] = machine_description()  # last: it imports torch, which would inflate the RSS figures
     return result
@@ -233,51 +282,68 @@ def run_bench(roots: Sequence[Path], maps: Path, workers: int, limit: int | None
 def format_report(r: dict[str, Any], command: str) -> str:
     floor = r["floor"]
     raw_per = floor["bytes"] / max(floor["scenes"], 1)
+    av2 = r.get("dataset") == "argoverse2"
+    raw, floor_label = ("files", "floor: reading alone") if av2 else ("CSV", "floor: CSV parse alone")
     lines = [f"admbench bench convert  ({command})",
              "machine: " + ", ".join(f"{k}={v}" for k, v in r["machine"].items()),
-             f"workers={r['workers']} shard_size={r['shard_size']} load average before "
-             + "/".join(f"{x:.2f}" for x in r["load_average_before"]) + ", after "
+             f"dataset={r.get('dataset', 'argoverse1')} workers={r['workers']} shard_size={r['shard_size']} "
+             "load average before " + "/".join(f"{x:.2f}" for x in r["load_average_before"]) + ", after "
              + "/".join(f"{x:.2f}" for x in r["load_average_after"]),
              "",
-             f"{'run':<28}{'scenes':>8}{'seconds':>9}{'scenes/s':>10}{'CSV MB/s':>10}{'peak RSS MB':>13}"
-             f"{'CPU s':>8}{'CPU ms/scene':>14}",
-             f"{'floor: CSV parse alone':<28}{floor['scenes']:>8}{floor['seconds']:>9.2f}"
-             f"{floor['scenes'] / floor['seconds']:>10.1f}{floor['bytes'] / 1e6 / floor['seconds']:>10.1f}"
+             f"{'run':<28}{'scenes':>8}{'seconds':>9}{'scenes/s':>10}{'start-up s':>12}{'steady/s':>10}"
+             f"{raw + ' MB/s':>10}{'peak RSS MB':>13}{'CPU s':>8}{'CPU ms/scene':>14}",
+             f"{floor_label:<28}{floor['scenes']:>8}{floor['seconds']:>9.2f}"
+             f"{floor['scenes'] / floor['seconds']:>10.1f}{'':>12}{'':>10}{floor['bytes'] / 1e6 / floor['seconds']:>10.1f}"
              f"{floor['peak_rss'] / 1e6:>13.0f}{floor['cpu_seconds']:>8.1f}"
              f"{floor['cpu_seconds'] / floor['scenes'] * 1e3:>14.2f}"]
     for key, label in (("viz_off", "convert, MCAP viz off"), ("viz_on", "convert, MCAP viz on")):
         c = r[key]
+        steady = c["scenes"] / max(c["seconds"] - c["startup_seconds"], 1e-9)
         lines.append(f"{label:<28}{c['scenes']:>8}{c['seconds']:>9.2f}{c['scenes'] / c['seconds']:>10.1f}"
+                     f"{c['startup_seconds']:>12.2f}{steady:>10.1f}"
                      f"{floor['bytes'] / 1e6 / c['seconds']:>10.1f}{c['peak_rss'] / 1e6:>13.0f}"
                      f"{c['cpu_seconds']:>8.1f}{c['cpu_seconds'] / c['scenes'] * 1e3:>14.2f}")
     off, on = r["viz_off"], r["viz_on"]
     lines += ["",
-              f"bytes per scene: raw CSV {raw_per:,.0f}; Parquet {off['parquet_bytes'] / off['scenes']:,.0f} "
+              f"bytes per scene: raw {raw} {raw_per:,.0f}; Parquet {off['parquet_bytes'] / off['scenes']:,.0f} "
               f"({off['parquet_bytes'] / floor['bytes']:.3f}x raw); MCAP viz off "
               f"{off['mcap_bytes'] / off['scenes']:,.0f} ({off['mcap_bytes'] / floor['bytes']:.3f}x); "
               f"MCAP viz on {on['mcap_bytes'] / on['scenes']:,.0f} ({on['mcap_bytes'] / floor['bytes']:.3f}x)"]
     p = r["profile"]
-    lines += [f"stage profile (1 process, {p['scenes']} scenes, ms/scene): parse {p['parse_ms']:.2f}, "
+    read = (f"scenario Parquet {p['parse_ms']:.2f}, map archive {p['map_ms']:.2f}" if av2
+            else f"parse {p['parse_ms']:.2f}")
+    tail = "" if av2 else f"; map load (both cities) {p['map_load_s']:.2f} s per process"
+    lines += [f"stage profile (1 process, {p['scenes']} scenes, ms/scene): {read}, "
               f"frames {p['frames_ms']:.2f}, validate {p['validate_ms']:.2f}, Parquet {p['parquet_ms']:.2f}, "
-              f"MCAP viz off {p['mcap_noviz_ms']:.2f}, MCAP viz on {p['mcap_viz_ms']:.2f}; "
-              f"map load (both cities) {p['map_load_s']:.2f} s per process"]
+              f"MCAP viz off {p['mcap_noviz_ms']:.2f}, MCAP viz on {p['mcap_viz_ms']:.2f}" + tail,
+              "steady/s = scenes / (seconds - start-up); start-up = until the workers' warm-up returned "
+              "(process start, imports" + ("" if av2 else ", HD map") + ")"]
     return "\n".join(lines)
 
 
 @click.command("convert")
 @click.option("--root", "roots", multiple=True, required=True, type=click.Path(exists=True, path_type=Path),
-              help="Argoverse 1 root or archives (repeatable).")
-@click.option("--maps", required=True, type=click.Path(exists=True, file_okay=False, path_type=Path))
+              help="Argoverse 1 root or archives; with --dataset av2 an Argoverse 2 root (repeatable).")
+@click.option("--maps", type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="map_files directory (Argoverse 1 only).")
+@click.option("--dataset", type=click.Choice(["av1", "av2"]), default="av1", show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
 @click.option("--limit", type=int, default=None, help="Only the first N scenes (sorted ids, splits in order).")
 @click.option("--shard-size", type=int, default=256, show_default=True)
 @click.option("--profile-scenes", type=int, default=200, show_default=True)
-def command(roots: tuple[Path, ...], maps: Path, workers: int, limit: int | None, shard_size: int,
-            profile_scenes: int) -> None:
-    """Convert throughput (MCAP viz off and on) beside the CSV-parse floor, memory, bytes per scene."""
+def command(roots: tuple[Path, ...], maps: Path | None, dataset: str, workers: int, limit: int | None,
+            shard_size: int, profile_scenes: int) -> None:
+    """Convert throughput (MCAP viz off and on; wall clock, start-up, steady rate) beside the
+    reading floor, memory, bytes per scene."""
     if workers < 1:
         raise AdmbenchError("--workers must be at least 1")
-    cmd = (f"admbench bench convert {' '.join('--root ' + str(r) for r in roots)} --maps {maps} --workers {workers}"
+    if dataset == "av1" and maps is None:
+        raise AdmbenchError("bench convert needs --maps for Argoverse 1 (--dataset av2 takes none)")
+    if dataset == "av2" and maps is not None:
+        raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
+    cmd = (f"admbench bench convert {' '.join('--root ' + str(r) for r in roots)}"
+           + (f" --maps {maps}" if maps else " --dataset av2") + f" --workers {workers}"
            f" --shard-size {shard_size}" + (f" --limit {limit}" if limit else ""))
-    result = run_bench(roots, maps, workers, limit, shard_size, profile_scenes)
+    name = "argoverse2" if dataset == "av2" else "argoverse1"
+    result = run_bench(roots, maps, workers, limit, shard_size, profile_scenes, name)
     click.echo(format_report(result, cmd))

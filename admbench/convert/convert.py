@@ -343,12 +343,15 @@ class _Runner:
         self.pool: ProcessPoolExecutor | None = None
         self.pending: set[Future] = set()
         self.limit = workers + 1
+        self.warm: list[float] = []  # when each worker finished its warm-up (perf_counter)
         if workers > 1:
             ctx = _mp_context()
             self.pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(hdmap,))
             # one warm-up per worker: the pool starts now and each worker loads the map while the
             # parent is still listing the inputs (an archive listing is a full decompression pass)
             self.pending = {self.pool.submit(_load_maps) for _ in range(workers)}
+            for fut in self.pending:
+                fut.add_done_callback(lambda _: self.warm.append(time.perf_counter()))
 
     def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None]) -> None:
         self.out, self.options, self.on_done = out, options, on_done
@@ -443,6 +446,7 @@ def convert(
     options: ConvertOptions | None = None,
     *,
     hdmap: Any = None,
+    timings: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """Convert Argoverse 1 (``options.dataset`` av2: Argoverse 2) scenes under ``roots`` to shards in
     ``out``; return the manifest written. Argoverse 2 takes no ``maps`` (None).
@@ -451,6 +455,9 @@ def convert(
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
     ``hdmap`` reuses an already opened :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests,
     benchmarks). Errors in ``options`` name the field (:class:`~admbench.errors.OptionError`).
+    ``timings``, if given, receives ``seconds`` (the whole call) and ``startup_seconds`` (until
+    every worker was ready: process start, imports, map loading; 0 without a pool), so that a
+    benchmark can state the steady rate beside the wall clock.
     """
     from admbench.scene.spec import dataset_spec
 
@@ -555,6 +562,9 @@ def convert(
         finally:
             bar.close()
         elapsed = time.perf_counter() - started
+        if timings is not None:
+            timings["seconds"] = elapsed
+            timings["startup_seconds"] = max(runner.warm) - started if runner.warm else 0.0
         return _write_manifest(out, options, inputs, planned, mine, done, partition, workers, elapsed)
     finally:
         runner.close()
