@@ -305,3 +305,27 @@ def test_unsorted_archive_with_a_small_buffer_takes_several_passes(synth: Path, 
     assert len(passes) == 4 and passes == [8, 6, 4, 2]  # one shard per pass with a 1-byte buffer
     assert [sh["seq_ids"] for sh in small["splits"]["val"]["shards"]] == \
         [sh["seq_ids"] for sh in single["splits"]["val"]["shards"]]
+
+
+def test_pieces_per_shard() -> None:
+    from admbench.convert.convert import pieces_per_shard
+
+    assert pieces_per_shard(10, 1, 512) == 1  # no pool
+    assert pieces_per_shard(4, 2, 512) == 1  # two shards per worker: whole shards
+    assert pieces_per_shard(3, 2, 512) == 2
+    assert pieces_per_shard(1, 8, 512) == 16
+    assert pieces_per_shard(1, 8, 64) == 2  # no piece below MIN_PIECE scenes
+    assert pieces_per_shard(1, 2, 16) == 1
+
+
+def test_shards_cut_into_pieces_are_written_as_by_one_worker(synth: Path, tmp_path: Path) -> None:
+    """Fewer shards than twice the workers: each shard is converted in pieces by several workers and
+    written by one; the files are byte for byte those of a one-process run."""
+    maps = synth / "map_files"
+    one = _convert(synth, maps, tmp_path / "one", workers=1, formats=("parquet", "mcap"))
+    two = _convert(synth, maps, tmp_path / "two", workers=2, formats=("parquet", "mcap"))
+    assert {k: v["num_scenes"] for k, v in one["splits"].items()} == {k: v["num_scenes"] for k, v in two["splits"].items()}
+    files = sorted(p.relative_to(tmp_path / "one") for p in (tmp_path / "one").glob("*/*") if p.suffix in (".parquet", ".mcap"))
+    assert files
+    for rel in files:
+        assert (tmp_path / "one" / rel).read_bytes() == (tmp_path / "two" / rel).read_bytes(), rel

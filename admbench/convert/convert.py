@@ -206,6 +206,12 @@ def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any
 
 def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: Any = None) -> dict[str, Any]:
     """Convert one shard's files and write its shard files + sidecar; return the sidecar record."""
+    scenes, errors = convert_files(task, options, hdmap)
+    return write_shard(task, scenes, errors, out, options)
+
+
+def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -> tuple[list[Any], list[dict]]:
+    """The scenes of ``task.files`` (in their order) and the rejected ones' error records."""
     hdmap = hdmap if hdmap is not None else _HDMAP
     scenes, errors = [], []
     files, task.files = task.files, []
@@ -220,6 +226,12 @@ def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: An
                 raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {reason} "
                                     "(use --on-error skip to convert the rest and list rejected scenes)") from None
             errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": reason})
+    return scenes, errors
+
+
+def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Path,
+                options: ConvertOptions) -> dict[str, Any]:
+    """Write one shard's files and its sidecar from its converted scenes; return the sidecar record."""
     record: dict[str, Any] = {"split": task.split, "index": task.index, "num_scenes": len(scenes),
                               "seq_ids": [int(s.seq_id) for s in scenes], "files": {}, "errors": errors}
     if scenes:
@@ -332,8 +344,25 @@ def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
     return planned, mine
 
 
+MIN_PIECE = 32  # scenes: below this a piece's pickling costs more than the parallelism gains
+
+
+def pieces_per_shard(num_shards: int, workers: int, shard_size: int) -> int:
+    """Into how many pieces to cut each shard's conversion so that ``workers`` have work: 1 (the
+    whole shard converted and written by one worker) once there are at least two shards per
+    worker, else enough pieces for two tasks per worker, none smaller than :data:`MIN_PIECE`."""
+    if workers < 2 or num_shards >= 2 * workers:
+        return 1
+    return max(1, min(-(-2 * workers // max(num_shards, 1)), shard_size // MIN_PIECE))
+
+
 class _Runner:
-    """Submits shard tasks (inline, or to a process pool) with a bound on shards in flight."""
+    """Submits shard tasks (inline, or to a process pool) with a bound on tasks in flight.
+
+    With fewer shards than twice the workers (a small dataset, or few splits), each shard's files
+    are cut into :func:`pieces_per_shard` pieces converted by different workers; when all pieces
+    of a shard are back, one worker writes the shard from their scenes in file order, so the files
+    are those a single worker would write."""
 
     def __init__(self, workers: int, hdmap: Any) -> None:
         self.hdmap = hdmap
@@ -353,26 +382,54 @@ class _Runner:
             for fut in self.pending:
                 fut.add_done_callback(lambda _: self.warm.append(time.perf_counter()))
 
-    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None]) -> None:
-        self.out, self.options, self.on_done = out, options, on_done
+    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None],
+             pieces: int = 1) -> None:
+        self.out, self.options, self.on_done, self.pieces = out, options, on_done, pieces
+        self.parts: dict[tuple[str, int], list[Any]] = {}  # shard -> its pieces' results (None: not back)
+        self.piece_of: dict[Future, tuple[ShardTask, int]] = {}
 
     def submit(self, task: ShardTask) -> None:
         if self.pool is None:
             self.on_done(convert_shard(task, self.out, self.options, self.hdmap))
             return
+        n = min(self.pieces, len(task.files))
+        if n <= 1:
+            self._submit(convert_shard, task, self.out, self.options)
+            return
+        cuts = [len(task.files) * i // n for i in range(n + 1)]
+        self.parts[(task.split, task.index)] = [None] * n
+        for i in range(n):
+            piece = ShardTask(task.split, task.index, task.seq_ids, task.files[cuts[i]:cuts[i + 1]])
+            self.piece_of[self._submit(convert_files, piece, self.options)] = (task, i)
+        task.files = []
+
+    def _submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         while len(self.pending) >= self.limit:
             self._drain(FIRST_COMPLETED)
-        self.pending.add(self.pool.submit(convert_shard, task, self.out, self.options))
+        fut = self.pool.submit(fn, *args)
+        self.pending.add(fut)
+        return fut
 
     def _drain(self, how: str) -> None:
         done, self.pending = wait(self.pending, return_when=how)
         for fut in done:
             try:
-                record = fut.result()  # re-raises a worker's AdmbenchError
+                result = fut.result()  # re-raises a worker's AdmbenchError
             except BrokenProcessPool as exc:
                 raise AdmbenchError("a conversion worker died (killed, or out of memory); rerun to resume") from exc
-            if record is not None:  # None: a warm-up
-                self.on_done(record)
+            if fut in self.piece_of:
+                self._piece_done(*self.piece_of.pop(fut), result)
+            elif result is not None:  # None: a warm-up
+                self.on_done(result)
+
+    def _piece_done(self, task: ShardTask, i: int, result: tuple[list[Any], list[dict]]) -> None:
+        parts = self.parts[(task.split, task.index)]
+        parts[i] = result
+        if all(p is not None for p in parts):
+            del self.parts[(task.split, task.index)]
+            scenes = [s for p in parts for s in p[0]]
+            errors = [e for p in parts for e in p[1]]
+            self.pending.add(self.pool.submit(write_shard, task, scenes, errors, self.out, self.options))
 
     def finish(self) -> None:
         if self.pool is not None:
@@ -552,7 +609,7 @@ def convert(
             done[(record["split"], record["index"])] = record
             bar.update(record["num_scenes"] + len(record["errors"]))
 
-        runner.bind(out, options, on_done)
+        runner.bind(out, options, on_done, pieces_per_shard(len(todo), workers, shard_size))
         try:
             for split in options.splits:
                 split_tasks = [t for t in todo if t.split == split]
@@ -684,5 +741,5 @@ def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
     copy_atomic(src, dst)
 
 
-__all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_scene", "convert_shard", "merge",
+__all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_files", "convert_scene", "convert_shard", "merge",
            "normalise_splits", "plan_shards"]
