@@ -12,7 +12,11 @@ How the work is cut and why:
   of them have arrived; at most ``workers + 1`` shards are in flight and the bytes buffered for
   incomplete shards are capped (:data:`BUFFER_BYTES`), so memory does not grow with the dataset.
   A shard whose first file arrives when the buffer is full is left for another pass over the
-  source (an archive sorted by id, as the official ones are, needs one pass).
+  source (an archive sorted by id, as the official ones are, needs one pass). When there are
+  fewer shards than twice the workers (a small dataset), a shard's files are cut into pieces that
+  several workers convert; one worker then writes the shard from the pieces' scenes, in file
+  order, so the files are those of one worker (the scenes cross process boundaries twice, ~1.8 ms
+  of pickling per AV2 scene, which is why large runs keep whole shards).
 * **Workers** load the HD map lazily, once per city each, and write each shard's files under a
   temporary name, rename them, then write a sidecar ``O/.convert/<split>-<NNNNN>.json`` with
   sizes and sha256. A shard is done exactly when its sidecar checks out, so a run killed at any
@@ -31,6 +35,7 @@ from __future__ import annotations
 import multiprocessing
 import shutil
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -373,14 +378,35 @@ class _Runner:
         self.pending: set[Future] = set()
         self.limit = workers + 1
         self.warm: list[float] = []  # when each worker finished its warm-up (perf_counter)
+        self.workers = workers
+        self._starting: threading.Thread | None = None
+        self._start_error: BaseException | None = None
         if workers > 1:
-            ctx = _mp_context()
-            self.pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(hdmap,))
-            # one warm-up per worker: the pool starts now and each worker loads the map while the
-            # parent is still listing the inputs (an archive listing is a full decompression pass)
-            self.pending = {self.pool.submit(_load_maps) for _ in range(workers)}
+            # Starting a worker waits for the fork server's preload (torch: seconds), so the pool is
+            # started in a thread and the parent lists the inputs meanwhile (an archive listing is a
+            # full decompression pass); each worker then loads the map in its warm-up task.
+            self._starting = threading.Thread(target=self._start_pool, args=(workers, hdmap), daemon=True,
+                                              name="admbench-convert-pool")
+            self._starting.start()
+
+    def _start_pool(self, workers: int, hdmap: Any) -> None:
+        try:
+            pool = ProcessPoolExecutor(workers, mp_context=_mp_context(), initializer=_init_worker, initargs=(hdmap,))
+            self.pool = pool
+            self.pending = {pool.submit(_load_maps) for _ in range(workers)}  # one warm-up per worker
             for fut in self.pending:
                 fut.add_done_callback(lambda _: self.warm.append(time.perf_counter()))
+        except BaseException as exc:  # re-raised by _ready in the parent's thread
+            self._start_error = exc
+
+    def _ready(self) -> None:
+        """Wait until the pool is started (a no-op without one)."""
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
+        if self._start_error is not None:
+            error, self._start_error = self._start_error, None
+            raise error
 
     def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None],
              pieces: int = 1) -> None:
@@ -389,6 +415,7 @@ class _Runner:
         self.piece_of: dict[Future, tuple[ShardTask, int]] = {}
 
     def submit(self, task: ShardTask) -> None:
+        self._ready()
         if self.pool is None:
             self.on_done(convert_shard(task, self.out, self.options, self.hdmap))
             return
@@ -432,11 +459,15 @@ class _Runner:
             self.pending.add(self.pool.submit(write_shard, task, scenes, errors, self.out, self.options))
 
     def finish(self) -> None:
+        self._ready()
         if self.pool is not None:
             while self.pending:
                 self._drain(FIRST_COMPLETED)
 
     def close(self) -> None:
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
             self.pool = None
