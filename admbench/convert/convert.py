@@ -12,7 +12,11 @@ How the work is cut and why:
   of them have arrived; at most ``workers + 1`` shards are in flight and the bytes buffered for
   incomplete shards are capped (:data:`BUFFER_BYTES`), so memory does not grow with the dataset.
   A shard whose first file arrives when the buffer is full is left for another pass over the
-  source (an archive sorted by id, as the official ones are, needs one pass).
+  source (an archive sorted by id, as the official ones are, needs one pass). When there are
+  fewer shards than twice the workers (a small dataset), a shard's files are cut into pieces that
+  several workers convert; one worker then writes the shard from the pieces' scenes, in file
+  order, so the files are those of one worker (the scenes cross process boundaries twice, ~1.8 ms
+  of pickling per AV2 scene, which is why large runs keep whole shards).
 * **Workers** load the HD map lazily, once per city each, and write each shard's files under a
   temporary name, rename them, then write a sidecar ``O/.convert/<split>-<NNNNN>.json`` with
   sizes and sha256. A shard is done exactly when its sidecar checks out, so a run killed at any
@@ -31,6 +35,7 @@ from __future__ import annotations
 import multiprocessing
 import shutil
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -206,6 +211,12 @@ def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any
 
 def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: Any = None) -> dict[str, Any]:
     """Convert one shard's files and write its shard files + sidecar; return the sidecar record."""
+    scenes, errors = convert_files(task, options, hdmap)
+    return write_shard(task, scenes, errors, out, options)
+
+
+def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -> tuple[list[Any], list[dict]]:
+    """The scenes of ``task.files`` (in their order) and the rejected ones' error records."""
     hdmap = hdmap if hdmap is not None else _HDMAP
     scenes, errors = [], []
     files, task.files = task.files, []
@@ -220,6 +231,12 @@ def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: An
                 raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {reason} "
                                     "(use --on-error skip to convert the rest and list rejected scenes)") from None
             errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": reason})
+    return scenes, errors
+
+
+def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Path,
+                options: ConvertOptions) -> dict[str, Any]:
+    """Write one shard's files and its sidecar from its converted scenes; return the sidecar record."""
     record: dict[str, Any] = {"split": task.split, "index": task.index, "num_scenes": len(scenes),
                               "seq_ids": [int(s.seq_id) for s in scenes], "files": {}, "errors": errors}
     if scenes:
@@ -332,8 +349,25 @@ def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
     return planned, mine
 
 
+MIN_PIECE = 32  # scenes: below this a piece's pickling costs more than the parallelism gains
+
+
+def pieces_per_shard(num_shards: int, workers: int, shard_size: int) -> int:
+    """Into how many pieces to cut each shard's conversion so that ``workers`` have work: 1 (the
+    whole shard converted and written by one worker) once there are at least two shards per
+    worker, else enough pieces for two tasks per worker, none smaller than :data:`MIN_PIECE`."""
+    if workers < 2 or num_shards >= 2 * workers:
+        return 1
+    return max(1, min(-(-2 * workers // max(num_shards, 1)), shard_size // MIN_PIECE))
+
+
 class _Runner:
-    """Submits shard tasks (inline, or to a process pool) with a bound on shards in flight."""
+    """Submits shard tasks (inline, or to a process pool) with a bound on tasks in flight.
+
+    With fewer shards than twice the workers (a small dataset, or few splits), each shard's files
+    are cut into :func:`pieces_per_shard` pieces converted by different workers; when all pieces
+    of a shard are back, one worker writes the shard from their scenes in file order, so the files
+    are those a single worker would write."""
 
     def __init__(self, workers: int, hdmap: Any) -> None:
         self.hdmap = hdmap
@@ -343,40 +377,97 @@ class _Runner:
         self.pool: ProcessPoolExecutor | None = None
         self.pending: set[Future] = set()
         self.limit = workers + 1
+        self.warm: list[float] = []  # when each worker finished its warm-up (perf_counter)
+        self.workers = workers
+        self._starting: threading.Thread | None = None
+        self._start_error: BaseException | None = None
         if workers > 1:
-            ctx = _mp_context()
-            self.pool = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(hdmap,))
-            # one warm-up per worker: the pool starts now and each worker loads the map while the
-            # parent is still listing the inputs (an archive listing is a full decompression pass)
-            self.pending = {self.pool.submit(_load_maps) for _ in range(workers)}
+            # Starting a worker waits for the fork server's preload (torch: seconds), so the pool is
+            # started in a thread and the parent lists the inputs meanwhile (an archive listing is a
+            # full decompression pass); each worker then loads the map in its warm-up task.
+            self._starting = threading.Thread(target=self._start_pool, args=(workers, hdmap), daemon=True,
+                                              name="admbench-convert-pool")
+            self._starting.start()
 
-    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None]) -> None:
-        self.out, self.options, self.on_done = out, options, on_done
+    def _start_pool(self, workers: int, hdmap: Any) -> None:
+        try:
+            pool = ProcessPoolExecutor(workers, mp_context=_mp_context(), initializer=_init_worker, initargs=(hdmap,))
+            self.pool = pool
+            self.pending = {pool.submit(_load_maps) for _ in range(workers)}  # one warm-up per worker
+            for fut in self.pending:
+                fut.add_done_callback(lambda _: self.warm.append(time.perf_counter()))
+        except BaseException as exc:  # re-raised by _ready in the parent's thread
+            self._start_error = exc
+
+    def _ready(self) -> None:
+        """Wait until the pool is started (a no-op without one)."""
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
+        if self._start_error is not None:
+            error, self._start_error = self._start_error, None
+            raise error
+
+    def bind(self, out: Path, options: ConvertOptions, on_done: Callable[[dict[str, Any]], None],
+             pieces: int = 1) -> None:
+        self.out, self.options, self.on_done, self.pieces = out, options, on_done, pieces
+        self.parts: dict[tuple[str, int], list[Any]] = {}  # shard -> its pieces' results (None: not back)
+        self.piece_of: dict[Future, tuple[ShardTask, int]] = {}
 
     def submit(self, task: ShardTask) -> None:
+        self._ready()
         if self.pool is None:
             self.on_done(convert_shard(task, self.out, self.options, self.hdmap))
             return
+        n = min(self.pieces, len(task.files))
+        if n <= 1:
+            self._submit(convert_shard, task, self.out, self.options)
+            return
+        cuts = [len(task.files) * i // n for i in range(n + 1)]
+        self.parts[(task.split, task.index)] = [None] * n
+        for i in range(n):
+            piece = ShardTask(task.split, task.index, task.seq_ids, task.files[cuts[i]:cuts[i + 1]])
+            self.piece_of[self._submit(convert_files, piece, self.options)] = (task, i)
+        task.files = []
+
+    def _submit(self, fn: Callable[..., Any], *args: Any) -> Future:
         while len(self.pending) >= self.limit:
             self._drain(FIRST_COMPLETED)
-        self.pending.add(self.pool.submit(convert_shard, task, self.out, self.options))
+        fut = self.pool.submit(fn, *args)
+        self.pending.add(fut)
+        return fut
 
     def _drain(self, how: str) -> None:
         done, self.pending = wait(self.pending, return_when=how)
         for fut in done:
             try:
-                record = fut.result()  # re-raises a worker's AdmbenchError
+                result = fut.result()  # re-raises a worker's AdmbenchError
             except BrokenProcessPool as exc:
                 raise AdmbenchError("a conversion worker died (killed, or out of memory); rerun to resume") from exc
-            if record is not None:  # None: a warm-up
-                self.on_done(record)
+            if fut in self.piece_of:
+                self._piece_done(*self.piece_of.pop(fut), result)
+            elif result is not None:  # None: a warm-up
+                self.on_done(result)
+
+    def _piece_done(self, task: ShardTask, i: int, result: tuple[list[Any], list[dict]]) -> None:
+        parts = self.parts[(task.split, task.index)]
+        parts[i] = result
+        if all(p is not None for p in parts):
+            del self.parts[(task.split, task.index)]
+            scenes = [s for p in parts for s in p[0]]
+            errors = [e for p in parts for e in p[1]]
+            self.pending.add(self.pool.submit(write_shard, task, scenes, errors, self.out, self.options))
 
     def finish(self) -> None:
+        self._ready()
         if self.pool is not None:
             while self.pending:
                 self._drain(FIRST_COMPLETED)
 
     def close(self) -> None:
+        if self._starting is not None:
+            self._starting.join()
+            self._starting = None
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
             self.pool = None
@@ -443,6 +534,7 @@ def convert(
     options: ConvertOptions | None = None,
     *,
     hdmap: Any = None,
+    timings: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """Convert Argoverse 1 (``options.dataset`` av2: Argoverse 2) scenes under ``roots`` to shards in
     ``out``; return the manifest written. Argoverse 2 takes no ``maps`` (None).
@@ -451,6 +543,9 @@ def convert(
     ``manifest.part-I-of-P.json`` (combine with :func:`merge`); otherwise ``manifest.json``.
     ``hdmap`` reuses an already opened :class:`~admbench.maps.hdmap.HDMap` of ``maps`` (tests,
     benchmarks). Errors in ``options`` name the field (:class:`~admbench.errors.OptionError`).
+    ``timings``, if given, receives ``seconds`` (the whole call) and ``startup_seconds`` (until
+    every worker was ready: process start, imports, map loading; 0 without a pool), so that a
+    benchmark can state the steady rate beside the wall clock.
     """
     from admbench.scene.spec import dataset_spec
 
@@ -545,7 +640,7 @@ def convert(
             done[(record["split"], record["index"])] = record
             bar.update(record["num_scenes"] + len(record["errors"]))
 
-        runner.bind(out, options, on_done)
+        runner.bind(out, options, on_done, pieces_per_shard(len(todo), workers, shard_size))
         try:
             for split in options.splits:
                 split_tasks = [t for t in todo if t.split == split]
@@ -555,6 +650,9 @@ def convert(
         finally:
             bar.close()
         elapsed = time.perf_counter() - started
+        if timings is not None:
+            timings["seconds"] = elapsed
+            timings["startup_seconds"] = max(runner.warm) - started if runner.warm else 0.0
         return _write_manifest(out, options, inputs, planned, mine, done, partition, workers, elapsed)
     finally:
         runner.close()
@@ -674,5 +772,5 @@ def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
     copy_atomic(src, dst)
 
 
-__all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_scene", "convert_shard", "merge",
+__all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_files", "convert_scene", "convert_shard", "merge",
            "normalise_splits", "plan_shards"]
