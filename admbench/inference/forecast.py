@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from admbench.core.memory import retain_freed_memory
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.inference.options import SamplerOptions
@@ -40,7 +41,9 @@ def select_actors(batch: Batch, agents: str) -> torch.Tensor:
 
 def sample(model: ForecastModel, batch: Batch, actor_index: torch.Tensor | None, sampling: SamplerOptions,
            generator: torch.Generator | None) -> Forecast:
-    """``model.predict`` with the sampler options (local frames, the model's own mode order)."""
+    """``model.predict`` with the sampler options (local frames, the model's own mode order); the
+    process keeps freed memory for the next call (:func:`~admbench.core.memory.retain_freed_memory`)."""
+    retain_freed_memory()
     return model.predict(batch, k=sampling.k, actor_index=actor_index, sampler=sampling.sampler,
                          steps=sampling.steps, generator=generator)
 

@@ -14,7 +14,13 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from admbench.models.layers import init_weights, mlp, sinusoidal_embedding
+from admbench.models.layers import (
+    inference_path,
+    init_weights,
+    mlp,
+    sinusoidal_embedding,
+    transformer_layer_inference,
+)
 from admbench.scene.contract import NUM_FUTURE
 
 
@@ -83,6 +89,8 @@ class TransformerDenoiser(nn.Module):
         self.out = nn.Linear(dim // 2, 2)
         self.apply(init_weights)
         nn.init.normal_(self.pos_embed, std=0.02)
+        # what transformer_layer_inference computes: pre-LN, ReLU (the layers built above)
+        self._plain_layers = layer.norm_first and layer.activation_relu_or_gelu == 1
 
     def condition(self, t: torch.Tensor, phi: torch.Tensor) -> Conditioning:
         """Everything the context decides (step embedding, the four gate/shift terms) for rows with
@@ -94,7 +102,12 @@ class TransformerDenoiser(nn.Module):
     def denoise(self, x_t: torch.Tensor, cond: Conditioning) -> torch.Tensor:
         """The network on x_t [B, 30, 2] with precomputed conditioning (one row per trajectory)."""
         h = self.inp.modulate(x_t, (cond.inp_gate, cond.inp_shift)) + self.pos_embed[None]
-        h = self.transformer(h)
+        if inference_path(self) and self._plain_layers:
+            for layer in self.transformer.layers:
+                h = transformer_layer_inference(layer, h)
+            h = self.transformer.norm(h)
+        else:
+            h = self.transformer(h)
         return self.out(torch.relu(self.mid.modulate(h, (cond.mid_gate, cond.mid_shift))))
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:

@@ -25,6 +25,7 @@ from admbench.models.layers import (
     GatedGraphAttention,
     MultipleInputEmbedding,
     SingleInputEmbedding,
+    inference_path,
     init_weights,
 )
 from admbench.scene.contract import NUM_HISTORY, RADIUS
@@ -111,6 +112,14 @@ class GlobalLayer(nn.Module):
 
         The node halves of keys and values are projected per node, then gathered per edge."""
         h = self.block.norm1(x)
+        if inference_path(self):
+            key = torch.addmm(torch.mm(h, self.lin_k_node.weight.t()).index_select(0, src), edge,
+                              self.lin_k_edge.weight.t())
+            value = torch.addmm(torch.mm(h, self.lin_v_node.weight.t()).index_select(0, src), edge,
+                                self.lin_v_edge.weight.t())
+            bias = self.lin_v_node.bias + self.lin_v_edge.bias
+            center, base = (h, x) if rows is None else (h[rows], x[rows])
+            return self.block.feed_forward(base + self.block.attend_unbiased(center, key, value, bias, dst))
         key = self.lin_k_node(h).index_select(0, src) + self.lin_k_edge(edge)
         value = self.lin_v_node(h).index_select(0, src) + self.lin_v_edge(edge)
         if rows is None:

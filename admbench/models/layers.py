@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -81,6 +82,31 @@ class MultipleInputEmbedding(nn.Module):
         return self.aggr(out)
 
 
+def inference_path(module: nn.Module) -> bool:
+    """Whether ``module`` may take its inference-only fast path: under ``torch.inference_mode`` (every
+    forecast runs there) and in eval mode (no dropout). Training, validation losses and gradients
+    keep the original order of operations, so training stays bit-identical to the code before the
+    fast paths; tests/test_models_speed.py holds both paths to the same numbers."""
+    return torch.is_inference_mode_enabled() and not module.training
+
+
+def transformer_layer_inference(layer: nn.TransformerEncoderLayer, x: torch.Tensor) -> torch.Tensor:
+    """A pre-LN ``nn.TransformerEncoderLayer`` (ReLU, no mask) on x [B, T, D] at inference, written
+    out: on CPU, for the denoiser's short sequences (6-60 rows of 30 steps), PyTorch's fused
+    inference kernel (``_transformer_encoder_layer_fwd``) is slower than these plain GEMMs and one
+    softmax; the numbers are the same up to float round-off."""
+    sa = layer.self_attn
+    b, t, d = x.shape
+    heads = sa.num_heads
+    dh = d // heads
+    h = F.layer_norm(x, (d,), layer.norm1.weight, layer.norm1.bias, layer.norm1.eps)
+    q, k, v = F.linear(h, sa.in_proj_weight, sa.in_proj_bias).view(b, t, 3, heads, dh).permute(2, 0, 3, 1, 4)
+    att = torch.matmul(q, k.transpose(-1, -2)).mul_(1.0 / math.sqrt(dh)).softmax(-1)
+    x = x + F.linear(torch.matmul(att, v).transpose(1, 2).reshape(b, t, d), sa.out_proj.weight, sa.out_proj.bias)
+    h = F.layer_norm(x, (d,), layer.norm2.weight, layer.norm2.bias, layer.norm2.eps)
+    return x + layer.linear2(torch.relu_(layer.linear1(h)))
+
+
 def scatter_softmax(scores: torch.Tensor, index: torch.Tensor, num_nodes: int) -> torch.Tensor:
     """Softmax of ``scores`` [E, H] over the edges sharing the same ``index`` (their destination)."""
     if scores.shape[0] == 0:
@@ -135,9 +161,36 @@ class GatedGraphAttention(nn.Module):
     def attend_features(self, center: torch.Tensor, feats: torch.Tensor, dst: torch.Tensor, lin_k: nn.Linear,
                         lin_v: nn.Linear) -> torch.Tensor:
         """``attend(center, lin_k(feats), lin_v(feats), dst)`` with keys and values from one GEMM
-        ([E, D] x [D, 2D]: one pass over the edge features instead of two)."""
+        ([E, D] x [D, 2D]: one pass over the edge features instead of two); at inference
+        (:func:`inference_path`) :meth:`attend_unbiased` computes the same numbers with less work."""
+        if inference_path(self):
+            return self.attend_unbiased(center, torch.mm(feats, lin_k.weight.t()), torch.mm(feats, lin_v.weight.t()),
+                                        lin_v.bias, dst)
         kv = torch.addmm(torch.cat([lin_k.bias, lin_v.bias]), feats, torch.cat([lin_k.weight, lin_v.weight]).t())
         return self.attend(center, kv[:, :self.dim], kv[:, self.dim:], dst)
+
+    def attend_unbiased(self, center: torch.Tensor, key: torch.Tensor, value: torch.Tensor, value_bias: torch.Tensor,
+                        dst: torch.Tensor) -> torch.Tensor:
+        """:meth:`attend` without dropout, from keys and values whose biases are left out (``key``
+        and ``value`` [E, D] are consumed: overwritten in place). Equal up to float round-off:
+
+        - a key bias adds ``q_i . b_k`` to every score into node i (per head) alike, and the softmax
+          over the edges into i does not change when all its scores shift together;
+        - a value bias is added once per node instead of once per edge: without dropout the
+          attention weights into a node sum to one, so sum_e alpha_e (v_e + b) = sum_e alpha_e v_e + b
+          for every node with an edge (a node without one gets no message, as in :meth:`attend`);
+        - so the edge GEMMs need no [E, D] bias broadcast first, the scale 1/sqrt(d_h) goes on the
+          [M, D] queries instead of the [E, H] scores, and the per-edge products are taken in place.
+        """
+        m, h, dh = center.shape[0], self.heads, self.dim // self.heads
+        q = self.lin_q(center).mul_(1.0 / math.sqrt(dh))
+        scores = key.mul_(q.index_select(0, dst)).view(-1, h, dh).sum(-1)  # [E, H]
+        alpha = scatter_softmax(scores, dst, m)
+        weighted = value.view(-1, h, dh).mul_(alpha[..., None]).view(-1, self.dim)
+        msg = weighted.new_zeros((m, self.dim)).index_add_(0, dst, weighted)
+        reached = torch.zeros(m, dtype=torch.bool, device=dst.device).index_fill_(0, dst, True)
+        msg[reached] += value_bias
+        return self.update(center, msg)
 
     def update(self, center: torch.Tensor, msg: torch.Tensor) -> torch.Tensor:
         """The gated blend of the aggregated message with the node, then out_proj and dropout."""
