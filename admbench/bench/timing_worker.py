@@ -29,12 +29,24 @@ def timed(fn: Callable[[], Any]) -> tuple[Any, float, float]:
     return out, (time.perf_counter() - w) * 1000.0, (time.process_time() - c) * 1000.0
 
 
+def own_memory_policy() -> None:
+    """Keep freed memory when the checkout under test does so itself (its training loop and
+    forecasts call ``admbench.core.memory.retain_freed_memory``); a checkout before that runs with
+    glibc's defaults, as its own commands do."""
+    try:
+        from admbench.core.memory import retain_freed_memory
+    except ImportError:
+        return
+    retain_freed_memory()
+
+
 def setup_inference(a: dict[str, Any]) -> dict[str, Any]:
     """The benchmark's model (untrained, seeded) and its one-scene batch."""
     from admbench.data.batch import collate
     from admbench.models.random_scene import random_scene
     from admbench.models.zoo import build_model
 
+    own_memory_policy()
     torch.manual_seed(a["seed"])
     scene = random_scene(np.random.default_rng(a["seed"]), num_actors=a["actors"], num_lanes=a["lanes"],
                          extent=60.0)
@@ -90,6 +102,7 @@ def setup_train(a: dict[str, Any]) -> dict[str, Any]:
     from admbench.training.loop import open_loader
     from admbench.training.optim import build_optimizer
 
+    own_memory_policy()
     torch.manual_seed(a["seed"])
     model = build_model_from_dict(a["model"], {"hidden": a["hidden"]})
     params = model.configure_stage(a["stage"])

@@ -29,6 +29,7 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     import torch
 
     from admbench.core.device import resolve_device
+    from admbench.core.memory import retain_freed_memory
     from admbench.errors import AdmbenchError
     from admbench.inference.load import shard_lengths
     from admbench.models.checkpoint import build_model_from_dict
@@ -36,6 +37,7 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     from admbench.training.optim import build_optimizer
 
     dev = torch.device(resolve_device(device))
+    retain_freed_memory()  # as the training loop does
     torch.manual_seed(seed)
     # the model is built for the shards' time axis (20 / 30 steps on Argoverse 1, 50 / 60 on Argoverse 2)
     model = build_model_from_dict(model_name, {**shard_lengths(shards), **(model_config or {}), "hidden": hidden})

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import torch
 from torch import nn
 
+from admbench.core.memory import retain_freed_memory
 from admbench.core.provenance import machine_description, provenance
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
@@ -247,6 +248,7 @@ def train(
     cfg = _resolve_config(config, stored["train_config"] if stored else None, latest if stored else None)
 
     ctx = DistContext.from_env(cfg.device)
+    retain_freed_memory()  # each step re-allocates the same activations: reuse them (core/memory.py)
     threads = torch.get_num_threads()
     deterministic = (torch.are_deterministic_algorithms_enabled(),
                      torch.is_deterministic_algorithms_warn_only_enabled())
