@@ -18,6 +18,7 @@ from admbench.models.layers import (
     inference_path,
     init_weights,
     mlp,
+    plain_layer,
     sinusoidal_embedding,
     transformer_layer_inference,
 )
@@ -89,8 +90,7 @@ class TransformerDenoiser(nn.Module):
         self.out = nn.Linear(dim // 2, 2)
         self.apply(init_weights)
         nn.init.normal_(self.pos_embed, std=0.02)
-        # what transformer_layer_inference computes: pre-LN, ReLU (the layers built above)
-        self._plain_layers = layer.norm_first and layer.activation_relu_or_gelu == 1
+        self._plain_layers = plain_layer(layer)
 
     def condition(self, t: torch.Tensor, phi: torch.Tensor) -> Conditioning:
         """Everything the context decides (step embedding, the four gate/shift terms) for rows with

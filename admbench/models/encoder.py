@@ -27,6 +27,8 @@ from admbench.models.layers import (
     SingleInputEmbedding,
     inference_path,
     init_weights,
+    plain_layer,
+    transformer_layer_inference,
 )
 from admbench.scene.contract import NUM_HISTORY, RADIUS
 
@@ -146,6 +148,7 @@ class HiVTEncoder(nn.Module):
                                               enable_nested_tensor=False)
         mask = torch.triu(torch.full((num_history + 1, num_history + 1), float("-inf")), diagonal=1)
         self.register_buffer("causal_mask", mask, persistent=False)
+        self._plain_temporal = plain_layer(layer)
         self.al_layers = nn.ModuleList(AgentLaneLayer(dim, heads, dropout) for _ in range(num_al_layers))
         self.rel_embed = MultipleInputEmbedding([2, 2], dim)
         self.global_layers = nn.ModuleList(GlobalLayer(dim, heads, dropout) for _ in range(num_global_layers))
@@ -188,6 +191,10 @@ class HiVTEncoder(nn.Module):
         projection and MLP for the CLS row alone (keys/values still cover all 21 positions; under
         the causal mask the last position sees them all): the same numbers as the full layer."""
         layers = self.temporal.layers
+        if inference_path(self) and self._plain_temporal:
+            for layer in layers[:-1]:
+                h = transformer_layer_inference(layer, h, self.causal_mask)
+            return self.temporal.norm(transformer_layer_inference(layers[-1], h, self.causal_mask, last_only=True)[:, 0])
         for layer in layers[:-1]:
             h = layer(h, src_mask=self.causal_mask, is_causal=True)
         last = layers[-1]

@@ -90,21 +90,39 @@ def inference_path(module: nn.Module) -> bool:
     return torch.is_inference_mode_enabled() and not module.training
 
 
-def transformer_layer_inference(layer: nn.TransformerEncoderLayer, x: torch.Tensor) -> torch.Tensor:
-    """A pre-LN ``nn.TransformerEncoderLayer`` (ReLU, no mask) on x [B, T, D] at inference, written
-    out: on CPU, for the denoiser's short sequences (6-60 rows of 30 steps), PyTorch's fused
-    inference kernel (``_transformer_encoder_layer_fwd``) is slower than these plain GEMMs and one
-    softmax; the numbers are the same up to float round-off."""
+def transformer_layer_inference(layer: nn.TransformerEncoderLayer, x: torch.Tensor, mask: torch.Tensor | None = None,
+                                last_only: bool = False) -> torch.Tensor:
+    """A pre-LN ReLU ``nn.TransformerEncoderLayer`` on x [B, T, D] at inference, written out as
+    plain GEMMs and one softmax: on CPU, for the short sequences here (the encoder's 21 steps, the
+    denoiser's 30), PyTorch's fused inference kernel (``_transformer_encoder_layer_fwd``, with
+    ``_masked_softmax`` under a mask) is slower; the numbers are the same up to float round-off.
+    ``mask``: additive [T, T] (``-inf`` where a query must not look); ``last_only``: the output of
+    the last position alone, [B, 1, D] (keys and values still cover all T positions)."""
     sa = layer.self_attn
     b, t, d = x.shape
     heads = sa.num_heads
     dh = d // heads
     h = F.layer_norm(x, (d,), layer.norm1.weight, layer.norm1.bias, layer.norm1.eps)
-    q, k, v = F.linear(h, sa.in_proj_weight, sa.in_proj_bias).view(b, t, 3, heads, dh).permute(2, 0, 3, 1, 4)
-    att = torch.matmul(q, k.transpose(-1, -2)).mul_(1.0 / math.sqrt(dh)).softmax(-1)
-    x = x + F.linear(torch.matmul(att, v).transpose(1, 2).reshape(b, t, d), sa.out_proj.weight, sa.out_proj.bias)
+    w, bias = sa.in_proj_weight, sa.in_proj_bias
+    if last_only:
+        x = x[:, -1:]
+        q = F.linear(h[:, -1:], w[:d], bias[:d]).view(b, 1, heads, dh).transpose(1, 2)
+        k, v = F.linear(h, w[d:], bias[d:]).view(b, t, 2, heads, dh).permute(2, 0, 3, 1, 4)
+        mask = None if mask is None else mask[-1:]
+    else:
+        q, k, v = F.linear(h, w, bias).view(b, t, 3, heads, dh).permute(2, 0, 3, 1, 4)
+    scores = torch.matmul(q, k.transpose(-1, -2)).mul_(1.0 / math.sqrt(dh))
+    if mask is not None:
+        scores.add_(mask)
+    att = torch.matmul(scores.softmax(-1), v).transpose(1, 2).reshape(b, x.shape[1], d)
+    x = x + F.linear(att, sa.out_proj.weight, sa.out_proj.bias)
     h = F.layer_norm(x, (d,), layer.norm2.weight, layer.norm2.bias, layer.norm2.eps)
     return x + layer.linear2(torch.relu_(layer.linear1(h)))
+
+
+def plain_layer(layer: nn.TransformerEncoderLayer) -> bool:
+    """Whether :func:`transformer_layer_inference` computes ``layer``: pre-LN, ReLU, batch first."""
+    return bool(layer.norm_first and layer.activation_relu_or_gelu == 1 and layer.self_attn.batch_first)
 
 
 def scatter_softmax(scores: torch.Tensor, index: torch.Tensor, num_nodes: int) -> torch.Tensor:
