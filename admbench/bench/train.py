@@ -187,7 +187,11 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
                            f"{r['now']['scenes_per_s']:.2f} (x{r['speedup']:.2f}); max |loss now - base| "
                            f"{r['max_loss_diff']:.2e}; load {r['load_avg_1m']}")
                 for part in ("forward", "backward", "optimizer"):
-                    click.echo(f"  {part:>9s} ms/step base {r['base'][part]:8.1f}  now {r['now'][part]:8.1f}")
+                    shares = [r[side][part] / sum(r[side][p] for p in ("forward", "backward", "optimizer"))
+                              for side in ("base", "now")]
+                    click.echo(f"  {part:>9s} ms/step base {r['base'][part]:8.1f} ({100 * shares[0]:4.1f} %)  now "
+                               f"{r['now'][part]:8.1f} ({100 * shares[1]:4.1f} %)  now/base "
+                               f"{r['now'][part] / r['base'][part]:5.2f}")
         return
     rows = [measure(shards, m.strip(), h, stage=stage, steps=steps, warmup=warmup, batch_size=batch_size,
                     split=split, device=device)
