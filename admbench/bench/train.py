@@ -29,6 +29,7 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     import torch
 
     from admbench.core.device import resolve_device
+    from admbench.core.memory import retain_freed_memory
     from admbench.errors import AdmbenchError
     from admbench.inference.load import shard_lengths
     from admbench.models.checkpoint import build_model_from_dict
@@ -36,6 +37,7 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     from admbench.training.optim import build_optimizer
 
     dev = torch.device(resolve_device(device))
+    retain_freed_memory()  # as the training loop does
     torch.manual_seed(seed)
     # the model is built for the shards' time axis (20 / 30 steps on Argoverse 1, 50 / 60 on Argoverse 2)
     model = build_model_from_dict(model_name, {**shard_lengths(shards), **(model_config or {}), "hidden": hidden})
@@ -185,7 +187,11 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
                            f"{r['now']['scenes_per_s']:.2f} (x{r['speedup']:.2f}); max |loss now - base| "
                            f"{r['max_loss_diff']:.2e}; load {r['load_avg_1m']}")
                 for part in ("forward", "backward", "optimizer"):
-                    click.echo(f"  {part:>9s} ms/step base {r['base'][part]:8.1f}  now {r['now'][part]:8.1f}")
+                    shares = [r[side][part] / sum(r[side][p] for p in ("forward", "backward", "optimizer"))
+                              for side in ("base", "now")]
+                    click.echo(f"  {part:>9s} ms/step base {r['base'][part]:8.1f} ({100 * shares[0]:4.1f} %)  now "
+                               f"{r['now'][part]:8.1f} ({100 * shares[1]:4.1f} %)  now/base "
+                               f"{r['now'][part] / r['base'][part]:5.2f}")
         return
     rows = [measure(shards, m.strip(), h, stage=stage, steps=steps, warmup=warmup, batch_size=batch_size,
                     split=split, device=device)

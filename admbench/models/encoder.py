@@ -25,7 +25,10 @@ from admbench.models.layers import (
     GatedGraphAttention,
     MultipleInputEmbedding,
     SingleInputEmbedding,
+    inference_path,
     init_weights,
+    plain_layer,
+    transformer_layer_inference,
 )
 from admbench.scene.contract import NUM_HISTORY, RADIUS
 
@@ -111,6 +114,14 @@ class GlobalLayer(nn.Module):
 
         The node halves of keys and values are projected per node, then gathered per edge."""
         h = self.block.norm1(x)
+        if inference_path(self):
+            key = torch.addmm(torch.mm(h, self.lin_k_node.weight.t()).index_select(0, src), edge,
+                              self.lin_k_edge.weight.t())
+            value = torch.addmm(torch.mm(h, self.lin_v_node.weight.t()).index_select(0, src), edge,
+                                self.lin_v_edge.weight.t())
+            bias = self.lin_v_node.bias + self.lin_v_edge.bias
+            center, base = (h, x) if rows is None else (h[rows], x[rows])
+            return self.block.feed_forward(base + self.block.attend_unbiased(center, key, value, bias, dst))
         key = self.lin_k_node(h).index_select(0, src) + self.lin_k_edge(edge)
         value = self.lin_v_node(h).index_select(0, src) + self.lin_v_edge(edge)
         if rows is None:
@@ -137,6 +148,7 @@ class HiVTEncoder(nn.Module):
                                               enable_nested_tensor=False)
         mask = torch.triu(torch.full((num_history + 1, num_history + 1), float("-inf")), diagonal=1)
         self.register_buffer("causal_mask", mask, persistent=False)
+        self._plain_temporal = plain_layer(layer)
         self.al_layers = nn.ModuleList(AgentLaneLayer(dim, heads, dropout) for _ in range(num_al_layers))
         self.rel_embed = MultipleInputEmbedding([2, 2], dim)
         self.global_layers = nn.ModuleList(GlobalLayer(dim, heads, dropout) for _ in range(num_global_layers))
@@ -179,6 +191,10 @@ class HiVTEncoder(nn.Module):
         projection and MLP for the CLS row alone (keys/values still cover all 21 positions; under
         the causal mask the last position sees them all): the same numbers as the full layer."""
         layers = self.temporal.layers
+        if inference_path(self) and self._plain_temporal:
+            for layer in layers[:-1]:
+                h = transformer_layer_inference(layer, h, self.causal_mask)
+            return self.temporal.norm(transformer_layer_inference(layers[-1], h, self.causal_mask, last_only=True)[:, 0])
         for layer in layers[:-1]:
             h = layer(h, src_mask=self.causal_mask, is_causal=True)
         last = layers[-1]
