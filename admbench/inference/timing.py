@@ -45,19 +45,8 @@ def time_predict(model: ForecastModel, scenes: Sequence[Scene], device: str, sam
                  warmup: int = 3, seed: int = 2022) -> np.ndarray:
     """Milliseconds of forecasting each scene's AGENT, one scene per call (batch 1, already on the
     device, encoder included), after ``warmup`` untimed calls over the first scenes."""
-    sampling = sampling or SamplerOptions()
-    dev = torch.device(device)
-    model.eval().to(dev)
-    gen = torch.Generator(device=dev)
-    gen.manual_seed(seed)
-    batches = [collate([s]).to(dev) for s in scenes]
-    if not batches:
-        return np.zeros(0)
-
-    def call(i: int) -> None:
-        sample(model, batches[i], batches[i].agent_index, sampling, gen)
-
-    return time_calls(call, len(batches), dev, warmup=warmup)
+    return time_predict_interleaved([(model, sampling or SamplerOptions(), len(scenes))], scenes, device,
+                                    warmup=warmup, seed=seed)[0]
 
 
 def time_predict_interleaved(runs: Sequence[tuple[ForecastModel, SamplerOptions, int]], scenes: Sequence[Scene],

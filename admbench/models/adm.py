@@ -15,7 +15,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from admbench.core.memory import retain_freed_memory
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.base import Forecast, ForecastModel
@@ -225,7 +224,6 @@ class DiffusionForecaster(ForecastModel):
         if smp.name == "adm" and k != self.config.num_modes:
             raise AdmbenchError(f"model {self.name}: the adm sampler yields its {self.config.num_modes} modes, "
                                 f"not k={k}")
-        retain_freed_memory()  # a forecast re-allocates the same tensors every call: reuse them (core/memory.py)
         idx = batch.agent_index if actor_index is None else actor_index.to(batch.agent_index.device)
         was_training = self.training
         self.eval()

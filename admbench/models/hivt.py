@@ -10,7 +10,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from admbench.core.memory import retain_freed_memory
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.adm import build_encoder
@@ -61,7 +60,6 @@ class HiVTModel(ForecastModel):
         """The K decoded modes (Laplace locations) and softmax(pi); sampler/steps/generator are ignored."""
         if k != self.config.num_modes:
             raise AdmbenchError(f"model {self.name} decodes {self.config.num_modes} modes, not k={k}")
-        retain_freed_memory()  # see core/memory.py
         idx = batch.agent_index if actor_index is None else actor_index.to(batch.agent_index.device)
         was_training = self.training
         self.eval()
