@@ -134,12 +134,14 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
     from concurrent.futures import ProcessPoolExecutor
 
     from admbench.convert.convert import _mp_context
+    from admbench.core.workers import one_thread_per_worker
 
     sources = _sources(roots, dataset)
     start = time.perf_counter()
     totals = [0, 0]
     left = limit
-    pool = ProcessPoolExecutor(workers, mp_context=_mp_context()) if workers > 1 else None
+    pool = (ProcessPoolExecutor(workers, mp_context=_mp_context(), initializer=one_thread_per_worker)
+            if workers > 1 else None)
     futures: list[Any] = []
 
     def add(result: tuple[int, int]) -> None:

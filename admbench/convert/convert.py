@@ -46,6 +46,7 @@ from typing import Any
 
 from admbench.core.options import option
 from admbench.core.provenance import provenance
+from admbench.core.workers import one_thread_per_worker
 from admbench.errors import AdmbenchError, OptionError
 from admbench.scene.contract import RADIUS
 from admbench.scene.splits import SPLITS, canonical_split, split_name
@@ -178,6 +179,7 @@ _HDMAP: Any = None
 def _init_worker(hdmap: Any) -> None:
     global _HDMAP
     _HDMAP = hdmap
+    one_thread_per_worker()
 
 
 def _load_maps() -> None:
