@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Scale proof: synth -> convert -> inspect --verify -> train slice (streamed) -> eval val -> submit test.
-# Usage: run_scale.sh N  (scenes over all splits, AV1 proportions). Resumable: a step whose .done exists is skipped.
+# Usage: docs/scale-run.sh N  (scenes over all splits, AV1 proportions). Resumable: a step whose .done exists is skipped.
 set -u
 N=$1; W=${SCALE_DIR:-/tmp/admbench-scale}/n$N; mkdir -p $W
 export OMP_NUM_THREADS=1  # run from the repository root with admbench on PATH
@@ -29,7 +29,10 @@ step synth admbench synth --out $W/raw --scenes $N --val-fraction $VF --test-fra
 step convert admbench convert --root $W/raw --maps $W/raw/map_files --out $W/shards --workers 2 --no-mcap-viz
 step verify admbench inspect $W/shards --verify
 step train admbench train --stage 1 --model hivt --config $W/small.toml --shards $W/shards --out $W/run --max-steps ${STEPS:-40} --batch-size 32 --epochs 1 --no-progress --num-threads 1
-step eval admbench eval --checkpoint $W/run/stage1.pt --shards $W/shards --split val --batch-size 64 --out $W/eval --device cpu
-step submit admbench submit --checkpoint $W/run/stage1.pt --shards $W/shards --split test --out $W/test.h5 --batch-size 64 --device cpu
+# eval and submit run one torch thread each: side by side they use both cores
+step eval admbench eval --checkpoint $W/run/stage1.pt --shards $W/shards --split val --batch-size 64 --out $W/eval --device cpu &
+step submit admbench submit --checkpoint $W/run/stage1.pt --shards $W/shards --split test --out $W/test.h5 --batch-size 64 --device cpu &
+wait
+[ -f $W/eval.done ] && [ -f $W/submit.done ] || exit 1
 du -sb $W/raw $W/shards $W/shards/* $W/test.h5 > $W/bytes 2>/dev/null
 echo "== all done $(date -u +%T)" >> $W/log

@@ -33,3 +33,27 @@ def test_one_thread_per_worker_ignores_initargs() -> None:
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
+
+
+def _worker_map_state() -> dict[str, int]:
+    """The cities a converter worker holds after its warm-up, with their lane counts."""
+    from admbench.convert import convert as C
+
+    C._load_maps()
+    return {name: cm.num_lanes for name, cm in C._HDMAP._cities.items()}
+
+
+def test_workers_start_with_the_cities_the_parent_loaded(tmp_path) -> None:
+    from admbench.datasets.synth.mapfiles import write_map_files
+    from admbench.maps.hdmap import HDMap
+
+    files = [p for city in ("MIA", "PIT") for p in write_map_files(city, tmp_path)]
+    hdmap = HDMap(tmp_path)
+    cities = hdmap.load_all()
+    assert sorted(cities) == ["MIA", "PIT"]
+    for p in files:  # the worker cannot read the map again: what it holds is what it was handed
+        p.unlink()
+    with ProcessPoolExecutor(1, mp_context=_mp_context(), initializer=_init_worker,
+                             initargs=(hdmap, cities)) as pool:
+        held = pool.submit(_worker_map_state).result()
+    assert held == {name: cm.num_lanes for name, cm in cities.items()}

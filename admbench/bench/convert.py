@@ -11,7 +11,7 @@ Runs, on the same inputs and in the same process:
    what a user waits for), the start-up (until the workers' warm-up tasks returned: process
    start, imports, map loading) and the **steady rate**, scenes / (wall - start-up);
 4. a **single-process stage profile** over the first scenes (read, frames, Parquet, MCAP
-   off/on, ms per scene) naming where the time goes.
+   off/on, ms per scene, after an untimed warm-up pass) naming where the time goes.
 
 Peak memory is the largest sum of resident set sizes over this process and all its descendants
 (workers, the fork server), sampled every 100 ms from /proc.
@@ -182,12 +182,14 @@ def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: i
 
 
 def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
-                  dataset: str = "argoverse1") -> dict[str, float]:
+                  dataset: str = "argoverse1", warmup: int = 8) -> dict[str, float]:
     """Milliseconds per scene of each stage, in this process, over the first ``count`` scenes
-    (Argoverse 2: ``parse_ms`` is the scenario Parquet, ``map_ms`` its map archive)."""
-    from admbench.scene.frames import build_scene
-    from admbench.shards.mcap import write_mcap_shard
-    from admbench.shards.parquet import write_parquet_shard
+    (Argoverse 2: ``parse_ms`` is the scenario Parquet, ``map_ms`` its map archive).
+
+    The first ``warmup`` scenes go through every stage once untimed before: a stage's first calls
+    in a process pay one-off costs (lazy imports, first kernels, caches) that a worker pays once,
+    not per scene, and a cold pass charged them to the per-scene figures (docs/convert.md)."""
+    from admbench.maps.hdmap import HDMap
 
     files = []
     for split, source in _sources(roots, dataset).items():
@@ -195,21 +197,32 @@ def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
             files.append((split, f))
         if len(files) >= count:
             break
-    if dataset == "argoverse2":
-        out, raws = _read_av2_stages(files)
-    else:
-        from admbench.datasets.argoverse1.csv_reader import read_scenario
-        from admbench.maps.hdmap import HDMap
-
+    hdmap, loaded = None, {}
+    if dataset != "argoverse2":
         hdmap = HDMap(maps)
         t = time.perf_counter()
         for city in hdmap.available_cities():
             hdmap.city(city)
-        out = {"map_load_s": time.perf_counter() - t}
+        loaded = {"map_load_s": time.perf_counter() - t}
+    _stage_pass(files[:warmup], dataset, hdmap)
+    return {**_stage_pass(files, dataset, hdmap), **loaded}
+
+
+def _stage_pass(files: list[tuple[str, Any]], dataset: str, hdmap: Any) -> dict[str, float]:
+    """One timed pass of ``files`` through read, frames, validation and both writers."""
+    from admbench.scene.frames import build_scene
+    from admbench.shards.mcap import write_mcap_shard
+    from admbench.shards.parquet import write_parquet_shard
+
+    if dataset == "argoverse2":
+        out, raws = _read_av2_stages(files)
+    else:
+        from admbench.datasets.argoverse1.csv_reader import read_scenario
+
         t = time.perf_counter()
         raws = [(split, read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id), hdmap)
                 for split, f in files]
-        out["parse_ms"] = (time.perf_counter() - t) / len(files) * 1e3
+        out = {"parse_ms": (time.perf_counter() - t) / len(files) * 1e3}
     t = time.perf_counter()
     scenes = [build_scene(raw, city_map, split) for split, raw, city_map in raws]
     out["frames_ms"] = (time.perf_counter() - t) / len(files) * 1e3

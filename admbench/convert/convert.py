@@ -176,14 +176,18 @@ def _versions(dataset: str = "argoverse1") -> dict[str, Any]:
 _HDMAP: Any = None
 
 
-def _init_worker(hdmap: Any) -> None:
+def _init_worker(hdmap: Any, cities: dict[str, Any] | None = None) -> None:
+    """A worker's start: the map (with the cities the parent already loaded), one torch thread."""
     global _HDMAP
     _HDMAP = hdmap
+    if hdmap is not None and cities:
+        hdmap.install(cities)
     one_thread_per_worker()
 
 
 def _load_maps() -> None:
-    """Load every city of the worker's map now (the warm-up task), so the first shard does not wait."""
+    """Load every city of the worker's map not loaded yet (the warm-up task; a no-op when the parent
+    handed them over), so the first shard does not wait."""
     if _HDMAP is None:  # AV2: every scenario brings its own map
         return
     for city in _HDMAP.available_cities():
@@ -386,14 +390,23 @@ class _Runner:
         if workers > 1:
             # Starting a worker waits for the fork server's preload (torch: seconds), so the pool is
             # started in a thread and the parent lists the inputs meanwhile (an archive listing is a
-            # full decompression pass); each worker then loads the map in its warm-up task.
+            # full decompression pass). That thread loads the HD map once, while the fork server
+            # imports, and hands the loaded cities to every worker (pickled arrays: ~0.1 s for both
+            # cities against ~2 s to parse them again in each worker, after its imports).
             self._starting = threading.Thread(target=self._start_pool, args=(workers, hdmap), daemon=True,
                                               name="admbench-convert-pool")
             self._starting.start()
 
     def _start_pool(self, workers: int, hdmap: Any) -> None:
         try:
-            pool = ProcessPoolExecutor(workers, mp_context=_mp_context(), initializer=_init_worker, initargs=(hdmap,))
+            context = _mp_context()
+            if context.get_start_method() == "forkserver":
+                from multiprocessing import forkserver
+
+                forkserver.ensure_running()  # its preload runs while this thread loads the map
+            cities = hdmap.load_all() if hdmap is not None else None
+            pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                       initargs=(hdmap, cities))
             self.pool = pool
             self.pending = {pool.submit(_load_maps) for _ in range(workers)}  # one warm-up per worker
             for fut in self.pending:

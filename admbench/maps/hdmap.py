@@ -331,7 +331,8 @@ def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SI
 class HDMap:
     """A map directory; cities load on first ``hdmap[city]`` and are then kept.
 
-    Pickling keeps only the directory, so worker processes receive it cheaply and load what they use.
+    Pickling keeps only the directory, so worker processes receive it cheaply and load what they use
+    (or :meth:`install` the cities their parent loaded).
     """
 
     def __init__(self, root: str | Path, *, cell_size: float = DEFAULT_CELL_SIZE) -> None:
@@ -369,6 +370,15 @@ class HDMap:
         return cm
 
     __getitem__ = city
+
+    def load_all(self) -> dict[str, CityMap]:
+        """Load every available city now; the loaded cities by name (for :meth:`install`)."""
+        return {c: self.city(c) for c in self.available_cities()}
+
+    def install(self, cities: dict[str, CityMap]) -> None:
+        """Take cities another process loaded from this same directory (a converter worker gets
+        them from its parent instead of parsing the files again)."""
+        self._cities.update(cities)
 
     def __getstate__(self) -> dict:
         return {"root": self.root, "cell_size": self.cell_size}
