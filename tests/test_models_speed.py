@@ -70,7 +70,13 @@ def test_conditioning_blocks_change_nothing(monkeypatch: pytest.MonkeyPatch) -> 
 
     whole = run()
     monkeypatch.setattr(adm, "CONDITION_ROWS", 1)
-    np.testing.assert_allclose(run(), whole, rtol=1e-5, atol=1e-5)
+    # Blocks of one step run other GEMM shapes, so BLAS may round differently: the trajectories of
+    # these untrained weights reach ~2x10^3 m, and on an AMD EPYC VM a coordinate near 0.3 m that is
+    # the difference of such terms moved by 5e-5 m (below one float32 ulp of the terms). The
+    # absolute tolerance is therefore ten ulps of the trajectories' scale; a wrong block would move
+    # them by metres.
+    scale = float(np.abs(whole).max())
+    np.testing.assert_allclose(run(), whole, rtol=1e-5, atol=1e-6 * scale)
 
 
 @pytest.mark.slow  # two worker processes, each importing torch and building models
