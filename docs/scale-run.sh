@@ -1,10 +1,19 @@
 #!/usr/bin/env bash
 # Scale proof: synth -> convert -> inspect --verify -> train slice (streamed) -> eval val -> submit test.
-# Usage: docs/scale-run.sh N  (scenes over all splits, AV1 proportions). Resumable: a step whose .done exists is skipped.
+# Usage: docs/scale-run.sh N  (scenes over all splits, AV1 proportions; DATASET=av2: Argoverse 2's
+# format and proportions). Resumable: a step whose .done exists is skipped.
 set -u
-N=$1; W=${SCALE_DIR:-/tmp/admbench-scale}/n$N; mkdir -p $W
+N=$1; DATASET=${DATASET:-av1}; W=${SCALE_DIR:-/tmp/admbench-scale}/$DATASET-n$N
+[ $DATASET = av1 ] && [ -d ${SCALE_DIR:-/tmp/admbench-scale}/n$N ] && W=${SCALE_DIR:-/tmp/admbench-scale}/n$N  # older runs' folder
+mkdir -p $W
 export OMP_NUM_THREADS=1  # run from the repository root with admbench on PATH
-VF=0.12199396087860871; TF=0.2415123146771666
+if [ $DATASET = av2 ]; then  # 199,908 / 24,988 / 24,984 scenarios
+  VF=0.10000000000000000; TF=0.09998399231631183
+  SYNTH=(--format av2); CONVERT=(--dataset av2 --root $W/raw); SUBMISSION=$W/test.parquet
+else  # 205,942 / 39,472 / 78,143 scenes
+  VF=0.12199396087860871; TF=0.2415123146771666
+  SYNTH=(); CONVERT=(--root $W/raw --maps $W/raw/map_files); SUBMISSION=$W/test.h5
+fi
 step() { # name, command...
   local name=$1; shift
   [ -f $W/$name.done ] && return 0
@@ -25,14 +34,14 @@ num_global_layers = 1
 [train]
 val_split = "none"
 T
-step synth admbench synth --out $W/raw --scenes $N --val-fraction $VF --test-fraction $TF --workers 2 --json --overwrite
-step convert admbench convert --root $W/raw --maps $W/raw/map_files --out $W/shards --workers 2 --no-mcap-viz
+step synth admbench synth "${SYNTH[@]}" --out $W/raw --scenes $N --val-fraction $VF --test-fraction $TF --workers 2 --json --overwrite
+step convert admbench convert "${CONVERT[@]}" --out $W/shards --workers 2 --no-mcap-viz
 step verify admbench inspect $W/shards --verify
 step train admbench train --stage 1 --model hivt --config $W/small.toml --shards $W/shards --out $W/run --max-steps ${STEPS:-40} --batch-size 32 --epochs 1 --no-progress --num-threads 1
 # eval and submit run one torch thread each: side by side they use both cores
 step eval admbench eval --checkpoint $W/run/stage1.pt --shards $W/shards --split val --batch-size 64 --out $W/eval --device cpu &
-step submit admbench submit --checkpoint $W/run/stage1.pt --shards $W/shards --split test --out $W/test.h5 --batch-size 64 --device cpu &
+step submit admbench submit --checkpoint $W/run/stage1.pt --shards $W/shards --split test --out $SUBMISSION --batch-size 64 --device cpu &
 wait
 [ -f $W/eval.done ] && [ -f $W/submit.done ] || exit 1
-du -sb $W/raw $W/shards $W/shards/* $W/test.h5 > $W/bytes 2>/dev/null
+du -sb $W/raw $W/shards $W/shards/* $SUBMISSION > $W/bytes 2>/dev/null
 echo "== all done $(date -u +%T)" >> $W/log
