@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import h5py
@@ -59,6 +60,9 @@ def test_eval_command(run) -> None:
     assert summary["num_scenes"] == 8 and summary["split"] == "val" and summary["device"] == "cpu"
     assert set(summary["metrics"]) == {"K=1", "K=3", "K=6"} and "metrics_focal" in summary
     assert summary["command"].startswith("admbench ")
+    for written in ("summary.json", "summary.md"):  # paths relative to the working directory, as the tables'
+        absolute = re.compile(r'(^|[\s`"=])' + re.escape(str(run["root"])))  # relative forms hold it as a tail
+        assert not absolute.search((out / written).read_text()), written
     import polars as pl
 
     assert pl.read_parquet(out / "per_actor.parquet").height == summary["num_scored"]

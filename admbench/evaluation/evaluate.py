@@ -116,17 +116,20 @@ def load_maps(maps: str | Path | None, dataset: str) -> Any:
 
 
 def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[str, Any]:  # noqa: ANN001
+    """Where the numbers came from, with every path relative to the working directory: a user commits
+    ``summary.json``/``summary.md`` beside their tables, and an absolute path says nothing elsewhere."""
+    from admbench.core.paths import shown_command, shown_path
     from admbench.core.provenance import machine_description, provenance
 
     return {
-        "checkpoint": str(checkpoint) if meta.get("checkpoint", True) is not None else f"{checkpoint} (no checkpoint)",
+        "checkpoint": shown_path(checkpoint) if meta.get("checkpoint", True) is not None else f"{checkpoint} (no checkpoint)",
         "checkpoint_stage": meta.get("stage"),
         "checkpoint_step": meta.get("step"),
-        "shards": str(shards),
+        "shards": shown_path(shards),
         "split": split,
-        "maps": None if maps is None else str(maps),
+        "maps": None if maps is None else shown_path(maps),
         "device": device,
         "machine": machine_description(),
-        "command": command,
+        "command": None if command is None else shown_command(command),
         **provenance(),
     }
