@@ -1,7 +1,7 @@
 """Pool workers run one torch thread each: the pool's parallelism is its processes.
 
 With torch's default (one OpenMP thread per core in each worker) two workers on two cores
-oversubscribed the CPU and made ``admbench convert`` of the real mini archives 2.6x slower
+oversubscribed the CPU and made ``admbench convert`` of the real mini archives 2.5-3.3x slower
 (docs/convert.md). This checks the initializer that every converter worker runs, in a worker of the
 converter's own pool.
 """

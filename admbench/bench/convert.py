@@ -201,8 +201,7 @@ def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
     if dataset != "argoverse2":
         hdmap = HDMap(maps)
         t = time.perf_counter()
-        for city in hdmap.available_cities():
-            hdmap.city(city)
+        hdmap.load_all()
         loaded = {"map_load_s": time.perf_counter() - t}
     _stage_pass(files[:warmup], dataset, hdmap)
     return {**_stage_pass(files, dataset, hdmap), **loaded}

@@ -190,8 +190,7 @@ def _load_maps() -> None:
     handed them over), so the first shard does not wait."""
     if _HDMAP is None:  # AV2: every scenario brings its own map
         return
-    for city in _HDMAP.available_cities():
-        _HDMAP.city(city)
+    _HDMAP.load_all()
 
 
 def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float,

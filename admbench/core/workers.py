@@ -4,8 +4,8 @@ A converter or benchmark worker calls small torch kernels (the HiVT framing keep
 roundings as its torch call). With torch's default of one OpenMP thread per core in every one of
 N workers, N x cores threads contend for the cores, and OpenMP's spin-waiting between those tiny
 kernels burns CPU time: on a 2-core AMD EPYC VM ``admbench convert`` of the three real mini
-archives with 2 workers took 40.6 s of wall clock with torch's default and 14.6 s with one thread
-per worker (docs/convert.md). Every process pool that runs scene work starts its workers here.
+archives with 2 workers took 40.6 s of wall clock with torch's default and 14.6 s with ``OMP_NUM_THREADS=1``
+(docs/convert.md). Every process pool that runs scene work starts its workers here.
 """
 
 from __future__ import annotations
