@@ -194,7 +194,7 @@ def test_truncated_archive_is_named(synth: Path, synth_map: HDMap, tmp_path: Pat
     from admbench.datasets.argoverse1 import sources
 
     original = sources.ArchiveSource.seq_ids
-    sources.ArchiveSource.seq_ids = lambda self: pytest.fail("archive listed again")
+    sources.ArchiveSource.seq_ids = lambda self, **kw: pytest.fail("archive listed again")
     try:
         again = _convert(archive, synth / "map_files", tmp_path / "ok", hdmap=synth_map, formats=["parquet"])
     finally:
@@ -305,6 +305,54 @@ def test_unsorted_archive_with_a_small_buffer_takes_several_passes(synth: Path, 
     assert len(passes) == 4 and passes == [8, 6, 4, 2]  # one shard per pass with a 1-byte buffer
     assert [sh["seq_ids"] for sh in small["splits"]["val"]["shards"]] == \
         [sh["seq_ids"] for sh in single["splits"]["val"]["shards"]]
+
+
+def test_archives_held_in_memory_and_reordered_write_the_same_shards(synth: Path, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Archives that fit the listing budget are decompressed once and held; the shard tasks are
+    then submitted largest first. The files are byte for byte those of a streamed one-process run."""
+    from admbench.convert import convert as convert_module
+
+    archives = []
+    for folder in ("train", "val", "test_obs"):
+        archive = tmp_path / f"forecasting_{folder}_v1.1.tar.gz"
+        with tarfile.open(archive, "w:gz") as tar:
+            tar.add(synth / folder, arcname=folder)
+        archives.append(archive)
+    maps = synth / "map_files"
+    order: list[int] = []
+    release = convert_module._Runner.release
+
+    def spy(self) -> None:
+        order.extend(len(t.files) for t in self.deferred or [])
+        release(self)
+
+    monkeypatch.setattr(convert_module._Runner, "release", spy)
+    held = _convert(archives, maps, tmp_path / "held", workers=2, shard_size=8, formats=("parquet", "mcap"))
+    assert sorted(order) == [4, 4, 8, 8, 8, 8]  # train 8, 8, 8, 4; val 8; test 4: all held back...
+    streamed = _convert(archives, maps, tmp_path / "streamed", workers=1, shard_size=8,
+                        formats=("parquet", "mcap"), listing_keep_bytes=0)
+    assert _shard_view(held) == _shard_view(streamed)
+    files = sorted(p.relative_to(tmp_path / "held") for p in (tmp_path / "held").glob("*/*")
+                   if p.suffix in (".parquet", ".mcap"))
+    assert len(files) == 12
+    for rel in files:
+        assert (tmp_path / "held" / rel).read_bytes() == (tmp_path / "streamed" / rel).read_bytes(), rel
+
+
+def test_runner_releases_the_largest_tasks_first() -> None:
+    from admbench.convert.convert import ShardTask, _Runner
+
+    runner = _Runner(1, None)
+    submitted: list[tuple[str, int]] = []
+    runner.submit = lambda task, real=runner.submit: submitted.append((task.split, task.index)) \
+        if runner.deferred is None else real(task)
+    runner.defer()
+    for split, index, n in (("train", 0, 8), ("train", 1, 3), ("val", 0, 5), ("test", 0, 8)):
+        runner.submit(ShardTask(split, index, list(range(n)), [object()] * n))
+    assert submitted == []
+    runner.release()
+    assert submitted == [("train", 0), ("test", 0), ("val", 0), ("train", 1)]  # stable among equals
 
 
 def test_pieces_per_shard() -> None:

@@ -377,6 +377,88 @@ def test_attribute_order_and_extras_are_accepted(synth_dir: Path) -> None:
     np.testing.assert_array_equal(after.turn_directions, before.turn_directions)
 
 
+# ---- the fast path of the vector-map reader (admbench.maps.argoverse1_plain) ---------------------
+
+
+def _both_paths(path: Path):
+    """(fast-path columns or None, expat-pass columns) of one vector-map file."""
+    import dataclasses
+
+    from admbench.maps import argoverse1_xml
+    from admbench.maps.argoverse1_plain import plain_columns
+
+    data = path.read_bytes()
+    plain = plain_columns(data)
+    expat = argoverse1_xml._collect(path, data)
+    return (None if plain is None else dataclasses.asdict(plain)), dataclasses.asdict(expat)
+
+
+def test_fast_path_reads_the_official_layout_as_expat_does(synth_dir: Path) -> None:
+    plain, expat = _both_paths(synth_dir / map_filenames("PIT")["vector_map"])
+    assert plain is not None and plain == expat and len(expat["lane_ids"]) == len(_lanes())
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("city", ["PIT", "MIA"])
+def test_fast_path_reads_the_real_maps_as_expat_does(real_maps: Path, city: str) -> None:
+    plain, expat = _both_paths(real_maps / map_filenames(city)["vector_map"])
+    assert plain is not None and plain == expat
+
+
+FAST_PATH_DECLINES = {
+    "attribute order": _sub('<node id="1" x="5.0" y="0.0" />', '<node x="5.0" id="1" y="0.0" />'),
+    "extra attribute": _sub('<node id="1" x="5.0" y="0.0" />', '<node id="1" x="5.0" y="0.0" height="2" />'),
+    "comment": _sub('<tag k="turn_direction"', '<!-- <node id="77" x="1" y="1" /> --><tag k="turn_direction"'),
+    "character reference": _sub('x="5.0"', 'x="&#53;.0"'),
+    "CDATA": _sub("<way ", "<![CDATA[ <nd ref='1'/> ]]><way "),
+    "not self-closing": _sub('<node id="1" x="5.0" y="0.0" />', '<node id="1" x="5.0" y="0.0"></node>'),
+    "tab in a value": _sub('k="turn_direction" v="NONE"', 'k="turn_direction" v="\tNONE"'),
+    "way with a second attribute": _sub('<way lane_id="1000">', '<way lane_id="1000" kind="x">'),
+    "node inside a way": _sub('<nd ref="0" />', '<nd ref="0" /><node id="424242" x="1" y="1" />'),
+    "tag outside a way": _sub("<way ", '<tag k="a" v="b" />\n<way '),
+    "processing instruction": _sub("<way ", "<?admbench note?><way "),
+    "junk after the root": lambda t: t + "<extra/>",
+}
+
+
+@pytest.mark.parametrize("case", sorted(FAST_PATH_DECLINES))
+def test_fast_path_declines_other_layouts_and_expat_reads_them(synth_dir: Path, case: str) -> None:
+    """Whatever the fast path does not recognise goes to the expat pass, which reads it (or names
+    its defect) exactly as it did before the fast path existed."""
+    from admbench.maps import argoverse1_xml
+    from admbench.maps.argoverse1_plain import plain_columns
+
+    path = synth_dir / map_filenames("PIT")["vector_map"]
+    path.write_text(FAST_PATH_DECLINES[case](path.read_text()))
+    assert plain_columns(path.read_bytes()) is None
+    try:
+        expected = argoverse1_xml._assemble(argoverse1_xml._collect(path, path.read_bytes()))
+    except (AdmbenchError, argoverse1_xml._XmlProblem) as exc:
+        with pytest.raises(AdmbenchError) as err:
+            argoverse1_xml.read_vector_map(path)
+        assert str(exc) in str(err.value)
+        return
+    got = argoverse1_xml.read_vector_map(path)
+    for name in ("lane_ids", "centerline_ptr", "centerline_points", "turn_directions", "successor_ids"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(expected, name))
+
+
+@pytest.mark.parametrize("case", sorted(XML_BREAKS))
+def test_every_rejection_reads_the_same_without_the_fast_path(synth_dir: Path, case: str,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    from admbench.maps import argoverse1_plain
+
+    edit, _ = XML_BREAKS[case]
+    path = synth_dir / map_filenames("PIT")["vector_map"]
+    path.write_text(edit(path.read_text()))
+    with pytest.raises(AdmbenchError) as fast:
+        load_city(synth_dir, "PIT")
+    monkeypatch.setattr(argoverse1_plain, "plain_columns", lambda data: None)
+    with pytest.raises(AdmbenchError) as expat:
+        load_city(synth_dir, "PIT")
+    assert str(fast.value) == str(expat.value)
+
+
 def _json_edit(fn):
     def edit(p: Path) -> None:
         doc = json.loads(p.read_text())

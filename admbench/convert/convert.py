@@ -72,6 +72,9 @@ from admbench.shards.manifest import (
 SPLIT_ORDER = SPLITS
 FORMATS = ("parquet", "mcap")
 BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
+# Raw CSV bytes the archive listings may keep so that the conversion does not decompress those
+# archives a second time (the three mini archives: 274 MB; a full split is larger and keeps nothing)
+LISTING_KEEP_BYTES = 384 << 20
 DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
 
 
@@ -107,6 +110,9 @@ class ConvertOptions:
                                cli=False)
     progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
+    listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Raw CSV bytes the archive listings may keep for the "
+                                     "conversion (an archive that fits is decompressed once, not twice).",
+                                     cli=False)
     dataset: str = option("argoverse1", "av1: Argoverse 1 CSVs + --maps; av2: Argoverse 2 roots "
                           "(<split>/<scenario_id>/ folders, maps inside).", choices=DATASETS)
 
@@ -314,9 +320,10 @@ def _listing_path(out: Path, split: str) -> Path:
     return out / STATE_DIR / f"listing-{split}.json"
 
 
-def _listing(out: Path, split: str, source: Any) -> tuple[list[int], dict[str, Any]]:
+def _listing(out: Path, split: str, source: Any, keep_bytes: int = 0) -> tuple[list[int], dict[str, Any]]:
     """The split's seq ids. Listing an archive is a full decompression pass, so a resumed run reuses
-    the listing saved by the first one while the archive has the same path, size and mtime."""
+    the listing saved by the first one while the archive has the same path, size and mtime, and a
+    fresh listing keeps the members' data when it fits in ``keep_bytes`` (``source.kept_bytes``)."""
     location = Path(source.location)
     if not location.is_file():  # a folder: listing it is a directory scan
         return list(source.seq_ids()), {}
@@ -330,7 +337,7 @@ def _listing(out: Path, split: str, source: Any) -> tuple[list[int], dict[str, A
             cached = None
         if isinstance(cached, dict) and cached.get("key") == key:
             return list(cached["seq_ids"]), {}
-    ids = list(source.seq_ids())
+    ids = list(source.seq_ids(keep_bytes=keep_bytes))
     return ids, {"key": key, "seq_ids": sorted(ids)}
 
 
@@ -384,6 +391,7 @@ class _Runner:
         self.limit = workers + 1
         self.warm: list[float] = []  # when each worker finished its warm-up (perf_counter)
         self.workers = workers
+        self.deferred: list[ShardTask] | None = None  # tasks held by defer(), submitted by release()
         self._starting: threading.Thread | None = None
         self._start_error: BaseException | None = None
         if workers > 1:
@@ -428,7 +436,23 @@ class _Runner:
         self.parts: dict[tuple[str, int], list[Any]] = {}  # shard -> its pieces' results (None: not back)
         self.piece_of: dict[Future, tuple[ShardTask, int]] = {}
 
+    def defer(self) -> None:
+        """Hold the tasks submitted from now on until :meth:`release` (only when their files are
+        already in memory: holding them costs nothing then)."""
+        self.deferred = []
+
+    def release(self) -> None:
+        """Submit the held tasks, the largest first (longest-processing-time order): the last tasks
+        to finish are then the small ones, and the workers finish together. The files of the tasks,
+        and so the shards, do not depend on the order."""
+        held, self.deferred = self.deferred, None
+        for task in sorted(held or [], key=lambda t: len(t.files), reverse=True):
+            self.submit(task)
+
     def submit(self, task: ShardTask) -> None:
+        if self.deferred is not None:
+            self.deferred.append(task)
+            return
         self._ready()
         if self.pool is None:
             self.on_done(convert_shard(task, self.out, self.options, self.hdmap))
@@ -612,8 +636,10 @@ def convert(
     try:
         seq_ids = {}
         listings: dict[str, dict[str, Any]] = {}
+        keep_bytes = options.listing_keep_bytes
         for split, source in by_split.items():
-            ids, listings[split] = _listing(out, split, source)
+            ids, listings[split] = _listing(out, split, source, keep_bytes)
+            keep_bytes -= getattr(source, "kept_bytes", 0)
             if len(set(ids)) != len(ids):
                 raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
             seq_ids[split] = ids
@@ -655,11 +681,14 @@ def convert(
             bar.update(record["num_scenes"] + len(record["errors"]))
 
         runner.bind(out, options, on_done, pieces_per_shard(len(todo), workers, shard_size))
+        if workers > 1 and all(getattr(by_split[s], "holds_files", False) for s in options.splits):
+            runner.defer()  # every split's files came with its listing: order the tasks freely
         try:
             for split in options.splits:
                 split_tasks = [t for t in todo if t.split == split]
                 if split_tasks:
                     _stream_split(by_split[split], split_tasks, runner, buffer_bytes)
+            runner.release()
             runner.finish()
         finally:
             bar.close()

@@ -176,13 +176,75 @@ def _neighbors(values: np.ndarray, lane_ids: np.ndarray, key: str) -> np.ndarray
     return out
 
 
-def _collect(path: Path) -> _Collector:
+@dataclass
+class RawColumns:
+    """A vector map's attribute strings, in file order, before any conversion or check: what the
+    expat pass (:class:`_Collector`) or the fast path (:mod:`admbench.maps.argoverse1_plain`) hands
+    to :func:`_assemble`. ``*_problem`` is the first layout defect the expat pass saw in that kind
+    of element (None: none), raised by :func:`_assemble` at the point where it checks that kind,
+    so both paths report the same first error."""
+
+    node_ids: list[str]
+    node_xs: list[str]
+    node_ys: list[str]
+    lane_ids: list[str]
+    way_nodes_before: list[int]  # nodes defined before each way
+    nd_start: list[int]  # [W+1] offsets into nd_refs
+    nd_refs: list[str]
+    tag_start: list[int]  # [W+1] offsets into tag_keys / tag_vals
+    tag_keys: list[str]
+    tag_vals: list[str]
+    node_problem: str | None = None
+    lane_problem: str | None = None
+    nd_problem: int | None = None  # index of the first <nd> whose first attribute is not ref
+    tag_problem: int | None = None  # index of the first <tag> without k then v
+
+
+def _columns(col: _Collector) -> RawColumns:
+    """The expat collector's attribute lists as columns, noting (not raising) layout defects."""
+    nodes = col.nodes
+    node_problem = None
+    if all(len(a) >= 6 and a[0] == "id" and a[2] == "x" and a[4] == "y" for a in nodes):
+        ids_s, xs_s, ys_s = [a[1] for a in nodes], [a[3] for a in nodes], [a[5] for a in nodes]
+    else:  # attributes in another order: look them up by name
+        ids_s, xs_s, ys_s = [], [], []
+        for a in nodes:
+            vals = [_attr(a, k) for k in ("id", "x", "y")]
+            if None in vals:
+                node_problem = f"node {_attr(a, 'id')!r} lacks attribute(s) id, x or y"
+                break
+            ids_s.append(vals[0])
+            xs_s.append(vals[1])
+            ys_s.append(vals[2])
+    lane_s = [_attr(a, "lane_id") for a in col.ways]
+    lane_problem = None
+    if None in lane_s:
+        lane_problem = f"way number {lane_s.index(None) + 1} has no lane_id attribute"
+    nd_bad = next((i for i, a in enumerate(col.nds) if not a or a[0] != "ref"), None)
+    tag_bad = next((i for i, a in enumerate(col.tags) if len(a) < 4 or a[0] != "k" or a[2] != "v"), None)
+    return RawColumns(
+        node_ids=ids_s, node_xs=xs_s, node_ys=ys_s,
+        lane_ids=lane_s,  # type: ignore[arg-type]
+        way_nodes_before=col.way_nodes_before,
+        nd_start=col.way_nd_start + [len(col.nds)],
+        nd_refs=[a[1] for a in col.nds] if nd_bad is None else [],
+        tag_start=col.way_tag_start + [len(col.tags)],
+        tag_keys=[a[1] for a in col.tags] if tag_bad is None else [],
+        tag_vals=[a[3] for a in col.tags] if tag_bad is None else [],
+        node_problem=node_problem, lane_problem=lane_problem, nd_problem=nd_bad, tag_problem=tag_bad,
+    )
+
+
+def _read(path: Path) -> bytes:
     try:
-        data = path.read_bytes()
+        return path.read_bytes()
     except FileNotFoundError:
         raise AdmbenchError("vector map file not found", path) from None
     except OSError as exc:
         raise AdmbenchError(f"cannot read vector map: {exc.strerror}", path) from None
+
+
+def _collect(path: Path, data: bytes) -> RawColumns:
     parser = xml.parsers.expat.ParserCreate()
     parser.ordered_attributes = True
     col = _Collector(parser)
@@ -195,36 +257,36 @@ def _collect(path: Path) -> _Collector:
                             f"at line {exc.lineno}, column {exc.offset}", path) from None
     except _XmlProblem as exc:
         raise AdmbenchError(f"invalid vector map: {exc}", path) from None
-    return col
+    return _columns(col)
 
 
 def read_vector_map(path: str | Path) -> XmlLanes:
-    """Parse and validate one vector-map XML file; any problem raises AdmbenchError naming the file."""
+    """Parse and validate one vector-map XML file; any problem raises AdmbenchError naming the file.
+
+    A file laid out as the official ones are takes the fast path (:mod:`admbench.maps.argoverse1_plain`:
+    no Python call per element); any other file, or any defect, takes the expat pass, which accepts
+    the same files, gives the same arrays and names each defect."""
+    from admbench.maps.argoverse1_plain import plain_columns
+
     path = Path(path)
-    col = _collect(path)
+    data = _read(path)
+    raw = plain_columns(data)  # identical columns to the expat pass's wherever it answers
+    if raw is None:
+        raw = _collect(path, data)
     try:
-        return _assemble(col)
+        return _assemble(raw)
     except _XmlProblem as exc:
         raise AdmbenchError(f"invalid vector map: {exc}", path) from None
 
 
-def _assemble(col: _Collector) -> XmlLanes:
-    if not col.ways:
+def _assemble(col: RawColumns) -> XmlLanes:
+    if not col.lane_ids:
         raise _XmlProblem("the map has no <way> (lane) elements")
 
     # ---- nodes -------------------------------------------------------------------------------
-    nodes = col.nodes
-    if all(len(a) >= 6 and a[0] == "id" and a[2] == "x" and a[4] == "y" for a in nodes):
-        ids_s, xs_s, ys_s = [a[1] for a in nodes], [a[3] for a in nodes], [a[5] for a in nodes]
-    else:  # attributes in another order: look them up by name
-        ids_s, xs_s, ys_s = [], [], []
-        for a in nodes:
-            vals = [_attr(a, k) for k in ("id", "x", "y")]
-            if None in vals:
-                raise _XmlProblem(f"node {_attr(a, 'id')!r} lacks attribute(s) id, x or y")
-            ids_s.append(vals[0])
-            xs_s.append(vals[1])
-            ys_s.append(vals[2])
+    if col.node_problem is not None:
+        raise _XmlProblem(col.node_problem)
+    ids_s, xs_s, ys_s = col.node_ids, col.node_xs, col.node_ys
     node_ids = _to_int64(ids_s, "node id")
     node_xy = np.stack([_to_float64(xs_s, "node x"), _to_float64(ys_s, "node y")], axis=1)
     order = np.argsort(node_ids, kind="stable")
@@ -234,10 +296,9 @@ def _assemble(col: _Collector) -> XmlLanes:
         raise _XmlProblem(f"node id {sorted_ids[dup[0]]} is defined twice")
 
     # ---- ways: lane ids ----------------------------------------------------------------------
-    lane_s = [_attr(a, "lane_id") for a in col.ways]
-    if None in lane_s:
-        raise _XmlProblem(f"way number {lane_s.index(None) + 1} has no lane_id attribute")
-    lane_ids = _to_int64(lane_s, "lane_id")  # type: ignore[arg-type]
+    if col.lane_problem is not None:
+        raise _XmlProblem(col.lane_problem)
+    lane_ids = _to_int64(col.lane_ids, "lane_id")
     if (lane_ids < 0).any():
         raise _XmlProblem(f"lane_id {lane_ids[lane_ids < 0][0]} is negative")
     srt = np.sort(lane_ids)
@@ -247,16 +308,15 @@ def _assemble(col: _Collector) -> XmlLanes:
     num_ways = len(lane_ids)
 
     # ---- ways: centerline node refs ----------------------------------------------------------
-    nd_start = np.asarray(col.way_nd_start + [len(col.nds)], dtype=np.int64)
+    nd_start = np.asarray(col.nd_start, dtype=np.int64)
     nd_count = np.diff(nd_start)
     short = np.flatnonzero(nd_count < 2)
     if len(short):
         raise _XmlProblem(f"lane {lane_ids[short[0]]} has {nd_count[short[0]]} <nd> (needs at least 2)")
-    bad = [i for i, a in enumerate(col.nds) if not a or a[0] != "ref"]
-    if bad:
-        way = int(np.searchsorted(nd_start, bad[0], side="right") - 1)
+    if col.nd_problem is not None:
+        way = int(np.searchsorted(nd_start, col.nd_problem, side="right") - 1)
         raise _XmlProblem(f"lane {lane_ids[way]}: an <nd> whose first attribute is not 'ref'")
-    refs = _to_int64([a[1] for a in col.nds], "nd ref")
+    refs = _to_int64(col.nd_refs, "nd ref")
     nd_way = np.repeat(np.arange(num_ways), nd_count)
     pos = np.minimum(np.searchsorted(sorted_ids, refs), len(sorted_ids) - 1) if len(sorted_ids) else None
     if pos is None:
@@ -272,13 +332,12 @@ def _assemble(col: _Collector) -> XmlLanes:
     points = node_xy[node_index]
 
     # ---- ways: tags ----------------------------------------------------------------------------
-    bad = [i for i, a in enumerate(col.tags) if len(a) < 4 or a[0] != "k" or a[2] != "v"]
-    tag_start = np.asarray(col.way_tag_start + [len(col.tags)], dtype=np.int64)
-    if bad:
-        way = int(np.searchsorted(tag_start, bad[0], side="right") - 1)
+    tag_start = np.asarray(col.tag_start, dtype=np.int64)
+    if col.tag_problem is not None:
+        way = int(np.searchsorted(tag_start, col.tag_problem, side="right") - 1)
         raise _XmlProblem(f"lane {lane_ids[way]}: a <tag> without attributes k then v")
-    keys = np.array([a[1] for a in col.tags], dtype=str)
-    vals = np.array([a[3] for a in col.tags], dtype=str)
+    keys = np.array(col.tag_keys, dtype=str)
+    vals = np.array(col.tag_vals, dtype=str)
     tag_way = np.repeat(np.arange(num_ways), np.diff(tag_start))
 
     unique: dict[str, np.ndarray] = {}
