@@ -445,9 +445,10 @@ class _Runner:
         """Submit the held tasks, the largest first (longest-processing-time order): the last tasks
         to finish are then the small ones, and the workers finish together. The files of the tasks,
         and so the shards, do not depend on the order."""
-        held, self.deferred = self.deferred, None
-        for task in sorted(held or [], key=lambda t: len(t.files), reverse=True):
-            self.submit(task)
+        held, self.deferred = self.deferred or [], None
+        held.sort(key=lambda t: len(t.files), reverse=True)  # stable: equal sizes keep their order
+        while held:  # popped as submitted: a task's files leave the parent once its worker has them
+            self.submit(held.pop(0))
 
     def submit(self, task: ShardTask) -> None:
         if self.deferred is not None:
@@ -682,7 +683,7 @@ def convert(
 
         runner.bind(out, options, on_done, pieces_per_shard(len(todo), workers, shard_size))
         if workers > 1 and all(getattr(by_split[s], "holds_files", False) for s in options.splits):
-            runner.defer()  # every split's files came with its listing: order the tasks freely
+            runner.defer()  # every split's files are in memory or are references: order the tasks freely
         try:
             for split in options.splits:
                 split_tasks = [t for t in todo if t.split == split]

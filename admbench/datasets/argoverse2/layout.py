@@ -77,6 +77,10 @@ class Av2SplitSource:
     """One split of an AV2 root, ``<root>/<split>/<scenario_id>/``, in the converter's source API
     (``split``, ``location``, ``seq_ids()``, ``iter_files(wanted)``)."""
 
+    # what iter_files yields is a folder reference, read by a worker: the converter may hold every
+    # task before submitting any (to order them largest first) without reading a byte
+    holds_files = True
+
     def __init__(self, root: str | Path, split: str) -> None:
         self.split = split
         self.location = Path(root) / split
