@@ -405,6 +405,53 @@ def test_fast_path_reads_the_real_maps_as_expat_does(real_maps: Path, city: str)
     assert plain is not None and plain == expat
 
 
+_VALUES = st.sampled_from(["0", "1", "2", "3", "-1", "1.5", "2e1", "abc", "", " 7", "None", "True", "NONE"])
+_NODE = st.one_of(st.builds('<node id="{}" x="{}" y="{}" />'.format, _VALUES, _VALUES, _VALUES),
+                  st.builds('<node id="{}" x="{}" y="{}"/>'.format, _VALUES, _VALUES, _VALUES))
+_CHILD = st.one_of(
+    st.builds('<tag k="{}" v="{}" />'.format, st.sampled_from(["turn_direction", "is_intersection",
+                                                               "has_traffic_control", "l_neighbor_id",
+                                                               "r_neighbor_id", "successor", "x"]), _VALUES),
+    st.builds('<nd ref="{}" />'.format, _VALUES))
+_WAY = st.builds(lambda lane, children: [f'<way lane_id="{lane}">', *children, "</way>"], _VALUES,
+                 st.lists(_CHILD, max_size=5))
+_ODD = st.sampled_from(["<!-- c -->", "<![CDATA[<nd ref='1' />]]>", "&amp;", "&#49;", "<?pi x?>", "<relation />",
+                        '<node id="9" x="1" y="1"></node>', '<tag v="a" k="b" />', '<node id="9" y="1" x="1" />',
+                        '<nd ref="1" extra="2" />', "hello", ">", "]]>", "<way>", '<way lane_id="5" a="b">',
+                        '<node id="1\t" x="1" y="1" />', "</way>", "</node>", "<", "\x01",
+                        '<nd ref="1" />', '<tag k="a" v="b" />', '<way lane_id="1">'])
+
+
+@st.composite
+def _vector_map_tokens(draw) -> list[str]:
+    """Mostly the official layout (nodes, and ways of tags and refs), sometimes with odd tokens
+    inserted anywhere: the ones either path must treat specially."""
+    tokens = [t for block in draw(st.lists(st.one_of(_NODE.map(lambda n: [n]), _WAY), max_size=8)) for t in block]
+    for _ in range(draw(st.integers(0, 2))):
+        tokens.insert(draw(st.integers(0, len(tokens))), draw(_ODD))
+    return tokens
+
+
+@settings(max_examples=500, deadline=None)
+@given(tokens=_vector_map_tokens(), sep=st.sampled_from(["\n", "", " "]))
+def test_fast_path_never_disagrees_with_the_expat_pass(tokens: list[str], sep: str) -> None:
+    """On any document, the fast path either declines or gives the expat pass's columns; where the
+    expat pass refuses the document (malformed XML, an element out of place), it declines."""
+    import dataclasses
+
+    from admbench.maps import argoverse1_xml
+    from admbench.maps.argoverse1_plain import plain_columns
+
+    data = ("<ArgoverseVectorMap>" + sep + sep.join(tokens) + sep + "</ArgoverseVectorMap>\n").encode()
+    plain = plain_columns(data)
+    try:
+        expat = argoverse1_xml._collect(Path("m.xml"), data)
+    except AdmbenchError:
+        assert plain is None
+        return
+    assert plain is None or dataclasses.asdict(plain) == dataclasses.asdict(expat)
+
+
 FAST_PATH_DECLINES = {
     "attribute order": _sub('<node id="1" x="5.0" y="0.0" />', '<node x="5.0" id="1" y="0.0" />'),
     "extra attribute": _sub('<node id="1" x="5.0" y="0.0" />', '<node id="1" x="5.0" y="0.0" height="2" />'),
