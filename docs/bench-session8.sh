@@ -42,4 +42,14 @@ for city in ('MIA_10316', 'PIT_10314'):
     P.plain_columns = fast
     print(city, 'best of 7: columns expat %.3f fast %.3f s; read_vector_map expat %.3f fast %.3f s' % (cols_expat, cols_fast, read_expat, read_fast))
 "
+log tree-peak  # the process tree's peak RSS around the command, default shard size
+for viz in --no-mcap-viz --mcap-viz; do for tree in "$HERE" "$BEFORE"; do rm -rf /tmp/bench-o; (cd "$tree" && $PY -c "
+import subprocess, sys, time
+from admbench.bench.convert import TreeRSS
+cmd = [sys.executable, '-m', 'admbench', 'convert', '--root', '$A/forecasting_train_mini.tar.gz',
+       '$A/forecasting_val_mini.tar.gz', '$A/forecasting_test_mini.tar.gz', '--maps', '$A/map_files',
+       '--out', '/tmp/bench-o', '--workers', '2', '$viz']
+with TreeRSS(0.05) as m:
+    t = time.perf_counter(); subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+print('$(basename "$tree") $viz wall %.2f s, process tree peak %.0f MB' % (time.perf_counter() - t, m.peak / 1e6))"); done; done
 log done
