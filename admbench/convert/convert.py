@@ -72,8 +72,8 @@ from admbench.shards.manifest import (
 SPLIT_ORDER = SPLITS
 FORMATS = ("parquet", "mcap")
 BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
-# Raw CSV bytes the archive listings may keep so that the conversion does not decompress those
-# archives a second time (the three mini archives: 274 MB; a full split is larger and keeps nothing)
+# Decompressed archive bytes the listings may hold so that the conversion does not decompress those
+# archives a second time (the three mini archives: 274 MB; a full split is larger and holds nothing)
 LISTING_KEEP_BYTES = 384 << 20
 DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
 
@@ -110,8 +110,8 @@ class ConvertOptions:
                                cli=False)
     progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
-    listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Raw CSV bytes the archive listings may keep for the "
-                                     "conversion (an archive that fits is decompressed once, not twice).",
+    listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Decompressed archive bytes the listings may hold for "
+                                     "the conversion (an archive that fits is decompressed once, not twice).",
                                      cli=False)
     dataset: str = option("argoverse1", "av1: Argoverse 1 CSVs + --maps; av2: Argoverse 2 roots "
                           "(<split>/<scenario_id>/ folders, maps inside).", choices=DATASETS)
@@ -323,7 +323,7 @@ def _listing_path(out: Path, split: str) -> Path:
 def _listing(out: Path, split: str, source: Any, keep_bytes: int = 0) -> tuple[list[int], dict[str, Any]]:
     """The split's seq ids. Listing an archive is a full decompression pass, so a resumed run reuses
     the listing saved by the first one while the archive has the same path, size and mtime, and a
-    fresh listing keeps the members' data when it fits in ``keep_bytes`` (``source.kept_bytes``)."""
+    fresh listing holds the decompressed archive when it fits in ``keep_bytes`` (``source.kept_bytes``)."""
     location = Path(source.location)
     if not location.is_file():  # a folder: listing it is a directory scan
         return list(source.seq_ids()), {}

@@ -2,8 +2,9 @@
 element.
 
 The expat pass of :mod:`admbench.maps.argoverse1_xml` calls back into Python for each of the
-~470,000 elements of the two cities' maps (1.2 s of the 1.6 s a map load takes on a 2-core VM,
-and the converter's parent loads the maps while it lists the archives, under the same GIL). The
+~470,000 elements of the two cities' maps (most of the 1.26-1.33 s that loading both cities took
+on the 2-core AMD EPYC VM, docs/hdmap.md; the converter's parent loads the maps while it lists
+the archives, under the same GIL). The
 official files are written one way: ``<node id="…" x="…" y="…" />`` elements, then or between
 them ``<way lane_id="…">`` holding ``<tag k="…" v="…" />`` and ``<nd ref="…" />`` children, under
 one root element. Here:

@@ -283,9 +283,10 @@ class ArchiveSource(SplitSource):
     def _read_whole(self, budget: int) -> _Held | None:
         """The whole archive decompressed in memory with its members located, if it fits in
         ``budget`` bytes and reads cleanly; None otherwise (the caller then streams it, and the
-        stream names any defect). One zlib call for the whole file (it releases the GIL, and a
-        converter's parent loads the HD map meanwhile) and tar headers read from memory: ~0.6 s
-        for the 46 MB train mini archive, against ~1 s for the stream through ``GzipFile``."""
+        stream names any defect). The inflation runs in zlib calls of a megabyte of input each,
+        which release the GIL (a converter's parent parses the HD map meanwhile), where the stream
+        through ``GzipFile`` and ``tarfile`` makes tens of thousands of small ones for the 46 MB train mini
+        archive; the tar headers are then read from memory."""
         try:
             if self.location.stat().st_size > budget:
                 return None
