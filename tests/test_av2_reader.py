@@ -124,7 +124,36 @@ def _defects():
         cat = pc.if_else(pc.equal(t.column("track_id"), "AV"), 7, t.column("object_category"))
         return _replace(t, "object_category", cat), "object_category 7 outside 0..3"
 
-    return [drop, extra, wrong_type, null, no_focal, short_focal, wrong_id, unknown_type, duplicate, nan, bad_category]
+    def two_cities(t):  # a constant column read as a dictionary of two values
+        city = pc.if_else(pc.equal(t.column("track_id"), "AV"), "miami", t.column("city"))
+        return _replace(t, "city", city), "column city is not constant"
+
+    def no_city(t):  # a column the reader asks for as a dictionary is missing
+        return t.drop_columns(["city"]), "missing column(s) city"
+
+    return [drop, extra, wrong_type, null, no_focal, short_focal, wrong_id, unknown_type, duplicate, nan, bad_category,
+            two_cities, no_city]
+
+
+def test_dictionary_columns_read_as_strings(tmp_path: Path) -> None:
+    """String columns stored as dictionaries (pandas categoricals), the per-scenario constants among
+    them, one with a dictionary value no row uses: read as the plain file is."""
+    table, sid = _real_table()
+    plain = read_av2_scenario(_write(tmp_path, table, sid), split="train")
+    coded = table
+    for col in ("city", "object_type", "focal_track_id"):
+        coded = _replace(coded, col, pc.dictionary_encode(table.column(col)))
+    city = coded.column("city").chunk(0)
+    unused = pa.DictionaryArray.from_arrays(pc.add(city.indices, 1), pa.array(["miami"] + city.dictionary.to_pylist()))
+    coded = _replace(coded, "city", unused)
+    (tmp_path / "coded").mkdir()
+    path = _write(tmp_path / "coded", coded, sid)
+    assert pa.types.is_dictionary(pq.read_schema(path).field("object_type").type)
+    ours = read_av2_scenario(path, split="train")
+    for field in ("scenario_id", "city", "track_ids", "focal_index", "num_observed"):
+        assert getattr(ours, field) == getattr(plain, field), field
+    for field in ("object_types", "categories", "positions", "valid"):
+        np.testing.assert_array_equal(getattr(ours, field), getattr(plain, field))
 
 
 @pytest.mark.parametrize("defect", _defects(), ids=lambda f: f.__name__)

@@ -24,6 +24,7 @@ give the same arrays (tests/test_av2_map.py compares both readers) and name each
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import chain
 
 import msgspec
@@ -110,12 +111,19 @@ def _id_lists(lists: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
     return ptr, flat
 
 
+@lru_cache(maxsize=1024)
+def _plain_span(points: int) -> bytes:
+    """The text of a plain polyline span of ``points`` points with its numbers deleted (a map has
+    a few thousand spans of a few dozen distinct lengths: built once per length)."""
+    return b"[" + b", ".join([_POINT] * points) + b"]"
+
+
 def _polylines(spans: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
     """Point counts [S] and float64 points [P, 3] of polyline spans in the plain format (see the
     module docstring)."""
     counts = [s.count(b"{") for s in spans]
     joined = b",".join(spans)
-    expected = b",".join(b"[" + b", ".join([_POINT] * k) + b"]" for k in counts)
+    expected = b",".join(map(_plain_span, counts))
     if min(counts, default=2) < 2 or joined.translate(None, _NUMBER_CHARS) != expected:
         raise _NotPlain
     values = _NUMBERS.decode(b"[" + joined.translate(_TO_BLANK) + b"]")

@@ -20,7 +20,9 @@ from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
 from admbench.shards.arrow_schema import FLOAT_COLUMNS, check_schema, scenes_to_table, table_to_scenes
 
-ZSTD_LEVEL = 3
+# zstd level 1: on the synthetic AV2 city it wrote 256 scenes in 0.30-0.33 ms a scene against level 3's
+# 0.40, for files 0.7 % larger (27.0 against 26.8 kB a scene; docs/shards-parquet.md)
+ZSTD_LEVEL = 1
 
 
 def _leaf_paths(schema: pa.Schema, names: Iterable[str]) -> list[str]:

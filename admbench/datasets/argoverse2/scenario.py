@@ -63,6 +63,10 @@ CITIES = ("austin", "dearborn", "miami", "palo-alto", "pittsburgh", "washington-
 AV_TRACK_ID = "AV"  # the ego vehicle's track id in every AV2 scenario
 FOCAL = TRACK_CATEGORIES.index("focal")
 SPLITS = ("train", "val", "test", "sample")
+# per-scenario string constants, read as Arrow dictionaries: a column whose dictionary holds one
+# value is constant without a look at its rows, and the read skips building a string per row
+# (read and constant checks ~0.2 ms a file cheaper, docs/convert.md)
+_READ_AS_DICTIONARY = ("scenario_id", "focal_track_id", "city")
 # per-scenario constants: every row must agree with the first
 _CONSTANT = ("scenario_id", "start_timestamp", "end_timestamp", "num_timestamps", "focal_track_id", "city",
              "map_id", "slice_id")
@@ -118,8 +122,15 @@ def read_av2_scenario(path: str | Path, *, split: str = "train") -> Av2Scenario:
         raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})", name)
     file_id = scenario_id_from_name(path)
     try:
-        with pq.ParquetFile(path) as pf:  # cheaper than read_table's dataset machinery for one small file
-            table = pf.read(use_threads=False)  # one small file: a thread pool costs more than it saves
+        # the file's bytes in one read, parsed from memory: cheaper than pyarrow's own file handle
+        # for these ~60 KB files (0.56-0.60 against 0.71-0.76 ms a file, docs/convert.md); no
+        # dataset machinery, and no thread pool (one small file: it costs more than it saves)
+        source = pa.BufferReader(Path(path).read_bytes())
+        try:
+            parquet = pq.ParquetFile(source, read_dictionary=_READ_AS_DICTIONARY)
+        except KeyError:  # one of them is missing: the schema check of the plain read names it
+            parquet = pq.ParquetFile(source)
+        table = parquet.read(use_threads=False)
     except FileNotFoundError:
         raise AdmbenchError("scenario file not found", name) from None
     except (OSError, pa.ArrowException) as exc:
@@ -176,17 +187,20 @@ class _Checker:
             if col not in names:
                 continue
             got = schema.field(col).type
+            if pa.types.is_dictionary(got) and want == pa.string():  # read so, or pandas categoricals
+                got = got.value_type
             ok = got == want or (want == pa.string() and got == pa.large_string())
             if not ok:
                 self.fail(f"column {col} has type {got}, expected {want}")
 
-    def column(self, col: str) -> pa.Array:
+    def column(self, col: str, decode: bool = True) -> pa.Array:
+        """The null-free column; a dictionary one decoded to its values unless ``decode`` is False."""
         chunks = self.table.column(col)
         arr = chunks.chunk(0) if chunks.num_chunks == 1 else chunks.combine_chunks()
         if arr.null_count:
             row = int(np.flatnonzero(arr.is_null().to_numpy(zero_copy_only=False))[0])
             self.fail(f"row {row}: column {col} is null")
-        return arr
+        return arr.dictionary_decode() if decode and pa.types.is_dictionary(arr.type) else arr
 
     def numbers(self, col: str) -> np.ndarray:
         values = self.column(col).to_numpy(zero_copy_only=False)
@@ -197,7 +211,11 @@ class _Checker:
 
     def constant(self, col: str) -> object:
         """The one value a per-scenario column holds (every row must agree)."""
-        arr = self.column(col)
+        arr = self.column(col, decode=False)
+        if pa.types.is_dictionary(arr.type):
+            if len(arr.dictionary) == 1:  # every (non-null) row holds that one value
+                return arr.dictionary[0].as_py()
+            arr = arr.dictionary_decode()
         first = arr[0]
         if _all_equal(arr):
             return first.as_py()
