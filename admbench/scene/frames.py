@@ -166,13 +166,19 @@ def lane_actor_pairs(
     lane_positions: np.ndarray, actor_positions: np.ndarray, actors: np.ndarray, radius: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """HiVT's (segment, actor) pairs: every segment x every listed actor (lane major, actors in the
-    given order), kept where ``torch.norm`` of ``start - actor position`` is strictly < radius."""
-    diff = lane_positions[:, None, :] - actor_positions[None, :, :]  # [L, K, 2] float32
-    flat = torch.from_numpy(np.ascontiguousarray(diff, dtype=_F32).reshape(-1, 2))
-    keep = (torch.norm(flat, p=2, dim=-1) < radius).numpy().reshape(diff.shape[:2])
-    lane_idx, k = np.nonzero(keep)
-    index = np.stack([lane_idx.astype(np.int64), actors[k].astype(np.int64)])
-    return index, diff[lane_idx, k]
+    given order), kept where ``torch.norm`` of ``start - actor position`` is strictly < radius.
+
+    The [L * K, 2] differences are taken in torch (its broadcast kernel, not numpy's loop over a
+    last axis of 2) and the kept rows gathered by their flat index: the same float32 subtractions
+    and the same ``torch.norm`` call, in half the time on real Argoverse 1 scenes (~1,000 segments
+    x ~18 actors: 0.38 against 0.67 ms, docs/convert.md)."""
+    lanes = torch.from_numpy(np.ascontiguousarray(lane_positions, dtype=_F32))
+    here = torch.from_numpy(np.ascontiguousarray(actor_positions, dtype=_F32))
+    diff = (lanes[:, None, :] - here[None, :, :]).reshape(-1, 2)  # [L * K, 2], lane major
+    kept = torch.nonzero(torch.norm(diff, p=2, dim=-1) < radius, as_tuple=True)[0]
+    lane_idx, k = np.divmod(kept.numpy(), max(here.shape[0], 1))
+    index = np.stack([lane_idx, actors[k].astype(np.int64)])
+    return index, diff.index_select(0, kept).numpy()
 
 
 def local_frames(positions: np.ndarray, padding_mask: np.ndarray,
