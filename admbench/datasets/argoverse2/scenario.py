@@ -186,12 +186,12 @@ class _Checker:
         for col, want in {**COLUMNS, **OPTIONAL_COLUMNS}.items():
             if col not in names:
                 continue
-            got = schema.field(col).type
+            stored = got = schema.field(col).type
             if pa.types.is_dictionary(got) and want == pa.string():  # read so, or pandas categoricals
                 got = got.value_type
             ok = got == want or (want == pa.string() and got == pa.large_string())
             if not ok:
-                self.fail(f"column {col} has type {got}, expected {want}")
+                self.fail(f"column {col} has type {stored}, expected {want}")
 
     def column(self, col: str, decode: bool = True) -> pa.Array:
         """The null-free column; a dictionary one decoded to its values unless ``decode`` is False."""
