@@ -4,17 +4,7 @@
 # AV2: `admbench synth --format av2 --scenes 2000` (the default city); A: the folder of the three
 # real mini archives and map_files. Each run starts in its own checkout (cd): a worker forked by
 # the fork server puts the working directory first on sys.path.
-set -u
-BEFORE=${BEFORE:?}; AV2=${AV2:?}
-A=${A:-../shared/data/argoverse1}; A=$(cd "$A" && pwd); HERE=$PWD; PY=${PY:-python}
-log() { echo "== $(date -u +%H:%M:%S) load $(cut -d' ' -f1-3 /proc/loadavg) $*"; }
-AV1=(--root "$A"/forecasting_train_mini.tar.gz "$A"/forecasting_val_mini.tar.gz "$A"/forecasting_test_mini.tar.gz --maps "$A"/map_files)
-e2e() { # tree label args...
-  local tree=$1 label=$2; shift 2; rm -rf /tmp/bench-o; log "$label $(basename "$tree")"
-  (cd "$tree" && /usr/bin/time -f "wall %e s user %U s sys %S s parent max RSS %M kB" \
-     $PY -m admbench convert "$@" --out /tmp/bench-o --workers 2 2>&1 >/dev/null | tail -1)
-  echo "   parquet bytes $(find /tmp/bench-o -name '*.parquet' -printf '%s\n' | awk '{s+=$1} END {print s}')"
-}
+. "$(dirname "$0")/bench-common.sh"
 for r in 1 2; do for tree in "$HERE" "$BEFORE"; do
   log "bench-convert-av2 round $r $(basename "$tree")"
   (cd "$tree" && $PY -m admbench bench convert --dataset av2 --root "$AV2" --workers 2 | sed -n 3,12p)
