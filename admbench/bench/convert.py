@@ -213,15 +213,7 @@ def _stage_pass(files: list[tuple[str, Any]], dataset: str, hdmap: Any) -> dict[
     from admbench.shards.mcap import write_mcap_shard
     from admbench.shards.parquet import write_parquet_shard
 
-    if dataset == "argoverse2":
-        out, raws = _read_av2_stages(files)
-    else:
-        from admbench.datasets.argoverse1.csv_reader import read_scenario
-
-        t = time.perf_counter()
-        raws = [(split, read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id), hdmap)
-                for split, f in files]
-        out = {"parse_ms": (time.perf_counter() - t) / len(files) * 1e3}
+    out, raws = _read_stages(files, dataset, hdmap)
     t = time.perf_counter()
     scenes = [build_scene(raw, city_map, split) for split, raw, city_map in raws]
     out["frames_ms"] = (time.perf_counter() - t) / len(files) * 1e3
@@ -241,20 +233,25 @@ def _stage_pass(files: list[tuple[str, Any]], dataset: str, hdmap: Any) -> dict[
     return out
 
 
-def _read_av2_stages(files: list[tuple[str, Any]]) -> tuple[dict[str, float], list[tuple[str, Any, Any]]]:
-    """The two reads of each AV2 scenario folder, timed apart: (ms per scene, [(split, raw, map)])."""
-    from admbench.datasets.argoverse2.layout import scenario_files
-    from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
-    from admbench.maps.argoverse2_json import read_av2_map
+def _read_stages(files: list[tuple[str, Any]], dataset: str,
+                 hdmap: Any) -> tuple[dict[str, float], list[tuple[str, Any, Any]]]:
+    """The converter's own read stages (:func:`~admbench.convert.convert.scene_stages` up to the
+    framing), each timed over all files: (ms per scene, [(split, raw scene, its map)]).
+    ``parse_ms`` is the CSV parse (AV1) or the scenario Parquet (AV2), ``map_ms`` the map archive."""
+    from admbench.convert.convert import scene_stages
+    from admbench.scene.contract import RADIUS
 
-    paths = [(split, scenario_files(f.name, split)) for split, f in files]
-    t = time.perf_counter()
-    raws = [to_raw_scene(read_av2_scenario(p.scenario, split=split)) for split, p in paths]
-    out = {"parse_ms": (time.perf_counter() - t) / len(files) * 1e3}
-    t = time.perf_counter()
-    maps = [read_av2_map(p.map, scenario_id=p.scenario_id) for _, p in paths]
-    out["map_ms"] = (time.perf_counter() - t) / len(files) * 1e3
-    return out, [(split, raw, m) for (split, _), raw, m in zip(paths, raws, maps)]
+    stages = {split: scene_stages(split=split, hdmap=hdmap, radius=RADIUS, dataset=dataset)[:-1]
+              for split in {split for split, _ in files}}
+    results: list[Any] = [None] * len(files)
+    out = {}
+    for n, name in enumerate(("parse_ms", "map_ms")[:len(next(iter(stages.values())))]):
+        t = time.perf_counter()
+        results = [stages[split][n](f, r) for (split, f), r in zip(files, results)]
+        out[name] = (time.perf_counter() - t) / len(files) * 1e3
+    if dataset == "argoverse2":
+        return out, [(split, raw, city_map) for (split, _), (raw, city_map) in zip(files, results)]
+    return out, [(split, raw, hdmap) for (split, _), raw in zip(files, results)]
 
 
 def _bytes(manifest: dict[str, Any], fmt: str) -> int:

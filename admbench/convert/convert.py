@@ -200,7 +200,7 @@ def _load_maps() -> None:
     _HDMAP.load_all()
 
 
-def _scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str) -> list[Callable[[Any, Any], Any]]:
+def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str) -> list[Callable[[Any, Any], Any]]:
     """The per-scene path cut into stages, each ``stage(file, previous stage's result)``; the last
     returns the validated Scene. Argoverse 1: parse the CSV bytes, frame. Argoverse 2: read the
     scenario Parquet, read its map archive, frame. A file meets its checks in the same order as in
@@ -242,7 +242,7 @@ def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any
 
     result: Any = None
     f = ScenarioFile(seq_id=seq_id, name=name, data=data)
-    for stage in _scene_stages(split=split, hdmap=hdmap, radius=radius, dataset=dataset):
+    for stage in scene_stages(split=split, hdmap=hdmap, radius=radius, dataset=dataset):
         result = stage(f, result)
     return result
 
@@ -260,14 +260,14 @@ def _reason(exc: Exception) -> str:
 def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -> tuple[list[Any], list[dict]]:
     """The scenes of ``task.files`` (in their order) and the rejected ones' error records.
 
-    The files go through the stages of :func:`_scene_stages` :data:`STAGE_CHUNK` at a time, each
+    The files go through the stages of :func:`scene_stages` :data:`STAGE_CHUNK` at a time, each
     stage over the whole chunk before the next: one library's code (pyarrow, msgspec, the framing's
     numpy and torch) then stays hot in the core's caches, which made an Argoverse 2 scene ~10 %
     cheaper than going file by file (docs/convert.md). The outcome is that of one file at a time:
     scenes and errors in file order, and with ``on_error="fail"`` the first bad file in file order
     is the one named (a chunk's later files are converted in vain before the error is raised)."""
     hdmap = hdmap if hdmap is not None else _HDMAP
-    stages = _scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset)
+    stages = scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset)
     scenes, errors = [], []
     files, task.files = task.files, []
     for start in range(0, len(files), STAGE_CHUNK):
@@ -868,4 +868,4 @@ def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
 
 
 __all__ = ["FORMAT_SUFFIX", "ConvertOptions", "convert", "convert_files", "convert_scene", "convert_shard", "merge",
-           "normalise_splits", "plan_shards"]
+           "normalise_splits", "plan_shards", "scene_stages"]
