@@ -61,10 +61,10 @@ def bench_setup(shards: Path | None, split: str, actors: int, lanes: int, seed: 
 def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: int = 450, repeats: int = 30,
                         warmup: int = 3, slow_repeats: int = 3, samplers: tuple[str, ...] = DEFAULT_SAMPLERS,
                         shards: Path | None = None, split: str = "val", device: str = "cpu",
-                        threads: int | None = None, seed: int = 0) -> dict[str, object]:
+                        threads: int | None = None, seed: int = 0, floor: bool = False) -> dict[str, object]:
     """Time each sampler; returns {"machine", "scene", "results": {name: {median_ms, p90_ms, min_ms,
     steps, repeats}}}. The minimum is printed too: on a shared machine it is the figure least
-    disturbed by other processes."""
+    disturbed by other processes. ``floor``: also :func:`adm_floor` under "floor"."""
     import torch
 
     from admbench.bench.timing_worker import component_split
@@ -97,13 +97,49 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
     split = component_split(model, batch, k, gen, warmup) if any(s.startswith("adm-") for s in samplers) else {}
     import os
 
+    extra = {"floor": adm_floor(model, batch, k, gen, results, split)} if floor else {}
+
     return {"machine": machine_description(), "device": device, "split_ms": split,
             "load_avg_1m": round(os.getloadavg()[0], 2),
             "scene": {"seq_id": int(scene.seq_id), "scenario_id": scene.scenario_id, "dataset": scene.dataset,
                       "actors": scene.num_actors, "lanes": scene.num_lanes,
                       "lane_actor_pairs": int(scene.lane_actor_index.shape[1]),
                       "source": "synthetic" if shards is None else str(scene.source)},
-            "hidden": hidden, "k": k, "results": results}
+            "hidden": hidden, "k": k, "results": results, **extra}
+
+
+def adm_floor(model, batch, k: int, gen, results: dict[str, dict[str, float]],  # noqa: ANN001 - model, Batch, Generator
+              split: dict[str, float]) -> dict[str, object]:
+    """The matrix products of each part of one ADM forecast replayed alone (:mod:`admbench.bench.floor`),
+    and what they bound: ADM-5 can take no less than their sum without dropping work, and the
+    DDPM-1000 / ADM-5 ratio can rise to at most ``ratio_bound_*`` by a faster encoder, estimator and
+    heads (every part but the denoiser at its floor, the denoiser as measured: a faster denoiser only
+    lowers that ratio, whose numerator holds 1000 of its calls and denominator 5). Each bound twice:
+    with the products as replayed (``ratio_bound_replay``) and with their multiply-accumulates at
+    the rate of one large product (``ratio_bound_rate``), which no kernel for these shapes exceeds."""
+    import torch
+
+    from admbench.bench.floor import capture_products, gemm_rate, summarise
+    from admbench.bench.timing_worker import adm_parts
+
+    parts = adm_parts(model, batch, k, gen)
+    with torch.inference_mode():
+        for _, call in parts:  # warm, in order: each part reads what the one before left
+            call()
+        products = {name: capture_products(call) for name, call in parts}
+    by_part = {name: summarise(p) for name, p in products.items()}
+    out: dict[str, object] = {"parts": by_part, "adm_floor_ms": sum(v["replay_ms"] for v in by_part.values()),
+                              "gemm_rate_gmac_s": gemm_rate()}
+    if "ddpm-1000" in results and "adm-5" in results and split:
+        ddpm, adm = results["ddpm-1000"]["median_ms"], results["adm-5"]["median_ms"]
+        out["ratio_now"] = ddpm / adm
+        floors = {"replay": {name: v["replay_ms"] for name, v in by_part.items()},
+                  "rate": {name: 1e3 * v["gmac"] / out["gemm_rate_gmac_s"] for name, v in by_part.items()}}
+        for kind, floor_ms in floors.items():
+            cut = {name: max(split[name] - floor_ms[name], 0.0) for name in ("encoder", "estimator", "heads")}
+            shared = cut["encoder"] + cut["heads"]  # DDPM runs the encoder and heads too, not the estimator
+            out[f"ratio_bound_{kind}"] = (ddpm - shared) / (adm - shared - cut["estimator"])
+    return out
 
 
 def _spec(spec: str) -> tuple[str, int]:
@@ -186,6 +222,23 @@ def _print_side_by_side(out: dict) -> None:  # noqa: ANN001
     click.echo(f"load average (1 min) during the run: {out['load_avg_1m']}")
 
 
+def _print_floor(fl: dict, split: dict[str, float]) -> None:  # noqa: ANN001
+    click.echo(f"matrix products of one ADM forecast replayed alone (machine's own rate, one 2048^3 product: "
+               f"{fl['gemm_rate_gmac_s']:.1f} GMAC/s):")
+    click.echo(f"  {'part':>15s} {'measured ms':>12s} {'products':>9s} {'GMAC':>7s} {'replay ms':>10s} {'share':>6s}")
+    for part, v in fl["parts"].items():
+        ms = split.get(part, float("nan"))
+        click.echo(f"  {part:>15s} {ms:12.1f} {v['products']:9d} {v['gmac']:7.3f} {v['replay_ms']:10.1f} "
+                   f"{100 * v['replay_ms'] / ms:5.0f}%")
+    gmac = sum(v["gmac"] for v in fl["parts"].values())
+    click.echo(f"  ADM-5 floor: {fl['adm_floor_ms']:.1f} ms of matrix products ({gmac:.3f} GMAC; "
+               f"{1e3 * gmac / fl['gemm_rate_gmac_s']:.1f} ms at the machine's own rate)")
+    if "ratio_now" in fl:
+        click.echo(f"  DDPM-1000 / ADM-5: {fl['ratio_now']:.1f}x now; with the encoder, estimator and heads at their "
+                   f"floor at most {fl['ratio_bound_replay']:.1f}x (replayed products), "
+                   f"{fl['ratio_bound_rate']:.1f}x (their GMAC at the machine's own rate)")
+
+
 @click.command("inference")
 @click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width.")
 @click.option("--k", "k", default=6, show_default=True, help="Modes per actor.")
@@ -205,13 +258,20 @@ def _print_side_by_side(out: dict) -> None:  # noqa: ANN001
               help="Root of another admbench checkout: time it side by side with this one (synthetic scene, "
               "CPU, interleaved rounds) and print both with their ratio.")
 @click.option("--rounds", default=6, show_default=True, help="Interleaved blocks per sampler with --baseline.")
+@click.option("--floor", is_flag=True, help="Also replay each ADM part's matrix products alone: the floor of any "
+              "exact speed-up, and the DDPM-1000 / ADM-5 ratio it allows (CPU; not with --baseline).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: int, slow_repeats: int,
             samplers: tuple[str, ...], shards: Path | None, split: str, device: str, threads: int | None,
-            baseline: Path | None, rounds: int, as_json: bool) -> None:
+            baseline: Path | None, rounds: int, floor: bool, as_json: bool) -> None:
     """ADM inference latency (AGENT, K modes, encoder included) beside DDPM/DDIM on the same model."""
     import json
 
+    if floor and (baseline is not None or device != "cpu"):
+        from admbench.errors import AdmbenchError
+
+        raise AdmbenchError("--floor replays CPU matrix products in this process: use it without --baseline, "
+                            "on --device cpu")
     if baseline is not None:
         out = run_side_by_side(baseline, hidden, k, actors, lanes, repeats, warmup, slow_repeats, rounds,
                                samplers or DEFAULT_SAMPLERS, threads)
@@ -221,7 +281,7 @@ def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: 
             _print_side_by_side(out)
         return
     out = run_inference_bench(hidden, k, actors, lanes, repeats, warmup, slow_repeats, samplers or DEFAULT_SAMPLERS,
-                              shards, split, device, threads)
+                              shards, split, device, threads, floor=floor)
     if as_json:
         click.echo(json.dumps(out, indent=2))
         return
@@ -241,4 +301,6 @@ def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: 
                    f"{ratio} {r['repeats']:>4d}")
     for part, ms in out["split_ms"].items():
         click.echo(f"  ADM split: {part:>15s} {ms:8.1f} ms")
+    if "floor" in out:
+        _print_floor(out["floor"], out["split_ms"])
     click.echo(f"load average (1 min) at the end: {out['load_avg_1m']}")

@@ -73,20 +73,37 @@ def time_inference(a: dict[str, Any]) -> dict[str, list[float]]:
     return out
 
 
+def adm_parts(model: Any, batch: Any, k: int, generator: torch.Generator | None) -> list[tuple[str, Callable[[], Any]]]:
+    """One ADM forecast of the batch's AGENTs as its parts, (name, call) in the order they run:
+    encoder with the aggregator, estimator, the gamma denoising steps, heads. Each call leaves what
+    the next one reads, so they are run in this order (under ``torch.inference_mode``)."""
+    held: dict[str, Any] = {}
+    smp = model.sampler("adm")
+
+    def encoder() -> None:
+        held["local"], held["glob"], held["phi"] = model.encode(batch, batch.agent_index)
+
+    def estimator() -> None:
+        held["start"] = model.estimator(held["phi"]).prior
+
+    def denoiser() -> None:
+        model.run(smp, held["phi"], k, start=held["start"], generator=generator)
+
+    def heads() -> None:
+        model.heads.logits(model.heads.features(held["local"], held["glob"])).softmax(-1)
+
+    return [("encoder", encoder), ("estimator", estimator), ("denoiser steps", denoiser), ("heads", heads)]
+
+
 def component_split(model: Any, batch: Any, k: int, generator: torch.Generator | None,
                     warmup: int = 2) -> dict[str, float]:
-    """Wall ms of each part of one ADM forecast of the batch's AGENTs (after ``warmup`` untimed
-    ones): encoder with the aggregator, estimator, the gamma denoising steps, heads."""
+    """Wall ms of each part of one ADM forecast (:func:`adm_parts`), after ``warmup`` untimed ones."""
     out: dict[str, float] = {}
+    parts = adm_parts(model, batch, k, generator)
     with torch.inference_mode():
         for _ in range(warmup + 1):
-            (local, glob, phi), out["encoder"], _ = timed(lambda: model.encode(batch, batch.agent_index))
-            start, out["estimator"], _ = timed(lambda: model.estimator(phi).prior)  # noqa: B023
-            smp = model.sampler("adm")
-            _, out["denoiser steps"], _ = timed(
-                lambda: model.run(smp, phi, k, start=start, generator=generator))  # noqa: B023
-            _, out["heads"], _ = timed(
-                lambda: model.heads.logits(model.heads.features(local, glob)).softmax(-1))  # noqa: B023
+            for name, call in parts:
+                _, out[name], _ = timed(call)
     return out
 
 

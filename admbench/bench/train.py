@@ -20,10 +20,12 @@ import click
 
 def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps: int = 10, warmup: int = 2,
             batch_size: int = 32, split: str = "train", device: str = "cpu", seed: int = 0,
-            model_config: dict[str, Any] | None = None, bf16: bool = False) -> dict[str, Any]:
+            model_config: dict[str, Any] | None = None, bf16: bool = False, floor: bool = False) -> dict[str, Any]:
     """Time ``steps`` training steps of ``model_name`` at ``hidden`` after ``warmup`` untimed ones
     (``model_config``: further zoo config keys, e.g. the pipeline's small models; ``bf16``: the loss
-    under bfloat16 autocast, as ``train --bf16`` runs it)."""
+    under bfloat16 autocast, as ``train --bf16`` runs it; ``floor``: also the matrix products of one
+    step, forward and backward, replayed alone (:mod:`admbench.bench.floor`): the step time no exact
+    speed-up goes below, and the scenes/s ceiling it sets)."""
     import contextlib
 
     import torch
@@ -81,9 +83,22 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
             data_s += t1 - t0
             total_s += t2 - t0
             scenes += batch.num_scenes
-    return {"model": model_name, "hidden": hidden, "stage": stage, "batch_size": batch_size, "steps": steps,
-            "scenes": scenes, "scenes_per_s": scenes / total_s, "ms_per_step": 1000.0 * total_s / steps,
-            "data_share": data_s / total_s, "parameters": sum(p.numel() for p in params)}
+    out = {"model": model_name, "hidden": hidden, "stage": stage, "batch_size": batch_size, "steps": steps,
+           "scenes": scenes, "scenes_per_s": scenes / total_s, "ms_per_step": 1000.0 * total_s / steps,
+           "data_share": data_s / total_s, "parameters": sum(p.numel() for p in params)}
+    if floor:
+        if dev.type != "cpu" or bf16:
+            raise AdmbenchError("the matrix-product floor replays float32 CPU products: use --device cpu")
+        from admbench.bench.floor import capture_products, summarise
+
+        def step() -> None:
+            opt.zero_grad(set_to_none=True)
+            model.losses(batch, stage)["loss"].backward()
+
+        fl = summarise(capture_products(step), repeats=5)
+        out["floor"] = {**fl, "scenes_per_s_ceiling": batch.num_scenes / (fl["replay_ms"] / 1e3),
+                        "step_scenes": batch.num_scenes}
+    return out
 
 
 def side_by_side(shards: Path, baseline: Path, model_name: str, hidden: int, *, stage: int = 1, steps: int = 6,
@@ -135,6 +150,13 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
         lines.append(f"| {r['model']} | {r['hidden']} | {r['stage']} | {r['batch_size']} | {r['parameters']:,} | "
                      f"{r['scenes_per_s']:.2f} | {r['ms_per_step']:.0f} | {100 * r['data_share']:.2f}% | "
                      f"{r['scenes_per_s'] / base:.2f}x |")
+    for r in rows:
+        if "floor" in r:
+            fl = r["floor"]
+            lines.append(f"\n{r['model']} hidden {r['hidden']}: one step's matrix products replayed alone "
+                         f"({fl['products']} products, {fl['gmac']:.2f} GMAC, forward and backward, "
+                         f"{fl['step_scenes']} scenes): {fl['replay_ms']:.0f} ms, {100 * fl['replay_ms'] / r['ms_per_step']:.0f} % "
+                         f"of the measured step; ceiling {fl['scenes_per_s_ceiling']:.2f} scenes/s")
     lines.append("")
     lines.append("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
     return "\n".join(lines) + "\n"
@@ -156,9 +178,11 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
               help="Root of another admbench checkout: time its training step side by side with this one's "
               "(CPU, interleaved rounds, same batches and seeds) and print both.")
 @click.option("--rounds", default=3, show_default=True, type=int, help="Interleaved blocks with --baseline.")
+@click.option("--floor", is_flag=True, help="Also replay one step's matrix products (forward and backward) alone: "
+              "the floor of any exact speed-up and the scenes/s ceiling it sets (CPU; not with --baseline).")
 def command(shards: Path, split: str, hidden: str, models: str, stage: int, steps: int, warmup: int,
             batch_size: int, device: str, num_threads: int | None, out: Path | None, baseline: Path | None,
-            rounds: int) -> None:
+            rounds: int, floor: bool) -> None:
     """Training throughput in scenes/s per (model, hidden), with the data-loading share."""
     import json
     import os
@@ -176,6 +200,8 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
         raise AdmbenchError(f"--hidden must be comma-separated integers, got {hidden!r}") from exc
     if steps < 1 or not sizes:
         raise AdmbenchError("--steps must be >= 1 and --hidden must name at least one size")
+    if floor and baseline is not None:
+        raise AdmbenchError("--floor runs in this process: use it without --baseline")
     if baseline is not None:
         click.echo(f"machine: {json.dumps(machine_description())}  device: cpu, threads {num_threads}; "
                    f"baseline {baseline}; {rounds} interleaved rounds, batch {batch_size}, stage {stage}")
@@ -194,7 +220,7 @@ def command(shards: Path, split: str, hidden: str, models: str, stage: int, step
                                f"{r['now'][part] / r['base'][part]:5.2f}")
         return
     rows = [measure(shards, m.strip(), h, stage=stage, steps=steps, warmup=warmup, batch_size=batch_size,
-                    split=split, device=device)
+                    split=split, device=device, floor=floor)
             for m in models.split(",") if m.strip() for h in sizes]
     machine = {**machine_description(), "device": device,
                "load_avg_1m": round(os.getloadavg()[0], 2)}  # other processes sharing the cores skew figures

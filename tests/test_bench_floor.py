@@ -1,0 +1,103 @@
+"""The matrix-product floor records exactly the products a call runs (forward and backward, each
+once, with their shapes), replays those and only those, and the benchmarks report what it
+measured; it refuses the settings it cannot measure with one line and exit status 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from admbench.bench import floor
+from admbench.bench.floor import Product, capture_products
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def test_products_of_a_linear_forward_and_backward() -> None:
+    layer = torch.nn.Linear(7, 5)
+    x = torch.randn(11, 7, requires_grad=True)
+    batched = (torch.randn(3, 4, 6), torch.randn(3, 6, 2))
+
+    def call() -> None:
+        layer(x).sum().backward()
+        torch.bmm(*batched)
+
+    products = capture_products(call)
+    # the forward's addmm once (not again for the linear that wraps it), then the bmm (backward runs at
+    # the call's end, so its products come after in time: grad of the input and of the weight)
+    fwd = [p for p in products if p.op == "aten::addmm"]
+    assert fwd == [Product("aten::addmm", (11, 7), (7, 5), (5,))]
+    assert Product("aten::bmm", (3, 4, 6), (3, 6, 2), None) in products
+    backward = sorted((p.a, p.b) for p in products if p.op == "aten::mm")
+    assert backward == sorted([((11, 5), (5, 7)), ((5, 11), (11, 7))])
+    assert len(products) == 4
+    assert sum(p.macs for p in products) == 11 * 7 * 5 * 3 + 3 * 4 * 6 * 2
+
+
+def test_macs_count_batch_rows_inner_columns() -> None:
+    assert Product("aten::mm", (4, 3), (3, 2), None).macs == 24
+    assert Product("aten::baddbmm", (5, 4, 3), (5, 3, 2), (5, 4, 2)).macs == 120
+
+
+def test_replay_runs_each_recorded_product(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[tuple[str, tuple[int, ...]]] = []
+    real = {name: getattr(torch, name) for name in ("mm", "bmm", "addmm", "baddbmm")}
+
+    def spy(name):  # noqa: ANN001, ANN202
+        def run(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            seen.append((name, tuple(kwargs["out"].shape)))
+            return real[name](*args, **kwargs)
+        return run
+
+    for name in real:
+        monkeypatch.setattr(torch, name, spy(name))
+    products = [Product("aten::mm", (4, 3), (3, 2), None), Product("aten::addmm", (4, 3), (3, 6), (6,)),
+                Product("aten::bmm", (2, 4, 3), (2, 3, 5), None),
+                Product("aten::baddbmm", (2, 4, 3), (2, 3, 5), (2, 4, 5))]
+    ms = floor.replay_ms(products, repeats=2, warmup=1)
+    assert ms > 0
+    assert seen == [("mm", (4, 2)), ("addmm", (4, 6)), ("bmm", (2, 4, 5)), ("baddbmm", (2, 4, 5))] * 3
+    assert floor.replay_ms([]) == 0.0
+
+
+def test_inference_bench_floor_reports_the_replay() -> None:
+    from admbench.bench.inference import run_inference_bench
+
+    out = run_inference_bench(hidden=16, k=2, actors=5, lanes=10, repeats=1, warmup=0, slow_repeats=1,
+                              samplers=("ddpm-1000", "adm-5"), threads=1, floor=True)
+    fl = out["floor"]
+    assert list(fl["parts"]) == ["encoder", "estimator", "denoiser steps", "heads"]
+    for part in fl["parts"].values():
+        assert part["products"] > 0 and part["gmac"] > 0 and part["replay_ms"] > 0
+    assert fl["adm_floor_ms"] == pytest.approx(sum(v["replay_ms"] for v in fl["parts"].values()))
+    assert fl["gemm_rate_gmac_s"] > 0
+    res = out["results"]
+    assert fl["ratio_now"] == pytest.approx(res["ddpm-1000"]["median_ms"] / res["adm-5"]["median_ms"])
+    # a cheaper encoder can only raise the ratio (the numerator keeps its 1000 denoiser calls)
+    assert fl["ratio_bound_replay"] >= fl["ratio_now"] - 1e-9 and fl["ratio_bound_rate"] >= fl["ratio_now"] - 1e-9
+
+
+def test_inference_bench_floor_is_refused_with_a_baseline(tmp_path: Path) -> None:
+    from admbench.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "inference", "--hidden", "16", "--floor", "--baseline", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+def test_inference_bench_floor_table() -> None:
+    from click.testing import CliRunner
+
+    from admbench.bench.inference import command
+
+    res = CliRunner().invoke(command, ["--hidden", "16", "--actors", "5", "--lanes", "10", "--threads", "1",
+                                       "--repeats", "1", "--warmup", "0", "--sampler", "adm-5", "--floor"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("matrix products of one ADM forecast"))
+    assert lines[start + 1].split()[:2] == ["part", "measured"]
+    assert [line.split()[0] for line in lines[start + 2:start + 6]] == ["encoder", "estimator", "denoiser", "heads"]
+    assert lines[start + 6].strip().startswith("ADM-5 floor: ")
+    assert not any("DDPM-1000 / ADM-5" in line for line in lines)  # no DDPM-1000 timed, no ratio
