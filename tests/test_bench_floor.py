@@ -1,5 +1,5 @@
-"""The matrix-product floor records exactly the products a call runs (forward and backward, each
-once, with their shapes), replays those and only those, and the benchmarks report what it
+"""The floor records exactly the matrix products and random draws a call runs (forward and
+backward, each once, with their shapes), replays those and only those, and the benchmarks report what it
 measured; it refuses the settings it cannot measure with one line and exit status 2."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from admbench.bench import floor
-from admbench.bench.floor import Product, capture_products
+from admbench.bench.floor import Draw, Product, capture
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -24,7 +24,8 @@ def test_products_of_a_linear_forward_and_backward() -> None:
         layer(x).sum().backward()
         torch.bmm(*batched)
 
-    products = capture_products(call)
+    products, draws = capture(call)
+    assert draws == []
     # the forward's addmm once (not again for the linear that wraps it), then the bmm (backward runs at
     # the call's end, so its products come after in time: grad of the input and of the weight)
     fwd = [p for p in products if p.op == "aten::addmm"]
@@ -34,6 +35,23 @@ def test_products_of_a_linear_forward_and_backward() -> None:
     assert backward == sorted([((11, 5), (5, 7)), ((5, 11), (11, 7))])
     assert len(products) == 4
     assert sum(p.macs for p in products) == 11 * 7 * 5 * 3 + 3 * 4 * 6 * 2
+
+
+def test_draws_of_dropout_and_noise_with_their_probability() -> None:
+    x = torch.randn(9, 4)
+
+    def call() -> None:
+        torch.nn.functional.dropout(x, 0.25, training=True)
+        torch.nn.functional.dropout(x, 0.25, training=False)  # no draw at evaluation
+        torch.randn(3, 2)
+        torch.rand(5)
+
+    products, draws = capture(call)
+    assert products == []
+    assert draws == [Draw("aten::bernoulli_", (9, 4), 0.75), Draw("aten::normal_", (3, 2)),
+                     Draw("aten::uniform_", (5,))]
+    assert [d.elements for d in draws] == [36, 6, 5]
+    assert floor.draws_ms(draws, repeats=2) > 0 and floor.draws_ms([]) == 0.0
 
 
 def test_macs_count_batch_rows_inner_columns() -> None:
@@ -71,7 +89,10 @@ def test_inference_bench_floor_reports_the_replay() -> None:
     assert list(fl["parts"]) == ["encoder", "estimator", "denoiser steps", "heads"]
     for part in fl["parts"].values():
         assert part["products"] > 0 and part["gmac"] > 0 and part["replay_ms"] > 0
-    assert fl["adm_floor_ms"] == pytest.approx(sum(v["replay_ms"] for v in fl["parts"].values()))
+        assert part["floor_ms"] == pytest.approx(part["replay_ms"] + part["draw_ms"])
+    assert fl["parts"]["encoder"]["draws"] == 0  # no dropout at evaluation
+    assert fl["parts"]["denoiser steps"]["draws"] > 0  # the sampler's noise
+    assert fl["adm_floor_ms"] == pytest.approx(sum(v["floor_ms"] for v in fl["parts"].values()))
     assert fl["gemm_rate_gmac_s"] > 0
     res = out["results"]
     assert fl["ratio_now"] == pytest.approx(res["ddpm-1000"]["median_ms"] / res["adm-5"]["median_ms"])
@@ -96,7 +117,7 @@ def test_inference_bench_floor_table() -> None:
                                        "--repeats", "1", "--warmup", "0", "--sampler", "adm-5", "--floor"])
     assert res.exit_code == 0, res.output
     lines = res.output.splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("matrix products of one ADM forecast"))
+    start = next(i for i, line in enumerate(lines) if line.startswith("matrix products and random draws of one ADM forecast"))
     assert lines[start + 1].split()[:2] == ["part", "measured"]
     assert [line.split()[0] for line in lines[start + 2:start + 6]] == ["encoder", "estimator", "denoiser", "heads"]
     assert lines[start + 6].strip().startswith("ADM-5 floor: ")

@@ -257,7 +257,7 @@ def test_bench_train_reports_throughput(tmp_path: Path, zoo_shards: Path, monkey
 
 
 def test_bench_train_floor(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``--floor`` adds one step's matrix products replayed alone and the scenes/s ceiling they set
+    """``--floor`` adds one step's matrix products and draws replayed alone and the scenes/s ceiling they set
     (admbench.bench.floor; tests/test_bench_floor.py checks the recording and replay)."""
     from click.testing import CliRunner
 
@@ -270,7 +270,8 @@ def test_bench_train_floor(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest
     (row,) = json.loads((tmp_path / "b.json").read_text())["results"]
     fl = row["floor"]
     assert fl["products"] > 0 and fl["gmac"] > 0 and fl["replay_ms"] > 0 and fl["step_scenes"] == 3
-    assert fl["scenes_per_s_ceiling"] == pytest.approx(fl["step_scenes"] / (fl["replay_ms"] / 1e3))
+    assert fl["draws"] > 0 and fl["draw_ms"] > 0  # dropout's masks in training mode
+    assert fl["scenes_per_s_ceiling"] == pytest.approx(fl["step_scenes"] / (fl["floor_ms"] / 1e3))
     assert f"ceiling {fl['scenes_per_s_ceiling']:.2f} scenes/s" in res.output
 
 

@@ -1,15 +1,17 @@
-"""The matrix products of a call, replayed alone: a floor that no exact speed-up can go below.
+"""The matrix products and random draws of a call, replayed alone: a floor no exact speed-up goes below.
 
 On a CPU a forecast or a training step is bound by its matrix products (``addmm``/``mm``/``bmm``:
 about half of the CPU time, docs/models.md). Any change that keeps the outputs to float tolerance
-keeps those products (the same operands, the same shapes), so the time they take by themselves,
-back to back, with nothing else in between, bounds from below what such a change can reach. This
-module records which products a call runs and with which shapes (``torch.profiler`` with
-``record_shapes``: the public way to see the backward pass's products too) and replays them on
-fresh operands of the same shapes into preallocated outputs. What the replay leaves out (LayerNorm,
-softmax, gathers, the bias broadcast of a fresh output, dispatch) is all work the real call does
-as well, so the replayed time is a lower bound; operand strides are not recorded, and MKL runs a
-transposed operand at the same speed to within a few per cent, which the replay does not model.
+keeps those products (the same operands, the same shapes), and one that keeps them for the same
+seed keeps the random draws too (dropout's Bernoulli masks, the samplers' Gaussian noise: the same
+numbers of the same generator). So the time those take by themselves, back to back, with nothing
+else in between, bounds from below what such a change can reach. This module records which
+products and draws a call runs, with their shapes (``torch.profiler`` with ``record_shapes``: the
+public way to see the backward pass's products too), and replays them on fresh tensors of the same
+shapes (products into preallocated outputs). What the replay leaves out (LayerNorm, softmax,
+gathers, the bias broadcast of a fresh output, dispatch) is all work the real call does as well, so
+the replayed time is a lower bound; operand strides are not recorded, and MKL runs a transposed
+operand at the same speed to within a few per cent, which the replay does not model.
 
 ``gemm_rate`` measures the machine's best matrix-product throughput (one large square product) at
 the current thread count, to say how far these small products are from the hardware's own limit.
@@ -18,8 +20,9 @@ the current thread count, to say how far these small products are from the hardw
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import torch
@@ -51,24 +54,54 @@ class Product:
         return batch * self.a[-2] * self.a[-1] * self.b[-1]
 
 
-def _has_product_ancestor(event) -> bool:  # noqa: ANN001 - torch.autograd.profiler_util.FunctionEvent
+_DRAWS = ("aten::bernoulli_", "aten::normal_", "aten::uniform_")
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One in-place random fill as recorded: its tensor's shape, and p for a Bernoulli draw."""
+
+    op: str
+    shape: tuple[int, ...]
+    p: float | None = None
+
+    @property
+    def elements(self) -> int:
+        return int(np.prod(self.shape))
+
+
+def _has_ancestor_in(event, names: dict[str, object] | tuple[str, ...]) -> bool:  # noqa: ANN001 - FunctionEvent
     parent = event.cpu_parent
     while parent is not None:
-        if parent.name in _OPERANDS:
+        if parent.name in names:
             return True
         parent = parent.cpu_parent
     return False
 
 
-def capture_products(fn: Callable[[], object]) -> list[Product]:
-    """The outermost matrix products ``fn()`` runs, in the order it runs them (forward and, when
-    ``fn`` calls ``backward()``, the autograd engine's)."""
+def _profile(fn: Callable[[], object]) -> list:  # FunctionEvents in the order they started
     with torch.profiler.profile(activities=[torch.profiler.ProfilerActivity.CPU], record_shapes=True) as prof:
         fn()
-    events = sorted((e for e in prof.events() if e.name in _OPERANDS and not _has_product_ancestor(e)),
-                    key=lambda e: e.time_range.start)
-    products = []
+    return sorted(prof.events(), key=lambda e: e.time_range.start)
+
+
+def capture(fn: Callable[[], object]) -> tuple[list[Product], list[Draw]]:
+    """The outermost matrix products and random draws ``fn()`` runs, each in the order it runs them
+    (forward and, when ``fn`` calls ``backward()``, the autograd engine's)."""
+    events = _profile(fn)
+    draws = []
     for e in events:
+        if e.name in _DRAWS and not _has_ancestor_in(e, _DRAWS):
+            p = e.concrete_inputs[1] if e.name == "aten::bernoulli_" else None
+            if e.name == "aten::bernoulli_" and not isinstance(p, float):
+                raise ValueError(f"{e.name}: a tensor of probabilities is not replayed (inputs {e.input_shapes})")
+            draws.append(Draw(e.name, tuple(e.input_shapes[0]), p))
+    return _products(events), draws
+
+
+def _products(events: list) -> list[Product]:
+    products = []
+    for e in (e for e in events if e.name in _OPERANDS and not _has_ancestor_in(e, _OPERANDS)):
         bias_at, a_at, b_at = _OPERANDS[e.name]
         shapes = [tuple(s) for s in e.input_shapes]
         a, b = shapes[a_at], shapes[b_at]
@@ -123,10 +156,35 @@ def _replay_times(products: list[Product], repeats: int, warmup: int) -> list[fl
     return ms
 
 
-def summarise(products: list[Product], repeats: int = 15) -> dict[str, float]:
-    """{"products": count, "gmac": total, "replay_ms": median replay}."""
-    return {"products": len(products), "gmac": sum(p.macs for p in products) / 1e9,
-            "replay_ms": replay_ms(products, repeats)}
+def draws_ms(draws: list[Draw], repeats: int = 15, warmup: int = 2) -> float:
+    """Median wall ms of making ``draws`` back to back, each into a tensor of its shape (shared by
+    the draws of one shape) from the default generator."""
+    if not draws:
+        return 0.0
+    buffers: dict[tuple[int, ...], torch.Tensor] = {}
+    fills = []
+    for d in draws:
+        t = buffers.setdefault(d.shape, torch.empty(d.shape))
+        fills.append(partial(t.bernoulli_, d.p) if d.op == "aten::bernoulli_"
+                     else t.normal_ if d.op == "aten::normal_" else t.uniform_)
+    ms = []
+    with torch.inference_mode():
+        for i in range(warmup + repeats):
+            t0 = time.perf_counter()
+            for fill in fills:
+                fill()
+            if i >= warmup:
+                ms.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(ms))
+
+
+def summarise(products: list[Product], draws: Sequence[Draw] = (), repeats: int = 15) -> dict[str, float]:
+    """{"products": count, "gmac": total, "replay_ms": median replay of the products, "draws":
+    count, "draw_elements", "draw_ms": median replay of the draws, "floor_ms": the two together}."""
+    product_ms, draw_ms = replay_ms(products, repeats), draws_ms(list(draws), repeats)
+    return {"products": len(products), "gmac": sum(p.macs for p in products) / 1e9, "replay_ms": product_ms,
+            "draws": len(draws), "draw_elements": sum(d.elements for d in draws), "draw_ms": draw_ms,
+            "floor_ms": product_ms + draw_ms}
 
 
 def gemm_rate(size: int = 2048, repeats: int = 8) -> float:

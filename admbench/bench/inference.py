@@ -110,31 +110,33 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
 
 def adm_floor(model, batch, k: int, gen, results: dict[str, dict[str, float]],  # noqa: ANN001 - model, Batch, Generator
               split: dict[str, float]) -> dict[str, object]:
-    """The matrix products of each part of one ADM forecast replayed alone (:mod:`admbench.bench.floor`),
-    and what they bound: ADM-5 can take no less than their sum without dropping work, and the
+    """The matrix products and random draws of each part of one ADM forecast replayed alone
+    (:mod:`admbench.bench.floor`), and what they bound: ADM-5 can take no less than their sum without dropping work, and the
     DDPM-1000 / ADM-5 ratio can rise to at most ``ratio_bound_*`` by a faster encoder, estimator and
     heads (every part but the denoiser at its floor, the denoiser as measured: a faster denoiser only
     lowers that ratio, whose numerator holds 1000 of its calls and denominator 5). Each bound twice:
     with the products as replayed (``ratio_bound_replay``) and with their multiply-accumulates at
-    the rate of one large product (``ratio_bound_rate``), which no kernel for these shapes exceeds."""
+    the rate of one large product (``ratio_bound_rate``), which no kernel for these shapes exceeds;
+    the draws as replayed in both."""
     import torch
 
-    from admbench.bench.floor import capture_products, gemm_rate, summarise
+    from admbench.bench.floor import capture, gemm_rate, summarise
     from admbench.bench.timing_worker import adm_parts
 
     parts = adm_parts(model, batch, k, gen)
     with torch.inference_mode():
         for _, call in parts:  # warm, in order: each part reads what the one before left
             call()
-        products = {name: capture_products(call) for name, call in parts}
-    by_part = {name: summarise(p) for name, p in products.items()}
-    out: dict[str, object] = {"parts": by_part, "adm_floor_ms": sum(v["replay_ms"] for v in by_part.values()),
+        recorded = {name: capture(call) for name, call in parts}
+    by_part = {name: summarise(*rec) for name, rec in recorded.items()}
+    out: dict[str, object] = {"parts": by_part, "adm_floor_ms": sum(v["floor_ms"] for v in by_part.values()),
                               "gemm_rate_gmac_s": gemm_rate()}
     if "ddpm-1000" in results and "adm-5" in results and split:
         ddpm, adm = results["ddpm-1000"]["median_ms"], results["adm-5"]["median_ms"]
         out["ratio_now"] = ddpm / adm
-        floors = {"replay": {name: v["replay_ms"] for name, v in by_part.items()},
-                  "rate": {name: 1e3 * v["gmac"] / out["gemm_rate_gmac_s"] for name, v in by_part.items()}}
+        floors = {"replay": {name: v["floor_ms"] for name, v in by_part.items()},
+                  "rate": {name: 1e3 * v["gmac"] / out["gemm_rate_gmac_s"] + v["draw_ms"]
+                           for name, v in by_part.items()}}
         for kind, floor_ms in floors.items():
             cut = {name: max(split[name] - floor_ms[name], 0.0) for name in ("encoder", "estimator", "heads")}
             shared = cut["encoder"] + cut["heads"]  # DDPM runs the encoder and heads too, not the estimator
@@ -223,20 +225,21 @@ def _print_side_by_side(out: dict) -> None:  # noqa: ANN001
 
 
 def _print_floor(fl: dict, split: dict[str, float]) -> None:  # noqa: ANN001
-    click.echo(f"matrix products of one ADM forecast replayed alone (machine's own rate, one 2048^3 product: "
-               f"{fl['gemm_rate_gmac_s']:.1f} GMAC/s):")
-    click.echo(f"  {'part':>15s} {'measured ms':>12s} {'products':>9s} {'GMAC':>7s} {'replay ms':>10s} {'share':>6s}")
+    click.echo(f"matrix products and random draws of one ADM forecast replayed alone (machine's own rate, one "
+               f"2048^3 product: {fl['gemm_rate_gmac_s']:.1f} GMAC/s):")
+    click.echo(f"  {'part':>15s} {'measured ms':>12s} {'products':>9s} {'GMAC':>7s} {'replay ms':>10s} {'draws':>6s} "
+               f"{'draw ms':>8s} {'share':>6s}")
     for part, v in fl["parts"].items():
         ms = split.get(part, float("nan"))
         click.echo(f"  {part:>15s} {ms:12.1f} {v['products']:9d} {v['gmac']:7.3f} {v['replay_ms']:10.1f} "
-                   f"{100 * v['replay_ms'] / ms:5.0f}%")
+                   f"{v['draws']:6d} {v['draw_ms']:8.2f} {100 * v['floor_ms'] / ms:5.0f}%")
     gmac = sum(v["gmac"] for v in fl["parts"].values())
-    click.echo(f"  ADM-5 floor: {fl['adm_floor_ms']:.1f} ms of matrix products ({gmac:.3f} GMAC; "
+    click.echo(f"  ADM-5 floor: {fl['adm_floor_ms']:.1f} ms ({gmac:.3f} GMAC of products: "
                f"{1e3 * gmac / fl['gemm_rate_gmac_s']:.1f} ms at the machine's own rate)")
     if "ratio_now" in fl:
         click.echo(f"  DDPM-1000 / ADM-5: {fl['ratio_now']:.1f}x now; with the encoder, estimator and heads at their "
-                   f"floor at most {fl['ratio_bound_replay']:.1f}x (replayed products), "
-                   f"{fl['ratio_bound_rate']:.1f}x (their GMAC at the machine's own rate)")
+                   f"floor at most {fl['ratio_bound_replay']:.1f}x (replayed), "
+                   f"{fl['ratio_bound_rate']:.1f}x (products at the machine's own rate)")
 
 
 @click.command("inference")
@@ -258,8 +261,8 @@ def _print_floor(fl: dict, split: dict[str, float]) -> None:  # noqa: ANN001
               help="Root of another admbench checkout: time it side by side with this one (synthetic scene, "
               "CPU, interleaved rounds) and print both with their ratio.")
 @click.option("--rounds", default=6, show_default=True, help="Interleaved blocks per sampler with --baseline.")
-@click.option("--floor", is_flag=True, help="Also replay each ADM part's matrix products alone: the floor of any "
-              "exact speed-up, and the DDPM-1000 / ADM-5 ratio it allows (CPU; not with --baseline).")
+@click.option("--floor", is_flag=True, help="Also replay each ADM part's matrix products and random draws alone: the floor "
+              "of any exact speed-up, and the DDPM-1000 / ADM-5 ratio it allows (CPU; not with --baseline).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def command(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup: int, slow_repeats: int,
             samplers: tuple[str, ...], shards: Path | None, split: str, device: str, threads: int | None,

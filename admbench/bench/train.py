@@ -24,8 +24,9 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     """Time ``steps`` training steps of ``model_name`` at ``hidden`` after ``warmup`` untimed ones
     (``model_config``: further zoo config keys, e.g. the pipeline's small models; ``bf16``: the loss
     under bfloat16 autocast, as ``train --bf16`` runs it; ``floor``: also the matrix products of one
-    step, forward and backward, replayed alone (:mod:`admbench.bench.floor`): the step time no exact
-    speed-up goes below, and the scenes/s ceiling it sets)."""
+    step, forward and backward, and its random draws (dropout's masks) replayed alone
+    (:mod:`admbench.bench.floor`): the step time no speed-up that keeps the outputs for the same
+    seed goes below, and the scenes/s ceiling it sets)."""
     import contextlib
 
     import torch
@@ -89,14 +90,14 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     if floor:
         if dev.type != "cpu" or bf16:
             raise AdmbenchError("the matrix-product floor replays float32 CPU products: use --device cpu")
-        from admbench.bench.floor import capture_products, summarise
+        from admbench.bench.floor import capture, summarise
 
         def step() -> None:
             opt.zero_grad(set_to_none=True)
             model.losses(batch, stage)["loss"].backward()
 
-        fl = summarise(capture_products(step), repeats=5)
-        out["floor"] = {**fl, "scenes_per_s_ceiling": batch.num_scenes / (fl["replay_ms"] / 1e3),
+        fl = summarise(*capture(step), repeats=5)
+        out["floor"] = {**fl, "scenes_per_s_ceiling": batch.num_scenes / (fl["floor_ms"] / 1e3),
                         "step_scenes": batch.num_scenes}
     return out
 
@@ -153,9 +154,10 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
     for r in rows:
         if "floor" in r:
             fl = r["floor"]
-            lines.append(f"\n{r['model']} hidden {r['hidden']}: one step's matrix products replayed alone "
-                         f"({fl['products']} products, {fl['gmac']:.2f} GMAC, forward and backward, "
-                         f"{fl['step_scenes']} scenes): {fl['replay_ms']:.0f} ms, {100 * fl['replay_ms'] / r['ms_per_step']:.0f} % "
+            lines.append(f"\n{r['model']} hidden {r['hidden']}, one step of {fl['step_scenes']} scenes replayed alone: "
+                         f"{fl['products']} matrix products ({fl['gmac']:.2f} GMAC, forward and backward) "
+                         f"{fl['replay_ms']:.0f} ms, {fl['draws']} random draws ({fl['draw_elements'] / 1e6:.1f} M "
+                         f"values) {fl['draw_ms']:.0f} ms; together {100 * fl['floor_ms'] / r['ms_per_step']:.0f} % "
                          f"of the measured step; ceiling {fl['scenes_per_s_ceiling']:.2f} scenes/s")
     lines.append("")
     lines.append("machine: " + ", ".join(f"{k} {v}" for k, v in machine.items()))
@@ -178,8 +180,9 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
               help="Root of another admbench checkout: time its training step side by side with this one's "
               "(CPU, interleaved rounds, same batches and seeds) and print both.")
 @click.option("--rounds", default=3, show_default=True, type=int, help="Interleaved blocks with --baseline.")
-@click.option("--floor", is_flag=True, help="Also replay one step's matrix products (forward and backward) alone: "
-              "the floor of any exact speed-up and the scenes/s ceiling it sets (CPU; not with --baseline).")
+@click.option("--floor", is_flag=True, help="Also replay one step's matrix products (forward and backward) and random "
+              "draws alone: the floor of any speed-up that keeps the outputs for the seed, and the scenes/s "
+              "ceiling it sets (CPU; not with --baseline).")
 def command(shards: Path, split: str, hidden: str, models: str, stage: int, steps: int, warmup: int,
             batch_size: int, device: str, num_threads: int | None, out: Path | None, baseline: Path | None,
             rounds: int, floor: bool) -> None:
