@@ -138,13 +138,8 @@ def _replay_calls(products: list[Product]) -> list[Callable[[], object]]:
     return calls
 
 
-def replay_ms(products: list[Product], repeats: int = 15, warmup: int = 2) -> float:
-    """Median wall ms of running ``products`` back to back (``warmup`` untimed passes first)."""
-    return float(np.median(_replay_times(products, repeats, warmup))) if products else 0.0
-
-
-def _replay_times(products: list[Product], repeats: int, warmup: int) -> list[float]:
-    calls = _replay_calls(products)
+def _pass_times(calls: list[Callable[[], object]], repeats: int, warmup: int) -> list[float]:
+    """Wall ms of each of ``repeats`` passes over ``calls`` after ``warmup`` untimed ones."""
     ms = []
     with torch.inference_mode():
         for i in range(warmup + repeats):
@@ -156,26 +151,21 @@ def _replay_times(products: list[Product], repeats: int, warmup: int) -> list[fl
     return ms
 
 
+def replay_ms(products: list[Product], repeats: int = 15, warmup: int = 2) -> float:
+    """Median wall ms of running ``products`` back to back (``warmup`` untimed passes first)."""
+    return float(np.median(_pass_times(_replay_calls(products), repeats, warmup))) if products else 0.0
+
+
 def draws_ms(draws: list[Draw], repeats: int = 15, warmup: int = 2) -> float:
     """Median wall ms of making ``draws`` back to back, each into a tensor of its shape (shared by
     the draws of one shape) from the default generator."""
-    if not draws:
-        return 0.0
     buffers: dict[tuple[int, ...], torch.Tensor] = {}
-    fills = []
+    fills: list[Callable[[], object]] = []
     for d in draws:
         t = buffers.setdefault(d.shape, torch.empty(d.shape))
         fills.append(partial(t.bernoulli_, d.p) if d.op == "aten::bernoulli_"
                      else t.normal_ if d.op == "aten::normal_" else t.uniform_)
-    ms = []
-    with torch.inference_mode():
-        for i in range(warmup + repeats):
-            t0 = time.perf_counter()
-            for fill in fills:
-                fill()
-            if i >= warmup:
-                ms.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(ms))
+    return float(np.median(_pass_times(fills, repeats, warmup))) if fills else 0.0
 
 
 def summarise(products: list[Product], draws: Sequence[Draw] = (), repeats: int = 15) -> dict[str, float]:
@@ -191,5 +181,5 @@ def gemm_rate(size: int = 2048, repeats: int = 8) -> float:
     """GMAC/s of the fastest of ``repeats`` ``size`` x ``size`` x ``size`` float32 products at the
     current thread count: the machine's own limit, which small products approach but do not reach
     (on the 2-core AMD EPYC VM 2048 gave ~90 GMAC/s at two threads where 1024 gave 70-88)."""
-    ms = min(_replay_times([Product("aten::mm", (size, size), (size, size), None)], repeats, warmup=1))
+    ms = min(_pass_times(_replay_calls([Product("aten::mm", (size, size), (size, size), None)]), repeats, warmup=1))
     return size ** 3 / 1e9 / (ms / 1e3)
