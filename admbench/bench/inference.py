@@ -140,7 +140,10 @@ def adm_floor(model, batch, k: int, gen, results: dict[str, dict[str, float]],  
         for kind, floor_ms in floors.items():
             cut = {name: max(split[name] - floor_ms[name], 0.0) for name in ("encoder", "estimator", "heads")}
             shared = cut["encoder"] + cut["heads"]  # DDPM runs the encoder and heads too, not the estimator
-            out[f"ratio_bound_{kind}"] = (ddpm - shared) / (adm - shared - cut["estimator"])
+            # the forecast can go no lower than those floors and the denoiser's measured steps, even
+            # when its own median and the separately timed split disagree by more than the cuts
+            least = sum(floor_ms[name] for name in cut) + split["denoiser steps"]
+            out[f"ratio_bound_{kind}"] = (ddpm - shared) / max(adm - shared - cut["estimator"], least)
     return out
 
 
