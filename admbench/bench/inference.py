@@ -111,9 +111,9 @@ def run_inference_bench(hidden: int = 128, k: int = 6, actors: int = 33, lanes: 
 def adm_floor(model, batch, k: int, gen, results: dict[str, dict[str, float]],  # noqa: ANN001 - model, Batch, Generator
               split: dict[str, float]) -> dict[str, object]:
     """The matrix products and random draws of each part of one ADM forecast replayed alone
-    (:mod:`admbench.bench.floor`), and what they bound: ADM-5 can take no less than their sum without dropping work, and the
-    DDPM-1000 / ADM-5 ratio can rise to at most ``ratio_bound_*`` by a faster encoder, estimator and
-    heads (every part but the denoiser at its floor, the denoiser as measured: a faster denoiser only
+    (:mod:`admbench.bench.floor`), and what they bound: ADM-5 can take no less than their sum
+    without dropping work, and the DDPM-1000 / ADM-5 ratio can rise to at most ``ratio_bound_*``
+    by a faster encoder, estimator and heads (every part but the denoiser at its floor, the denoiser as measured: a faster denoiser only
     lowers that ratio, whose numerator holds 1000 of its calls and denominator 5). Each bound twice:
     with the products as replayed (``ratio_bound_replay``) and with their multiply-accumulates at
     the rate of one large product (``ratio_bound_rate``), which no kernel for these shapes exceeds;

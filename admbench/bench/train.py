@@ -40,6 +40,8 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
     from admbench.training.optim import build_optimizer
 
     dev = torch.device(resolve_device(device))
+    if floor and (dev.type != "cpu" or bf16):
+        raise AdmbenchError("the floor replays float32 CPU products and draws: use --device cpu, without bf16")
     retain_freed_memory()  # as the training loop does
     torch.manual_seed(seed)
     # the model is built for the shards' time axis (20 / 30 steps on Argoverse 1, 50 / 60 on Argoverse 2)
@@ -88,8 +90,6 @@ def measure(shards: Path, model_name: str, hidden: int, *, stage: int = 1, steps
            "scenes": scenes, "scenes_per_s": scenes / total_s, "ms_per_step": 1000.0 * total_s / steps,
            "data_share": data_s / total_s, "parameters": sum(p.numel() for p in params)}
     if floor:
-        if dev.type != "cpu" or bf16:
-            raise AdmbenchError("the matrix-product floor replays float32 CPU products: use --device cpu")
         from admbench.bench.floor import capture, summarise
 
         def step() -> None:
