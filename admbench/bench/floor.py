@@ -92,9 +92,11 @@ def capture(fn: Callable[[], object]) -> tuple[list[Product], list[Draw]]:
     draws = []
     for e in events:
         if e.name in _DRAWS and not _has_ancestor_in(e, _DRAWS):
-            p = e.concrete_inputs[1] if e.name == "aten::bernoulli_" else None
-            if e.name == "aten::bernoulli_" and not isinstance(p, float):
-                raise ValueError(f"{e.name}: a tensor of probabilities is not replayed (inputs {e.input_shapes})")
+            p = None
+            if e.name == "aten::bernoulli_":
+                p = e.concrete_inputs[1]
+                if not isinstance(p, float):
+                    raise ValueError(f"{e.name}: a tensor of probabilities is not replayed (inputs {e.input_shapes})")
             draws.append(Draw(e.name, tuple(e.input_shapes[0]), p))
     return _products(events), draws
 
@@ -156,7 +158,7 @@ def replay_ms(products: list[Product], repeats: int = 15, warmup: int = 2) -> fl
     return float(np.median(_pass_times(_replay_calls(products), repeats, warmup))) if products else 0.0
 
 
-def draws_ms(draws: list[Draw], repeats: int = 15, warmup: int = 2) -> float:
+def draws_ms(draws: Sequence[Draw], repeats: int = 15, warmup: int = 2) -> float:
     """Median wall ms of making ``draws`` back to back, each into a tensor of its shape (shared by
     the draws of one shape) from the default generator."""
     buffers: dict[tuple[int, ...], torch.Tensor] = {}
@@ -171,7 +173,7 @@ def draws_ms(draws: list[Draw], repeats: int = 15, warmup: int = 2) -> float:
 def summarise(products: list[Product], draws: Sequence[Draw] = (), repeats: int = 15) -> dict[str, float]:
     """{"products": count, "gmac": total, "replay_ms": median replay of the products, "draws":
     count, "draw_elements", "draw_ms": median replay of the draws, "floor_ms": the two together}."""
-    product_ms, draw_ms = replay_ms(products, repeats), draws_ms(list(draws), repeats)
+    product_ms, draw_ms = replay_ms(products, repeats), draws_ms(draws, repeats)
     return {"products": len(products), "gmac": sum(p.macs for p in products) / 1e9, "replay_ms": product_ms,
             "draws": len(draws), "draw_elements": sum(d.elements for d in draws), "draw_ms": draw_ms,
             "floor_ms": product_ms + draw_ms}
@@ -180,6 +182,6 @@ def summarise(products: list[Product], draws: Sequence[Draw] = (), repeats: int 
 def gemm_rate(size: int = 2048, repeats: int = 8) -> float:
     """GMAC/s of the fastest of ``repeats`` ``size`` x ``size`` x ``size`` float32 products at the
     current thread count: the machine's own limit, which small products approach but do not reach
-    (on the 2-core AMD EPYC VM 2048 gave ~90 GMAC/s at two threads where 1024 gave 70-88)."""
+    (2048: large enough that the product's edges and its threads' start cost nothing beside it)."""
     ms = min(_pass_times(_replay_calls([Product("aten::mm", (size, size), (size, size), None)]), repeats, warmup=1))
     return size ** 3 / 1e9 / (ms / 1e3)

@@ -113,8 +113,9 @@ def adm_floor(model, batch, k: int, gen, results: dict[str, dict[str, float]],  
     """The matrix products and random draws of each part of one ADM forecast replayed alone
     (:mod:`admbench.bench.floor`), and what they bound: ADM-5 can take no less than their sum
     without dropping work, and the DDPM-1000 / ADM-5 ratio can rise to at most ``ratio_bound_*``
-    by a faster encoder, estimator and heads (every part but the denoiser at its floor, the denoiser as measured: a faster denoiser only
-    lowers that ratio, whose numerator holds 1000 of its calls and denominator 5). Each bound twice:
+    by a faster encoder, estimator and heads (every part but the denoiser at its floor, the
+    denoiser as measured: a faster denoiser only lowers that ratio, whose numerator holds 1000 of
+    its calls and denominator 5). Each bound twice:
     with the products as replayed (``ratio_bound_replay``) and with their multiply-accumulates at
     the rate of one large product (``ratio_bound_rate``), which no kernel for these shapes exceeds;
     the draws as replayed in both."""
