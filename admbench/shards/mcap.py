@@ -337,7 +337,7 @@ def write_mcap_shard(scenes: Sequence[Scene], path: Path, visualise: bool = True
     write_atomic(Path(path), write)
 
 
-def iter_mcap_scenes(path: Path, data: bytes | None = None) -> Iterator[Scene]:
+def iter_mcap_scenes(path: Path, data: bytes | memoryview | None = None) -> Iterator[Scene]:
     """The scenes of an MCAP shard in timeline order, decoded with the file's own schema record
     (from ``data`` when given: the file's bytes, read once and verified by the caller)."""
     path = Path(path)
@@ -354,6 +354,6 @@ def iter_mcap_scenes(path: Path, data: bytes | None = None) -> Iterator[Scene]:
         raise AdmbenchError(f"not a readable MCAP shard ({type(exc).__name__}: {exc})", path) from exc
 
 
-def read_mcap_scenes(path: Path, data: bytes | None = None) -> list[Scene]:
+def read_mcap_scenes(path: Path, data: bytes | memoryview | None = None) -> list[Scene]:
     """All scenes of an MCAP shard, using only the ``mcap`` package and the stored descriptor."""
     return list(iter_mcap_scenes(path, data))

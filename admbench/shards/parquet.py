@@ -63,7 +63,7 @@ def write_parquet_shard(scenes: Sequence[Scene], path: Path, row_group_size: int
     write_parquet_table(scenes_to_table(ordered), Path(path), row_group_size)
 
 
-def open_parquet_shard(path: Path, data: bytes | None = None) -> pq.ParquetFile:
+def open_parquet_shard(path: Path, data: bytes | pa.Buffer | None = None) -> pq.ParquetFile:
     """Open a shard (or its bytes, already read and verified, named by ``path``) and check its
     schema version and columns; AdmbenchError naming the file if not."""
     path = Path(path)
@@ -95,7 +95,7 @@ def _row_groups_for(pf: pq.ParquetFile, seq_ids: np.ndarray) -> list[int]:
 
 
 def read_parquet_table(path: Path, seq_ids: Iterable[int] | None = None,
-                       columns: list[str] | None = None, data: bytes | None = None) -> pa.Table:
+                       columns: list[str] | None = None, data: bytes | pa.Buffer | None = None) -> pa.Table:
     """The shard's rows (all, or those whose seq_id is in ``seq_ids``, in file order) as a table
     (parsed from ``data`` when given: the file's bytes, read once and verified by the caller)."""
     pf = open_parquet_shard(path, data)
@@ -116,7 +116,7 @@ def read_parquet_table(path: Path, seq_ids: Iterable[int] | None = None,
         raise AdmbenchError(f"corrupt Parquet shard ({exc})", path) from exc
 
 
-def read_parquet_shard(path: Path, seq_ids: Iterable[int] | None = None, data: bytes | None = None) -> list[Scene]:
+def read_parquet_shard(path: Path, seq_ids: Iterable[int] | None = None, data: bytes | pa.Buffer | None = None) -> list[Scene]:
     """The scenes of one shard (all, or those with the given seq ids), validated."""
     table = read_parquet_table(path, seq_ids, data=data)
     try:

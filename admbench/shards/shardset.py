@@ -35,7 +35,9 @@ from pathlib import Path, PurePosixPath
 from typing import Any, TypeVar
 
 import numpy as np
+import pyarrow as pa
 
+from admbench.core.arrow_buffer import read_arrow_buffer
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
 from admbench.scene.spec import SPECS
@@ -139,7 +141,7 @@ def _nothing() -> None:
     return None
 
 
-def _sha256_in_thread(data: bytes) -> Callable[[], str]:
+def _sha256_in_thread(data: bytes | pa.Buffer) -> Callable[[], str]:
     """Start hashing ``data`` in a thread; the returned function waits for and returns the hex digest."""
     out: list[str] = []
     worker = threading.Thread(target=lambda: out.append(hashlib.sha256(data).hexdigest()), daemon=True)
@@ -391,7 +393,7 @@ class ShardSet:
 
     # ---- verified reading ------------------------------------------------------------------------
 
-    def _source(self, file: ShardFile) -> tuple[bytes | None, Callable[[], None]]:
+    def _source(self, file: ShardFile) -> tuple[pa.Buffer | None, Callable[[], None]]:
         """What to parse ``file`` from, and the check to run once it is parsed.
 
         Already checked in this process and unchanged since (same size, mtime and inode): ``None``
@@ -402,15 +404,14 @@ class ShardSet:
         try:
             if _VERIFIED.get(_stat_key(file.path, os.stat(file.path))) == file.sha256:
                 return None, _nothing
-            with open(file.path, "rb") as fh:
-                key = _stat_key(file.path, os.fstat(fh.fileno()))
-                data = fh.read()
+            data, st = read_arrow_buffer(file.path)
+            key = _stat_key(file.path, st)
         except FileNotFoundError:
             raise ShardMissing(f"listed in {self.root / MANIFEST} but missing", file.path) from None
         except OSError as exc:
             raise ShardCorrupt(f"cannot be read ({exc.strerror})", file.path) from None
-        if len(data) != file.nbytes:
-            raise ShardCorrupt(f"{len(data)} bytes, the manifest says {file.nbytes} (truncated or modified)",
+        if data.size != file.nbytes:
+            raise ShardCorrupt(f"{data.size} bytes, the manifest says {file.nbytes} (truncated or modified)",
                                file.path)
         digest = _sha256_in_thread(data)
 
@@ -448,7 +449,8 @@ class ShardSet:
             return self._parse(shard.file(fmt), lambda path, data: read_parquet_shard(path, seq_ids, data))
         from admbench.shards.mcap import read_mcap_scenes
 
-        scenes = self._parse(shard.file(fmt), read_mcap_scenes)
+        scenes = self._parse(shard.file(fmt), lambda path, data: read_mcap_scenes(
+            path, None if data is None else memoryview(data)))
         if seq_ids is None:
             return scenes
         wanted = set(int(i) for i in seq_ids)

@@ -34,6 +34,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from admbench.core.arrow_buffer import arrow_reader
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import TRACK_CATEGORIES
 from admbench.scene.raw import RawScene
@@ -122,10 +123,10 @@ def read_av2_scenario(path: str | Path, *, split: str = "train") -> Av2Scenario:
         raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})", name)
     file_id = scenario_id_from_name(path)
     try:
-        # the file's bytes in one read, parsed from memory: cheaper than pyarrow's own file handle
-        # for these ~60 KB files (0.56-0.60 against 0.71-0.76 ms a file, docs/convert.md); no
+        # the file's bytes in one read, parsed from memory (cheaper than pyarrow's own file handle
+        # for these ~60 KB files, docs/convert.md), in Arrow-owned memory (core/arrow_buffer); no
         # dataset machinery, and no thread pool (one small file: it costs more than it saves)
-        source = pa.BufferReader(Path(path).read_bytes())
+        source = arrow_reader(path)
         try:
             parquet = pq.ParquetFile(source, read_dictionary=_READ_AS_DICTIONARY)
         except KeyError:  # one of them is missing: the schema check of the plain read names it
