@@ -25,6 +25,7 @@ import importlib.util
 import click
 
 from admbench import __version__
+from admbench.commands.suggest import SuggestingGroup
 from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
@@ -50,7 +51,7 @@ def _available() -> list[str]:
     return [name for name, (mod, _, _) in COMMANDS.items() if importlib.util.find_spec(mod) is not None]
 
 
-class LazyGroup(click.Group):
+class LazyGroup(SuggestingGroup):
     """A group that imports a command's module only when that command runs."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:

@@ -110,7 +110,7 @@ def test_a_pinned_run_uses_its_pinned_threads_whatever_the_load(tmp_path: Path, 
     monkeypatch.setattr(runner, "default_threads", lambda: 2)  # an idle 2-core machine
     monkeypatch.setattr(runner, "_run", lambda *a, **k: seen.append(torch.get_num_threads()))
     before = torch.get_num_threads()
-    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo")
-    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo", budget_minutes=9)
-    runner.run_pipeline(tmp_path / "city", None, tmp_path / "out", profile="demo", num_threads=2)
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "pinned", profile="demo")
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "budget", profile="demo", budget_minutes=9)
+    runner.run_pipeline(tmp_path / "city", None, tmp_path / "pinned", profile="demo", num_threads=2)
     assert seen == [1, 2, 2] and torch.get_num_threads() == before

@@ -4,6 +4,7 @@ the same scenes, NFE counted, seed spread, Pareto front, files on disk."""
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 
 import pytest
@@ -44,9 +45,12 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def test_pareto_front() -> None:
     pts = [(1.0, 5.0), (2.0, 4.0), (3.0, 4.5), (0.5, 9.0), (2.0, 4.0), (10.0, 1.0)]
     assert pareto_front(pts) == [0, 1, 3, 4, 5]
+    # the fastest row (0.5 ms) is no more accurate than a free forecast (constant velocity, 8 m): dominated
+    assert pareto_front(pts, worst=8.0) == [0, 1, 4, 5]
+    assert pareto_front([(0.1, float("nan")), (1.0, 2.0)], worst=8.0) == [1]
 
 
-@pytest.mark.slow  # trains four tiny runs and evaluates 22 rows: ~1 min quiet, 3 min on the loaded VM
+@pytest.mark.slow  # trains four tiny runs and evaluates 22 rows: ~1 min on an idle 2-core CPU, 3 min on a loaded one
 def test_fast_samplers_table_has_every_row_on_the_same_scenes(run: dict[str, Path]) -> None:
     out = run["root"] / "tables"
     res = CliRunner().invoke(cli, [str(a) for a in (
@@ -68,8 +72,13 @@ def test_fast_samplers_table_has_every_row_on_the_same_scenes(run: dict[str, Pat
         assert float(r["brier-minFDE"]) >= float(r["minFDE"])
     assert float(rows[0]["minFDE_seed_sd"]) > 0  # DDPM: two seeds, two different answers
     assert rows[-1]["minFDE_seed_sd"] == "0.0"  # HiVT is deterministic
-    assert any(r["pareto"] == "True" for r in rows)
     assert (out / "fast-samplers.png").stat().st_size > 1000
     md = (out / "fast-samplers.md").read_text()
+    # the front: rows more accurate than constant velocity (a free forecast) that no faster row beats
+    cv = float(re.search(r"than constant velocity \(minFDE ([0-9.]+) m", md).group(1))
+    beat = [(float(r["ms"]), float(r["minFDE"])) for r in rows if float(r["minFDE"]) < cv]
+    front = [(float(r["ms"]), float(r["minFDE"])) for r in rows if r["pareto"] == "True"]
+    assert front == [p for p in beat if not any(q[0] <= p[0] and q[1] <= p[1] and q != p for q in beat)]
+    assert bool(front) == bool(beat)
     assert "Paper (published numbers" in md and "| DDIM | 5 |" in md
     assert (run["stage1"].parent / "anchors.pt").is_file()  # computed from train once, stored with the model

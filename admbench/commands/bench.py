@@ -8,9 +8,10 @@ import importlib.util
 import click
 
 from admbench.bench import BENCHMARKS
+from admbench.commands.suggest import SuggestingGroup
 
 
-class _BenchGroup(click.Group):
+class _BenchGroup(SuggestingGroup):
     def list_commands(self, ctx: click.Context) -> list[str]:
         return [n for n, m in BENCHMARKS.items() if importlib.util.find_spec(m) is not None]
 

@@ -8,13 +8,14 @@ from pathlib import Path
 
 import click
 
+from admbench.commands.suggest import SuggestingGroup
 from admbench.scene.contract import RADIUS
 
 _MAPS = click.option("--maps", "maps_dir", required=True, type=click.Path(path_type=Path),
                      help="Directory holding the map files (e.g. <argoverse1>/map_files).")
 
 
-@click.group()
+@click.group(cls=SuggestingGroup)
 def maps() -> None:
     """Inspect and query Argoverse 1 HD maps."""
 

@@ -45,7 +45,8 @@ def reproduce(root: Path, maps: Path | None, out: Path | None, work: Path | None
     work = work if work is not None else Path("work") / out.name
     result = run_pipeline(root, maps, out, work=work, profile=profile_name, budget_minutes=budget_minutes,
                           seed=seed, device=device, num_threads=num_threads, workers=workers, resume=not fresh,
-                          command=command_line(), max_steps=max_steps, max_scenes=max_scenes, bf16=bf16)
+                          command=command_line(), max_steps=max_steps, max_scenes=max_scenes, bf16=bf16,
+                          folder_option="--work")
     h = result.headline
     if h:
         click.echo(f"ADM minFDE {h['adm_minFDE']:.3f} m vs constant velocity {h['cv_minFDE']:.3f} m (val, K=6)")

@@ -16,6 +16,7 @@ import click
 
 from admbench.commands.invocation import command_line
 from admbench.commands.options import click_options, flags_for_options, pop_options
+from admbench.commands.suggest import SuggestingGroup
 from admbench.errors import AdmbenchError
 from admbench.inference.options import PredictOptions
 
@@ -48,7 +49,7 @@ def _refuse(fmt: str, given: dict[str, object]) -> None:
         raise AdmbenchError(f"{', '.join(used)} do(es) not apply to {kind} file")
 
 
-@click.group(invoke_without_command=True)
+@click.group(cls=SuggestingGroup, invoke_without_command=True)
 @click.option("--checkpoint", help="Checkpoint to predict with (or 'cv').")
 @click.option("--shards", type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="test", show_default=True, help="Split to predict (test for the leaderboard).")

@@ -10,6 +10,7 @@ import click
 
 from admbench.commands.invocation import command_line
 from admbench.commands.options import click_options
+from admbench.commands.suggest import SuggestingGroup
 from admbench.inference.options import PredictOptions
 
 
@@ -36,7 +37,7 @@ def _run(name: str, out: Path, paper: bool, **kwargs: Any) -> None:
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
 
 
-@click.group()
+@click.group(cls=SuggestingGroup)
 def table() -> None:
     """Produce the paper's tables (Markdown + CSV + PNG)."""
 

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import multiprocessing
 import shutil
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -109,7 +108,8 @@ class ConvertOptions:
     row_group_size: int = option(1024, "Scenes per Parquet row group.", cli=False)
     limit: int | None = option(None, "First N scenes only (sorted ids, splits in order; benchmarks, quick looks).",
                                cli=False)
-    progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
+    progress: bool | None = option(None, "Progress (None: a bar on a terminal, a line every 10 s in a log; False: "
+                                   "none).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
     listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Decompressed archive bytes the listings may hold for "
                                      "the conversion (an archive that fits is decompressed once, not twice).",
@@ -722,11 +722,10 @@ def convert(
                 todo.append(task)
         _clean_tmp(out, todo)
 
-        from tqdm import tqdm
+        from admbench.core.progress import progress_bar
 
         total = sum(len(t.seq_ids) for t in todo)
-        show = sys.stderr.isatty() if progress is None else progress
-        bar = tqdm(total=total, unit="scene", desc="convert", disable=not show, dynamic_ncols=True)
+        bar = progress_bar(total, "convert", unit="scene", show=progress)
 
         def on_done(record: dict[str, Any]) -> None:
             done[(record["split"], record["index"])] = record

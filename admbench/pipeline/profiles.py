@@ -104,6 +104,7 @@ class Profile:
     pinned_threads: int | None = None
     checkpoint_every: int = 0  # training steps between mid-epoch checkpoints (0: epoch ends only)
     dataset: str = "argoverse1"  # the synthetic city's format and the shards' dataset (a key of scene.spec.SPECS)
+    smoke: bool = False  # a smoke test of the pipeline: its report says its numbers are not results
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -114,6 +115,7 @@ QUICK = Profile(
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(2022,), distill_max_steps=3,
+    smoke=True,
 )
 # demo: pinned steps (see the module docstring); budget_minutes applies to --budget-minutes runs only
 PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 6}

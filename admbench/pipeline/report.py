@@ -44,21 +44,38 @@ def _fmt_s(seconds: float) -> str:
     return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
 
 
+def _threads(n: Any) -> str:
+    return f"{n} torch thread{'' if n == 1 else 's'}"
+
+
+def title_line(profile: Profile) -> str:
+    """The report's first line; a smoke test's says so, and that its numbers are not results."""
+    title = f"# admbench pipeline report: {profile.name}"
+    if profile.smoke:
+        title += " (SMOKE TEST: it checks that every step runs; its numbers are not results)"
+    return title
+
+
 def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: Sequence[Any], total_s: float,
-                 command: str, device: str, root: Path, maps: Path, shards: Path, submission: Any,
+                 command: str, invocation_s: float | None = None, device: str, root: Path, maps: Path, shards: Path, submission: Any,
                  renders: Sequence[Path], head: dict[str, Any]) -> Path:
     from admbench.core.provenance import machine_description, provenance
 
     machine = machine_description()
     prov = provenance()
     same = work.resolve() == out.resolve()
+    reused = [r for r in steps if getattr(r, "status", "") == "reused"]
+    took = f"; this run took **{_fmt_s(total_s)}** of wall clock"
+    if reused and invocation_s is not None:
+        took += (f" ({len(reused)} of its {len(steps)} steps reused from an earlier call, counted with the time "
+                 f"they took then; this call took {_fmt_s(invocation_s)})")
     lines = [
-        f"# admbench pipeline report: {profile.name}",
+        title_line(profile),
         "",
         f"- command: `{shown_command(command)}`",
         "- paths below are relative to the directory the command ran in; links to the report's folder",
-        f"- machine: {machine.get('cpu')}, {machine.get('cores')} cores, {machine.get('torch_threads')} torch "
-        f"threads, device {device}{' (' + str(machine['cuda_device']) + ')' if machine.get('cuda_device') else ''}, "
+        f"- machine: {machine.get('cpu')}, {machine.get('cores')} cores, {_threads(machine.get('torch_threads'))}, "
+        f"device {device}{' (' + str(machine['cuda_device']) + ')' if machine.get('cuda_device') else ''}, "
         f"python {machine.get('python')}, torch {machine.get('torch')}",
         f"- admbench {prov['admbench_version']} at {prov['git_revision']}; finished "
         f"{time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}",
@@ -66,8 +83,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         + ("" if same else " (in the work directory, not committed)"),
         (f"- pinned epochs (machine-independent), predicted {_fmt_s(plan.budget_s)}"
          if plan.mode == "pinned" else f"- budget {_fmt_s(plan.budget_s)}")
-        + f"; this run took **{_fmt_s(total_s)}** of wall clock "
-        "(steps reused from an earlier run count with the time they took then; the total is this invocation's)",
+        + took,
         "",
     ]
     if head:

@@ -30,7 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from admbench.core.progress import Heartbeat
 from admbench.errors import AdmbenchError
+from admbench.pipeline import origin
 from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
 
@@ -54,8 +56,9 @@ class PipelineResult:
     work: Path
     steps: list[StepRecord]
     plan: Plan
-    total_seconds: float
+    total_seconds: float  # the run's wall clock: steps reused from an earlier call count with their time then
     headline: dict[str, Any]
+    invocation_seconds: float = 0.0  # this call's own wall clock
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -93,7 +96,8 @@ class _Steps:
         was_redone, self.redone = self.redone, True
         self.log(f"[{name}] ...")
         t0 = time.perf_counter()
-        detail = fn() or {}
+        with Heartbeat(name, self.log):  # a line every few seconds in which the step itself reports nothing
+            detail = fn() or {}
         if detail.pop("unchanged", False):  # it only verified outputs already there: later steps stay valid
             self.redone = was_redone
         rec = StepRecord(name, time.perf_counter() - t0, "ran", [str(p) for p in outputs], detail)
@@ -155,7 +159,7 @@ def shrunk_profile(prof: Profile, max_scenes: int) -> Profile:
         raise AdmbenchError(f"--max-scenes must be >= 1, got {max_scenes}")
     cap = lambda n: max_scenes if n is None else min(n, max_scenes)  # noqa: E731
     sub = lambda n: min(n, max(1, max_scenes // 2))  # noqa: E731
-    return dataclasses.replace(prof, eval_scenes=cap(prof.eval_scenes), render_scenes=cap(prof.render_scenes),
+    return dataclasses.replace(prof, smoke=True, eval_scenes=cap(prof.eval_scenes), render_scenes=cap(prof.render_scenes),
                                batch_size=cap(prof.batch_size), ddpm_scenes=sub(prof.ddpm_scenes),
                                fast_scenes=sub(prof.fast_scenes), timing_scenes=sub(prof.timing_scenes),
                                timing_warmup=0)
@@ -208,6 +212,7 @@ def run_pipeline(
     max_steps: int | None = None,
     max_scenes: int | None = None,
     bf16: bool = False,
+    folder_option: str = "--work",
 ) -> PipelineResult:
     """Run everything (see the module docstring); return where the report is and what each step took.
 
@@ -221,7 +226,10 @@ def run_pipeline(
     smoke test (every step still runs): each training (the student's distillation included) stops after
     ``max_steps`` optimiser steps, and every table, render and training batch takes at most ``max_scenes`` scenes, the
     DDPM subset, fast-samplers table and timed scenes half as many (:func:`shrunk_profile`). ``bf16``: bfloat16
-    autocast in training."""
+    autocast in training. ``folder_option``: how the command names the work folder, for its messages.
+
+    Every check that can refuse (the profile, the budget, the device, the maps, what the folder holds)
+    runs before anything is written."""
     import torch
 
     from admbench.core.device import resolve_device
@@ -233,6 +241,8 @@ def run_pipeline(
         prof = dataclasses.replace(prof, seed=seed)
     if max_scenes is not None:
         prof = shrunk_profile(prof, max_scenes)
+    if max_steps is not None:
+        prof = dataclasses.replace(prof, smoke=True)
     started = time.perf_counter()
     root, out = Path(root), Path(out)
     work = Path(work) if work is not None else out
@@ -244,9 +254,18 @@ def run_pipeline(
         raise AdmbenchError(f"--budget-minutes must be > 0, got {budget_minutes}")
     budget_s = None if pinned else budget_s
     device = resolve_device(device)
+    if prof.synth_scenes is None and not maps.is_dir():
+        raise AdmbenchError("map directory not found (expected <root>/map_files or --maps)", maps)
+    want = origin.describe(prof, root, synth_seed, budget_s, max_steps, max_scenes)
+    plan_path = work / MARKERS / "plan.json"
+    if resume:
+        origin.check(work, want, folder_option, synthetic=prof.synth_scenes is not None)
+        if plan_path.is_file():
+            _check_stored_plan(plan_path, prof, budget_s, folder_option)
     say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
     out.mkdir(parents=True, exist_ok=True)
     work.mkdir(parents=True, exist_ok=True)
+    origin.record(work, want)
     threads = torch.get_num_threads()
     torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
     try:
@@ -256,18 +275,19 @@ def run_pipeline(
         torch.set_num_threads(threads)
 
 
-def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None) -> None:
+def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None, option: str = "--work") -> None:
     """A resumed run continues the plan it started with: refuse one asked for another seed or mode
     (its checkpoints would silently mix two runs)."""
     try:
         stored = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise AdmbenchError(f"unreadable pipeline plan ({exc}); rerun with --fresh", path) from None
+        raise AdmbenchError(f"unreadable pipeline plan ({exc}); use another {option}, or --fresh to start over",
+                            path) from None
     mode = "pinned" if budget_s is None else "budget"
     was_mode, was_seed = stored.get("mode", "budget"), stored.get("seed")
     if was_mode != mode or (was_seed is not None and was_seed != prof.seed):
-        raise AdmbenchError(f"this work directory holds a run planned with seed {was_seed} ({was_mode} epochs), "
-                            f"not seed {prof.seed} ({mode} epochs); use another --work, or --fresh to start over",
+        raise AdmbenchError(f"this folder holds a run planned with seed {was_seed} ({was_mode} epochs), "
+                            f"not seed {prof.seed} ({mode} epochs); use another {option}, or --fresh to start over",
                             path)
 
 
@@ -290,13 +310,11 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
             from admbench.datasets.synth import write_synthetic_root
 
             s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers,
-                                     fmt="av1" if av1 else "av2")
+                                     fmt="av1" if av1 else "av2", progress=True)
             return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
 
         folders = ["map_files", "train", "val", "test_obs"] if av1 else ["train", "val", "test"]
         steps.run("synth", [root / f for f in folders], synth, clear=False)
-    elif not maps.is_dir():
-        raise AdmbenchError("map directory not found (expected <root>/map_files or --maps)", maps)
 
     redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
 
@@ -305,7 +323,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         from admbench.convert.convert import convert as run_convert
 
         opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
-                              progress=False, overwrite=redo_shards and shards.is_dir(), dataset=prof.dataset)
+                              progress=None, overwrite=redo_shards and shards.is_dir(), dataset=prof.dataset)
         before = _manifest_splits(shards)
         man = run_convert([root], maps if av1 else None, shards, opts)
         # shards converted beforehand (e.g. for torchrun training) and only verified here: the
@@ -319,7 +337,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         raise AdmbenchError(f"the pipeline needs train, val and test scenes; the shards have {sizes}", shards)
 
     # 2. budget ----------------------------------------------------------------------------------
-    plan_path = work / MARKERS / "plan.json"
+    plan_path = work / MARKERS / "plan.json"  # its seed and mode were checked before anything was written
 
     def plan_step() -> dict[str, Any]:
         costs = calibrate(shards, maps, prof, device, quick=max_steps is not None)
@@ -330,8 +348,6 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         # pinned epochs do not depend on the calibration: checkpoints trained to them stay valid
         return {"eval_scenes": plan.eval_scenes, "mode": plan.mode, "unchanged": plan.mode == "pinned"}
 
-    if resume and plan_path.is_file():
-        _check_stored_plan(plan_path, prof, budget_s)
     steps.run("calibrate", [plan_path], plan_step)
     plan = Plan.from_dict(json.loads(plan_path.read_text()))
     n_eval = plan.eval_scenes
@@ -345,7 +361,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         caps = [c for c in (tp.max_steps, max_steps) if c is not None]
         return {"epochs": tp.epochs, "max_steps": min(caps) if caps else None, "batch_size": prof.batch_size,
                 "lr": lr, "seed": prof.seed, "device": device, "val_split": None,
-                "checkpoint_every": prof.checkpoint_every, "progress": False, "bf16": bf16}
+                "checkpoint_every": prof.checkpoint_every, "progress": None, "bf16": bf16}
 
     def trained(result: Any) -> dict[str, Any]:
         return {"steps": result.step, "epochs": result.epoch,
@@ -456,10 +472,17 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     # 7. report ----------------------------------------------------------------------------------
     from admbench.pipeline.report import headline, write_report
 
-    total = time.perf_counter() - started
+    invocation = time.perf_counter() - started
+    total = run_seconds(steps.records, invocation)
     head = headline(tables)
     report = write_report(out=out, work=work, profile=prof, plan=plan, steps=steps.records, total_s=total,
-                          command=cmd, device=device, root=root, maps=maps, shards=shards, submission=sub,
-                          renders=files, head=head)
+                          invocation_s=invocation, command=cmd, device=device, root=root, maps=maps,
+                          shards=shards, submission=sub, renders=files, head=head)
     say(f"report: {report} ({total:.0f} s in all)")
-    return PipelineResult(report, out, work, steps.records, plan, total, head)
+    return PipelineResult(report, out, work, steps.records, plan, total, head, invocation)
+
+
+def run_seconds(records: list[StepRecord], invocation_s: float) -> float:
+    """The run's wall clock: this call's, plus the time reused steps took when they ran (a rerun of a
+    finished run reports the run's time, not the seconds it took to find its steps done)."""
+    return invocation_s + sum(r.seconds for r in records if r.status == "reused")

@@ -75,7 +75,8 @@ def markdown(table: Table, with_paper: bool) -> str:
         "## How this was made",
         "",
         f"- device: {m.get('device')} ({machine.get('cuda_device') or machine.get('cpu')}, "
-        f"{machine.get('cores')} cores, {machine.get('torch_threads')} torch threads, torch {machine.get('torch')})",
+        f"{machine.get('cores')} cores, {machine.get('torch_threads')} torch thread"
+        f"{'' if machine.get('torch_threads') == 1 else 's'}, torch {machine.get('torch')})",
         f"- command: `{m.get('command')}`",
         f"- admbench {m.get('admbench_version')} at {m.get('git_revision')}, {m.get('created')}",
         "",

@@ -155,7 +155,10 @@ def fast_samplers_table(
                      "minFDE_seed_sd": float(np.std(fde, ddof=1)) if len(fde) > 1 else None,
                      "ms": float(np.median(ms)), "ms_p90": float(np.percentile(ms, 90)),
                      "timed_scenes": len(timed)})
-    for i in pareto_front([(r["ms"], r["minFDE"]) for r in rows]):
+    # constant velocity costs next to nothing: a row no more accurate than it is dominated, never on the front
+    cv = measure(load("cv", device, shards)[0], scenes, k=k, sampler=None, steps=None, device=device,
+                 batch_size=batch_size, seed=seeds[0])["minFDE"]
+    for i in pareto_front([(r["ms"], r["minFDE"]) for r in rows], worst=cv):
         rows[i]["pareto"] = True
     for r in rows:
         r.setdefault("pareto", False)
@@ -174,11 +177,14 @@ def fast_samplers_table(
         "from a prior without ranking gives uniform 1/K, i.e. minFDE + (1 - 1/K)^2.",
         f"priors: gamma = NFE DDPM steps from x_(gamma-1) (ADM's tau at NFE {gamma}); anchors: K-means of the "
         "train split's focal-AGENT futures in the agent frame, stored beside the stage-1 checkpoint.",
-        "pareto: no other row is both faster (median ms) and more accurate (minFDE).",
+        "pareto: no other row is both faster (median ms) and more accurate (minFDE), and the row is more accurate "
+        f"than constant velocity (minFDE {cv:.3f} m on these scenes at next to no cost), which dominates any row "
+        "that is not.",
         "DDIM uniform at NFE 1 visits t = 0 only (i * T // 1 = 0): it returns its starting noise, barely denoised "
         "(the leading-spacing flaw in its extreme form); DDIM trailing and DPM-Solver++ at NFE 1 are the same "
         "single step from t = T-1.",
-        "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
+        "smooth_m: mean norm of the second difference of all K forecasts (metres; a zig-zag of amplitude a "
+        "scores about 4a); "
         f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
         *dataset_notes(scenes),
@@ -189,10 +195,13 @@ def fast_samplers_table(
                  figure=lambda path: plot(rows, path))
 
 
-def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
-    """Indices of the points no other point dominates (lower-or-equal on both, lower on one)."""
+def pareto_front(points: Sequence[tuple[float, float]], worst: float | None = None) -> list[int]:
+    """Indices of the points no other point dominates (lower-or-equal on both, lower on one); with
+    ``worst``, the y of a free reference (cost 0), which dominates every point whose y is not below it."""
     out = []
     for i, (x, y) in enumerate(points):
+        if worst is not None and not y < worst:  # NaN included
+            continue
         if not any((x2 <= x and y2 <= y) and (x2 < x or y2 < y) for j, (x2, y2) in enumerate(points) if j != i):
             out.append(i)
     return out

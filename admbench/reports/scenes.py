@@ -75,8 +75,14 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
     spec = scenes[0].spec
     if spec.name == ARGOVERSE1.name:
         return []
-    return [f"{spec.name}: {spec.num_history} observed / {spec.num_future} future steps at {spec.hz:g} Hz; "
-            + DEFINITIONS[spec.name]]
+    notes = [f"{spec.name}: {spec.num_history} observed / {spec.num_future} future steps at {spec.hz:g} Hz; "
+             + DEFINITIONS[spec.name]]
+    if spec.name != ARGOVERSE1.name:
+        notes.append("minADE can exceed minFDE here: the two are minima over the K forecasts taken separately, "
+                     "and K spread-out forecasts bring an end point close to the truth more easily than a whole "
+                     f"path (minADE averages all {spec.num_future} steps; the ADE of the min-FDE forecast, "
+                     "minADE@FDE, is never below minADE).")
+    return notes
 
 
 def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,

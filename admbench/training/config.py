@@ -47,7 +47,7 @@ class TrainConfig:
     num_threads: int | None = option(None, "torch.set_num_threads for this run")
     deterministic: bool = option(True, "torch.use_deterministic_algorithms on CPU", cli=False)
     find_unused_parameters: bool = option(True, "DDP: tolerate trainable parameters a stage's loss skips", cli=False)
-    progress: bool | None = option(None, "Progress bar (None: only on a TTY)")
+    progress: bool | None = option(None, "Progress (None: a bar on a terminal, a line every 10 s in a log)")
 
     def __post_init__(self) -> None:
         if self.val_split == "":

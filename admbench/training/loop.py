@@ -482,12 +482,12 @@ class _Run:
 
     # -- the loop ----------------------------------------------------------------------------------
 
-    def _progress(self):  # noqa: ANN202 - tqdm or a stand-in
-        show = self.cfg.progress if self.cfg.progress is not None else sys.stderr.isatty()
-        from tqdm import tqdm
+    def _progress(self):  # noqa: ANN202 - a tqdm bar or its log-line stand-in
+        from admbench.core.progress import progress_bar
 
-        return tqdm(total=self.total_steps, initial=self.step, disable=not (show and self.ctx.is_main),
-                    desc=f"{self.model_name} stage {self.stage}", unit="step", dynamic_ncols=True, leave=False)
+        show = self.cfg.progress if self.ctx.is_main else False
+        return progress_bar(self.total_steps, f"{self.model_name} stage {self.stage}", unit="step", show=show,
+                            initial=self.step)
 
     def _batches(self) -> Iterator[Batch]:
         """This epoch's batches after the ``position`` already consumed (same order as before a resume)."""

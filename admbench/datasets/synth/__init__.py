@@ -146,10 +146,10 @@ def write_synthetic_root(
             for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
                 tasks.append((folder, seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps, fmt))
     bar = None
-    if progress:
-        from tqdm import tqdm
+    if progress:  # a bar on a terminal, a line every few seconds in a log
+        from admbench.core.progress import progress_bar
 
-        bar = tqdm(total=scenes, unit="scene", desc="synth", disable=None)
+        bar = progress_bar(scenes, "synth", unit="scene")
     try:
         if not av2:  # AV2 maps come with each scenario
             map_dir = tmp / "map_files"
