@@ -1,5 +1,5 @@
-"""Training's determinism switch sets torch's flag without importing TorchInductor (issue 13, fixed
-costs: ``torch.use_deterministic_algorithms`` imports inductor and dynamo, 5 s per ``train``)."""
+"""Training's determinism switch sets torch's flag without importing TorchInductor (a fixed
+cost: ``torch.use_deterministic_algorithms`` imports inductor and dynamo, 5 s per ``train``)."""
 
 from __future__ import annotations
 

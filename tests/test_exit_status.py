@@ -6,7 +6,7 @@ and ``Error:`` lines) and never a traceback; 130: interrupted.
 
 Each case starts the real console script in a subprocess (tests.helpers.cli), because click's
 CliRunner cannot see what the entry point does with exit codes: ``submit validate`` on a bad file
-exited 0 under ``admbench`` while CliRunner reported 1 (issue 10.1). A command that imports
+exited 0 under ``admbench`` while CliRunner reported 1. A command that imports
 torch costs seconds to start, so each command gets one case per status it can end with; the
 variants of each error message are tested in process beside the command's own tests. The fixture
 builds its tiny synthetic city and shards with the CLI too (``synth`` and ``convert`` exit 0).
@@ -141,7 +141,7 @@ def test_eval(site: Site) -> None:
                                                          "model_state": model.state_dict(), "stage": 2})
     raw = bytearray(flipped.read_bytes())
     at = bytes(raw).find(model.estimator.weight.detach().numpy().tobytes())
-    raw[at + 9] ^= 0x10  # one bit of the weights (issue 10.4: it loaded and evaluated, exit 0)
+    raw[at + 9] ^= 0x10  # one bit of the weights (a reader that checked nothing loaded and evaluated it, exit 0)
     flipped.write_bytes(bytes(raw))
     assert torch.load(flipped, weights_only=True)["model_name"] == "tiny"  # torch does not notice
     assert_user_error(run_admbench("eval", "--checkpoint", flipped, "--shards", site.shards), flipped,
@@ -161,7 +161,7 @@ def test_submit_write_then_validate(site: Site) -> None:
     assert res.code == 0 and site.good_h5.is_file(), res
     res = run_admbench("submit", "validate", site.good_h5, "--shards", site.shards, "--split", "test")
     assert res.code == 0 and "valid (all 2 sequences of 'test')" in res.out, res
-    # a check that finds problems: exit 1, each problem on stdout, named by file (issue 10.1: was 0)
+    # a check that finds problems: exit 1, each problem on stdout, named by file
     res = run_admbench("submit", "validate", site.good_h5, "--shards", site.shards, "--split", "val")
     assert res.code == 1 and f"{site.good_h5}: " in res.out and "unexpected sequence ids" in res.out, res
     res = run_admbench("submit", "validate", site.base / "not.h5")

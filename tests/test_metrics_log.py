@@ -1,4 +1,4 @@
-"""The per-epoch metrics log survives a kill at any moment (issue 10, item 5).
+"""The per-epoch metrics log survives a kill at any moment.
 
 The log used to be appended in place: a kill mid-write left a torn last line, and the resumed run
 then failed on ``json.loads`` before it could train."""

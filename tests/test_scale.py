@@ -1,4 +1,4 @@
-"""Paper scale (issue 12): bf16 autocast keeps the losses of fp32, the paper profile's values and its
+"""Paper scale: bf16 autocast keeps the losses of fp32, the paper profile's values and its
 smoke run, and ``admbench bench gpu`` on CPU with small settings."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Resume on a different number of ranks: a run killed on 2 gloo ranks continues on 1 (issue 12)."""
+"""Resume on a different number of ranks: a run killed on 2 gloo ranks continues on 1."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""ShardSet: the one strict shard reader (issue 9's ShardSet, issue 10 item 2).
+"""ShardSet: the one strict shard reader.
 
-Each defect of issue 10.2 has a test here that fails on the reader it replaced: flipped bytes in a
+Each defect below has a test here that fails on the reader it replaced: flipped bytes in a
 val shard were evaluated (exit 0), a killed conversion was trained on, a deleted val shard turned
 validation off, ``../../../../etc/passwd`` in a manifest was opened, and train/eval accepted
 manifests that ``inspect`` rejects.

@@ -1,4 +1,4 @@
-"""``admbench bench eval``: evaluation throughput (scenes/s), batched beside scene by scene (issue 12).
+"""``admbench bench eval``: evaluation throughput (scenes/s), batched beside scene by scene.
 
 What is timed is :func:`admbench.evaluation.evaluate.evaluate` exactly as ``admbench eval`` runs it
 (batches of ``--batch-size`` scenes -> ``model.predict`` for each scene's AGENT, K = 6 -> city frame ->

@@ -1,4 +1,4 @@
-"""``admbench bench gpu``: the paper-scale check of one accelerator, in one command (issue 12).
+"""``admbench bench gpu``: the paper-scale check of one accelerator, in one command.
 
 Four measurements, each on the same device in the same process, with the device name and versions:
 

@@ -1,6 +1,6 @@
 """``admbench bench samplers``: few-step samplers timed side by side on one model, calls interleaved.
 
-The target of issue 14: a 5-step DPM-Solver++(2M) forecast costs within 10% of DDIM-5's. Both make 5
+The target: a 5-step DPM-Solver++(2M) forecast costs within 10% of DDIM-5's. Both make 5
 denoiser calls; DPM-Solver++ adds a few tensor axpys per step, so the difference is small next to
 the noise of a shared machine. To measure it fairly the samplers are called round-robin (DDIM-5,
 DPM++-5, DDIM-5, ...) on the same model, scene and process, so a burst of load hits all of them

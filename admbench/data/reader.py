@@ -42,7 +42,7 @@ from admbench.shards.errors import ShardCorrupt
 from admbench.shards.shardset import Shard, ShardSet
 
 # decode-once cache by default up to this much Parquet (decoded batch columns take ~5x the bytes, so the
-# cache stays near 1.3 GB at most; at 1 GiB a split just under the limit held ~5 GB, issue 12's bound is 4 GB)
+# cache stays near 1.3 GB at most; at 1 GiB a split just under the limit held ~5 GB, above the 4 GB a process may take)
 CACHE_LIMIT_BYTES = 256 << 20
 
 

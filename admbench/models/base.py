@@ -3,7 +3,7 @@
 Frames: a forecast for actor i is in that actor's *local* frame, as HiVT predicts it: offsets from
 the actor's scene-frame position at step 19, rotated by its ``rotate_angles[i]`` (HiVT's
 ``y_i @ R_i``).  :func:`local_to_scene` and :func:`scene_to_city` undo the two rotations (the
-author's recipe in HiVT issue #14), so metrics, renderers and the submission writer never
+author's recipe in HiVT's GitHub issues/14), so metrics, renderers and the submission writer never
 reimplement frame algebra.
 """
 

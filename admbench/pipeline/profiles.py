@@ -26,8 +26,8 @@ fitted to a 9-minute budget, a fresh clone on a busy 2-core machine once planned
 reported ADM 8.86 m against constant velocity's 7.33 m (and DDPM-1000 at 1000.7 m). The pinned counts
 are those of the good budget-fitted run at revision 47d8514 (9.0 min on a faster 2-core VM, 1 thread:
 ADM 4.71 m, constant velocity 7.36 m): ADM stage 1 6 epochs (264 steps of the 700-scene train split at
-batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. On the project's current VM
-they take 23.4 min idle and give ADM 4.820 m against 7.359 m; shorter pinned settings lost the verdict
+batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. On an idle 2-core Intel Xeon VM
+they take 23.4 min and give ADM 4.820 m against 7.359 m; shorter pinned settings lost the verdict
 (stage 2 at 44 steps: ADM 10.15 m against 7.00 m; at 88: 6.54 m against 7.00 m; docs/demo.md). One thread, because torch splits
 reductions by thread: runs with 1 and with 2 threads differ in the last bits, and after hundreds of steps
 in the weights. On a loaded machine 1 thread is also the faster (:func:`admbench.pipeline.runner.default_threads`).
@@ -85,7 +85,7 @@ class Profile:
     ablation_ks: tuple[int, ...] = (6, 20, 40)
     robustness_stds: tuple[float, ...] = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
     render_scenes: int = 3
-    # fast-samplers table (issue 14): its scenes (the first of the eval scenes, DDPM-1000 included), NFEs,
+    # fast-samplers table: its scenes (the first of the eval scenes, DDPM-1000 included), NFEs,
     # sampling seeds (the seed spread), and the one-step student's distillation (epochs, optional step cap)
     fast_scenes: int = 24
     fast_nfes: tuple[int, ...] = (1, 2, 5, 10)
@@ -161,7 +161,7 @@ REAL = Profile(
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL, QUICK_AV2, DEMO_AV2)}
 
 
-# -- paper: the paper's own run (issue 12) ---------------------------------------------------------
+# -- paper: the paper's own run ----------------------------------------------------------------
 # Every value is sourced; the departures are named in docs/scale.md ("The paper profile").
 # Encoder: HiVT-128 (adm-paper.md s.7 "Encoder": 1 AA/AL layer, 4 temporal, 3 global, 8 heads, 50 m,
 # D = 128; dropout 0.1 and 6 modes from HiVT's released hparams). Denoiser: MID-style, hidden 128,

@@ -7,7 +7,7 @@ float64 array with one row per (sequence, trajectory, step), in that order, and 
 trajectory). x and y pass through float32 before being stacked as float64, exactly as the official
 writer's ``np.float32(x)`` does; the dataset is gzip level 9 with h5py's automatic chunking.
 
-The EvalAI server that scored these files is gone (argoverse-api issue #361), so a file is no longer
+The EvalAI server that scored these files is gone (github.com/argoverse/argoverse-api/issues/361), so a file is no longer
 a leaderboard entry; it is still the interchange format other Argoverse 1 code reads, and
 :func:`score_submission` scores one locally against ground truth held in a shard directory.
 """

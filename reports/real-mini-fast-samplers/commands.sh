@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The real-mini fast-samplers study (issue 14) exactly as it was run; resumable (rerun continues every step).
+# The real-mini fast-samplers study exactly as it was run; resumable (rerun continues every step).
 # Paths are relative to the checkout root; the real data is ../shared/data/argoverse1 (never copied in).
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"

@@ -1,8 +1,8 @@
 """Run the installed ``admbench`` entry point in a subprocess, as a user's shell does.
 
 Click's ``CliRunner`` calls the command in-process in standalone mode, so it cannot see what the
-console script does with exit codes (issue 10.1: ``submit validate`` exited 0 under the entry
-point while CliRunner saw 1). The exit-status tests therefore go through the real entry point: the
+console script does with exit codes (``submit validate`` once exited 0 under the entry point
+while CliRunner saw 1). The exit-status tests therefore go through the real entry point: the
 ``admbench`` script beside the running interpreter (or on PATH), else ``python -m admbench``.
 ``PYTHONPATH`` points at this checkout so the script runs the code under test.
 """
