@@ -40,7 +40,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "table": ("admbench.commands.table", "table", "Produce the paper's tables (Markdown + CSV + PNG)."),
     "submit": ("admbench.commands.submit", "submit", "Write, validate and score leaderboard files (AV1 h5, AV2 Parquet)."),
     "render": ("admbench.commands.render", "render", "Render a scene with predictions to PNG or MCAP."),
-    "bench": ("admbench.commands.bench", "bench", "Benchmarks: convert, loader, inference, train."),
+    "bench": ("admbench.commands.bench", "bench", "Benchmarks: synth, convert, loader, inference, train, samplers, eval, gpu; all of them."),
     "demo": ("admbench.commands.demo", "demo", "Run the whole pipeline on a synthetic city."),
     "reproduce": ("admbench.commands.reproduce", "reproduce", "Regenerate the reference results on real Argoverse 1 scenes."),
     "spread": ("admbench.commands.spread", "spread", "Run-to-run spread of the tables of several pipeline runs."),

@@ -13,4 +13,5 @@ BENCHMARKS: dict[str, str] = {
     "samplers": "admbench.bench.samplers",
     "gpu": "admbench.bench.gpu",
     "eval": "admbench.bench.eval",
+    "all": "admbench.bench.suite",
 }
