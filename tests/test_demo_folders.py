@@ -115,3 +115,20 @@ def test_run_time_counts_reused_steps_with_their_time_then() -> None:
     assert "SMOKE TEST" in title_line(PROFILES["demo-quick"]) and "not results" in title_line(PROFILES["demo-quick"])
     assert "SMOKE" in title_line(PROFILES["demo-av2-quick"]) and "SMOKE" not in title_line(PROFILES["demo"])
     assert runner.shrunk_profile(PROFILES["real-mini"], 2).smoke
+
+
+@pytest.mark.slow  # the whole pipeline at its smallest (one step per training, two scenes a table): ~1 min
+def test_a_smoke_run_and_its_rerun(tmp_path: Path) -> None:
+    from admbench.pipeline import run_pipeline
+
+    said: list[str] = []
+    kw = {"profile": "demo-quick", "max_steps": 1, "max_scenes": 2, "workers": 1, "log": said.append}
+    first = run_pipeline(tmp_path / "city", None, tmp_path / "out", **kw)
+    report = first.report.read_text()
+    assert report.splitlines()[0].startswith("# admbench pipeline report: demo-quick (SMOKE TEST")
+    assert "not results" in report.splitlines()[0] and " torch threads" not in report.replace("1 torch thread,", "")
+    again = run_pipeline(tmp_path / "city", None, tmp_path / "out", **kw)
+    assert all(r.status == "reused" for r in again.steps)
+    # the rerun reports the run's wall clock (its steps' times then), not the seconds it took to find them done
+    assert again.total_seconds >= sum(r.seconds for r in first.steps) > 3 * again.invocation_seconds
+    assert "steps reused from an earlier call" in again.report.read_text()

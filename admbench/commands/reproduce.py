@@ -13,8 +13,8 @@ import click
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (default: ROOT/map_files).")
 @click.option("--profile", "profile_name", type=click.Choice(["real-mini", "paper"]), default="real-mini",
               show_default=True,
-              help="real-mini: small models, pinned epochs, about an hour on a CPU. paper: the paper's models "
-                   "(HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
+              help="real-mini: small models, pinned epochs, about an hour on a 2-core CPU (reports/real-mini). "
+                   "paper: the paper's models (HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
 @click.option("--out", type=click.Path(path_type=Path, file_okay=False),
               help="report.md and the tables (Markdown, CSV, plots): what may be committed "
                    "(default: reports/<profile>).")
