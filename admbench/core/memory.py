@@ -5,7 +5,7 @@ a few MiB each). With glibc's defaults those are either mmap'd (above the dynami
 or handed back to the kernel when the top of the heap is trimmed, so the next call touches fresh
 pages: 2,800-8,800 minor page faults per ADM-5 forecast at the paper's size, several
 microseconds each on a VM (zeroing included); keeping freed memory cut the forecast's CPU time by
-up to a fifth on the 2-core VM (docs/models.md, with the loads of those runs). :func:`retain_freed_memory` raises glibc's mmap and trim thresholds (mallopt)
+up to a fifth on a 2-core VM (docs/models.md, with the loads of those runs). :func:`retain_freed_memory` raises glibc's mmap and trim thresholds (mallopt)
 so freed blocks are reused; resident memory then stays at the process's peak instead of shrinking
 between calls. PyTorch's CPU tuning guide recommends jemalloc/tcmalloc for the same reason; this
 is the dependency-free part of that.

@@ -126,15 +126,16 @@ DEMO = Profile(
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
-# demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz).
-# A step costs 4-5x AV1's, not only 2.5x (measured by the calibration of demo --dataset av2 --quick on the
-# 2-core VM, load ~1.8: ADM stage 1 1.55 s, stage 2 10.2 s, HiVT 1.20 s per step at batch 16, against the AV1
-# demo's 0.38 s and 1.95 s): attention runs over 50 observed and 60 future steps and the synthetic AV2 scenes
-# hold more actors. So a smaller city (300 scenes: 210 train, 14 steps an epoch at batch 16), far fewer
-# pinned steps (ADM stage 1 70, stage 2 12, ADM-MLP 4, HiVT 56) and fewer table scenes than the AV1 demo,
-# to stay under 10 minutes on the 2-core VM (measured: docs/demo.md#argoverse-2). This is a smoke run of the
-# whole AV2 path, not a trained model: with 12 stage-2 steps ADM is not expected to beat constant velocity.
-# Same model sizes, learning rate and thread pinning as the AV1 demo.
+# demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz). A
+# step costs 4-5x AV1's, not only 2.5x (measured by the calibration of demo --dataset av2 --quick on the
+# 2-core Intel Xeon VM, load ~1.8: ADM stage 1 1.55 s, stage 2 10.2 s, HiVT 1.20 s per step at batch 16,
+# against the AV1 demo's 0.38 s and 1.95 s): attention runs over 50 observed and 60 future steps and the
+# synthetic AV2 scenes hold more actors. So a smaller city (300 scenes: 210 train, 14 steps an epoch at
+# batch 16), far fewer pinned steps (ADM stage 1 70, stage 2 12, ADM-MLP 4, HiVT 56) and fewer table scenes
+# than the AV1 demo, to stay under 10 minutes on a 2-core Intel Xeon VM (measured:
+# docs/demo.md#argoverse-2). This is a smoke run of the whole AV2 path, not a trained model: with 12 stage-2
+# steps ADM is not expected to beat constant velocity. Same model sizes, learning rate and thread pinning as
+# the AV1 demo.
 PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 1, "adm-mlp-stage2": 1, "hivt": 4}
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-stage2": 12, "adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(

@@ -169,7 +169,7 @@ def default_threads() -> int:
     """torch threads for the run: all cores on an idle machine, one when others are busy.
 
     Small models on a shared CPU: with more threads than free cores, OpenMP's threads wait for each
-    other and a step was measured 5-8x slower with 2 threads than with 1 on the loaded 2-core VM."""
+    other and a step was measured 5-8x slower with 2 threads than with 1 on a loaded 2-core VM."""
     cores = os.cpu_count() or 1
     try:
         load = os.getloadavg()[0]
