@@ -74,6 +74,18 @@ def test_heartbeat_speaks_every_interval_unless_a_loop_reported() -> None:
     assert quiet == []
 
 
+def test_heartbeat_counts_the_scenes_forecast_meanwhile() -> None:
+    said: list[str] = []
+    with Heartbeat("table ablation", said.append, interval=0.2):
+        for _ in range(5):
+            progress.count_scenes(32)  # what inference.predict does after each batch
+            time.sleep(0.1)
+    import re
+
+    counts = [int(re.search(r", (\d+) scenes forecast \([0-9.]+ scenes/s\)", line).group(1)) for line in said]
+    assert counts and all(0 < c <= 160 and c % 32 == 0 for c in counts) and counts == sorted(counts)
+
+
 def test_heartbeat_says_the_time_left_when_the_duration_is_known() -> None:
     said: list[str] = []
     with Heartbeat("render", said.append, interval=0.2, expected_s=60.0):

@@ -20,6 +20,12 @@ INTERVAL_S = 10.0  # the longest silence allowed in a log
 # when a loop last reported (monotonic seconds) and how many terminal bars are open: the heartbeat's cue
 _last_report = [0.0]
 _open_bars = [0]
+_scenes_forecast = [0]  # scenes through ``inference.predict`` in this process: the heartbeat's count of work
+
+
+def count_scenes(n: int) -> None:
+    """Count ``n`` scenes forecast (called by the prediction loop; read by :class:`Heartbeat`)."""
+    _scenes_forecast[0] += n
 
 
 def _reported() -> None:
@@ -145,9 +151,9 @@ def progress_bar(total: int | None, desc: str, unit: str = "scene", show: bool |
 class Heartbeat:
     """While a step runs, ``say`` a line every ``interval`` seconds in which no loop reported.
 
-    For steps made of calls that report nothing themselves (a table's timing runs, a render): the
-    line names the step and how long it has run, and, where the step's duration is known beforehand
-    (``expected_s``), about how long it has left."""
+    For steps made of calls that report nothing themselves (a table's rows, a render): the line names
+    the step, how long it has run, how many scenes it has forecast and at what rate, and, where the
+    step's duration is known beforehand (``expected_s``), about how long it has left."""
 
     def __init__(self, name: str, say: Callable[[str], None], interval: float | None = None,
                  expected_s: float | None = None) -> None:
@@ -158,6 +164,7 @@ class Heartbeat:
 
     def _beat(self) -> None:
         start = time.monotonic()
+        scenes0 = _scenes_forecast[0]
         _reported()
         tick = min(1.0, self.interval / 4)
         while not self.stop.wait(tick):
@@ -165,6 +172,9 @@ class Heartbeat:
                 continue
             elapsed = time.monotonic() - start
             line = f"[{self.name}] running for {fmt_duration(elapsed)}"
+            done = _scenes_forecast[0] - scenes0
+            if done:
+                line += f", {done:,} scenes forecast ({done / elapsed:.1f} scenes/s)"
             if self.expected_s:
                 left = self.expected_s - elapsed
                 line += (f", about {fmt_duration(left)} left (predicted {fmt_duration(self.expected_s)})"

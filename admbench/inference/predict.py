@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from admbench.core.device import resolve_device
+from admbench.core.progress import count_scenes
 from admbench.data.batch import Batch, collate
 from admbench.errors import AdmbenchError
 from admbench.inference.forecast import BatchForecast, forecast_batch, select_actors, sync
@@ -110,6 +111,7 @@ def predict(
         sync(device)
         seconds += time.perf_counter() - t0
         _collect(parts, chunk, batch, fc)
+        count_scenes(len(chunk))
         if progress is not None:
             progress(len(chunk))
     if not parts["seq"]:
