@@ -25,6 +25,7 @@ import importlib.util
 import click
 
 from admbench import __version__
+from admbench.commands.suggest import SuggestingGroup
 from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
@@ -39,7 +40,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "table": ("admbench.commands.table", "table", "Produce the paper's tables (Markdown + CSV + PNG)."),
     "submit": ("admbench.commands.submit", "submit", "Write, validate and score leaderboard files (AV1 h5, AV2 Parquet)."),
     "render": ("admbench.commands.render", "render", "Render a scene with predictions to PNG or MCAP."),
-    "bench": ("admbench.commands.bench", "bench", "Benchmarks: convert, loader, inference, train."),
+    "bench": ("admbench.commands.bench", "bench", "Benchmarks: synth, convert, loader, inference, train, samplers, eval, gpu; all of them."),
     "demo": ("admbench.commands.demo", "demo", "Run the whole pipeline on a synthetic city."),
     "reproduce": ("admbench.commands.reproduce", "reproduce", "Regenerate the reference results on real Argoverse 1 scenes."),
     "spread": ("admbench.commands.spread", "spread", "Run-to-run spread of the tables of several pipeline runs."),
@@ -50,7 +51,7 @@ def _available() -> list[str]:
     return [name for name, (mod, _, _) in COMMANDS.items() if importlib.util.find_spec(mod) is not None]
 
 
-class LazyGroup(click.Group):
+class LazyGroup(SuggestingGroup):
     """A group that imports a command's module only when that command runs."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
