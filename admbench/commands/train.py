@@ -34,10 +34,11 @@ from admbench.training.config import TrainConfig
 @click.option("--resume", is_flag=True, help="Continue from RUN/stage{k}.pt if present.")
 @click_options(TrainConfig, ["epochs", "batch_size", "lr", "weight_decay", "device", "max_steps", "seed",
                              "train_split", "val_split", "val_scenes", "checkpoint_every", "bf16", "num_threads",
-                             "progress"], layered=True)
+                             "progress", "logger"], layered=True)
 def train(stage: str, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
           config_file: Path | None, profile_name: str | None, **flags: Any) -> None:
-    """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
+    """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN
+    (with --logger tensorboard, TensorBoard events to RUN/tb/stage{k}/)."""
     from admbench.training import read_config_file
     from admbench.training import train as run_training
 

@@ -19,6 +19,8 @@ from admbench.errors import AdmbenchError
 
 # Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
 # be the run it claims to continue.
+# what ``train --logger`` writes beside the JSONL record (admbench.training.tb_log for the events)
+LOGGERS = ("csv", "tensorboard", "none")
 LOCKED_ON_RESUME = ("epochs", "batch_size", "lr", "weight_decay", "seed", "shuffle", "train_split", "drop_last")
 
 
@@ -48,6 +50,9 @@ class TrainConfig:
     deterministic: bool = option(True, "torch.use_deterministic_algorithms on CPU", cli=False)
     find_unused_parameters: bool = option(True, "DDP: tolerate trainable parameters a stage's loss skips", cli=False)
     progress: bool | None = option(None, "Progress bar (None: only on a TTY)")
+    logger: str = option("csv", "Beside the metrics-stage{k}.jsonl record: csv (metrics-stage{k}.csv), "
+                         "tensorboard (the CSV and TensorBoard events in RUN/tb/stage{k}/) or none",
+                         choices=LOGGERS)
 
     def __post_init__(self) -> None:
         if self.val_split == "":
@@ -65,6 +70,8 @@ class TrainConfig:
             raise AdmbenchError(f"train.max_steps must be >= 1, got {self.max_steps}", where)
         if self.checkpoint_every < 0:
             raise AdmbenchError(f"train.checkpoint_every must be >= 0, got {self.checkpoint_every}", where)
+        if self.logger not in LOGGERS:
+            raise AdmbenchError(f"train.logger must be csv, tensorboard or none, got {self.logger!r}", where)
         if self.val_scenes is not None and self.val_scenes < 1:
             raise AdmbenchError(f"train.val_scenes must be >= 1, got {self.val_scenes}", where)
 

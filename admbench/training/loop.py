@@ -46,6 +46,7 @@ from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog
 from admbench.training.optim import build_optimizer, cosine_schedule
 from admbench.training.rng import capture_rng, restore_rng, seed_everything
+from admbench.training.tb_log import EventLog
 from admbench.training.validate import validate
 
 DEFAULT_MODEL = "adm"
@@ -338,7 +339,8 @@ class _Run:
         self.step = self.epoch = self.position = 0
         self.best: float | None = None
         self.stats = _EpochStats()
-        self.log = MetricsLog(run_dir, stage)
+        self.log = MetricsLog(run_dir, stage, csv=cfg.logger != "none")
+        self.events: EventLog | None = None  # opened by run() on the main rank
         if stored is not None:
             self._restore(stored)
         else:
@@ -508,7 +510,12 @@ class _Run:
             if self.stored is None and self.best_path.exists():
                 self.best_path.unlink()
             self._write_run_config()
-            return self._loop()
+            self.events = EventLog(self.run_dir, self.stage, enabled=self.cfg.logger == "tensorboard",
+                                   resume_step=self.step if self.stored is not None else None)
+            try:
+                return self._loop()
+            finally:
+                self.events.close()
 
     def _loop(self) -> TrainResult:
         cfg, ctx = self.cfg, self.ctx
@@ -528,8 +535,11 @@ class _Run:
                         break
                     batch = batch.to(ctx.device, non_blocking=True)
                     t1 = time.perf_counter()
+                    lr = self.optimizer.param_groups[0]["lr"]
                     loss_value, terms = self._step(batch)
                     t2 = time.perf_counter()
+                    if self.events is not None:
+                        self.events.step(self.step, loss_value, lr)
                     self.stats.add(terms, batch.num_scenes, t1 - t0, t2 - t0)
                     result.losses.append(loss_value)
                     bar.update(1)
@@ -605,4 +615,6 @@ class _Run:
         self._save(metrics=row, best=is_best)
         if ctx.is_main:
             self.log.append(row)
+            if self.events is not None:
+                self.events.epoch(row)
         return row

@@ -22,9 +22,10 @@ from admbench.errors import AdmbenchError
 
 
 class MetricsLog:
-    def __init__(self, run_dir: Path, stage: int) -> None:
+    def __init__(self, run_dir: Path, stage: int, csv: bool = True) -> None:
         self.jsonl = run_dir / f"metrics-stage{stage}.jsonl"
         self.csv = run_dir / f"metrics-stage{stage}.csv"
+        self.write_csv = csv  # ``train --logger none``: the JSONL alone
 
     def rows(self) -> list[dict[str, Any]]:
         if not self.jsonl.exists():
@@ -58,6 +59,8 @@ class MetricsLog:
         self._write_csv(rows)
 
     def _write_csv(self, rows: list[dict[str, Any]]) -> None:
+        if not self.write_csv:
+            return
         columns: list[str] = []
         for r in rows:
             columns += [k for k in r if k not in columns]
