@@ -18,110 +18,11 @@ import pytest
 import torch
 
 from admbench.errors import AdmbenchError
-from admbench.scene.contract import TURN_DIRECTIONS
 from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
 from admbench.scene.raw import AV_TRACK_ID
-from tests.helpers.maps import ToyMap, lane, official_lane_ids_in_xy_bbox, random_map
+from tests.helpers.hivt import RealMap, hivt_reference, real_pack_csvs, real_rows
+from tests.helpers.maps import ToyMap, lane, random_map
 from tests.helpers.rows import AV, STAMPS, Row, interleave, random_rows, raw_from_rows, track
-
-
-class RealMap:
-    """The project's CityMap seen through the ArgoverseMap calls HiVT makes (for the reference)."""
-
-    def __init__(self, city_map) -> None:
-        self.cm = city_map
-
-    def lane_rows_in_boxes(self, xy, radius):
-        return self.cm.lane_rows_in_boxes(xy, radius)
-
-    def __getattr__(self, name):
-        return getattr(self.cm, name)
-
-    def get_lane_ids_in_xy_bbox(self, x, y, radius: float) -> list[int]:
-        return official_lane_ids_in_xy_bbox(self.cm.bboxes, self.cm.lane_ids, x, y, radius)
-
-    def centerline_of(self, lane_id: int) -> np.ndarray:
-        return self.cm.centerline(int(self.cm.row_of(lane_id)))
-
-    def attributes_of(self, lane_id: int) -> tuple[bool, str, bool]:
-        row = int(self.cm.row_of(lane_id))
-        return (bool(self.cm.is_intersections[row]), TURN_DIRECTIONS[int(self.cm.turn_directions[row])],
-                bool(self.cm.traffic_controls[row]))
-
-
-def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50.0) -> dict:
-    """HiVT's process_argoverse + get_lane_features, statement by statement, on rows in file order."""
-    stamps = sorted({r.ts for r in rows})
-    hist = set(stamps[:20])
-    actor_ids = list(dict.fromkeys(r.track for r in rows if r.ts in hist))
-    rows = [r for r in rows if r.track in actor_ids]
-    n = len(actor_ids)
-    av_rows = [r for r in rows if r.otype == "AV"]
-    origin = torch.tensor([av_rows[19].x, av_rows[19].y], dtype=torch.float)
-    hv = origin - torch.tensor([av_rows[18].x, av_rows[18].y], dtype=torch.float)
-    theta = torch.atan2(hv[1], hv[0])
-    rot = torch.tensor([[torch.cos(theta), -torch.sin(theta)], [torch.sin(theta), torch.cos(theta)]])
-    x = torch.zeros(n, 50, 2)
-    pad = torch.ones(n, 50, dtype=torch.bool)
-    bos = torch.zeros(n, 20, dtype=torch.bool)
-    angles = torch.zeros(n)
-    for node, actor in enumerate(actor_ids):
-        mine = [r for r in rows if r.track == actor]
-        steps = [stamps.index(r.ts) for r in mine]
-        pad[node, steps] = False
-        if pad[node, 19]:
-            pad[node, 20:] = True
-        xy = torch.from_numpy(np.stack([[r.x for r in mine], [r.y for r in mine]], axis=-1)).float()
-        x[node, steps] = torch.matmul(xy - origin, rot)
-        hsteps = [s for s in steps if s < 20]
-        if len(hsteps) > 1:
-            h = x[node, hsteps[-1]] - x[node, hsteps[-2]]
-            angles[node] = torch.atan2(h[1], h[0])
-        else:
-            pad[node, 20:] = True
-    bos[:, 0] = ~pad[:, 0]
-    bos[:, 1:20] = pad[:, :19] & ~pad[:, 1:20]
-    positions = x.clone()
-    x[:, 20:] = torch.where((pad[:, 19].unsqueeze(-1) | pad[:, 20:]).unsqueeze(-1), torch.zeros(n, 30, 2),
-                            x[:, 20:] - x[:, 19].unsqueeze(-2))
-    x[:, 1:20] = torch.where((pad[:, :19] | pad[:, 1:20]).unsqueeze(-1), torch.zeros(n, 19, 2),
-                             x[:, 1:20] - x[:, :19])
-    x[:, 0] = 0
-    rows19 = [r for r in rows if r.ts == stamps[19]]
-    inds19 = [actor_ids.index(r.track) for r in rows19]
-    p19 = torch.from_numpy(np.stack([[r.x for r in rows19], [r.y for r in rows19]], axis=-1)).float()
-    lane_ids: set[int] = set()
-    for p in p19:
-        lane_ids.update(amap.get_lane_ids_in_xy_bbox(p[0], p[1], radius))
-    p19 = torch.matmul(p19 - origin, rot).float()
-    lp, lv, inter, turn, tc = [], [], [], [], []
-    for lane_id in lane_ids:
-        c = torch.from_numpy(np.ascontiguousarray(amap.centerline_of(lane_id)[:, :2])).float()
-        c = torch.matmul(c - origin, rot)
-        lp.append(c[:-1])
-        lv.append(c[1:] - c[:-1])
-        a = amap.attributes_of(lane_id)
-        k = len(c) - 1
-        inter.append(int(a[0]) * torch.ones(k, dtype=torch.uint8))
-        turn.append(TURN_DIRECTIONS.index(a[1]) * torch.ones(k, dtype=torch.uint8))
-        tc.append(int(a[2]) * torch.ones(k, dtype=torch.uint8))
-    out = {"x": x[:, :20], "y": None if split == "test" else x[:, 20:], "positions": positions,
-           "padding_mask": pad, "bos_mask": bos, "rotate_angles": angles, "theta": theta,
-           "origin": origin, "lane_ids": list(lane_ids)}
-    if not lp:
-        out.update(lane_positions=torch.zeros(0, 2), lane_vectors=torch.zeros(0, 2),
-                   lane_actor_index=torch.zeros(2, 0, dtype=torch.long), lane_actor_vectors=torch.zeros(0, 2),
-                   is_intersections=torch.zeros(0), turn_directions=torch.zeros(0), traffic_controls=torch.zeros(0))
-        return out
-    lp, lv = torch.cat(lp), torch.cat(lv)
-    pairs = [(seg, node) for seg in range(lp.size(0)) for node in inds19]
-    index = torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t()
-    vec = lp.repeat_interleave(len(inds19), dim=0) - p19.repeat(lp.size(0), 1)
-    keep = torch.norm(vec, p=2, dim=-1) < radius
-    out.update(lane_positions=lp, lane_vectors=lv, lane_actor_index=index[:, keep], lane_actor_vectors=vec[keep],
-               is_intersections=torch.cat(inter), turn_directions=torch.cat(turn), traffic_controls=torch.cat(tc))
-    return out
-
 
 FLOAT_FIELDS = ("positions", "x", "rotate_angles", "lane_positions", "lane_vectors", "lane_actor_vectors")
 
@@ -297,19 +198,6 @@ def test_av_without_20_rows_or_odd_step_count_is_a_user_error():
         build_scene(raw_from_rows(rows), ROAD, "test")
 
 
-def real_rows(data: bytes) -> tuple[list[Row], str]:
-    """A real CSV's rows in file order, parsed with the csv module (independent of csv_reader)."""
-    import csv
-    import io
-
-    reader = csv.DictReader(io.StringIO(data.decode()))
-    rows, city = [], None
-    for r in reader:
-        rows.append(Row(float(r["TIMESTAMP"]), r["TRACK_ID"], r["OBJECT_TYPE"], float(r["X"]), float(r["Y"])))
-        city = city or r["CITY_NAME"]
-    return rows, city
-
-
 @pytest.mark.realdata
 def test_real_scenes_match_reference_and_csv_reader(real_root):
     import tarfile
@@ -341,19 +229,6 @@ def test_real_scenes_match_reference_and_csv_reader(real_root):
             checked += 1
             if checked == 3:
                 break
-
-
-def real_pack_csvs(root):
-    """(split, name, bytes) of every CSV of the shared pack: val and test_obs archives, the sample."""
-    import tarfile
-
-    for archive, split in (("forecasting_val_mini.tar.gz", "val"), ("forecasting_test_mini.tar.gz", "test")):
-        with tarfile.open(root / archive) as tar:
-            for member in tar:
-                if member.isfile() and member.name.endswith(".csv"):
-                    yield split, member.name, tar.extractfile(member).read()
-    for path in sorted((root / "forecasting_sample" / "data").glob("*.csv")):
-        yield "sample", str(path.relative_to(root)), path.read_bytes()
 
 
 @pytest.mark.realdata
