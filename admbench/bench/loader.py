@@ -162,13 +162,23 @@ def format_report(report: dict) -> str:
 @click.option("--threads", type=int, default=1, show_default=True, help="pyarrow + torch threads.")
 @click.option("--shuffle/--no-shuffle", default=True, show_default=True)
 @click.option("--repeat", type=int, default=3, show_default=True, help="Best of this many runs per row.")
+@click.option("--pyg", is_flag=True,
+              help="Instead: TemporalData through torch_geometric's DataLoader, beside HiVT's .pt cache "
+                   "(admbench.bench.pyg_loader; needs the [pyg] extra).")
+@click.option("--workers", type=int, default=0, show_default=True, help="--pyg: DataLoader worker processes.")
 @click.option("--json", "json_out", type=click.Path(path_type=Path), default=None,
               help="Also write the report as JSON here.")
-def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bool, repeat: int,
-            json_out: Path | None) -> None:
+def command(shards: Path, split: str, batch_size: int, threads: int, shuffle: bool, repeat: int, pyg: bool,
+            workers: int, json_out: Path | None) -> None:
     """Parquet -> Batch throughput (streaming and cached) beside the raw Parquet read floor."""
-    report = run_loader_bench(shards, split, batch_size, threads, shuffle, max(1, repeat))
-    click.echo(format_report(report))
+    if pyg:
+        from admbench.bench.pyg_loader import format_pyg_report, run_pyg_loader_bench
+
+        report = run_pyg_loader_bench(shards, split, batch_size, workers, threads, shuffle, max(1, repeat))
+        click.echo(format_pyg_report(report))
+    else:
+        report = run_loader_bench(shards, split, batch_size, threads, shuffle, max(1, repeat))
+        click.echo(format_report(report))
     if json_out is not None:
         from admbench.shards.manifest import atomic_write_json
 

@@ -228,3 +228,31 @@ def shard_temporal_data(shard_dir: str | Path, split: str = "train") -> list[Tem
     """Every scene of a split of a shard folder as ``TemporalData``, in manifest order."""
     ds = ShardDataset(shard_dir, split)
     return [ds.get(i) for i in range(ds.len())]
+
+
+def _safe_classes() -> list[type]:
+    """What a pickled ``TemporalData`` references, for ``torch.load(weights_only=True)``."""
+    from torch_geometric.data.data import DataEdgeAttr, DataTensorAttr
+    from torch_geometric.data.storage import GlobalStorage
+
+    return [TemporalData, DataEdgeAttr, DataTensorAttr, GlobalStorage]
+
+
+def save_temporal_data(data: TemporalData, path: str | Path) -> None:
+    """``torch.save`` one scene, as HiVT's ``process`` writes its ``.pt`` cache (atomically)."""
+    from admbench.core.atomic import write_atomic
+
+    write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
+
+
+def load_temporal_data(path: str | Path) -> TemporalData:
+    """One ``.pt`` scene written by :func:`save_temporal_data` (or HiVT's cache of this class),
+    loaded with ``weights_only=True``: only tensors and PyG's storage classes are unpickled."""
+    _require()
+    try:
+        with torch.serialization.safe_globals(_safe_classes()):
+            return torch.load(path, weights_only=True)
+    except FileNotFoundError as exc:
+        raise AdmbenchError("scene file not found", path) from exc
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise AdmbenchError(f"not a TemporalData file ({type(exc).__name__})", path) from exc

@@ -1,0 +1,118 @@
+"""``admbench bench loader --pyg``: a torch_geometric DataLoader over admbench shards, beside HiVT's cache.
+
+Both rows feed the same scenes as the same ``TemporalData`` batches through
+``torch_geometric.loader.DataLoader`` (same batch size, shuffle and workers), in one run:
+
+1. **admbench shards** -- :class:`admbench.data.pyg.ShardDataset`: the first epoch decodes each
+   Parquet shard (checksummed) into flat columns, every later epoch slices scenes out of them;
+2. **HiVT's ``.pt`` cache** -- the baseline: every scene written first (untimed) with
+   ``torch.save`` to one file per scene, as HiVT's ``ArgoverseV1Dataset.process`` does, then read
+   back one ``torch.load`` per scene as its ``get`` does (here with ``weights_only=True`` and
+   PyG's storage classes allowed), from the page cache.
+
+Each row is the best of ``repeat`` epochs; the report carries bytes on disk of both, the load
+average and the machine.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+
+def _epoch(loader) -> int:
+    return sum(int(batch.num_graphs) for batch in loader)
+
+
+def _best(fn, repeat: int) -> tuple[float, int]:
+    best, n = float("inf"), 0
+    for _ in range(repeat):
+        start = time.perf_counter()
+        n = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, n
+
+
+def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, workers: int = 0,
+                         threads: int = 1, shuffle: bool = True, repeat: int = 3) -> dict:
+    """Scenes/s of the two datasets above through PyG's DataLoader (see the module docstring)."""
+    import torch
+    from torch.utils.data import Dataset as TorchDataset
+    from torch_geometric.loader import DataLoader
+
+    from admbench.core.provenance import machine_description, provenance
+    from admbench.data.pyg import ShardDataset, load_temporal_data
+    from admbench.shards.shardset import forget_verified
+
+    torch.set_num_threads(threads)
+    rows: dict[str, dict[str, float]] = {}
+
+    def record(name: str, seconds: float, scenes: int) -> None:
+        rows[name] = {"seconds": seconds, "scenes": scenes, "scenes_per_s": scenes / seconds}
+
+    def loader(dataset) -> DataLoader:
+        return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=workers,
+                          generator=torch.Generator().manual_seed(0))
+
+    def first_epoch() -> int:
+        forget_verified()  # each first epoch checks the shards' sha256, as a new process does
+        return _epoch(loader(ShardDataset(shards, split)))
+
+    first = ShardDataset(shards, split)
+    parquet_bytes = sum(p.stat().st_size for p in first.loader.paths)
+    _epoch(loader(first))  # decodes every shard into ``first``; also warms the page cache
+    record("admbench shards, first epoch", *_best(first_epoch, repeat))
+    record("admbench shards, later epoch", *_best(lambda: _epoch(loader(first)), repeat))
+
+    class PtCache(TorchDataset):
+        """HiVT's processed folder: one torch.save'd TemporalData per scene."""
+
+        def __init__(self, files: list[Path]) -> None:
+            self.files = files
+
+        def __len__(self) -> int:
+            return len(self.files)
+
+        def __getitem__(self, i: int):
+            return load_temporal_data(self.files[i])
+
+    work = Path(tempfile.mkdtemp(prefix="admbench-bench-pyg-"))
+    try:
+        files = []
+        for i in range(first.len()):
+            data = first.get(i)
+            path = work / f"{data.seq_id}.pt"
+            torch.save(data, path)
+            files.append(path)
+        cache_bytes = sum(p.stat().st_size for p in files)
+        cache = PtCache(files)
+        _epoch(loader(cache))  # page cache warm, as for the shards
+        record("HiVT .pt cache (torch.load)", *_best(lambda: _epoch(loader(cache)), repeat))
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return {
+        "shards": str(shards), "split": split, "num_scenes": first.len(), "batch_size": batch_size,
+        "workers": workers, "threads": threads, "shuffle": shuffle, "repeat": repeat,
+        "parquet_bytes": parquet_bytes, "pt_cache_bytes": cache_bytes, "results": rows,
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "machine": machine_description(), **provenance(),
+    }
+
+
+def format_pyg_report(report: dict) -> str:
+    lines = [f"PyG loader benchmark: {report['num_scenes']} {report['split']} scenes as TemporalData, "
+             f"batch {report['batch_size']}, {report['workers']} worker(s), {report['threads']} torch thread(s), "
+             f"best of {report['repeat']}"
+             + (f", load average {report['load_average'][0]:.1f}" if report.get("load_average") else "")]
+    base = report["results"]["HiVT .pt cache (torch.load)"]["scenes_per_s"]
+    for name, r in report["results"].items():
+        lines.append(f"  {name:30s} {r['scenes_per_s']:9.0f} scenes/s  {r['scenes_per_s'] / base:5.2f}x HiVT's cache")
+    lines.append(f"  on disk: Parquet {report['parquet_bytes'] / 1e6:.1f} MB, .pt cache "
+                 f"{report['pt_cache_bytes'] / 1e6:.1f} MB ({report['pt_cache_bytes'] / report['parquet_bytes']:.1f}x)")
+    m = report["machine"]
+    lines.append("  machine: " + ", ".join(f"{k}={v}" for k, v in m.items()))
+    lines.append(f"  admbench {report['admbench_version']} ({report['git_revision']})")
+    return "\n".join(lines)
