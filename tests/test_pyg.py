@@ -284,7 +284,7 @@ def test_loader_bench_measures_both_datasets(toy_shards: Path) -> None:
     report = run_pyg_loader_bench(toy_shards, "train", batch_size=4, repeat=1)
     assert report["num_scenes"] == 18
     assert set(report["results"]) == {"admbench shards, first epoch", "admbench shards, later epoch",
-                                      "HiVT .pt cache (torch.load)"}
+                                      "HiVT .pt cache (torch.load)", "HiVT .pt cache, weights_only"}
     assert all(r["scenes"] == 18 and r["scenes_per_s"] > 0 for r in report["results"].values())
     assert report["pt_cache_bytes"] > report["parquet_bytes"] > 0
     assert "x HiVT's cache" in format_pyg_report(report)

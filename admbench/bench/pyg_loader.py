@@ -7,8 +7,11 @@ Both rows feed the same scenes as the same ``TemporalData`` batches through
    Parquet shard (checksummed) into flat columns, every later epoch slices scenes out of them;
 2. **HiVT's ``.pt`` cache** -- the baseline: every scene written first (untimed) with
    ``torch.save`` to one file per scene, as HiVT's ``ArgoverseV1Dataset.process`` does, then read
-   back one ``torch.load`` per scene as its ``get`` does (here with ``weights_only=True`` and
-   PyG's storage classes allowed), from the page cache.
+   back one ``torch.load`` per scene as its ``get`` does, from the page cache. Twice: as HiVT's
+   torch (< 2.6) loads it, a full unpickle (the baseline the ratios use; only files this function
+   has just written into its own private temporary folder are read that way), and with
+   ``weights_only=True`` (:func:`admbench.data.pyg.load_temporal_data`), what a current torch
+   does by default and what admbench itself uses for any file it did not write.
 
 Each row is the best of ``repeat`` epochs; the report carries bytes on disk of both, the load
 average and the machine.
@@ -21,6 +24,9 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+
+HIVT = "HiVT .pt cache (torch.load)"
+HIVT_SAFE = "HiVT .pt cache, weights_only"
 
 
 def _epoch(loader) -> int:
@@ -70,14 +76,17 @@ def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 3
     class PtCache(TorchDataset):
         """HiVT's processed folder: one torch.save'd TemporalData per scene."""
 
-        def __init__(self, files: list[Path]) -> None:
-            self.files = files
+        def __init__(self, files: list[Path], weights_only: bool) -> None:
+            self.files, self.weights_only = files, weights_only
 
         def __len__(self) -> int:
             return len(self.files)
 
         def __getitem__(self, i: int):
-            return load_temporal_data(self.files[i])
+            if self.weights_only:
+                return load_temporal_data(self.files[i])
+            # HiVT's own read: a full unpickle, of a file written above into our private mkdtemp folder
+            return torch.load(self.files[i], weights_only=False)
 
     work = Path(tempfile.mkdtemp(prefix="admbench-bench-pyg-"))
     try:
@@ -88,9 +97,10 @@ def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 3
             torch.save(data, path)
             files.append(path)
         cache_bytes = sum(p.stat().st_size for p in files)
-        cache = PtCache(files)
-        _epoch(loader(cache))  # page cache warm, as for the shards
-        record("HiVT .pt cache (torch.load)", *_best(lambda: _epoch(loader(cache)), repeat))
+        for name, weights_only in ((HIVT, False), (HIVT_SAFE, True)):
+            cache = PtCache(files, weights_only)
+            _epoch(loader(cache))  # page cache warm, as for the shards
+            record(name, *_best(lambda c=cache: _epoch(loader(c)), repeat))
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {
@@ -107,7 +117,7 @@ def format_pyg_report(report: dict) -> str:
              f"batch {report['batch_size']}, {report['workers']} worker(s), {report['threads']} torch thread(s), "
              f"best of {report['repeat']}"
              + (f", load average {report['load_average'][0]:.1f}" if report.get("load_average") else "")]
-    base = report["results"]["HiVT .pt cache (torch.load)"]["scenes_per_s"]
+    base = report["results"][HIVT]["scenes_per_s"]
     for name, r in report["results"].items():
         lines.append(f"  {name:30s} {r['scenes_per_s']:9.0f} scenes/s  {r['scenes_per_s'] / base:5.2f}x HiVT's cache")
     lines.append(f"  on disk: Parquet {report['parquet_bytes'] / 1e6:.1f} MB, .pt cache "
