@@ -114,10 +114,28 @@ def test_cli_flag_is_checked(tmp_path: Path) -> None:
         _run(tmp_path / "bad", logger="wandb")
 
 
-def test_train_command_has_the_logger_flag() -> None:
+def test_train_command_logs_to_tensorboard(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from click.testing import CliRunner
 
-    from admbench.commands.train import train as train_command
+    import admbench.models.zoo as zoo
+    from admbench.cli import cli
+    from admbench.shards.write import write_shard_set
 
-    out = CliRunner().invoke(train_command, ["--help"]).output
-    assert "--logger [csv|tensorboard|none]" in out
+    monkeypatch.setattr(ckpt, "_zoo", lambda: zoo)
+    (tmp_path / "small.toml").write_text("[model]\nhidden = 16\nnum_heads = 2\nnum_temporal_layers = 1\n"
+                                         "num_global_layers = 1\n")
+
+    assert "--logger [csv|tensorboard|none]" in CliRunner().invoke(cli, ["train", "--help"]).output
+    val = make_scenes(3, seed=3)
+    for s in val:
+        s.split = "val"
+    write_shard_set(tmp_path / "shards", {"train": make_scenes(6, seed=2), "val": val}, radius=50.0)
+    res = CliRunner().invoke(cli, ["train", "--model", "hivt", "--config", str(tmp_path / "small.toml"), "--shards",
+                                   str(tmp_path / "shards"), "--out", str(tmp_path / "run"), "--epochs", "1",
+                                   "--batch-size", "2", "--num-threads", "1", "--logger", "tensorboard"])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    events = _events(tb_dir(tmp_path / "run", 1))
+    (row,) = _rows(tmp_path / "run")
+    assert sorted(events["train/loss"]) == [1, 2, 3] and events["epoch/val_minFDE"] == {3: row["val_minFDE"]}
+    assert CliRunner().invoke(cli, ["train", "--model", "hivt", "--shards", str(tmp_path / "shards"), "--out",
+                                    str(tmp_path / "bad"), "--logger", "wandb"]).exit_code == 2
