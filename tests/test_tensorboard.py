@@ -139,3 +139,16 @@ def test_train_command_logs_to_tensorboard(tmp_path: Path, monkeypatch: pytest.M
     assert sorted(events["train/loss"]) == [1, 2, 3] and events["epoch/val_minFDE"] == {3: row["val_minFDE"]}
     assert CliRunner().invoke(cli, ["train", "--model", "hivt", "--shards", str(tmp_path / "shards"), "--out",
                                     str(tmp_path / "bad"), "--logger", "wandb"]).exit_code == 2
+
+
+def test_without_tensorboard_nothing_in_the_run_changes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    from admbench.errors import AdmbenchError
+
+    _run(tmp_path / "run", logger="csv")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir() if p.is_file()}
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import fails as if not installed
+    with pytest.raises(AdmbenchError, match=r"pip install 'admbench\[tensorboard\]'"):
+        _run(tmp_path / "run")
+    assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir() if p.is_file()} == before

@@ -80,7 +80,7 @@ else:  # pragma: no cover - without torch_geometric
     TemporalData = None  # type: ignore[assignment,misc]
 
 
-@lru_cache(maxsize=512)
+@lru_cache(maxsize=256)
 def _pairs(n: int) -> torch.Tensor:
     """[2, n (n - 1)]: (i, j) for every i != j, i major (``itertools.permutations(range(n), 2)``)."""
     idx = np.arange(n, dtype=np.int64)

@@ -504,15 +504,16 @@ class _Run:
             return self._loop()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with _run_lock(self.run_dir, self.stage):
-            # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
-            # existing RUN replaces that stage's record and its stale -best checkpoint
-            self.log.truncate_from(self.epoch)
-            if self.stored is None and self.best_path.exists():
-                self.best_path.unlink()
-            self._write_run_config()
+            # first, so that a missing tensorboard package is reported before anything in RUN changes
             self.events = EventLog(self.run_dir, self.stage, enabled=self.cfg.logger == "tensorboard",
                                    resume_step=self.step if self.stored is not None else None)
             try:
+                # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
+                # existing RUN replaces that stage's record and its stale -best checkpoint
+                self.log.truncate_from(self.epoch)
+                if self.stored is None and self.best_path.exists():
+                    self.best_path.unlink()
+                self._write_run_config()
                 return self._loop()
             finally:
                 self.events.close()

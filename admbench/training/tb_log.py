@@ -41,6 +41,7 @@ class EventLog:
             raise AdmbenchError("--logger tensorboard needs the tensorboard package "
                                 "(pip install 'admbench[tensorboard]')") from exc
         folder = tb_dir(run_dir, stage)
+        # (the caller holds the stage's run lock: no other training writes these files meanwhile)
         for old in sorted(folder.glob("events.out.tfevents.*")):
             if resume_step is None:
                 old.unlink()
