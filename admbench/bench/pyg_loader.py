@@ -13,8 +13,9 @@ Both rows feed the same scenes as the same ``TemporalData`` batches through
    ``weights_only=True`` (:func:`admbench.data.pyg.load_temporal_data`), what a current torch
    does by default and what admbench itself uses for any file it did not write.
 
-Each row is the best of ``repeat`` epochs; the report carries bytes on disk of both, the load
-average and the machine.
+Each row is the best of ``repeat`` epochs, the rows taking turns epoch by epoch (so that the load
+of a shared machine hits them alike); the report carries bytes on disk of both, the load average
+and the machine.
 """
 
 from __future__ import annotations
@@ -33,13 +34,16 @@ def _epoch(loader) -> int:
     return sum(int(batch.num_graphs) for batch in loader)
 
 
-def _best(fn, repeat: int) -> tuple[float, int]:
-    best, n = float("inf"), 0
-    for _ in range(repeat):
-        start = time.perf_counter()
-        n = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, n
+def _interleaved_best(arms: dict, repeat: int) -> dict[str, tuple[float, int]]:
+    """Best (seconds, scenes) of ``repeat`` epochs of each arm, the arms taking turns (the order
+    reversed every round), so that the load of a shared machine falls on all of them alike."""
+    best = {name: (float("inf"), 0) for name in arms}
+    for r in range(repeat):
+        for name in (list(arms) if r % 2 == 0 else list(arms)[::-1]):
+            start = time.perf_counter()
+            n = arms[name]()
+            best[name] = min(best[name], (time.perf_counter() - start, n))
+    return best
 
 
 def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 32, workers: int = 0,
@@ -54,11 +58,6 @@ def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 3
     from admbench.shards.shardset import forget_verified
 
     torch.set_num_threads(threads)
-    rows: dict[str, dict[str, float]] = {}
-
-    def record(name: str, seconds: float, scenes: int) -> None:
-        rows[name] = {"seconds": seconds, "scenes": scenes, "scenes_per_s": scenes / seconds}
-
     def loader(dataset) -> DataLoader:
         return DataLoader(dataset, batch_size=batch_size, shuffle=shuffle, num_workers=workers,
                           generator=torch.Generator().manual_seed(0))
@@ -70,8 +69,8 @@ def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 3
     first = ShardDataset(shards, split)
     parquet_bytes = sum(p.stat().st_size for p in first.loader.paths)
     _epoch(loader(first))  # decodes every shard into ``first``; also warms the page cache
-    record("admbench shards, first epoch", *_best(first_epoch, repeat))
-    record("admbench shards, later epoch", *_best(lambda: _epoch(loader(first)), repeat))
+    arms = {"admbench shards, first epoch": first_epoch,
+            "admbench shards, later epoch": lambda: _epoch(loader(first))}
 
     class PtCache(TorchDataset):
         """HiVT's processed folder: one torch.save'd TemporalData per scene."""
@@ -100,7 +99,9 @@ def run_pyg_loader_bench(shards: Path, split: str = "train", batch_size: int = 3
         for name, weights_only in ((HIVT, False), (HIVT_SAFE, True)):
             cache = PtCache(files, weights_only)
             _epoch(loader(cache))  # page cache warm, as for the shards
-            record(name, *_best(lambda c=cache: _epoch(loader(c)), repeat))
+            arms[name] = lambda c=cache: _epoch(loader(c))
+        rows = {name: {"seconds": t, "scenes": n, "scenes_per_s": n / t}
+                for name, (t, n) in _interleaved_best(arms, repeat).items()}
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return {
