@@ -162,6 +162,11 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
                                                                       2), ""]
         if name in ("robustness", "fast-samplers") and (out / "tables" / f"{name}.png").is_file():
             lines += [f"![{name}](tables/{name}.png)", ""]
+    if (out / "tables" / "learning-curves.png").is_file():
+        lines += ["## Learning curves", "",
+                  "Each run's training loss per epoch (its `metrics-stage{k}.jsonl`): a curve still falling at its "
+                  "last epoch says more epochs would help.", "",
+                  "![learning curves](tables/learning-curves.png)", ""]
     d = submission.detail
     lines += [
         "## Submission (test split)",

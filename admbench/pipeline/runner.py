@@ -417,6 +417,14 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         outputs = [tables / f"{name}.md", tables / f"{name}.csv"] + ([tables / f"{name}.png"]
                                                                      if name in ("robustness", "fast-samplers") else [])
         steps.run(f"table {name}", outputs, table)
+    def learning_curves() -> dict[str, Any]:
+        from admbench.reports.curves import plot_learning_curves
+
+        drawn = plot_learning_curves({"ADM": adm1.parent, "ADM-MLP": mlp2.parent, "HiVT": hivt.parent,
+                                      "student": student.parent}, tables / "learning-curves.png")
+        return {"drawn": drawn}
+
+    steps.run("learning curves", [tables / "learning-curves.png"], learning_curves)
     if tables.resolve() != (out / "tables").resolve():
         (out / "tables").mkdir(parents=True, exist_ok=True)
         for p in sorted(tables.iterdir()):
