@@ -117,20 +117,16 @@ def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
     return write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
 
 
-def load_checkpoint(
-    path: str | Path, expect_model: str | None = None, expect_stage: int | None = None
-) -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True``; refuse anything else with AdmbenchError.
-
-    ``expect_model``/``expect_stage`` turn "this is a checkpoint of another model / stage" into a
-    clear error instead of a shape mismatch three calls later."""
+def read_plain(path: str | Path) -> Any:
+    """``torch.load(path, weights_only=True)`` on the CPU: tensors and plain data only, anything else
+    (or a file that is not a torch.save archive) refused with one AdmbenchError naming the file."""
     path = Path(path)
     if not path.is_file():
         raise AdmbenchError("checkpoint not found", path)
     if not zipfile.is_zipfile(path):
         raise AdmbenchError("not a readable checkpoint (not a torch.save zip archive)", path)
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "GLOBAL" in ln]
         why = lines[0].split(". Please")[0] if lines else "weights_only unpickler rejected it"
@@ -139,6 +135,17 @@ def load_checkpoint(
         ) from exc
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as exc:
         raise AdmbenchError(f"not a readable checkpoint ({type(exc).__name__}: {exc})", path) from exc
+
+
+def load_checkpoint(
+    path: str | Path, expect_model: str | None = None, expect_stage: int | None = None
+) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``; refuse anything else with AdmbenchError.
+
+    ``expect_model``/``expect_stage`` turn "this is a checkpoint of another model / stage" into a
+    clear error instead of a shape mismatch three calls later."""
+    path = Path(path)
+    data = read_plain(path)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise AdmbenchError("not an admbench checkpoint (no 'format' marker)", path)
     version = data.get("format_version")

@@ -14,8 +14,12 @@ from torch import nn
 
 
 def init_weights(module: nn.Module) -> None:
-    """HiVT's initialisation: xavier-uniform Linear weights, zero biases, unit LayerNorm, N(0, 0.02)
-    embeddings (learned tokens are initialised by their owners)."""
+    """HiVT's initialisation rule (its ``utils.init_weights``), applied with ``module.apply``:
+    xavier-uniform Linear weights and zero biases, unit/zero LayerNorm, N(0, 0.02) embeddings, and
+    for attention the packed [3D, D] ``in_proj_weight`` drawn U(-b, b) with b = sqrt(6 / (D + D)),
+    the bound of one D x D projection. PyTorch's own default draws it xavier over the packed
+    matrix (b = sqrt(6 / 4D)), sqrt(2) narrower; ``apply`` visits ``out_proj`` (a Linear) before
+    its attention module, as in HiVT. Learned tokens are initialised by their owners."""
     if isinstance(module, nn.Linear):
         nn.init.xavier_uniform_(module.weight)
         if module.bias is not None:
@@ -25,6 +29,26 @@ def init_weights(module: nn.Module) -> None:
         nn.init.zeros_(module.bias)
     elif isinstance(module, nn.Embedding):
         nn.init.normal_(module.weight, mean=0.0, std=0.02)
+    elif isinstance(module, nn.MultiheadAttention):
+        _init_attention(module)
+
+
+def _init_attention(m: nn.MultiheadAttention) -> None:
+    """HiVT's rule for ``nn.MultiheadAttention`` (see :func:`init_weights`)."""
+    if m.in_proj_weight is not None:
+        bound = math.sqrt(6.0 / (2 * m.embed_dim))
+        nn.init.uniform_(m.in_proj_weight, -bound, bound)
+    else:
+        for w in (m.q_proj_weight, m.k_proj_weight, m.v_proj_weight):
+            nn.init.xavier_uniform_(w)
+    if m.in_proj_bias is not None:
+        nn.init.zeros_(m.in_proj_bias)
+    nn.init.xavier_uniform_(m.out_proj.weight)
+    if m.out_proj.bias is not None:
+        nn.init.zeros_(m.out_proj.bias)
+    for b in (m.bias_k, m.bias_v):
+        if b is not None:
+            nn.init.normal_(b, mean=0.0, std=0.02)
 
 
 def mlp(sizes: list[int], norm_last: bool = False) -> nn.Sequential:
