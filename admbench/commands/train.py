@@ -25,6 +25,9 @@ from admbench.training.config import TrainConfig
 @click.option("--out", type=click.Path(path_type=Path),
               help="Run directory RUN (stage 2: defaults to the folder of --from).")
 @click.option("--from", "init_from", type=click.Path(path_type=Path), help="Stage 2: the stage-1 checkpoint.")
+@click.option("--init-encoder-from", "init_encoder_from", type=click.Path(path_type=Path),
+              help="Stage 1: start the HiVT encoder from this checkpoint's (e.g. one written by "
+                   "`admbench models import-hivt`); its encoder sizes are used.")
 @click.option("--model", help="Zoo model (stage 1 default: adm; stage 2: the checkpoint's). See `admbench models`.")
 @click.option("--config", "config_file", type=click.Path(path_type=Path),
               help="TOML file with [model] (zoo config keys) and [train] (TrainConfig fields).")
@@ -32,10 +35,11 @@ from admbench.training.config import TrainConfig
               help="paper: the paper's model size (HiVT-128 encoder) and schedule (64 epochs, batch 32, AdamW "
                    "5e-4, wd 1e-4, cosine); --config and flags still override it.")
 @click.option("--resume", is_flag=True, help="Continue from RUN/stage{k}.pt if present.")
-@click_options(TrainConfig, ["epochs", "batch_size", "lr", "weight_decay", "device", "max_steps", "seed",
+@click_options(TrainConfig, ["epochs", "batch_size", "lr", "weight_decay", "lr_schedule", "device", "max_steps", "seed",
                              "train_split", "val_split", "val_scenes", "checkpoint_every", "bf16", "num_threads",
                              "progress"], layered=True)
-def train(stage: str, shards: Path, out: Path | None, init_from: Path | None, model: str | None,
+def train(stage: str, shards: Path, out: Path | None, init_from: Path | None, init_encoder_from: Path | None,
+          model: str | None,
           config_file: Path | None, profile_name: str | None, **flags: Any) -> None:
     """Train a zoo model; checkpoints, config.json and metrics-stage{k}.{jsonl,csv} go to RUN."""
     from admbench.training import read_config_file
@@ -62,13 +66,16 @@ def train(stage: str, shards: Path, out: Path | None, init_from: Path | None, mo
         if stage == "distill":
             from admbench.training.distill import distill
 
+            if init_encoder_from is not None:
+                raise click.UsageError("--init-encoder-from applies to --stage 1")
             if model not in (None, "adm-student"):
                 raise click.UsageError("--stage distill trains the adm-student model; drop --model")
             result = distill(shards, out, init_from, model_config=model_cfg or None, config=overrides,
                              resume=resume, argv=argv)
         else:
             result = run_training(shards, out, stage=int(stage), model=model, model_config=model_cfg or None,
-                                  init_from=init_from, config=overrides, resume=resume, argv=argv)
+                                  init_from=init_from, init_encoder_from=init_encoder_from, config=overrides,
+                                  resume=resume, argv=argv)
     if result.checkpoint is None:  # ranks other than 0 stay quiet
         return
     last = result.epochs[-1] if result.epochs else {}

@@ -19,7 +19,9 @@ from admbench.errors import AdmbenchError
 
 # Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
 # be the run it claims to continue.
-LOCKED_ON_RESUME = ("epochs", "batch_size", "lr", "weight_decay", "seed", "shuffle", "train_split", "drop_last")
+LOCKED_ON_RESUME = ("epochs", "batch_size", "lr", "weight_decay", "seed", "shuffle", "train_split", "drop_last",
+                    "lr_schedule")
+LR_SCHEDULES = ("cosine-step", "cosine-epoch")  # admbench.training.optim.cosine_schedule (kept torch-free here)
 
 
 @dataclass
@@ -30,6 +32,8 @@ class TrainConfig:
     batch_size: int = option(32, "Scenes per batch and rank")
     lr: float = option(5e-4, "Peak AdamW learning rate, cosine to 0")
     weight_decay: float = option(1e-4, "AdamW weight decay on layer weights")
+    lr_schedule: str = option("cosine-step", "cosine-step: cosine to 0 over the run's steps, updated every step; "
+                              "cosine-epoch: HiVT's CosineAnnealingLR(T_max=epochs), stepped once per epoch")
     seed: int = option(2022, "Seed for init, shuffling and noise")
     device: str = option("auto", "auto, cpu or cuda[:N]")
     max_steps: int | None = option(None, "Stop (with a checkpoint) after this many optimiser steps in total")
@@ -61,6 +65,9 @@ class TrainConfig:
                 raise AdmbenchError(f"train.{name} must be a positive integer, got {value!r}", where)
         if self.lr <= 0 or self.weight_decay < 0:
             raise AdmbenchError(f"train.lr must be > 0 and weight_decay >= 0 (got {self.lr}, {self.weight_decay})", where)
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise AdmbenchError(f"train.lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got "
+                                f"{self.lr_schedule!r}", where)
         if self.max_steps is not None and self.max_steps < 1:
             raise AdmbenchError(f"train.max_steps must be >= 1, got {self.max_steps}", where)
         if self.checkpoint_every < 0:

@@ -210,6 +210,7 @@ def train(
     model: str | None = None,
     model_config: Mapping[str, Any] | None = None,
     init_from: str | Path | None = None,
+    init_encoder_from: str | Path | None = None,
     config: TrainConfig | Mapping[str, Any] | None = None,
     resume: bool = False,
     train_loader: Loader | None = None,
@@ -222,6 +223,8 @@ def train(
     * stage 2: ``init_from`` is a stage-1 checkpoint; its model and config are used, with
       ``model_config`` keys layered on top (e.g. an encoder-freezing switch); ``out`` defaults to
       the checkpoint's folder.  ``model``, if given, must match the checkpoint.
+    * ``init_encoder_from``: stage 1 of a fresh model starts its HiVT encoder from this checkpoint's
+      (:mod:`admbench.training.encoder_init`; ignored on ``resume``, which continues the stored weights).
     * ``config``: a full :class:`TrainConfig`, or a dict of overrides on top of the defaults
       (on ``resume``: on top of the stored config; schedule-defining fields may not change).
     * ``resume``: continue from RUN/stage{k}.pt when it exists (else start fresh).
@@ -234,6 +237,8 @@ def train(
         raise AdmbenchError(f"--stage must be 1 or 2, got {stage}")
     if init_from is not None and stage != 2:
         raise AdmbenchError("--from starts stage 2 from a stage-1 checkpoint; use it with --stage 2")
+    if init_encoder_from is not None and stage != 1:
+        raise AdmbenchError("--init-encoder-from starts stage 1's encoder; stage 2 takes the stage-1 checkpoint's")
     run_dir = Path(out) if out is not None else Path(init_from).parent if init_from is not None else None
     if run_dir is None:
         raise AdmbenchError("--out RUN is required (stage 2 defaults to the folder of --from)")
@@ -259,7 +264,7 @@ def train(
         if cfg.deterministic and ctx.device.type == "cpu":
             set_deterministic(True, warn_only=True)
         run = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
-                   train_loader, val_loader, argv)
+                   train_loader, val_loader, argv, init_encoder_from)
         result = run.run()
         # every rank leaves together, after rank 0 has written its last checkpoint: a caller that
         # chains stage 2 onto stage 1 in the same group reads a finished stage1.pt on every rank, and
@@ -283,8 +288,10 @@ class _Run:
     def __init__(self, ctx: DistContext, cfg: TrainConfig, run_dir: Path, stage: int, model: str | None,
                  model_config: Mapping[str, Any] | None, init_from: str | Path | None,
                  stored: dict[str, Any] | None, shards: str | Path | None, train_loader: Loader | None,
-                 val_loader: Loader | None, argv: Sequence[str] | None) -> None:
+                 val_loader: Loader | None, argv: Sequence[str] | None,
+                 init_encoder_from: str | Path | None = None) -> None:
         self.ctx, self.cfg, self.run_dir, self.stage = ctx, cfg, run_dir, stage
+        self.init_encoder_from = None if init_encoder_from is None else str(init_encoder_from)
         self.latest = run_dir / f"stage{stage}.pt"
         self.best_path = run_dir / f"stage{stage}-best.pt"
         self.init_from = None if init_from is None else str(init_from)
@@ -334,7 +341,7 @@ class _Run:
             raise AdmbenchError(f"no training batches in split {cfg.train_split!r}", shards)
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.optimizer = build_optimizer(self.model, trainable, cfg.lr, cfg.weight_decay)
-        self.scheduler = cosine_schedule(self.optimizer, self.total_steps)
+        self.scheduler = cosine_schedule(self.optimizer, self.total_steps, self.steps_per_epoch, cfg.lr_schedule)
         self.step = self.epoch = self.position = 0
         self.best: float | None = None
         self.stats = _EpochStats()
@@ -365,13 +372,24 @@ class _Run:
                                         self.init_from)
             load_state(net, src["model_state"], self.init_from)
             return net
+        encoder_state = None
+        if self.init_encoder_from is not None:
+            from admbench.training.encoder_init import encoder_overrides, read_encoder
+
+            shape, encoder_state = read_encoder(self.init_encoder_from)
+            overrides = encoder_overrides(shape, overrides, self.init_encoder_from)
         # a fresh model takes its time axis from the shards it trains on (50 / 60 steps on Argoverse 2);
         # a [model] config that names other lengths is kept, and refused by check_fits_shards below
         if self.shards is not None:
             from admbench.inference.load import shard_lengths
 
             overrides = {**shard_lengths(self.shards), **(overrides or {})}
-        return build_model_from_dict(name or DEFAULT_MODEL, overrides)
+        net = build_model_from_dict(name or DEFAULT_MODEL, overrides)
+        if encoder_state is not None:
+            from admbench.training.encoder_init import load_encoder
+
+            load_encoder(net, encoder_state, self.init_encoder_from)
+        return net
 
     def _restore(self, s: dict[str, Any]) -> None:
         old_world = int(s.get("world_size", 1))
@@ -431,6 +449,7 @@ class _Run:
             "train": self.cfg.to_dict(),
             "stage": self.stage,
             "init_from": self.init_from,
+            "init_encoder_from": self.init_encoder_from,
             "shards": None if self.shards is None else str(Path(self.shards).resolve()),
             "world_size": self.ctx.world_size,
             "device": str(self.ctx.device),
@@ -467,6 +486,7 @@ class _Run:
             "metrics": dict(metrics or {}),
             "train_config": self.cfg.to_dict(),
             "init_from": self.init_from,
+            "init_encoder_from": self.init_encoder_from,
             **provenance(),
             "versions": package_versions(),
         }

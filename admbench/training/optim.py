@@ -5,11 +5,16 @@ recurrent and convolution layers; biases, LayerNorm/BatchNorm/Embedding weights 
 ``nn.Parameter`` tokens are exempt.  Here a parameter is judged by the module that directly owns
 it, so a custom module's raw parameter is simply exempt instead of tripping an assertion.
 
-The schedule is cosine from ``lr`` to 0 over the run's planned optimiser steps
-(``epochs * steps_per_epoch``), updated every step.  HiVT steps ``CosineAnnealingLR(T_max=64)``
-once per epoch; the per-step form follows the same curve without the staircase and gives a
-meaningful schedule to runs shorter than an epoch.  ``--max-steps`` does not shorten the
-schedule: it stops a run early (as a kill would), so a resumed run sees the same learning rates.
+Two schedules, both cosine from ``lr`` to 0 (``TrainConfig.lr_schedule``):
+
+- ``cosine-step`` (default): over the run's planned optimiser steps (``epochs * steps_per_epoch``),
+  updated every step; it follows HiVT's curve without the staircase and gives a meaningful
+  schedule to runs shorter than an epoch;
+- ``cosine-epoch``: HiVT's own, ``CosineAnnealingLR(T_max=epochs, eta_min=0)`` stepped once per
+  epoch, so every step of epoch e runs at ``lr * (1 + cos(pi * e / epochs)) / 2`` (epoch 0 at ``lr``).
+
+``--max-steps`` does not shorten either schedule: it stops a run early (as a kill would), so a
+resumed run sees the same learning rates.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ import torch
 from torch import nn
 from torch.nn.modules.conv import _ConvNd
 from torch.nn.modules.rnn import RNNBase, RNNCellBase
+
+from admbench.training.config import LR_SCHEDULES
 
 DECAYED_MODULES: tuple[type[nn.Module], ...] = (nn.Linear, nn.MultiheadAttention, RNNBase, RNNCellBase, _ConvNd)
 
@@ -67,5 +74,25 @@ class CosineDecay:
         return 0.5 * (1.0 + math.cos(math.pi * min(step, self.total_steps) / self.total_steps))
 
 
-def cosine_schedule(optimizer: torch.optim.Optimizer, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, CosineDecay(total_steps))
+class EpochCosineDecay:
+    """LR multiplier of HiVT's per-epoch ``CosineAnnealingLR``: 0.5 * (1 + cos(pi * e / epochs)) with
+    e = step // steps_per_epoch the epoch the step belongs to (constant within an epoch)."""
+
+    def __init__(self, epochs: int, steps_per_epoch: int) -> None:
+        self.epochs = max(int(epochs), 1)
+        self.steps_per_epoch = max(int(steps_per_epoch), 1)
+
+    def __call__(self, step: int) -> float:
+        epoch = min(step // self.steps_per_epoch, self.epochs)
+        return 0.5 * (1.0 + math.cos(math.pi * epoch / self.epochs))
+
+
+def cosine_schedule(optimizer: torch.optim.Optimizer, total_steps: int, steps_per_epoch: int | None = None,
+                    kind: str = "cosine-step") -> torch.optim.lr_scheduler.LambdaLR:
+    """The run's LambdaLR (stepped after every optimiser step) for ``kind`` in :data:`LR_SCHEDULES`."""
+    if kind == "cosine-step":
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, CosineDecay(total_steps))
+    if kind == "cosine-epoch":
+        spe = max(int(steps_per_epoch or total_steps), 1)
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, EpochCosineDecay(max(total_steps // spe, 1), spe))
+    raise ValueError(f"unknown learning-rate schedule {kind!r} (known: {', '.join(LR_SCHEDULES)})")

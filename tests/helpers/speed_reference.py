@@ -1,7 +1,8 @@
 """Reference outputs of the models for ``test_models_speed.py``, and the script that wrote them.
 
 ``python -m tests.helpers.speed_reference`` (run from the repository root on the code before the speed
-work, commit 85e0379) wrote ``tests/data/speed_reference.npz``: fixed seeds, fixed random scenes,
+work, commit 85e0379, with ``init_weights`` of ``admbench/models/layers.py`` as it is now: HiVT's rule
+for attention layers) wrote ``tests/data/speed_reference.npz``: fixed seeds, fixed random scenes,
 the encoder's outputs, ADM/DDIM forecasts and a stage-1 training step (losses and gradients, train
 mode with dropout on). The speed test rebuilds the same models and inputs with :func:`inputs` and
 compares today's code against these numbers, so any later speed change that moves an output
