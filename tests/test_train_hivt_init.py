@@ -20,7 +20,7 @@ from tests.helpers.train import make_scenes
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-@pytest.mark.filterwarnings("ignore:Detected call of `lr_scheduler.step\(\)`")
+@pytest.mark.filterwarnings(r"ignore:Detected call of `lr_scheduler.step\(\)`")
 def test_cosine_epoch_is_hivts_cosine_annealing_per_epoch() -> None:
     """Step by step, the learning rate equals torch's CosineAnnealingLR(T_max=epochs) stepped at epoch ends."""
     epochs, spe, lr = 5, 7, 5e-4

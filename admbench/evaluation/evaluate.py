@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.evaluation.forecast_stats import forecast_stats
 from admbench.evaluation.outputs import write_eval_outputs
 from admbench.evaluation.score import score
 from admbench.inference.load import load_model_or_baseline
@@ -60,6 +61,7 @@ def evaluate(
         "num_scored": int(pred.has_ground_truth.sum()),
         "options": asdict(opts),
         "metrics": metrics,
+        "forecasts": forecast_stats(pred),
         "predict_seconds": pred.seconds,
     }
     if opts.agents == "all":

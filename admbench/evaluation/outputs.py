@@ -41,6 +41,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     for key, vals in metrics.items():
         lines.append(f"| {key[2:]} | " + " | ".join(f"{vals[n]:.4f}" for n in names) + " |")
     machine = summary.get("machine", {})
+    lines += _forecast_lines(summary.get("forecasts"))
     lines += [
         "",
         f"- checkpoint: `{summary.get('checkpoint')}`",
@@ -49,6 +50,16 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
         f"- admbench {summary.get('admbench_version')} at {summary.get('git_revision')}",
     ]
     return "\n".join(lines) + "\n"
+
+
+def _forecast_lines(stats: Mapping[str, Any] | None) -> list[str]:
+    """The spread and smoothness of the K forecasts (admbench.evaluation.forecast_stats), if computed."""
+    if not stats:
+        return []
+    gt = stats.get("smooth_gt_m")
+    return ["", f"Forecasts: diversity {stats['diversity_m']:.4f} m (mean pairwise distance of the K final points); "
+                f"smoothness {stats['smooth_m']:.4f} m (mean norm of the second difference; ground truth "
+                + ("–" if gt is None else f"{gt:.4f}") + " m)."]
 
 
 def write_eval_outputs(result: EvalResult, out: Path) -> dict[str, Path]:

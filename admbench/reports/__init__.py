@@ -18,8 +18,9 @@ TABLES: dict[str, tuple[str, str]] = {
 
 
 def make_table(name: str, out: str | Path | None = None, paper: bool = False, command: str | None = None,
-               **kwargs: Any):
-    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there.
+               smoke_test: bool = False, **kwargs: Any):
+    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there
+    (``smoke_test``: a ``--quick`` run's table, marked so on its first line).
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
     import importlib
@@ -42,5 +43,5 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
         from admbench.reports.common import write_table
 
         paths = write_table(table, out, with_paper=paper, command=command,
-                            device=resolve_device(kwargs.get("device", "auto")))
+                            device=resolve_device(kwargs.get("device", "auto")), smoke_test=smoke_test)
     return table, paths

@@ -10,10 +10,11 @@ from pathlib import Path
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.reports import paper
-from admbench.reports.common import Table, parameter_count
+from admbench.reports.common import FORECAST_NOTE, Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 
-COLUMNS = ["estimator", "params", "K", "sampler", "scenes", "minADE", "minFDE", "MR"]
+COLUMNS = ["estimator", "params", "K", "sampler", "scenes", "minADE", "minFDE", "minFDE@1", "MR", "diversity_m",
+           "smooth_m", "smooth_gt_m"]
 
 
 def ablation_table(
@@ -48,6 +49,7 @@ def ablation_table(
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, official definitions.",
         "params: the estimator module's parameters only (the encoder and denoiser are shared).",
+        FORECAST_NOTE,
         "The paper trains these on 20% of the training data; the rows here use whatever the checkpoints saw.",
         *dataset_notes(scenes),
     ]
@@ -56,4 +58,4 @@ def ablation_table(
 
 
 def _pick(met: dict[str, float]) -> dict[str, float]:
-    return {k: met[k] for k in ("minADE", "minFDE", "MR")}
+    return {k: met[k] for k in COLUMNS[5:]}

@@ -10,13 +10,16 @@ from pathlib import Path
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
 from admbench.reports import paper
-from admbench.reports.common import Table, parameter_count
+from admbench.reports.common import FORECAST_NOTE, Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 from admbench.scene.spec import ARGOVERSE1
 
-COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "MR", "brier-minFDE", "p-minFDE"]
+FORECAST_COLUMNS = ["diversity_m", "smooth_m", "smooth_gt_m"]  # admbench.evaluation.forecast_stats
+COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "minFDE@1", "MR", "brier-minFDE", "p-minFDE",
+           *FORECAST_COLUMNS]
 # Argoverse 2 has no p-minFDE; both minADE readings are shown (minADE, the challenge's, is the default)
-AV2_COLUMNS = ["method", "model", "params", "scenes", "minADE", "minADE@FDE", "minFDE", "MR", "brier-minFDE"]
+AV2_COLUMNS = ["method", "model", "params", "scenes", "minADE", "minADE@FDE", "minFDE", "minFDE@1", "MR",
+               "brier-minFDE", *FORECAST_COLUMNS]
 
 
 def accuracy_table(
@@ -43,6 +46,7 @@ def accuracy_table(
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}, each model's default sampler.",
         "brier-minFDE / p-minFDE need ranked forecasts; they are '–' for a model without probabilities.",
+        FORECAST_NOTE,
         "The paper's Table I is the *test* leaderboard; its val numbers come from Table II (ADM) and the "
         "released HiVT-128 log. Different splits: compare with care.",
         *dataset_notes(scenes),

@@ -23,6 +23,12 @@ from admbench.core.atomic import write_atomic
 from admbench.core.paths import shown_command
 
 OURS = "admbench (measured)"
+FORECAST_NOTE = ("minFDE@1: minFDE of the most probable forecast alone (the ranking; a model without "
+                 "probabilities gives its first); diversity_m: mean pairwise distance between the K final points; "
+                 "smooth_m: mean norm of the second difference of the K forecasts (metres per step squared), "
+                 "smooth_gt_m: the same of the ground-truth futures.")
+SMOKE_TEST = ("**Smoke test (`--quick`): a few scenes and steps to check that the pipeline runs. "
+              "Its numbers are not results.**")
 
 
 @dataclass
@@ -61,7 +67,8 @@ def _md_table(columns: Sequence[str], rows: Sequence[dict[str, Any]]) -> list[st
 def markdown(table: Table, with_paper: bool) -> str:
     m = table.meta
     machine = m.get("machine", {})
-    lines = [f"# {table.title}", "", f"## Ours ({OURS})", "", *_md_table(table.columns, table.rows), ""]
+    lines = [SMOKE_TEST, ""] if m.get("smoke_test") else []
+    lines += [f"# {table.title}", "", f"## Ours ({OURS})", "", *_md_table(table.columns, table.rows), ""]
     if with_paper:
         lines += [f"## Paper (published numbers, not measured here): {table.paper_source}", ""]
         if table.paper_rows:
@@ -97,8 +104,11 @@ def csv_text(table: Table, with_paper: bool) -> str:
 
 
 def write_table(table: Table, out: str | Path, with_paper: bool = False, command: str | None = None,
-                device: str | None = None) -> dict[str, Path]:
-    """Write ``<out>/<name>.md``, ``.csv``, ``.json`` (and ``.png``); returns the paths."""
+                device: str | None = None, smoke_test: bool = False) -> dict[str, Path]:
+    """Write ``<out>/<name>.md``, ``.csv``, ``.json`` (and ``.png``); returns the paths.
+
+    ``smoke_test`` (a ``--quick`` run): the Markdown's first line says that the numbers are not
+    results, and the JSON's ``meta.smoke_test`` is true."""
     from admbench.core.provenance import machine_description, provenance
 
     out = Path(out)
@@ -106,6 +116,7 @@ def write_table(table: Table, out: str | Path, with_paper: bool = False, command
     table.meta.update({
         "command": shown_command(command) if command else "(library call)",
         "device": device,
+        "smoke_test": bool(smoke_test),
         "machine": machine_description(),
         "created": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()),
         **provenance(),

@@ -26,17 +26,17 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
-from admbench.inference.options import PredictOptions, SamplerOptions
+from admbench.inference.options import SamplerOptions
 from admbench.inference.timing import time_predict_interleaved
 from admbench.models.base import ForecastModel
 from admbench.reports import paper
-from admbench.reports.common import Table
-from admbench.reports.scenes import dataset_notes, load, load_eval_scenes
+from admbench.reports.common import FORECAST_NOTE, Table
+from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 from admbench.scene.contract import Scene
 
-COLUMNS = ["method", "nfe", "weights", "scenes", "seeds", "minADE", "minFDE", "MR", "brier-minFDE",
-           "minFDE_seed_sd", "smooth_m", "ms", "ms_p90", "pareto"]
-METRICS = ("minADE", "minFDE", "MR", "brier-minFDE", "smooth_m")
+COLUMNS = ["method", "nfe", "weights", "scenes", "seeds", "minADE", "minFDE", "minFDE@1", "MR", "brier-minFDE",
+           "minFDE_seed_sd", "diversity_m", "smooth_m", "smooth_gt_m", "ms", "ms_p90", "pareto"]
+METRICS = ("minADE", "minFDE", "minFDE@1", "MR", "brier-minFDE", "diversity_m", "smooth_m", "smooth_gt_m")
 DEFAULT_NFES = (1, 2, 5, 10)
 
 
@@ -50,24 +50,12 @@ class _Row:
     steps: int | None
 
 
-def smoothness(trajectories: np.ndarray) -> float:
-    """Mean norm of the second difference of forecasts [A, K, 30, 2] (metres per step^2): a straight
-    or constant-acceleration path scores its acceleration, a zig-zag of amplitude a about 4a."""
-    d2 = trajectories[..., 2:, :] - 2 * trajectories[..., 1:-1, :] + trajectories[..., :-2, :]
-    return float(np.linalg.norm(d2, axis=-1).mean())
-
-
 def measure(model: ForecastModel, scenes: list[Scene], *, k: int, sampler: str | None, steps: int | None,
             device: str, batch_size: int, seed: int) -> dict[str, float]:
-    """Official metrics at K (focal AGENT) plus the smoothness of all K forecasts."""
-    from admbench.evaluation.evaluate import evaluate
-
-    opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed)
-    result = evaluate(model, scenes, opts, ks=(k,))
-    p = result.predictions
-    gt = p.ground_truth[p.has_ground_truth][:, None] if p.ground_truth is not None else None
-    return {**result.summary["metrics"][f"K={k}"], "smooth_m": smoothness(p.trajectories),
-            "smooth_gt_m": smoothness(gt) if gt is not None and len(gt) else None}
+    """Official metrics at K (focal AGENT), minFDE@1, and the diversity and smoothness of the K forecasts
+    (:func:`admbench.reports.scenes.run_metrics`)."""
+    return run_metrics(model, scenes, k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size,
+                       seed=seed)
 
 
 def _with_noise_scale(model: ForecastModel, noise_scale: float | None) -> ForecastModel:
@@ -178,8 +166,7 @@ def fast_samplers_table(
         "DDIM uniform at NFE 1 visits t = 0 only (i * T // 1 = 0): it returns its starting noise, barely denoised "
         "(the leading-spacing flaw in its extreme form); DDIM trailing and DPM-Solver++ at NFE 1 are the same "
         "single step from t = T-1.",
-        "smooth_m: mean norm of the second difference of all K forecasts (metres; issue 14's zig-zag measure); "
-        f"the ground-truth futures of these scenes score {gt_smooth:.4f} m.",
+        FORECAST_NOTE + f" The ground-truth futures of these scenes score {gt_smooth:.4f} m.",
         "Paper rows: its Table II (DDPM, DDIM uniform, ADM on its own weights and device), for scale only.",
         *dataset_notes(scenes),
     ]

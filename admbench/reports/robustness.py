@@ -13,12 +13,13 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import load_maps
 from admbench.maps.load import load_city_maps
 from admbench.reports import paper
-from admbench.reports.common import Table
+from admbench.reports.common import FORECAST_NOTE, Table
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
 from admbench.scene.spec import ARGOVERSE1
 from admbench.shards.shardset import ShardSet
 
-COLUMNS = ["method", "noise_std", "scenes", "minADE", "minFDE", "MR"]
+COLUMNS = ["method", "noise_std", "scenes", "minADE", "minFDE", "minFDE@1", "MR", "diversity_m", "smooth_m",
+           "smooth_gt_m"]
 DEFAULT_STDS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 
 
@@ -47,11 +48,12 @@ def robustness_table(
             met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed,
                               noise_std=float(std), city_map=city_map if std > 0 else None)
             rows.append({"method": name, "noise_std": float(std), "scenes": len(scenes),
-                         **{m: met[m] for m in ("minADE", "minFDE", "MR")}})
+                         **{m: met[m] for m in COLUMNS[3:]}})
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, K={k}; noise on all actors' "
         f"{scenes[0].spec.num_history} observed city positions (std in metres per coordinate), map and ground truth clean.",
         paper.ROBUSTNESS_NOTE,
+        FORECAST_NOTE,
         *dataset_notes(scenes),
     ]
     return Table("robustness", f"Robustness to observation noise ({split}, K={k})", COLUMNS, rows, notes=notes,

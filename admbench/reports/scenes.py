@@ -82,11 +82,20 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
 def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,
                 steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = 2022,
                 noise_std: float = 0.0, city_map: Any = None) -> dict[str, float]:
-    """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``."""
+    """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``, with
+    ``minFDE@1`` (the most probable forecast alone: how well the model ranks its modes) and the
+    forecasts' ``diversity_m``, ``smooth_m`` and the ground truth's ``smooth_gt_m``
+    (:mod:`admbench.evaluation.forecast_stats`)."""
     opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed,
                          noise_std=noise_std)
-    result = evaluate(model, scenes, opts, city_map=city_map, ks=(k,))
-    return result.summary["metrics"][f"K={k}"]
+    result = evaluate(model, scenes, opts, city_map=city_map, ks=tuple(sorted({1, k})))
+    return summary_row(result.summary, k)
+
+
+def summary_row(summary: dict[str, Any], k: int) -> dict[str, Any]:
+    """One table row's numbers from an evaluation summary scored at K=1 and K=k."""
+    return {**summary["metrics"][f"K={k}"], "minFDE@1": summary["metrics"]["K=1"]["minFDE"],
+            **summary["forecasts"]}
 
 
 def load(checkpoint: str | Path, device: str, shards: str | Path | None = None) -> tuple[ForecastModel, dict[str, Any]]:
