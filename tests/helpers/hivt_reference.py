@@ -84,7 +84,6 @@ def load_hivt_code(root: Path) -> types.SimpleNamespace:
     sys.path.insert(0, str(root.resolve()))
     import torch_geometric.data  # noqa: F401 - fail early with a clear ImportError
     import utils  # HiVT's utils.py
-
     from models import local_encoder  # HiVT's models/
     from models.hivt import HiVT
 
