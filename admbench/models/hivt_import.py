@@ -30,6 +30,7 @@ import torch
 
 from admbench.errors import AdmbenchError
 from admbench.models.config import HiVTConfig
+from admbench.scene.contract import RADIUS
 
 if TYPE_CHECKING:
     from admbench.models.hivt import HiVTModel
@@ -124,7 +125,7 @@ def hivt_config(state: Mapping[str, Any], hparams: Mapping[str, Any] | None = No
                 where: str | Path | None = None) -> HiVTConfig:
     """The :class:`HiVTConfig` HiVT's ``state`` was trained with: sizes from the tensors' shapes,
     heads / radius / dropout from ``hparams`` (a Lightning checkpoint's ``hyper_parameters``; HiVT's
-    defaults 8 / 50 / 0.1 without them: the weights do not record the number of heads)."""
+    defaults 8 / RADIUS / 0.1 without them: the weights do not record the number of heads)."""
     keys = list(state)
     bos = _tensor(state, "local_encoder.aa_encoder.bos_token", where)
     proj = _tensor(state, "global_interactor.multihead_proj.weight", where)
@@ -147,7 +148,7 @@ def hivt_config(state: Mapping[str, Any], hparams: Mapping[str, Any] | None = No
         num_aa_layers=1, num_al_layers=1,
         num_temporal_layers=_count(keys, r"local_encoder\.temporal_encoder\.transformer_encoder\.layers\.(\d+)\..*"),
         num_global_layers=_count(keys, r"global_interactor\.global_interactor_layers\.(\d+)\..*"),
-        radius=float(hp.get("local_radius", 50.0)), dropout=float(hp.get("dropout", 0.1)),
+        radius=float(hp.get("local_radius", RADIUS)), dropout=float(hp.get("dropout", 0.1)),
         num_modes=int(proj.shape[0]) // hidden, num_history=int(bos.shape[0]), num_future=int(loc.shape[0]) // 2)
 
 
