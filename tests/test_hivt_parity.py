@@ -90,6 +90,11 @@ def lightning_checkpoint(reference: dict, tmp_path, **extra) -> object:
     state = hivt_state(reference)
     state["local_encoder.temporal_encoder.attn_mask"] = torch.zeros(21, 21)
     data = {"epoch": 63, "global_step": 411903, "pytorch-lightning_version": "1.5.2", "state_dict": state,
+            "optimizer_states": [{"state": {0: {"step": torch.tensor(1.0), "exp_avg": torch.zeros(3)}},
+                                  "param_groups": [{"lr": 1e-6, "weight_decay": 1e-4, "params": [0]}]}],
+            "lr_schedulers": [{"T_max": 64, "eta_min": 0.0, "last_epoch": 63}], "hparams_name": "kwargs",
+            "callbacks": {"ModelCheckpoint{'monitor': 'val_minFDE', 'mode': 'min'}": {
+                "best_model_score": torch.tensor(0.969), "best_model_path": "/ckpt/epoch=63.ckpt"}},
             "hyper_parameters": {"embed_dim": 16, "num_heads": HEADS, "local_radius": 50, "dropout": 0.1,
                                  "root": "/data", "lr": 5e-4}, **extra}
     path = tmp_path / "epoch=63-step=411903.ckpt"
