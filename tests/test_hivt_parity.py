@@ -168,6 +168,18 @@ def test_attention_init_follows_hivts_rule() -> None:
     for m in attn:
         assert not m.in_proj_bias.detach().any() and not m.out_proj.bias.detach().any()
     single = nn.MultiheadAttention(128, 8)
-    default_max = float(single.in_proj_weight.abs().max())
+    default_max = float(single.in_proj_weight.detach().abs().max())
     init_weights(single)
-    assert float(single.in_proj_weight.abs().max()) > 1.3 * default_max
+    assert float(single.in_proj_weight.detach().abs().max()) > 1.3 * default_max
+
+
+def test_adms_encoder_gets_the_same_rule() -> None:
+    from admbench.models.zoo import build_model
+
+    torch.manual_seed(1)
+    adm = build_model("adm", {"hidden": 32, "num_heads": 4, "denoiser_heads": 4})
+    bound = math.sqrt(6.0 / 64)
+    for m in adm.encoder.modules():
+        if isinstance(m, nn.MultiheadAttention):
+            w = m.in_proj_weight.detach()
+            assert 0.97 * bound < float(w.abs().max()) <= bound
