@@ -46,8 +46,8 @@ def models(ctx: click.Context, as_json: bool, show_config: bool) -> None:
 @click.argument("checkpoint", type=click.Path(path_type=Path))
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="admbench checkpoint to write (X.pt).")
 def import_hivt(checkpoint: Path, out: Path) -> None:
-    """Convert HiVT's checkpoint (its Lightning .ckpt, or a bare state_dict) into an admbench
-    ``hivt`` checkpoint: the same weights in admbench's HiVT-style model, read with weights_only."""
+    """Convert HiVT's checkpoint (its Lightning .ckpt, or a bare state_dict) into an admbench 'hivt'
+    checkpoint: the same weights in admbench's HiVT-style model (read with weights_only=True)."""
     from admbench.models.hivt_import import import_hivt as run_import
     from admbench.models.zoo import count_parameters
 
