@@ -105,9 +105,9 @@ def load_hivt_code(root: Path) -> types.SimpleNamespace:
     return types.SimpleNamespace(HiVT=HiVT, TemporalData=utils.TemporalData)
 
 
-def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8):  # noqa: ANN201 - HiVT's module
+def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8, dropout: float = 0.1):  # noqa: ANN201
     return code.HiVT(historical_steps=20, future_steps=30, num_modes=6, rotate=True, node_dim=2, edge_dim=2,
-                     embed_dim=hidden, num_heads=heads, dropout=0.1, num_temporal_layers=4, num_global_layers=3,
+                     embed_dim=hidden, num_heads=heads, dropout=dropout, num_temporal_layers=4, num_global_layers=3,
                      local_radius=50, parallel=False, lr=5e-4, weight_decay=1e-4, T_max=64)
 
 
@@ -219,6 +219,57 @@ def compare(code: types.SimpleNamespace, root: Path, split: str, n: int, hidden:
             "hidden": hidden, "dtype": str(dtype)}
 
 
+def train_compare(code: types.SimpleNamespace, root: Path, split: str, n: int, hidden: int, steps: int,
+                  batch_size: int) -> dict[str, object]:
+    """Both codes trained side by side from the same weights on the same batches, dropout off:
+    HiVT's ``configure_optimizers`` (AdamW 5e-4, wd 1e-4, its decay split) against admbench's
+    :func:`~admbench.training.optim.build_optimizer`; the loss of every step and the largest weight
+    difference at the end (learning rate held: the schedule is compared in tests/test_train_hivt_init.py),
+    and whether both optimisers decay the same tensors."""
+    from admbench.data.batch import collate
+    from admbench.models.hivt import HiVTModel
+    from admbench.models.hivt_import import admbench_name, convert_state, hivt_config
+    from admbench.training.optim import build_optimizer
+
+    scenes = split_scenes(root, split, n)
+    batches = [scenes[i:i + batch_size] for i in range(0, len(scenes), batch_size)]
+    torch.manual_seed(2022)
+    theirs = hivt_model(code, hidden, dropout=0.0)
+    state = dict(theirs.state_dict())
+    mine = HiVTModel(hivt_config(state, {"num_heads": 8, "dropout": 0.0}))
+    mine.load_state_dict(convert_state(state, mine.state_dict()))
+    their_opt = theirs.configure_optimizers()[0][0]
+    my_opt = build_optimizer(mine, list(mine.parameters()), 5e-4, 1e-4)
+    their_names = {id(p): n for n, p in theirs.named_parameters()}
+    my_names = {id(p): n for n, p in mine.named_parameters()}
+    their_split = {admbench_name(their_names[id(p)]): g["weight_decay"] for g in their_opt.param_groups
+                   for p in g["params"]}
+    my_split = {my_names[id(p)]: g["weight_decay"] for g in my_opt.param_groups for p in g["params"]}
+    losses = []
+    for step in range(steps):
+        b = batches[step % len(batches)]
+        theirs.train()
+        their_opt.zero_grad(set_to_none=True)
+        lt = theirs.training_step(_pyg_batch(code, b, torch.float32), step)
+        lt.backward()
+        their_opt.step()
+        mine.train()
+        my_opt.zero_grad(set_to_none=True)
+        lm = mine.losses(collate(b))["loss"]
+        lm.backward()
+        my_opt.step()
+        losses.append((float(lt.detach()), float(lm.detach())))
+    params = dict(mine.named_parameters())
+    weight, worst = max((float((params[admbench_name(k)].detach().reshape(v.shape) - v.detach()).abs().max()), k)
+                        for k, v in theirs.named_parameters())
+    return {"steps": steps, "batch": batch_size, "scenes": len(scenes), "hidden": hidden,
+            "loss_first": losses[0], "loss_last": losses[-1],
+            "loss_max_rel_diff": max(abs(a - b) / abs(a) for a, b in losses), "weight_max_abs_diff": weight,
+            "weight_max_diff_in": worst,
+            "same_decay_split": their_split == my_split,
+            "decayed_tensors": sum(1 for v in my_split.values() if v > 0)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hivt", type=Path, required=True, help="checkout of github.com/ZikangZhou/HiVT")
@@ -230,11 +281,20 @@ def main() -> None:
     cmp_.add_argument("--scenes", type=int, default=32)
     cmp_.add_argument("--hidden", type=int, default=128)
     cmp_.add_argument("--float64", action="store_true")
+    tr = sub.add_parser("train")
+    tr.add_argument("--split", default="train")
+    tr.add_argument("--scenes", type=int, default=64)
+    tr.add_argument("--hidden", type=int, default=32)
+    tr.add_argument("--steps", type=int, default=20)
+    tr.add_argument("--batch-size", type=int, default=32)
     args = parser.parse_args()
     torch.set_num_threads(1)
     code = load_hivt_code(args.hivt)
     if args.mode == "fixture":
         print(json.dumps(fixture(code, args.data, args.out)))
+    elif args.mode == "train":
+        print(json.dumps(train_compare(code, args.data, args.split, args.scenes, args.hidden, args.steps,
+                                       args.batch_size)))
     else:
         print(json.dumps(compare(code, args.data, args.split, args.scenes, args.hidden,
                                  torch.float64 if args.float64 else torch.float32)))
