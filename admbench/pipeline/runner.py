@@ -411,7 +411,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     }
     for name, kwargs in specs.items():
         def table(name: str = name, kwargs: dict[str, Any] = kwargs) -> dict[str, Any]:
-            t, paths = make_table(name, out=tables, paper=True, command=cmd, **{**common, **kwargs})
+            t, paths = make_table(name, out=tables, paper=True, command=cmd, smoke_test=prof.smoke,
+                                  **{**common, **kwargs})
             return {"rows": t.rows, "files": {k: str(v) for k, v in paths.items()}}
 
         outputs = [tables / f"{name}.md", tables / f"{name}.csv"] + ([tables / f"{name}.png"]
