@@ -28,7 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
+from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
+from admbench.scene.limits import MAX_CITY_MAP_LANES
+
+MAX_VECTOR_MAP_BYTES = 256 << 20
+"""The largest vector-map XML read (the test pack's, with the official maps' lanes: 5.2 and 13.3 MB);
+a larger file is refused by its size, before it is parsed."""
 
 TURN_NAMES: tuple[str, ...] = ("NONE", "LEFT", "RIGHT")
 """turn_direction codes: index = the int8 code stored in the arrays."""
@@ -236,12 +242,8 @@ def _columns(col: _Collector) -> RawColumns:
 
 
 def _read(path: Path) -> bytes:
-    try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise AdmbenchError("vector map file not found", path) from None
-    except OSError as exc:
-        raise AdmbenchError(f"cannot read vector map: {exc.strerror}", path) from None
+    """The file's bytes, refused by its size first (:data:`MAX_VECTOR_MAP_BYTES`)."""
+    return read_capped(path, MAX_VECTOR_MAP_BYTES, "a city vector map", missing="vector map file not found")
 
 
 def _collect(path: Path, data: bytes) -> RawColumns:
@@ -298,6 +300,8 @@ def _assemble(col: RawColumns) -> XmlLanes:
     # ---- ways: lane ids ----------------------------------------------------------------------
     if col.lane_problem is not None:
         raise _XmlProblem(col.lane_problem)
+    if len(col.lane_ids) > MAX_CITY_MAP_LANES:
+        raise _XmlProblem(f"{len(col.lane_ids)} lanes, more than a city map holds ({MAX_CITY_MAP_LANES})")
     lane_ids = _to_int64(col.lane_ids, "lane_id")
     if (lane_ids < 0).any():
         raise _XmlProblem(f"lane_id {lane_ids[lane_ids < 0][0]} is negative")

@@ -45,8 +45,10 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, query_all, rows_of_ids
+from admbench.scene.limits import MAX_AV2_MAP_LANES
 
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")  # av2.map.lane_segment.LaneType
 LANE_MARK_TYPES: tuple[str, ...] = (  # av2.map.lane_segment.LaneMarkType, declaration order
@@ -60,6 +62,9 @@ LANE_KEYS: tuple[str, ...] = (
     "is_intersection", "lane_type",
 )
 _XYZ = itemgetter("x", "y", "z")
+MAX_MAP_BYTES = 32 << 20
+"""The largest map archive read (real ones hold 94-185 KB): a larger file is refused by its size,
+before a byte is parsed."""
 BRUTE_FORCE_LANES = 1024
 """Up to this many lanes the box query tests every lane (a scenario map has a few hundred): the same
 pairs as the grid index, without the cost of building one per scenario."""
@@ -328,24 +333,24 @@ class Av2LogMap:
 
 def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
                  cell_size: float = DEFAULT_CELL_SIZE) -> Av2LogMap:
-    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id."""
+    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id. The file
+    must be a regular file of at most :data:`MAX_MAP_BYTES` (a symbolic link is refused unopened), and
+    hold at most :data:`~admbench.scene.limits.MAX_AV2_MAP_LANES` lanes."""
     path = Path(path)
     if scenario_id is not None and path.name != map_archive_name(scenario_id):
         raise AdmbenchError(f"map file name does not match scenario {scenario_id} "
                             f"(expected {map_archive_name(scenario_id)})", path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise AdmbenchError("map file not found", path) from None
-    except OSError as exc:
-        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+    data = read_capped(path, MAX_MAP_BYTES, "an AV2 map archive", follow_links=False, missing="map file not found")
     from admbench.maps.argoverse2_plain import read_plain_map
 
-    fast = read_plain_map(data, str(path), cell_size)
-    if fast is not None:
-        return fast
-    try:  # anything the fast reader does not take: Python's json, whose checks name every defect
-        doc = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
-    return Av2LogMap(doc, str(path), cell_size)
+    out = read_plain_map(data, str(path), cell_size)
+    if out is None:
+        try:  # anything the fast reader does not take: Python's json, whose checks name every defect
+            doc = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+        out = Av2LogMap(doc, str(path), cell_size)
+    if out.num_lanes > MAX_AV2_MAP_LANES:
+        raise AdmbenchError(f"{out.num_lanes} lane segments, more than a scenario map holds ({MAX_AV2_MAP_LANES})",
+                            path)
+    return out

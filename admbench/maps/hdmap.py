@@ -18,12 +18,17 @@ from pathlib import Path
 
 import numpy as np
 
+from admbench.core.files import read_capped, size_within
 from admbench.errors import AdmbenchError
 from admbench.maps.argoverse1_xml import TURN_NAMES, XmlLanes, read_vector_map
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
 
 CITY_IDS: dict[str, int] = {"PIT": 10314, "MIA": 10316}
 TURN_NONE, TURN_LEFT, TURN_RIGHT = 0, 1, 2
+# the largest map files read, checked by their size before a byte is read (the test pack's, with the
+# official maps' extent: rasters 6.4-13.9 MB, bbox tables 0.16-0.40 MB, table indices 83-215 KB)
+MAX_NPY_BYTES = 1 << 30
+MAX_TABLE_INDEX_BYTES = 64 << 20
 
 MAP_FILE_KINDS: tuple[str, ...] = (
     "vector_map",
@@ -228,6 +233,7 @@ class CityMap:
 
 
 def _load_npy(path: Path) -> np.ndarray:
+    size_within(path, MAX_NPY_BYTES, "a map raster or table")
     try:
         return np.load(path, allow_pickle=False)
     except FileNotFoundError:
@@ -238,6 +244,7 @@ def _load_npy(path: Path) -> np.ndarray:
 
 def _npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype]:
     """Shape and dtype of a .npy file without reading its data (the ground-height raster is unused)."""
+    size_within(path, MAX_NPY_BYTES, "a map raster or table")
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
         shape, dtype = arr.shape, arr.dtype
@@ -250,11 +257,10 @@ def _npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype]:
 
 
 def _read_table_index(path: Path, num_rows: int) -> np.ndarray:
+    data = read_capped(path, MAX_TABLE_INDEX_BYTES, "a lane table index", missing="map file not found")
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise AdmbenchError("map file not found", path) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        doc = json.loads(data.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AdmbenchError(f"not valid JSON ({exc})", path) from None
     if not isinstance(doc, dict):
         raise AdmbenchError("expected a JSON object {\"row\": lane_id}", path)

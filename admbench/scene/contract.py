@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from admbench.errors import AdmbenchError
+from admbench.scene.limits import MAX_CITY_COORD, MAX_LANE_SEGMENTS, MAX_TRACKS
 from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 
 # Argoverse 1's time axis, kept as names for AV1-only code; dataset-neutral code reads scene.spec
@@ -76,6 +77,21 @@ class Scene:
     # TRACK_CATEGORIES) and the scenario's UUID (seq_id is then derived from it)
     categories: np.ndarray | None = None  # int8 [N]
     scenario_id: str | None = None
+
+    def _check_values(self, where: str) -> None:
+        """Finite numbers everywhere, and city positions within the city frame: a shard holding a NaN
+        or a 1e300 (written by hand, or by a converter without the readers' bounds) is refused where
+        it is read instead of turning into NaN metrics. One vectorised pass per array."""
+        for name in ("timestamps", "city_positions", "origin", "positions", "rotate_angles", "x", "y",
+                     "lane_positions", "lane_vectors", "lane_actor_vectors"):
+            arr = getattr(self, name)
+            if arr is not None and arr.size and not np.isfinite(arr).all():
+                raise AdmbenchError(f"{where}: field {name} holds a non-finite value")
+        if not np.isfinite(self.theta):
+            raise AdmbenchError(f"{where}: field theta is not finite")
+        if self.city_positions.size and np.abs(self.city_positions).max() > MAX_CITY_COORD:
+            raise AdmbenchError(f"{where}: field city_positions leaves the city frame "
+                                f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)")
 
     @property
     def spec(self) -> DatasetSpec:
@@ -141,6 +157,10 @@ class Scene:
         if e and (self.lane_actor_index.min() < 0 or self.lane_actor_index[0].max() >= lanes
                   or self.lane_actor_index[1].max() >= n):
             raise AdmbenchError(f"{where}: lane_actor_index points outside [0, L) x [0, N)")
+        if n > MAX_TRACKS or lanes > MAX_LANE_SEGMENTS:
+            raise AdmbenchError(f"{where}: {n} actors and {lanes} lane segments (a scene holds at most "
+                                f"{MAX_TRACKS} and {MAX_LANE_SEGMENTS})")
+        self._check_values(where)
         r19 = self.rows_at_19
         if r19 is not None and (not isinstance(r19, np.ndarray) or r19.ndim != 1 or r19.dtype != np.int64
                                 or (r19.size and (r19.min() < 0 or r19.max() >= n))):

@@ -57,6 +57,7 @@ import torch
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import RADIUS, Scene
+from admbench.scene.limits import MAX_LANE_SEGMENTS, MAX_TRACKS
 from admbench.scene.raw import RawScene
 from admbench.scene.spec import ARGOVERSE1, DatasetSpec, dataset_spec
 
@@ -218,6 +219,8 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
                             f"({hist} for the test split)", raw.source)
     if not (0 <= raw.av_index < n and 0 <= raw.agent_index < n):
         raise AdmbenchError(f"the AV or the scored agent has no row in the first {hist} timestamps", raw.source)
+    if n > MAX_TRACKS:
+        raise AdmbenchError(f"{n} actors, more than a scene holds ({MAX_TRACKS})", raw.source)
     valid = np.ascontiguousarray(raw.valid[:n, :steps])
     city_xy = np.ascontiguousarray(raw.positions[:n, :steps], dtype=np.float64)
     t = valid.shape[1]
@@ -257,6 +260,9 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
         lane_positions = np.zeros((0, 2), dtype=_F32)
         lane_vectors = np.zeros((0, 2), dtype=_F32)
         inter, turn, traffic = np.zeros(0, bool), np.zeros(0, np.int8), np.zeros(0, bool)
+    if len(lane_positions) > MAX_LANE_SEGMENTS:  # before the lane-actor pairs, which grow as L x N
+        raise AdmbenchError(f"{len(lane_positions)} lane segments within {radius:g} m of the actors, more than a "
+                            f"scene holds ({MAX_LANE_SEGMENTS})", raw.source)
     la_index, la_vectors = lane_actor_pairs(lane_positions, positions[rows19, now], rows19, radius)
 
     return Scene(

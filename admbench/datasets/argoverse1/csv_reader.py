@@ -18,9 +18,7 @@ the reader to raising nothing else.
 
 from __future__ import annotations
 
-import os
 import re
-import stat
 from pathlib import Path
 from typing import NoReturn
 
@@ -28,8 +26,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
 from admbench.scene import NUM_HISTORY, NUM_STEPS, OBJECT_TYPES
+from admbench.scene.limits import MAX_CITY_COORD, MAX_STEP_JUMP, MAX_TRACKS, max_rows
 from admbench.scene.raw import RawScene
 
 COLUMNS = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
@@ -98,25 +98,7 @@ def read_csv_file(path: str | Path, name: str | None = None) -> bytes:
     """A scenario file's bytes, refused unread when it is not a regular file or is larger than
     :data:`MAX_CSV_BYTES` (the cap archive members have): a 300 MB file is a mistake, and reading
     it first would cost a minute and gigabytes before saying so."""
-    name = name or str(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))  # a FIFO must not block the open
-    except OSError as exc:
-        raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
-    with os.fdopen(fd, "rb") as fh:
-        st = os.fstat(fh.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            raise AdmbenchError("not a regular file", name)
-        if st.st_size > MAX_CSV_BYTES:
-            raise AdmbenchError(f"file holds {st.st_size} bytes, more than a scenario CSV can ({MAX_CSV_BYTES})",
-                                name)
-        try:
-            data = fh.read(MAX_CSV_BYTES + 1)
-        except OSError as exc:
-            raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", name) from None
-    if len(data) > MAX_CSV_BYTES:  # grew after the stat
-        raise AdmbenchError(f"file holds more than {MAX_CSV_BYTES} bytes, more than a scenario CSV can", name)
-    return data
+    return read_capped(path, MAX_CSV_BYTES, "a scenario CSV", name=name or str(path))
 
 
 def read_scenario(
@@ -165,6 +147,10 @@ class _Parser:
         self.col = self._header(data[:header_end])
         if header_end + 1 == size:
             self.fail("no data rows after the header")
+        rows = data.count(b"\n") - 1  # one C pass, before any field is tokenised
+        if rows > max_rows(NUM_STEPS):
+            self.fail(f"{rows} data rows, more than a scenario holds ({max_rows(NUM_STEPS)}: {MAX_TRACKS} tracks "
+                      f"x {NUM_STEPS} timestamps)")
         self.buf = np.frombuffer(data, dtype=np.uint8)
         body = self.buf[header_end + 1 : size]
         sep = np.flatnonzero((body == _COMMA) | (body == _NEWLINE)) + (header_end + 1)
@@ -257,6 +243,12 @@ class _Parser:
             if nonfinite.any():
                 row = int(np.flatnonzero(nonfinite)[0])
                 self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is not finite")
+        for column, v in zip(names[1:], values[1:]):
+            absurd = np.abs(v) > MAX_CITY_COORD
+            if absurd.any():
+                row = int(np.flatnonzero(absurd)[0])
+                self.fail(f"line {self.line(row)}: {column} {self.field_text(row, column)} is outside the "
+                          f"city frame (|{column}| <= {MAX_CITY_COORD:.0f} m)")
         return values[0], values[1], values[2]
 
     def _report_unparsable(self, names: tuple[str, ...]) -> NoReturn:
@@ -398,10 +390,13 @@ class _Parser:
                 f"lines {self.line(first)} and {self.line(second)}: track {ids[codes[first]]} has "
                 f"two rows at TIMESTAMP {self.field_text(first, 'TIMESTAMP')}"
             )
+        if k > MAX_TRACKS:
+            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
         positions = np.zeros((k * num_t, 2), dtype=np.float64)
         positions[cell, 0] = x
         positions[cell, 1] = y
         valid = counts.astype(bool).reshape(k, num_t)
+        self._check_jumps(positions.reshape(k, num_t, 2), valid, cell, ids, order)
 
         object_types = np.empty(k, dtype=np.int8)
         object_types[actor] = row_type
@@ -431,6 +426,18 @@ class _Parser:
             num_observed=num_observed,
             rows_at_19=actor[t_idx == NUM_HISTORY - 1].astype(np.int64),  # file row order (HiVT's df_19)
         )
+
+    def _check_jumps(self, positions: np.ndarray, valid: np.ndarray, cell: np.ndarray, ids: list[str],
+                     order: np.ndarray) -> None:
+        """No track moves more than :data:`MAX_STEP_JUMP` between two consecutive timestamps."""
+        step = np.linalg.norm(positions[:, 1:] - positions[:, :-1], axis=-1)
+        jump = (step > MAX_STEP_JUMP) & valid[:, 1:] & valid[:, :-1]
+        if not jump.any():
+            return
+        actor, t = (int(i) for i in np.argwhere(jump)[0])
+        row = int(np.flatnonzero(cell == actor * valid.shape[1] + t + 1)[0])
+        self.fail(f"line {self.line(row)}: track {ids[order[actor]]} moves {step[actor, t]:.1f} m in one timestep "
+                  f"(at most {MAX_STEP_JUMP:.0f} m: not a physical motion)")
 
     def _single_track(
         self, object_types: np.ndarray, kind: int, row_type: np.ndarray, t_idx: np.ndarray, num_t: int

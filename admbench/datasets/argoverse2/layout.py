@@ -4,6 +4,11 @@ Each scenario folder holds exactly ``scenario_<id>.parquet`` and ``log_map_archi
 with ``<id>`` the folder's name (the av2-api and every AV2 data loader rely on that). A folder
 that lacks either file, or names a different id, is refused with one line naming it; other files
 in a folder are ignored (the official archives hold none, but a user's copy may hold notes).
+
+As in an Argoverse 1 split folder, the two files must be the folder's own: a symbolic link is
+refused before it is opened (a map archive linked to ``/etc/passwd`` would otherwise be read and
+its text end up in ``errors.jsonl``), and so is a scenario folder that links out of its split
+folder. The root and split folders themselves may be links (the user chose them).
 """
 
 from __future__ import annotations
@@ -11,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from admbench.core.files import refuse_link, refuse_link_out_of
 from admbench.errors import AdmbenchError
 
 SPLITS = ("train", "val", "test", "sample")
@@ -31,6 +37,10 @@ def scenario_files(folder: str | Path, split: str) -> ScenarioFiles:
     folder = Path(folder)
     sid = folder.name
     parquet, archive = folder / f"scenario_{sid}.parquet", folder / f"log_map_archive_{sid}.json"
+    if folder.is_symlink():
+        refuse_link_out_of(folder, folder.parent)
+    refuse_link(parquet)
+    refuse_link(archive)
     if not parquet.is_file():
         others = sorted(p.name for p in folder.glob("scenario_*.parquet"))
         hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""

@@ -34,8 +34,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import TRACK_CATEGORIES
+from admbench.scene.limits import MAX_CITY_COORD, MAX_HEADING, MAX_SPEED, MAX_STEP_JUMP, MAX_TRACKS, max_rows
 from admbench.scene.raw import RawScene
 from admbench.scene.spec import ARGOVERSE2
 
@@ -63,6 +65,7 @@ CITIES = ("austin", "dearborn", "miami", "palo-alto", "pittsburgh", "washington-
 AV_TRACK_ID = "AV"  # the ego vehicle's track id in every AV2 scenario
 FOCAL = TRACK_CATEGORIES.index("focal")
 SPLITS = ("train", "val", "test", "sample")
+MAX_SCENARIO_BYTES = 64 << 20  # real scenario files hold 38-166 KB; a larger one is refused unread
 # per-scenario string constants, read as Arrow dictionaries: a column whose dictionary holds one
 # value is constant without a look at its rows, and the read skips building a string per row
 # (read and constant checks ~0.2 ms a file cheaper, docs/convert.md)
@@ -125,14 +128,18 @@ def read_av2_scenario(path: str | Path, *, split: str = "train") -> Av2Scenario:
         # the file's bytes in one read, parsed from memory: cheaper than pyarrow's own file handle
         # for these ~60 KB files (0.56-0.60 against 0.71-0.76 ms a file, docs/convert.md); no
         # dataset machinery, and no thread pool (one small file: it costs more than it saves)
-        source = pa.BufferReader(Path(path).read_bytes())
+        # (never through a symbolic link: the file must be the folder's own)
+        source = pa.BufferReader(read_capped(path, MAX_SCENARIO_BYTES, "an AV2 scenario file", name=name,
+                                             follow_links=False, missing="scenario file not found"))
         try:
             parquet = pq.ParquetFile(source, read_dictionary=_READ_AS_DICTIONARY)
         except KeyError:  # one of them is missing: the schema check of the plain read names it
             parquet = pq.ParquetFile(source)
+        rows, most = parquet.metadata.num_rows, max_rows(ARGOVERSE2.num_steps)
+        if rows > most:  # from the footer, before a column is decoded
+            raise AdmbenchError(f"{rows} rows, more than a scenario holds ({most}: {MAX_TRACKS} tracks x "
+                                f"{ARGOVERSE2.num_steps} timesteps)", name)
         table = parquet.read(use_threads=False)
-    except FileNotFoundError:
-        raise AdmbenchError("scenario file not found", name) from None
     except (OSError, pa.ArrowException) as exc:
         raise AdmbenchError(f"not a readable Parquet file ({exc})", name) from None
     return _Checker(table, name).scenario(split, file_id)
@@ -209,6 +216,17 @@ class _Checker:
             self.fail(f"row {row}: column {col} is {values[row]} (not finite)")
         return values
 
+    def bounded(self, col: str, bound: float, unit: str, values: np.ndarray | None = None) -> np.ndarray:
+        """A float column whose every value is finite and at most ``bound`` in magnitude (``values``:
+        the column, or a quantity derived from it row by row, as a speed from two velocity columns)."""
+        values = self.numbers(col) if values is None else values
+        absurd = np.abs(values) > bound
+        if absurd.any():
+            row = int(np.flatnonzero(absurd)[0])
+            self.fail(f"row {row}: {col} {float(values[row])!r} is beyond the physical bound "
+                      f"(|{col.split()[0]}| <= {bound:g} {unit})")
+        return values
+
     def constant(self, col: str) -> object:
         """The one value a per-scenario column holds (every row must agree)."""
         arr = self.column(col, decode=False)
@@ -234,6 +252,17 @@ class _Checker:
             row = int(np.flatnonzero(unknown)[0])
             self.fail(f"row {row}: unknown {col} {arr[row].as_py()!r} (expected one of {', '.join(vocabulary)})")
         return index.astype(np.int8)
+
+    def _check_jumps(self, positions: np.ndarray, valid: np.ndarray, cell: np.ndarray, ids: list[str],
+                     width: int) -> None:
+        """No track moves more than :data:`MAX_STEP_JUMP` between two consecutive timesteps."""
+        step = np.linalg.norm(positions[:, 1:] - positions[:, :-1], axis=-1)
+        jump = (step > MAX_STEP_JUMP) & valid[:, 1:] & valid[:, :-1]
+        if jump.any():
+            actor, t = (int(i) for i in np.argwhere(jump)[0])
+            row = int(np.flatnonzero(cell == actor * width + t + 1)[0])
+            self.fail(f"row {row}: track {ids[actor]} moves {step[actor, t]:.1f} m in one timestep "
+                      f"(at most {MAX_STEP_JUMP:g} m: not a physical motion)")
 
     def per_track(self, col: str, values: np.ndarray, actor: np.ndarray, k: int,
                   ids: list[str]) -> np.ndarray:
@@ -296,9 +325,15 @@ class _Checker:
             out[cell] = values
             return out.reshape(k, width)
 
-        positions = np.stack([dense(self.numbers("position_x")), dense(self.numbers("position_y"))], axis=-1)
-        velocities = np.stack([dense(self.numbers("velocity_x")), dense(self.numbers("velocity_y"))], axis=-1)
-        headings = dense(self.numbers("heading"))
+        if k > MAX_TRACKS:
+            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
+        px, py = (self.bounded(c, MAX_CITY_COORD, "m") for c in ("position_x", "position_y"))
+        vx, vy = self.numbers("velocity_x"), self.numbers("velocity_y")
+        self.bounded("speed (velocity_x, velocity_y)", MAX_SPEED, "m/s", np.hypot(vx, vy))
+        positions = np.stack([dense(px), dense(py)], axis=-1)
+        velocities = np.stack([dense(vx), dense(vy)], axis=-1)
+        headings = dense(self.bounded("heading", MAX_HEADING, "rad"))
+        self._check_jumps(positions, valid, cell, ids, width)
         observed = dense(self.numbers("observed"), False)
 
         object_types = self.per_track("object_type", self.codes("object_type", ARGOVERSE2.object_types), actor, k, ids)
