@@ -94,11 +94,12 @@ def seq_id_from_name(name: str) -> int:
     return int(stem)
 
 
-def read_csv_file(path: str | Path, name: str | None = None) -> bytes:
+def read_csv_file(path: str | Path, name: str | None = None, *, follow_links: bool = True) -> bytes:
     """A scenario file's bytes, refused unread when it is not a regular file or is larger than
     :data:`MAX_CSV_BYTES` (the cap archive members have): a 300 MB file is a mistake, and reading
-    it first would cost a minute and gigabytes before saying so."""
-    return read_capped(path, MAX_CSV_BYTES, "a scenario CSV", name=name or str(path))
+    it first would cost a minute and gigabytes before saying so. ``follow_links=False``: a symbolic
+    link is refused unopened (what split folders require)."""
+    return read_capped(path, MAX_CSV_BYTES, "a scenario CSV", name=name or str(path), follow_links=follow_links)
 
 
 def read_scenario(

@@ -28,6 +28,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from admbench.core.files import refuse_link
 from admbench.datasets.argoverse1.csv_reader import MAX_CSV_BYTES, read_csv_file
 from admbench.errors import AdmbenchError
 from admbench.scene.splits import ARGOVERSE1_FOLDERS, split_name
@@ -114,9 +115,7 @@ class FolderSource(SplitSource):
                 seq_id = int(match.group(1))
                 if seq_id in paths:
                     raise AdmbenchError(f"duplicate scenario id {seq_id} (also {paths[seq_id].name})", path)
-                if path.is_symlink():
-                    raise AdmbenchError("is a symbolic link, not a regular file (split folders, like archives, "
-                                        "hold the scenario files themselves: copy it in)", path)
+                refuse_link(path)  # split folders, like archives, hold the scenario files themselves
                 if not path.is_file():
                     raise AdmbenchError("not a regular file", path)
                 paths[seq_id] = path
@@ -135,9 +134,8 @@ class FolderSource(SplitSource):
                 if seq_id not in left:
                     continue
                 left.discard(seq_id)
-            if path.is_symlink():  # replaced by a link since the listing
-                raise AdmbenchError("is a symbolic link, not a regular file", path)
-            yield ScenarioFile(seq_id, str(path), read_csv_file(path))
+            # never through a link, even one that replaced the file since the listing (O_NOFOLLOW)
+            yield ScenarioFile(seq_id, str(path), read_csv_file(path, follow_links=False))
 
 
 class ArchiveSource(SplitSource):
