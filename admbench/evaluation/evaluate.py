@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.errors import AdmbenchError
 from admbench.evaluation.outputs import write_eval_outputs
 from admbench.evaluation.score import score
 from admbench.inference.load import load_model_or_baseline
@@ -44,16 +45,23 @@ def evaluate(
     city_map: Any = None,
     ks: Sequence[int] | None = None,
     progress: Callable[[int], None] | None = None,
+    source: str | Path | None = None,
 ) -> EvalResult:
     """Predict and score: the library form of ``admbench eval`` (``city_map``: an HDMap, needed for
-    DAC and for ``noise_std > 0``)."""
+    DAC and for ``noise_std > 0``). A forecast, probability or metric that is not finite is refused
+    (naming ``source``, the checkpoint, and the scene) rather than reported as NaN."""
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))  # the summary records the device used
     pred = predict(model, scenes, opts, city_map=city_map, progress=progress)
+    name = getattr(model, "name", type(model).__name__)
+    pred.require_finite(name, source)
     # DAC needs Argoverse 1's city maps; an AV2 map container only serves the re-framing of noisy scenes
     per_actor, metrics = score(pred, ks, city_maps=city_map if pred.dataset == ARGOVERSE1.name else None)
+    bad = [f"{m} at {k}" for k, vals in metrics.items() for m, v in vals.items() if not np.isfinite(v)]
+    if bad:
+        raise AdmbenchError(f"model {name}: metric(s) {', '.join(bad)} are not finite", source)
     summary: dict[str, Any] = {
-        "model": getattr(model, "name", type(model).__name__),
+        "model": name,
         "dataset": pred.dataset,
         "num_scenes": int(len(np.unique(pred.seq_id))),
         "num_actors": int(pred.num_actors),
@@ -93,8 +101,10 @@ def evaluate_checkpoint(
     total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
         total = min(total, opts.max_scenes)
+    shardset.verify_files([split], max_scenes=opts.max_scenes)  # a corrupt shard is refused before the first batch
     with progress_bar(total, f"eval {split}") as bar:
-        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update)
+        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update,
+                          source=checkpoint)
     result.summary.update(_provenance(checkpoint, meta, shards, split, maps, command, opts.device))
     if out is not None:
         write_eval_outputs(result, Path(out))

@@ -15,6 +15,7 @@ import itertools
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,19 @@ class Predictions:
     @property
     def num_actors(self) -> int:
         return int(self.seq_id.shape[0])
+
+    def require_finite(self, model: str, where: str | Path | None = None) -> None:
+        """Refuse forecasts or probabilities that hold a NaN or an infinity (a diverged checkpoint, or a
+        scene it cannot handle), naming the first scene and track, instead of scoring them as NaN."""
+        for what, arr in (("trajectory", self.trajectories), ("probability", self.probabilities)):
+            if arr is None:
+                continue
+            bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise AdmbenchError(f"model {model} forecast a non-finite {what} for scene {int(self.seq_id[i])} "
+                                    f"(track {self.track_id[i]}; {int(bad.sum())} of {bad.size} actors): its "
+                                    "weights or that scene are broken", where)
 
 
 def noisy_scenes(scenes: Sequence[Scene], std: float, rng: np.random.Generator, city_map: Any) -> list[Scene]:

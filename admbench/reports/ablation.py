@@ -35,14 +35,15 @@ def ablation_table(
     m1, _ = load(stage1, device, shards)
     for k in ks:
         met = run_metrics(m1, scenes, k=k, sampler="ddim", steps=ddim_steps, device=device, batch_size=batch_size,
-                          seed=seed)
+                          seed=seed, source=stage1)
         rows.append({"estimator": "none (DDIM from i.i.d. noise)", "params": None, "K": k,
                      "sampler": f"ddim-{ddim_steps}", "scenes": len(scenes), **_pick(met)})
     for label, ck in (("MLP", mlp), ("ADM", adm)):
         if ck is None:
             continue
         model, _ = load(ck, device, shards)
-        met = run_metrics(model, scenes, k=6, sampler="adm", device=device, batch_size=batch_size, seed=seed)
+        met = run_metrics(model, scenes, k=6, sampler="adm", device=device, batch_size=batch_size, seed=seed,
+                          source=ck)
         rows.append({"estimator": label, "params": parameter_count(getattr(model, "estimator", None)), "K": 6,
                      "sampler": "adm", "scenes": len(scenes), **_pick(met)})
     notes = [

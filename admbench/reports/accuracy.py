@@ -37,7 +37,7 @@ def accuracy_table(
     rows = []
     for name, ck in specs:
         model, _ = load(ck, device, shards)
-        met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed)
+        met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed, source=ck)
         rows.append({"method": name, "model": model.name, "params": parameter_count(model), "scenes": len(scenes),
                      **{c: met.get(c) for c in columns[4:]}})
     notes = [

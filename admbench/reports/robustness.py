@@ -45,7 +45,7 @@ def robustness_table(
         model, _ = load(ck, device, shards)
         for std in stds:
             met = run_metrics(model, scenes, k=k, device=device, batch_size=batch_size, seed=seed,
-                              noise_std=float(std), city_map=city_map if std > 0 else None)
+                              noise_std=float(std), city_map=city_map if std > 0 else None, source=ck)
             rows.append({"method": name, "noise_std": float(std), "scenes": len(scenes),
                          **{m: met[m] for m in ("minADE", "minFDE", "MR")}})
     notes = [

@@ -81,11 +81,12 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
 
 def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,
                 steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = 2022,
-                noise_std: float = 0.0, city_map: Any = None) -> dict[str, float]:
-    """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``."""
+                noise_std: float = 0.0, city_map: Any = None, source: str | Path | None = None) -> dict[str, float]:
+    """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``; a non-finite
+    forecast or metric is refused, naming ``source`` (the model's checkpoint)."""
     opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed,
                          noise_std=noise_std)
-    result = evaluate(model, scenes, opts, city_map=city_map, ks=(k,))
+    result = evaluate(model, scenes, opts, city_map=city_map, ks=(k,), source=source)
     return result.summary["metrics"][f"K={k}"]
 
 

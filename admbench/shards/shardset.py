@@ -205,18 +205,22 @@ def _int(value: Any, what: str, file: Path) -> int:
     return value
 
 
-def _confined(root: Path, real_root: Path, name: Any, fmt: str, file: Path) -> Path:
-    """``root/name`` if ``name`` is a plain relative name inside ``root`` with ``fmt``'s suffix."""
+def confined_name(root: Path, name: Any, suffix: str, file: Path, *, kind: str = "shard",
+                  real_root: Path | None = None) -> Path:
+    """``root/name`` if ``name`` is a plain relative name ending in ``suffix`` whose real path (links
+    resolved) lies inside ``root``: what a manifest may name (``file``: the manifest, for messages;
+    ``kind``: what the name is of, a format or "errors"). The readers and ``convert merge`` share it,
+    so no manifest sends either out of its folder."""
     if not isinstance(name, str) or not name:
-        raise ManifestError(f"a {fmt} file has no name (got {name!r})", file)
+        raise ManifestError(f"a {kind} file has no name (got {name!r})", file)
     pure = PurePosixPath(name)
     if pure.is_absolute() or "\\" in name or ".." in pure.parts:
         raise UnsafeShardName(f"shard name {name!r} points outside the shard folder", file)
-    if pure.suffix != FORMAT_SUFFIX[fmt]:
-        raise UnsafeShardName(f"shard name {name!r} does not end in {FORMAT_SUFFIX[fmt]} (its format: {fmt})", file)
+    if pure.suffix != suffix:
+        raise UnsafeShardName(f"shard name {name!r} does not end in {suffix} (its format: {kind})", file)
     path = root / pure
     real = path.resolve()
-    if not real.is_relative_to(real_root):
+    if not real.is_relative_to(real_root or root.resolve()):
         raise UnsafeShardName(f"shard name {name!r} resolves outside the shard folder (to {real})", file)
     return path
 
@@ -226,7 +230,7 @@ def _file(root: Path, real_root: Path, fmt: Any, entry: Any, file: Path) -> Shar
         raise ManifestError(f"unknown shard format {fmt!r} (known: {', '.join(FORMAT_SUFFIX)})", file)
     if not isinstance(entry, dict):
         raise ManifestError(f"a {fmt} file entry is not an object", file)
-    path = _confined(root, real_root, entry.get("name"), fmt, file)
+    path = confined_name(root, entry.get("name"), FORMAT_SUFFIX[fmt], file, kind=fmt, real_root=real_root)
     nbytes = _int(entry.get("bytes"), f"{entry['name']}: bytes", file)
     digest = entry.get("sha256")
     if not isinstance(digest, str) or not _SHA256.fullmatch(digest):
@@ -441,18 +445,40 @@ class ShardSet:
         return self._parse(shard.file("parquet"), lambda path, data: read_parquet_table(path, seq_ids, columns, data))
 
     def read_scenes(self, shard: Shard, fmt: str = "parquet", seq_ids: Iterable[int] | None = None) -> list[Scene]:
-        """One shard's scenes (all, or those with the given seq ids), verified and validated."""
+        """One shard's scenes (all, or those with the given seq ids), verified and validated, and held
+        to the manifest: a whole shard must hold exactly the seq ids it lists, in order, and every id
+        asked for must be there (a manifest whose ids were edited is refused, not half-believed)."""
+        wanted = None if seq_ids is None else sorted(set(int(i) for i in seq_ids))
         if fmt == "parquet":
             from admbench.shards.parquet import read_parquet_shard
 
-            return self._parse(shard.file(fmt), lambda path, data: read_parquet_shard(path, seq_ids, data))
-        from admbench.shards.mcap import read_mcap_scenes
+            scenes = self._parse(shard.file(fmt), lambda path, data: read_parquet_shard(path, wanted, data))
+        else:
+            from admbench.shards.mcap import read_mcap_scenes
 
-        scenes = self._parse(shard.file(fmt), read_mcap_scenes)
-        if seq_ids is None:
-            return scenes
-        wanted = set(int(i) for i in seq_ids)
-        return [s for s in scenes if s.seq_id in wanted]
+            scenes = self._parse(shard.file(fmt), read_mcap_scenes)
+            if wanted is not None:
+                scenes = [s for s in scenes if s.seq_id in set(wanted)]
+        got = [int(s.seq_id) for s in scenes]
+        if wanted is None:
+            self._check_ids(shard, fmt, got)
+        else:
+            listed, found = set(shard.seq_ids), set(got)
+            absent = [i for i in wanted if i in listed and i not in found]
+            if absent:
+                raise ShardCorrupt(f"does not hold seq id {absent[0]}, which {MANIFEST} lists for it (manifest "
+                                   "edited, or shard replaced)", shard.file(fmt).path)
+        return scenes
+
+    def _check_ids(self, shard: Shard, fmt: str, got: list[int]) -> None:
+        if tuple(got) != shard.seq_ids:
+            first = next((k for k, (a, b) in enumerate(zip(got, shard.seq_ids)) if a != b), min(len(got),
+                                                                                               len(shard.seq_ids)))
+            have = got[first] if first < len(got) else "nothing"
+            want = shard.seq_ids[first] if first < len(shard.seq_ids) else "nothing"
+            raise ShardCorrupt(f"scene #{first} is seq id {have}, {MANIFEST} lists {want} ({len(got)} scenes, "
+                               f"{len(shard.seq_ids)} listed: manifest edited, or shard replaced)",
+                               shard.file(fmt).path)
 
     def iter_scenes(self, split: str, fmt: str = "parquet") -> Iterator[Scene]:
         """Validated scenes of ``split``, one shard at a time (memory stays one shard's worth)."""
@@ -477,6 +503,28 @@ class ShardSet:
             if mine:
                 out += self.read_scenes(shard, seq_ids=sorted(mine))
         return out
+
+    def verify_files(self, splits: Iterable[str], fmt: str = "parquet", max_scenes: int | None = None) -> int:
+        """Check the size and sha256 of every ``fmt`` file of ``splits`` (with ``max_scenes``: of the
+        first shards that hold that many scenes of each) that this process has not verified yet, before
+        a command's first step: a corrupt validation shard is refused before the first training step,
+        not after an epoch. A file verified before and unchanged since (same size, mtime and inode)
+        costs one ``stat``, and so do the later reads of every file checked here. Returns the number of
+        files hashed."""
+        self.require_readable()
+        hashed = 0
+        for split in splits:
+            seen = 0
+            for shard in self.split(split).shards:
+                if max_scenes is not None and seen >= max_scenes:
+                    break
+                seen += shard.num_scenes
+                data, check = self._source(shard.file(fmt))
+                if data is not None:
+                    del data
+                    check()
+                    hashed += 1
+        return hashed
 
     def verify(self) -> tuple[int, list[str]]:
         """Re-read every file of every format, check its sha256, decode and validate every scene and

@@ -38,8 +38,11 @@ def checkpoint_predictions(
     if out is not None:
         check_suffix(shardset.options.dataset, out)
     model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
+    shardset.verify_files([split])  # a corrupt shard is refused before the first batch
     with progress_bar(shardset.num_scenes(split), f"predict {split}") as bar:
-        return predict(model, shardset.iter_scenes(split), opts, progress=bar.update)
+        pred = predict(model, shardset.iter_scenes(split), opts, progress=bar.update)
+    pred.require_finite(getattr(model, "name", type(model).__name__), checkpoint)  # never a NaN in a submission
+    return pred
 
 
 def check_suffix(dataset: str, out: str | Path) -> None:

@@ -324,6 +324,9 @@ class _Run:
             else:
                 print(f"admbench train: no {cfg.val_split!r} split in {shards}; no validation, no -best checkpoint",
                       file=sys.stderr)
+        if shards is not None:  # every shard this run reads, checked before the first step (not after an epoch)
+            ShardSet.open(shards).verify_files(
+                [cfg.train_split] + ([cfg.val_split] if self.val_loader is not None and val_loader is None else []))
         self.val_sampler, self.val_steps = cfg.val_sampler, cfg.val_steps
         if self.val_sampler is None and stage < max(self.model.stages):
             # the model's default sampler belongs to its last stage (ADM's needs the stage-2 estimator);
@@ -592,6 +595,10 @@ class _Run:
             t0 = time.perf_counter()
             val = validate(self.model, self.val_loader, ctx.device, k=cfg.val_k, max_scenes=cfg.val_scenes,
                            sampler=self.val_sampler, steps=self.val_steps, seed=cfg.seed)
+            bad = sorted(k for k, v in val.items() if isinstance(v, float) and not math.isfinite(v))
+            if bad:  # before the checkpoint: the last one saved stays the last good state
+                raise AdmbenchError(f"validation {', '.join(bad)} not finite at epoch {self.epoch} (step {self.step}): "
+                                    f"the model diverged; lower --lr or check the data", self.run_dir)
             row.update(val)
             if val:
                 row["val_time_s"] = time.perf_counter() - t0
