@@ -343,3 +343,101 @@ def test_check_model_refuses_another_radius_or_horizon(shard_dir: Path, tmp_path
                          "model_state": model.state_dict(), "stage": 1})
     line = _one_line_error(_main(capsys, "eval", "--checkpoint", str(ck), "--shards", str(shard_dir), "--device", "cpu"))
     assert f"{ck}: model 'hivt' was configured with radius 30.0 (shards: 50.0)" in line
+
+
+# ---- every shard a command reads is verified before its first step ------------------------------
+
+
+def test_a_corrupt_val_shard_stops_train_before_the_first_step(shard_dir: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from admbench.training import loop
+
+    steps: list[int] = []
+    real = loop._Run._step
+    monkeypatch.setattr(loop._Run, "_step", lambda self, batch: steps.append(1) or real(self, batch))
+    victim = shard_dir / "val" / "val-00001.parquet"
+    _flip(victim)
+    line = _one_line_error(_main(capsys, "train", "--model", "hivt", "--shards", str(shard_dir), "--out",
+                                str(tmp_path / "run"), "--max-steps", "1", "--device", "cpu"))
+    assert line == f"admbench: error: {victim}: sha256 differs from the manifest (corrupt or modified)"
+    assert steps == [] and not (tmp_path / "run" / "stage1.pt").exists()
+
+
+def test_verify_files_hashes_each_file_once(shard_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hashlib
+
+    calls, real = [], hashlib.sha256
+    monkeypatch.setattr(shardset_module, "_VERIFIED", {})
+    monkeypatch.setattr(shardset_module.hashlib, "sha256", lambda data: calls.append(1) or real(data))
+    s = ShardSet.open(shard_dir)
+    assert s.verify_files(["train", "val"]) == 5 and len(calls) == 5
+    assert s.verify_files(["train", "val"]) == 0  # already verified and unchanged: one stat each
+    assert len(list(s.iter_scenes("val"))) == 4 and len(calls) == 5  # and the reads that follow hash nothing
+    assert s.verify_files(["test"], max_scenes=1) == 1  # only the shards that hold the first scenes
+    _flip(shard_dir / "train" / "train-00002.parquet")
+    with pytest.raises(ShardCorrupt, match="train-00002.parquet: sha256 differs"):
+        s.verify_files(["train"])
+
+
+# ---- manifest seq ids are held to the shards' contents --------------------------------------------
+
+
+def _edit_first_val_id(shard_dir: Path, new: int = 999999) -> None:
+    _edit_manifest(shard_dir, lambda d: d["splits"]["val"]["shards"][0]["seq_ids"].__setitem__(0, new))
+
+
+def test_an_edited_manifest_seq_id_is_refused_by_every_reader(shard_dir: Path) -> None:
+    _edit_first_val_id(shard_dir)
+    victim = shard_dir / "val" / "val-00000.parquet"
+    s = ShardSet.open(shard_dir)
+    with pytest.raises(ShardCorrupt, match=rf"{victim}: scene #0 is seq id 2000, manifest.json lists 999999"):
+        list(s.iter_scenes("val"))
+    with pytest.raises(ShardCorrupt, match=rf"{victim}: does not hold seq id 999999, which manifest.json lists"):
+        s.load_scenes("val", [999999])
+    assert [sc.seq_id for sc in s.load_scenes("val", [2001])] == [2001]  # the ids that are there still read
+
+
+def test_eval_and_render_refuse_an_edited_seq_id_in_one_line(shard_dir: Path, tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    _edit_first_val_id(shard_dir)
+    victim = shard_dir / "val" / "val-00000.parquet"
+    line = _one_line_error(_main(capsys, "eval", "--checkpoint", "cv", "--shards", str(shard_dir), "--split", "val",
+                                "--device", "cpu"))
+    assert line.startswith(f"admbench: error: {victim}: scene #0 is seq id 2000")
+    line = _one_line_error(_main(capsys, "render", "--checkpoint", "cv", "--shards", str(shard_dir), "--split", "val",
+                                "--scene", "999999", "--out", str(tmp_path / "s.png"), "--device", "cpu"))
+    assert line.startswith(f"admbench: error: {victim}: does not hold seq id 999999")
+    assert not (tmp_path / "s.png").exists()
+
+
+def test_submit_refuses_an_edited_seq_id(shard_dir: Path) -> None:
+    from admbench.submission.predict import checkpoint_predictions
+
+    _edit_first_val_id(shard_dir, 2003)  # a duplicate of a real id elsewhere: refused at open already
+    with pytest.raises(ManifestError, match="lists a seq id more than once"):
+        ShardSet.open(shard_dir)
+    _edit_first_val_id(shard_dir, 424242)
+    with pytest.raises(ShardCorrupt, match="scene #0 is seq id 2000, manifest.json lists 424242"):
+        checkpoint_predictions("cv", shard_dir, "val")
+
+
+# ---- convert merge confines every name a partial manifest holds ----------------------------------
+
+
+@pytest.mark.parametrize("field", ["shard", "errors"])
+def test_merge_refuses_a_part_manifest_naming_a_path_outside(shard_dir: Path, tmp_path: Path, field: str,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    doc = json.loads((shard_dir / "manifest.json").read_text())
+    doc["partition"] = {"index": 0, "count": 1}
+    if field == "shard":
+        doc["splits"]["val"]["shards"][0]["files"]["parquet"]["name"] = "../../../../etc/passwd"
+    else:
+        doc["splits"]["val"]["errors"] = "../../../../etc/passwd"
+    part = shard_dir / "manifest.part-0-of-1.json"
+    part.write_text(json.dumps(doc))
+    (shard_dir / "manifest.json").unlink()
+    out = tmp_path / "merged"
+    line = _one_line_error(_main(capsys, "convert", "merge", str(shard_dir), "--out", str(out)))
+    assert line == f"admbench: error: {part}: shard name '../../../../etc/passwd' points outside the shard folder"
+    assert not (out / "manifest.json").exists()

@@ -802,7 +802,10 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
         files = sorted(p.glob("manifest.part-*-of-*.json")) if p.is_dir() else [p]
         if not files:
             raise AdmbenchError("holds no partial manifest (manifest.part-I-of-P.json)", p)
-        parts += [(f.parent, load_manifest(f)) for f in files]
+        for f in files:
+            part = load_manifest(f)
+            _confine_part(f, part)
+            parts.append((f.parent, part))
     first = parts[0][1]
     for root, m in parts:
         if "partition" not in m:
@@ -851,6 +854,31 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
                 "splits": splits}
     atomic_write_json(out / MANIFEST, manifest)
     return manifest
+
+
+def _confine_part(file: Path, part: dict[str, Any]) -> None:
+    """Refuse a partial manifest that names a file outside its folder (``../../etc/passwd``, an absolute
+    path, a link out), with the readers' own check, before a byte is copied or a manifest written."""
+    from admbench.shards.errors import ManifestError
+    from admbench.shards.shardset import confined_name
+
+    root = file.parent
+    splits = part.get("splits")
+    if not isinstance(splits, dict):
+        raise ManifestError("splits is not an object", file)
+    for name, split in splits.items():
+        if not isinstance(split, dict) or not isinstance(split.get("shards"), list):
+            raise ManifestError(f"split {name!r} has no list of shards", file)
+        if split.get("errors") is not None:
+            confined_name(root, split["errors"], ".jsonl", file, kind="errors")
+        for k, shard in enumerate(split["shards"]):
+            files = shard.get("files") if isinstance(shard, dict) else None
+            if not isinstance(files, dict) or not files:
+                raise ManifestError(f"split {name!r}: shard #{k} lists no files", file)
+            for fmt, entry in files.items():
+                if fmt not in FORMAT_SUFFIX or not isinstance(entry, dict):
+                    raise ManifestError(f"split {name!r}: shard #{k} has an unknown or malformed {fmt!r} file", file)
+                confined_name(root, entry.get("name"), FORMAT_SUFFIX[fmt], file, kind=fmt)
 
 
 def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:
