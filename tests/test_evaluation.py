@@ -194,3 +194,43 @@ def test_a_model_with_another_radius_than_its_shards_is_refused(tmp_path: Path) 
     check_fits_shards(build_model("adm", {"hidden": 16, "radius": 30.0}), tmp_path)  # same radius: fine
     model, meta = load_model_or_baseline("cv", "cpu", shards=tmp_path)  # no lanes, no radius: fine
     assert meta["checkpoint"] is None and model.name == "cv"
+
+
+class Diverged(Oracle):
+    """The oracle with one actor's forecast (or probabilities) turned into NaN: a broken checkpoint."""
+
+    name = "diverged"
+
+    def __init__(self, where: str) -> None:
+        super().__init__()
+        self.where = where
+
+    def predict(self, batch: Batch, k: int = 6, actor_index=None, sampler=None, steps=None, generator=None):
+        fc = super().predict(batch, k, actor_index, sampler, steps, generator)
+        target = fc.trajectories if self.where == "trajectory" else fc.probabilities
+        target.view(-1)[-1] = float("nan")
+        return fc
+
+
+@pytest.mark.parametrize("where", ["trajectory", "probability"])
+def test_non_finite_forecasts_are_refused_naming_the_checkpoint(scenes, where: str) -> None:
+    with pytest.raises(AdmbenchError) as err:
+        evaluate(Diverged(where), scenes, EvalOptions(device="cpu"), source="run/stage2.pt")
+    text = str(err.value)
+    assert text.startswith(f"run/stage2.pt: model diverged forecast a non-finite {where} for scene ")
+    assert "\n" not in text and "its weights or that scene are broken" in text
+
+
+def test_non_finite_metrics_are_refused(scenes, monkeypatch: pytest.MonkeyPatch) -> None:
+    from admbench.evaluation import evaluate as module
+
+    real = module.score
+
+    def nan_score(*args, **kwargs):
+        per_actor, metrics = real(*args, **kwargs)
+        metrics["K=6"]["minFDE"] = float("nan")
+        return per_actor, metrics
+
+    monkeypatch.setattr(module, "score", nan_score)
+    with pytest.raises(AdmbenchError, match=r"^ck.pt: model oracle: metric\(s\) minFDE at K=6 are not finite$"):
+        evaluate(Oracle(), scenes, EvalOptions(device="cpu"), source="ck.pt")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -297,3 +298,17 @@ def test_a_fresh_run_replaces_the_stage_record(tmp_path: Path) -> None:
     again = _run(tmp_path, epochs=2, max_steps=2)  # not resumed: starts over, never reaches an epoch end
     assert again.step == 2 and not (tmp_path / "stage1-best.pt").exists()
     assert (tmp_path / "metrics-stage1.jsonl").read_text() == ""
+
+
+def test_non_finite_validation_metrics_stop_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A model whose validation forecasts are NaN has diverged: one line naming the run, and no
+    epoch checkpoint or -best checkpoint built on a NaN (the last good one stays)."""
+    from admbench.training import loop
+
+    monkeypatch.setattr(loop, "validate", lambda *a, **k: {"val_minADE": float("nan"), "val_minFDE": float("nan"),
+                                                           "val_MR": 0.5, "val_scenes": 4})
+    with pytest.raises(AdmbenchError) as err:
+        _run(tmp_path, epochs=1, checkpoint_every=0)
+    assert re.fullmatch(rf"{re.escape(str(tmp_path))}: validation val_minADE, val_minFDE not finite at epoch 0 "
+                        r"\(step \d+\): the model diverged; lower --lr or check the data", str(err.value))
+    assert not (tmp_path / "stage1-best.pt").exists()
