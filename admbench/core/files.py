@@ -61,7 +61,10 @@ def read_capped(path: str | Path, limit: int, what: str, *, name: str | Path | N
         if st.st_size > limit:
             raise AdmbenchError(f"file holds {st.st_size} bytes, more than {what} can ({limit})", shown)
         try:
-            data = fh.read(limit + 1)
+            # st_size + 1 bytes, not limit + 1: a read of n bytes allocates n first (64 MB per small file)
+            data = fh.read(st.st_size + 1)
+            if len(data) > st.st_size:  # grew since the stat: read on, up to the cap
+                data += fh.read(limit + 1 - len(data))
         except OSError as exc:
             raise AdmbenchError(f"cannot read file: {exc.strerror or exc}", shown) from None
     if len(data) > limit:  # grew after the stat

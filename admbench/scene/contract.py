@@ -85,11 +85,13 @@ class Scene:
         for name in ("timestamps", "city_positions", "origin", "positions", "rotate_angles", "x", "y",
                      "lane_positions", "lane_vectors", "lane_actor_vectors"):
             arr = getattr(self, name)
-            if arr is not None and arr.size and not np.isfinite(arr).all():
+            # a sum is NaN or infinite when any term is (or when it overflows, which values this far
+            # inside the bounds cannot): one reduction, no boolean temporary
+            if arr is not None and not np.isfinite(np.add.reduce(arr, axis=None)):
                 raise AdmbenchError(f"{where}: field {name} holds a non-finite value")
         if not np.isfinite(self.theta):
             raise AdmbenchError(f"{where}: field theta is not finite")
-        if self.city_positions.size and np.abs(self.city_positions).max() > MAX_CITY_COORD:
+        if self.city_positions.size and max(-self.city_positions.min(), self.city_positions.max()) > MAX_CITY_COORD:
             raise AdmbenchError(f"{where}: field city_positions leaves the city frame "
                                 f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)")
 

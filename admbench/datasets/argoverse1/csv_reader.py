@@ -148,13 +148,13 @@ class _Parser:
         self.col = self._header(data[:header_end])
         if header_end + 1 == size:
             self.fail("no data rows after the header")
-        rows = data.count(b"\n") - 1  # one C pass, before any field is tokenised
-        if rows > max_rows(NUM_STEPS):
-            self.fail(f"{rows} data rows, more than a scenario holds ({max_rows(NUM_STEPS)}: {MAX_TRACKS} tracks "
-                      f"x {NUM_STEPS} timestamps)")
         self.buf = np.frombuffer(data, dtype=np.uint8)
         body = self.buf[header_end + 1 : size]
         sep = np.flatnonzero((body == _COMMA) | (body == _NEWLINE)) + (header_end + 1)
+        rows = int((self.buf[sep] == _NEWLINE).sum()) if sep.size > 6 * max_rows(NUM_STEPS) else 0
+        if rows > max_rows(NUM_STEPS):  # before the fields are parsed, grouped and laid out per track
+            self.fail(f"{rows} data rows, more than a scenario holds ({max_rows(NUM_STEPS)}: {MAX_TRACKS} tracks "
+                      f"x {NUM_STEPS} timestamps)")
         self._check_fields(sep)
         self.n = sep.size // 6
         starts = np.empty(sep.size, dtype=np.int64)
@@ -431,13 +431,14 @@ class _Parser:
     def _check_jumps(self, positions: np.ndarray, valid: np.ndarray, cell: np.ndarray, ids: list[str],
                      order: np.ndarray) -> None:
         """No track moves more than :data:`MAX_STEP_JUMP` between two consecutive timestamps."""
-        step = np.linalg.norm(positions[:, 1:] - positions[:, :-1], axis=-1)
-        jump = (step > MAX_STEP_JUMP) & valid[:, 1:] & valid[:, :-1]
-        if not jump.any():
+        d = np.diff(positions, axis=1)
+        squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+        both = valid[:, 1:] & valid[:, :-1]
+        if squared[both].max(initial=0.0) <= MAX_STEP_JUMP**2:
             return
-        actor, t = (int(i) for i in np.argwhere(jump)[0])
+        actor, t = (int(i) for i in np.argwhere(both & (squared > MAX_STEP_JUMP**2))[0])
         row = int(np.flatnonzero(cell == actor * valid.shape[1] + t + 1)[0])
-        self.fail(f"line {self.line(row)}: track {ids[order[actor]]} moves {step[actor, t]:.1f} m in one timestep "
+        self.fail(f"line {self.line(row)}: track {ids[order[actor]]} moves {squared[actor, t] ** 0.5:.1f} m in one timestep "
                   f"(at most {MAX_STEP_JUMP:.0f} m: not a physical motion)")
 
     def _single_track(

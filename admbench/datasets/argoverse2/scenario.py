@@ -256,12 +256,13 @@ class _Checker:
     def _check_jumps(self, positions: np.ndarray, valid: np.ndarray, cell: np.ndarray, ids: list[str],
                      width: int) -> None:
         """No track moves more than :data:`MAX_STEP_JUMP` between two consecutive timesteps."""
-        step = np.linalg.norm(positions[:, 1:] - positions[:, :-1], axis=-1)
-        jump = (step > MAX_STEP_JUMP) & valid[:, 1:] & valid[:, :-1]
-        if jump.any():
-            actor, t = (int(i) for i in np.argwhere(jump)[0])
+        d = np.diff(positions, axis=1)
+        squared = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+        both = valid[:, 1:] & valid[:, :-1]
+        if squared[both].max(initial=0.0) > MAX_STEP_JUMP**2:
+            actor, t = (int(i) for i in np.argwhere(both & (squared > MAX_STEP_JUMP**2))[0])
             row = int(np.flatnonzero(cell == actor * width + t + 1)[0])
-            self.fail(f"row {row}: track {ids[actor]} moves {step[actor, t]:.1f} m in one timestep "
+            self.fail(f"row {row}: track {ids[actor]} moves {squared[actor, t] ** 0.5:.1f} m in one timestep "
                       f"(at most {MAX_STEP_JUMP:g} m: not a physical motion)")
 
     def per_track(self, col: str, values: np.ndarray, actor: np.ndarray, k: int,
