@@ -7,12 +7,12 @@ bound sits far above the maxima measured on the real scenes of the test pack (do
 limits.md gives the command): at least five times above, and for coordinates twenty.
 
 ======================  ===========  ==============================================================
-bound                   value        measured maximum (AV1: 3,202 real scenes; AV2: 4 scenarios)
+bound                   value        measured maximum (AV1: 3,197 scenes; AV2: 4 scenarios)
 ======================  ===========  ==============================================================
-city coordinate |x|,|y| 100,000 m    AV1 4,770 m; AV2 3,956 m (maps: 3,913 m)
+city coordinate |x|,|y| 100,000 m    AV1 4,770 m; AV2 3,956 m
 step-to-step jump       100 m        AV1 18.1 m (steps up to 0.5 s apart); AV2 2.05 m
 speed |v| (AV2)         150 m/s      15.7 m/s
-heading |h| (AV2)       2 pi rad     3.09 rad (av2 headings lie in [-pi, pi])
+heading |h| (AV2)       2 pi rad     3.09 rad (below pi)
 tracks per scenario     1,000        AV1 183; AV2 73
 rows per scenario       1,000 x T    AV1 2,717 (T = 50); AV2 3,210 (T = 110)
 lane segments per scene 20,000       AV1 2,817; AV2 1,571
