@@ -16,6 +16,12 @@ the benchmarks and ``inspect`` all go through it, so they all accept and refuse 
   its hash matched). Verification therefore costs one hash per shard per process and no second
   read; later reads of an unchanged file (same size, mtime and inode) read by path, only the
   columns they need. A file that changes afterwards is hashed again.
+* **Everything up front when asked.** :meth:`ShardSet.verify_files` checks every file of the splits a
+  command will read before its first step (``train``: train and val; ``eval``, ``submit``: the
+  split), recording each in the same cache, so the reads that follow do not hash again.
+* **Seq ids held to the shard.** A shard read whole must hold exactly the seq ids the manifest
+  lists for it, in order, and a scene asked for by id must be in its shard: an edited manifest is
+  refused where it is read.
 * **What the shards were built with** (:class:`BuildOptions`): radius, history and horizon
   lengths, dataset, schema version, formats... :meth:`ShardSet.check_model` refuses a model
   configured for other shards.
