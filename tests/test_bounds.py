@@ -5,6 +5,7 @@ data lies far inside every bound."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import tarfile
 from pathlib import Path
@@ -242,6 +243,44 @@ def test_av1_map_files_are_capped_by_size(tmp_path: Path, real_maps: Path, kind:
     with pytest.raises(AdmbenchError) as err:
         hdmap.load_city(tmp_path, "PIT")
     _one_line(err, f"{target}: file holds {limit + 1} bytes, more than")
+
+
+# ---- map coordinates: inside the city frame (the lane grid spans every point) ----------------------
+
+
+def test_av2_map_point_outside_the_city_frame_is_refused(tmp_path: Path) -> None:
+    _, _, archive = _real_av2(tmp_path)
+    doc = json.loads(archive.read_text())
+    lane = next(iter(doc["lane_segments"].values()))
+    lane["centerline"][0]["x"] = 1e300
+    path = tmp_path / archive.name
+    path.write_text(json.dumps(doc))
+    with pytest.raises(AdmbenchError) as err:
+        read_av2_map(path)
+    _one_line(err, f"{path}: lane {lane['id']}: a point lies outside the city frame (|x|, |y| <= 100000 m)")
+
+
+def test_av1_map_coordinates_outside_the_city_frame_are_refused(tmp_path: Path, real_maps: Path) -> None:
+    from admbench.maps import argoverse1_xml, hdmap
+
+    names = hdmap.map_filenames("PIT")
+    text = (real_maps / names["vector_map"]).read_text()
+    start = text.index(' x="') + 4
+    xml = tmp_path / "bad.xml"
+    xml.write_text(text[:start] + "3e9" + text[text.index('"', start):])
+    with pytest.raises(AdmbenchError) as err:
+        argoverse1_xml.read_vector_map(xml)
+    _one_line(err, f"{xml}: invalid vector map: node 0 at (3e9, ", "lies outside the city frame")
+    for name in names.values():
+        (tmp_path / name).symlink_to(real_maps / name)
+    table = tmp_path / names["bbox_table"]
+    boxes = np.load(table)
+    boxes[7, 2] = 5e5
+    table.unlink()
+    np.save(table, boxes)
+    with pytest.raises(AdmbenchError) as err:
+        hdmap.load_city(tmp_path, "PIT")
+    _one_line(err, f"{table}: row 7 lies outside the city frame")
 
 
 # ---- framed scenes and shards --------------------------------------------------------------------

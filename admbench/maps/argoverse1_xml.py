@@ -30,7 +30,7 @@ import numpy as np
 
 from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
-from admbench.scene.limits import MAX_CITY_MAP_LANES
+from admbench.scene.limits import MAX_CITY_COORD, MAX_CITY_MAP_LANES
 
 MAX_VECTOR_MAP_BYTES = 256 << 20
 """The largest vector-map XML read (the test pack's, with the official maps' lanes: 5.2 and 13.3 MB);
@@ -291,6 +291,10 @@ def _assemble(col: RawColumns) -> XmlLanes:
     ids_s, xs_s, ys_s = col.node_ids, col.node_xs, col.node_ys
     node_ids = _to_int64(ids_s, "node id")
     node_xy = np.stack([_to_float64(xs_s, "node x"), _to_float64(ys_s, "node y")], axis=1)
+    if node_xy.size and max(-node_xy.min(), node_xy.max()) > MAX_CITY_COORD:  # the lane grid spans them all
+        i = int(np.flatnonzero((np.abs(node_xy) > MAX_CITY_COORD).any(axis=1))[0])
+        raise _XmlProblem(f"node {ids_s[i]} at ({xs_s[i]}, {ys_s[i]}) lies outside the city frame "
+                          f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)")
     order = np.argsort(node_ids, kind="stable")
     sorted_ids = node_ids[order]
     dup = np.flatnonzero(sorted_ids[1:] == sorted_ids[:-1])

@@ -48,7 +48,7 @@ import numpy as np
 from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, query_all, rows_of_ids
-from admbench.scene.limits import MAX_AV2_MAP_LANES
+from admbench.scene.limits import MAX_AV2_MAP_LANES, MAX_CITY_COORD
 
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")  # av2.map.lane_segment.LaneType
 LANE_MARK_TYPES: tuple[str, ...] = (  # av2.map.lane_segment.LaneMarkType, declaration order
@@ -163,6 +163,10 @@ class Av2LogMap:
     def _finish(self, cell_size: float) -> None:
         """What follows from the parsed arrays: lane boxes, the id lookup, the box query."""
         self.bboxes = self._lane_boxes()
+        if self.bboxes.size and max(-self.bboxes.min(), self.bboxes.max()) > MAX_CITY_COORD:
+            lane = int(np.flatnonzero((np.abs(self.bboxes) > MAX_CITY_COORD).any(axis=1))[0])
+            self._fail(f"lane {self.lane_ids[lane]}: a point lies outside the city frame "
+                       f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)")
         self._sorted_ids = np.argsort(self.lane_ids, kind="stable")
         self.cell_size = cell_size
         self._index: LaneBoxIndex | None = None

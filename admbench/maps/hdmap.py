@@ -22,6 +22,7 @@ from admbench.core.files import read_capped, size_within
 from admbench.errors import AdmbenchError
 from admbench.maps.argoverse1_xml import TURN_NAMES, XmlLanes, read_vector_map
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
+from admbench.scene.limits import MAX_CITY_COORD
 
 CITY_IDS: dict[str, int] = {"PIT": 10314, "MIA": 10316}
 TURN_NONE, TURN_LEFT, TURN_RIGHT = 0, 1, 2
@@ -294,6 +295,10 @@ def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SI
     bboxes = bboxes.astype(np.float64)
     if not np.isfinite(bboxes).all():
         raise AdmbenchError(f"row {int(np.flatnonzero(~np.isfinite(bboxes).all(1))[0])} is not finite", p)
+    absurd = (np.abs(bboxes) > MAX_CITY_COORD).any(axis=1)
+    if absurd.any():
+        raise AdmbenchError(f"row {int(np.flatnonzero(absurd)[0])} lies outside the city frame "
+                            f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)", p)
     inverted = (bboxes[:, 0] > bboxes[:, 2]) | (bboxes[:, 1] > bboxes[:, 3])
     if inverted.any():
         raise AdmbenchError(f"row {int(np.flatnonzero(inverted)[0])} has min > max", p)
