@@ -163,10 +163,6 @@ class Av2LogMap:
     def _finish(self, cell_size: float) -> None:
         """What follows from the parsed arrays: lane boxes, the id lookup, the box query."""
         self.bboxes = self._lane_boxes()
-        if self.bboxes.size and max(-self.bboxes.min(), self.bboxes.max()) > MAX_CITY_COORD:
-            lane = int(np.flatnonzero((np.abs(self.bboxes) > MAX_CITY_COORD).any(axis=1))[0])
-            self._fail(f"lane {self.lane_ids[lane]}: a point lies outside the city frame "
-                       f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)")
         self._sorted_ids = np.argsort(self.lane_ids, kind="stable")
         self.cell_size = cell_size
         self._index: LaneBoxIndex | None = None
@@ -357,4 +353,9 @@ def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
     if out.num_lanes > MAX_AV2_MAP_LANES:
         raise AdmbenchError(f"{out.num_lanes} lane segments, more than a scenario map holds ({MAX_AV2_MAP_LANES})",
                             path)
+    boxes = out.bboxes  # a lane's box spans its centerline and boundaries; the lane grid spans the boxes
+    if boxes.size and max(-boxes.min(), boxes.max()) > MAX_CITY_COORD:
+        lane = int(np.flatnonzero((np.abs(boxes) > MAX_CITY_COORD).any(axis=1))[0])
+        raise AdmbenchError(f"lane {out.lane_ids[lane]}: a point lies outside the city frame "
+                            f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)", path)
     return out
