@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 
@@ -150,6 +151,19 @@ def test_av2_rows_per_scenario_are_refused_from_the_footer(tmp_path: Path) -> No
     with pytest.raises(AdmbenchError) as err:
         read_av2_scenario(path, split="train")
     _one_line(err, f"{big.num_rows} rows, more than a scenario holds ({most}")
+
+
+def test_av2_tracks_per_scenario_are_capped(tmp_path: Path) -> None:
+    table, sid, _ = _real_av2(tmp_path)
+    one = table.filter(pc.equal(table.column("track_id"), "AV")).slice(0, 1)
+    extra = pa.concat_tables([one] * limits.MAX_TRACKS)
+    extra = extra.set_column(extra.schema.get_field_index("track_id"), "track_id",
+                             pa.array([f"extra-{i}" for i in range(limits.MAX_TRACKS)]))
+    path = tmp_path / f"scenario_{sid}.parquet"
+    pq.write_table(pa.concat_tables([table, extra]), path)
+    with pytest.raises(AdmbenchError) as err:
+        read_av2_scenario(path, split="train")
+    _one_line(err, f"tracks, more than a scenario holds ({limits.MAX_TRACKS})")
 
 
 def test_av2_map_archive_is_capped_by_its_size(tmp_path: Path) -> None:

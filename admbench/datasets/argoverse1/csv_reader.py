@@ -372,6 +372,8 @@ class _Parser:
 
         # HiVT's actor order: first appearance among rows of the first 20 steps, then future-only
         k = len(ids)
+        if k > MAX_TRACKS:  # before the per-(track, step) arrays, which grow as k x 50
+            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
         observed = t_idx < NUM_HISTORY
         first_observed = np.full(k, 2 * self.n, dtype=np.int64)
         np.minimum.at(first_observed, codes[observed], np.flatnonzero(observed))
@@ -391,8 +393,6 @@ class _Parser:
                 f"lines {self.line(first)} and {self.line(second)}: track {ids[codes[first]]} has "
                 f"two rows at TIMESTAMP {self.field_text(first, 'TIMESTAMP')}"
             )
-        if k > MAX_TRACKS:
-            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
         positions = np.zeros((k * num_t, 2), dtype=np.float64)
         positions[cell, 0] = x
         positions[cell, 1] = y

@@ -301,6 +301,8 @@ class _Checker:
         codes = encoded.indices.to_numpy(zero_copy_only=False).astype(np.int64)
         ids_all = encoded.dictionary.to_pylist()
         k, n_rows = len(ids_all), len(codes)
+        if k > MAX_TRACKS:  # before the per-(track, step) arrays, which grow as k x 110
+            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
         rows = np.arange(n_rows)
         observed_window = step < ARGOVERSE2.num_history
         first_obs = np.full(k, 2 * n_rows, dtype=np.int64)
@@ -326,8 +328,6 @@ class _Checker:
             out[cell] = values
             return out.reshape(k, width)
 
-        if k > MAX_TRACKS:
-            self.fail(f"{k} tracks, more than a scenario holds ({MAX_TRACKS})")
         px, py = (self.bounded(c, MAX_CITY_COORD, "m") for c in ("position_x", "position_y"))
         vx, vy = self.numbers("velocity_x"), self.numbers("velocity_y")
         self.bounded("speed (velocity_x, velocity_y)", MAX_SPEED, "m/s", np.hypot(vx, vy))
