@@ -464,7 +464,8 @@ class ShardSet:
 
             scenes = self._parse(shard.file(fmt), read_mcap_scenes)
             if wanted is not None:
-                scenes = [s for s in scenes if s.seq_id in set(wanted)]
+                keep = set(wanted)
+                scenes = [s for s in scenes if s.seq_id in keep]
         got = [int(s.seq_id) for s in scenes]
         if wanted is None:
             self._check_ids(shard, fmt, got)
@@ -477,9 +478,10 @@ class ShardSet:
         return scenes
 
     def _check_ids(self, shard: Shard, fmt: str, got: list[int]) -> None:
+        """Refuse a shard whose scenes are not, in order, the seq ids its manifest entry lists."""
         if tuple(got) != shard.seq_ids:
-            first = next((k for k, (a, b) in enumerate(zip(got, shard.seq_ids)) if a != b), min(len(got),
-                                                                                               len(shard.seq_ids)))
+            pairs = list(zip(got, shard.seq_ids))
+            first = next((k for k, (a, b) in enumerate(pairs) if a != b), len(pairs))
             have = got[first] if first < len(got) else "nothing"
             want = shard.seq_ids[first] if first < len(shard.seq_ids) else "nothing"
             raise ShardCorrupt(f"scene #{first} is seq id {have}, {MANIFEST} lists {want} ({len(got)} scenes, "
