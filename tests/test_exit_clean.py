@@ -18,7 +18,7 @@ from pathlib import Path
 import pyarrow as pa
 import pytest
 
-from admbench.core.arrow_buffer import read_arrow_buffer
+from admbench.core.arrow_buffer import arrow_memory, read_arrow_buffer
 from admbench.shards.errors import ShardCorrupt
 from admbench.shards.shardset import ShardSet
 from tests.test_shardset import _flip, shard_dir  # noqa: F401  (the fixture)
@@ -60,7 +60,9 @@ def test_arrow_buffer_holds_the_file_in_arrow_memory(tmp_path: Path) -> None:
     buf, st = read_arrow_buffer(path)
     assert buf.to_pybytes() == path.read_bytes() and st.st_size == 100_000
     assert pa.total_allocated_bytes() - before >= 100_000  # Arrow's pool owns it, not a Python object
-    del buf
+    copy = arrow_memory(path.read_bytes())  # what the AV2 scenario reader parses
+    assert copy.to_pybytes() == path.read_bytes() and pa.total_allocated_bytes() - before >= 200_000
+    del buf, copy
     gc.collect()
     assert pa.total_allocated_bytes() == before
 

@@ -12,7 +12,6 @@ finish.
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import pyarrow as pa
 
@@ -35,6 +34,8 @@ def read_arrow_buffer(path: str | os.PathLike[str]) -> tuple[pa.Buffer, os.stat_
     return buf, st
 
 
-def arrow_reader(path: str | Path) -> pa.BufferReader:
-    """A ``pa.BufferReader`` over the whole of ``path`` in Arrow-owned memory."""
-    return pa.BufferReader(read_arrow_buffer(path)[0])
+def arrow_memory(data: bytes) -> pa.Buffer:
+    """A copy of ``data`` in Arrow-owned memory (one memcpy: microseconds for a scenario file)."""
+    buf = pa.allocate_buffer(len(data))
+    memoryview(buf).cast("B")[:] = data  # type: ignore[arg-type]
+    return buf
