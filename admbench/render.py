@@ -207,10 +207,11 @@ def predictions_update(pred: ScenePrediction, t_ns: int) -> bytes:
 
 def render_mcap(pred: ScenePrediction, path: str | Path) -> Path:
     """The scene as the converter writes it, plus :data:`PREDICTIONS_TOPIC` (temporary name, then rename)."""
+    from admbench.core.atomic import make_dirs
     from admbench.shards.mcap import write_mcap_shard
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(path.parent)
     write_mcap_shard([pred.scene], path, visualise=True,
                      overlays={PREDICTIONS_TOPIC: lambda _i, _scene, t0: predictions_update(pred, t0)})
     return path
@@ -247,15 +248,17 @@ def render_checkpoint(checkpoint: str | Path, shards: str | Path, seq_id: int | 
     from dataclasses import replace
 
     from admbench.core.device import resolve_device
+    from admbench.core.lock import output_lock
     from admbench.inference.load import load_model_or_baseline
     from admbench.shards.shardset import ShardSet
 
     if Path(out).suffix.lower() not in FORMATS:
         raise AdmbenchError(f"output must end in {' or '.join(FORMATS)}", out)
-    opts = opts or PredictOptions()
-    opts = replace(opts, device=resolve_device(opts.device))
-    opts.check()
-    shardset = ShardSet.open(shards)
-    model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
-    (scene,) = shardset.load_scenes(split, [scene_key(seq_id)])
-    return render(predict_scene(model, scene, opts), out, frame=frame)
+    with output_lock(out, "admbench render"):
+        opts = opts or PredictOptions()
+        opts = replace(opts, device=resolve_device(opts.device))
+        opts.check()
+        shardset = ShardSet.open(shards)
+        model, _ = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
+        (scene,) = shardset.load_scenes(split, [scene_key(seq_id)])
+        return render(predict_scene(model, scene, opts), out, frame=frame)

@@ -237,7 +237,7 @@ def test_a_second_training_of_the_same_stage_is_refused(tmp_path: Path) -> None:
 
     with open(tmp_path / ".stage1.lock", "w") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        with pytest.raises(AdmbenchError, match="lock held"):
+        with pytest.raises(AdmbenchError, match="is writing here"):
             _run(tmp_path, epochs=1)
     assert _run(tmp_path, epochs=1).step == 5
 

@@ -66,11 +66,14 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
+    from admbench.core.lock import output_lock
+
     opts = pop_options(PredictOptions, options)
-    with flags_for_options(ctx):
-        pred = checkpoint_predictions(checkpoint, shards, split, opts, out=out)
-    path = write_predictions(pred, out)
-    problems = _check_written(path, pred, shards, split, opts.k)
+    with output_lock(out, "admbench submit"):
+        with flags_for_options(ctx):
+            pred = checkpoint_predictions(checkpoint, shards, split, opts, out=out)
+        path = write_predictions(pred, out)
+        problems = _check_written(path, pred, shards, split, opts.k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)

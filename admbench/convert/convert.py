@@ -44,6 +44,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import make_dirs
 from admbench.core.options import option
 from admbench.core.provenance import provenance
 from admbench.core.workers import one_thread_per_worker
@@ -304,7 +305,7 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
     if scenes:
         for fmt in options.formats:
             path = shard_path(out, task.split, task.index, fmt)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            make_dirs(path.parent)
             if fmt == "parquet":
                 from admbench.shards.parquet import write_parquet_shard
 
@@ -347,7 +348,7 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                                 "use --overwrite to start over, or another --out", out)
     elif out.is_dir() and any(p.name != STATE_DIR for p in out.iterdir()):
         raise AdmbenchError("is not empty and holds no admbench conversion run; choose another --out", out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     if not run_file.is_file():
         atomic_write_json(run_file, want)
 
@@ -637,10 +638,21 @@ def convert(
     every worker was ready: process start, imports, map loading; 0 without a pool), so that a
     benchmark can state the steady rate beside the wall clock.
     """
-    from admbench.scene.spec import dataset_spec
+    from admbench.core.lock import output_lock
 
     options = options or ConvertOptions()
     options.check()
+    # partitions may share one --out (each writes only its own shards and manifest): one lock each
+    key = "" if options.num_partitions == 1 else f"part-{options.partition}-of-{options.num_partitions}"
+    with output_lock(out, "admbench convert", key=key):
+        return _convert(roots, maps, Path(out), options, hdmap=hdmap, timings=timings)
+
+
+def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: ConvertOptions, *, hdmap: Any,
+             timings: dict[str, float] | None) -> dict[str, Any]:
+    """:func:`convert` once its output lock is held."""
+    from admbench.scene.spec import dataset_spec
+
     options = replace(options, dataset=dataset_spec(options.dataset).name)
     dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
@@ -795,7 +807,15 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     Checks: same schema version and options, one partition count, every partition once, no shard
     twice, every planned shard present, and each file's size and sha256.
     """
+    from admbench.core.lock import output_lock
+
     out = Path(out)
+    with output_lock(out, "admbench convert merge"):
+        return _merge(inputs, out)
+
+
+def _merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
+    """:func:`merge` once its output lock is held."""
     parts: list[tuple[Path, dict[str, Any]]] = []
     for p in inputs:
         p = Path(p)
@@ -817,7 +837,7 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     seen = sorted(m["partition"]["index"] for _, m in parts)
     if seen != list(range(count)):
         raise AdmbenchError(f"partitions given: {seen}; need each of 0..{count - 1} exactly once")
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     splits: dict[str, Any] = {}
     for split in first["options"]["splits"]:
         planned = first["splits"][split]["num_shards_planned"]

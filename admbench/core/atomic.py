@@ -9,14 +9,92 @@ file or the new one, never a mix, and no temporary once the call returns or rais
 
 A kill -9 (or an OOM kill) mid-write skips the cleanup, so the next write to the same path first
 removes the ``.NAME.tmp-<pid>`` files of processes that no longer run (never a live writer's).
+
+An operating-system error on the way (a full disk, a read-only or forbidden folder, an output
+path under a file) becomes one :class:`~admbench.errors.AdmbenchError` naming the path and the
+error (:func:`os_error`), with the temporary removed. The same errors can be injected on purpose
+(:func:`inject_write_faults`, or ``ADMBENCH_WRITE_FAULT=ENOSPC`` in the environment of a child
+process), so one test drives every writer through them.
 """
 
 from __future__ import annotations
 
+import contextlib
+import errno as errno_codes
 import os
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
+
+from admbench.errors import AdmbenchError
+
+FAULT_ENV = "ADMBENCH_WRITE_FAULT"  # e.g. ENOSPC: every write of this process (and its children) fails
+
+
+@dataclass
+class _Fault:
+    code: int
+    after: int  # writes still allowed before the faults start
+    match: str | None  # only paths whose text contains this
+
+
+_FAULTS: list[_Fault] = []
+
+
+@contextlib.contextmanager
+def inject_write_faults(code: int | str, after: int = 0, match: str | None = None) -> Iterator[None]:
+    """While the block runs, make every write (file, directory, published tree) whose path contains
+    ``match`` fail with ``OSError(code)`` once ``after`` of them have gone through: the hook that
+    tests the one-line report and the cleanup of every writer under a full or read-only disk."""
+    fault = _Fault(getattr(errno_codes, code) if isinstance(code, str) else code, after, match)
+    _FAULTS.append(fault)
+    try:
+        yield
+    finally:
+        _FAULTS.remove(fault)
+
+
+def _maybe_fault(path: Path) -> None:
+    """Raise the injected fault for a write of ``path``, if one applies."""
+    env = os.environ.get(FAULT_ENV)
+    if env:
+        code = getattr(errno_codes, env.strip(), None)
+        if isinstance(code, int):
+            raise OSError(code, os.strerror(code), str(path))
+    for fault in _FAULTS:
+        if fault.match is not None and fault.match not in str(path):
+            continue
+        if fault.after > 0:
+            fault.after -= 1
+            continue
+        raise OSError(fault.code, os.strerror(fault.code), str(path))
+
+
+def os_error(exc: OSError, path: Path, doing: str = "cannot write") -> AdmbenchError:
+    """One line for an operating-system error: the path it concerns (the error's own when it names
+    another, e.g. the parent folder) and the error, e.g. ``OUT/x: cannot write: No space left on
+    device (ENOSPC)``. Temporary names are reported as the final ``path``."""
+    name = errno_codes.errorcode.get(exc.errno or 0, "")
+    where = exc.filename if exc.filename and ".tmp-" not in os.fspath(exc.filename) else path
+    reason = exc.strerror or str(exc)
+    return AdmbenchError(f"{doing}: {reason}" + (f" ({name})" if name else ""), os.fsdecode(where))
+
+
+def make_dirs(path: Path) -> Path:
+    """``mkdir -p path``, an OS error as one line (e.g. a parent that is a file: ENOTDIR)."""
+    path = Path(path)
+    try:
+        if not path.is_dir():
+            _maybe_fault(path)
+            path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise AdmbenchError("cannot create the folder: a file of that name (or of a parent's) is in the way",
+                            path) from None
+    except OSError as exc:
+        raise os_error(exc, path, "cannot create the folder") from None
+    return path
 
 
 def tmp_name(path: Path) -> Path:
@@ -59,17 +137,32 @@ def fsync_path(path: Path) -> None:
 def write_atomic(path: Path, write: Callable[[Path], object]) -> Path:
     """Call ``write(tmp)`` then fsync ``tmp``, rename it to ``path`` and fsync the directory."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(path)
+    make_dirs(path.parent)
     tmp = tmp_name(path)
     try:
+        remove_stale_temps(path)
         write(tmp)
+        _maybe_fault(path)
         fsync_path(tmp)
         os.replace(tmp, path)
         fsync_path(path.parent)
+    except OSError as exc:
+        raise os_error(exc, path) from None
     finally:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
     return path
+
+
+def write_stream_atomic(path: Path, write: Callable[[BinaryIO], object]) -> Path:
+    """``write(fh)`` into an open binary file, atomically: for writers (``torch.save``) that report
+    a full disk as an ``OSError`` only when they write through a Python file."""
+
+    def through_file(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            write(fh)
+
+    return write_atomic(path, through_file)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> Path:
@@ -91,13 +184,17 @@ def publish_tree(tmp: Path, out: Path, trash: Path | None = None) -> None:
     """Move a finished directory ``tmp`` to ``out``. An existing ``out`` is first moved aside to
     ``trash`` (default ``.<name>.old-<pid>`` beside it) and deleted once the new tree is in place, so
     ``out`` is always the old tree or the new one, never a mix."""
-    if out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
-    if out.exists():
-        trash = trash or out.parent / f".{out.name}.old-{os.getpid()}"
-        os.replace(out, trash)
-        os.replace(tmp, out)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
-    fsync_path(out.parent)
+    try:
+        _maybe_fault(out)
+        if out.is_dir() and not any(out.iterdir()):
+            out.rmdir()
+        if out.exists():
+            trash = trash or out.parent / f".{out.name}.old-{os.getpid()}"
+            os.replace(out, trash)
+            os.replace(tmp, out)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+        fsync_path(out.parent)
+    except OSError as exc:
+        raise os_error(exc, out) from None

@@ -81,6 +81,16 @@ def evaluate_checkpoint(
 ) -> EvalResult:
     """``admbench eval``: load, run over ``shards/<split>``, score, and (with ``out``) write
     ``per_actor.parquet``, ``summary.json`` and ``summary.md`` there."""
+    import contextlib
+
+    from admbench.core.lock import output_lock
+
+    with output_lock(out, "admbench eval") if out is not None else contextlib.nullcontext():
+        return _evaluate_checkpoint(checkpoint, shards, split, opts, maps, out, command)
+
+
+def _evaluate_checkpoint(checkpoint: str | Path, shards: str | Path, split: str, opts: PredictOptions | None,
+                         maps: str | Path | None, out: str | Path | None, command: str | None) -> EvalResult:
     from admbench.core.progress import progress_bar
     from admbench.shards.shardset import ShardSet
 

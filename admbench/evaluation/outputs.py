@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from admbench.core.atomic import write_atomic
+from admbench.core.atomic import make_dirs, write_atomic
 from admbench.metrics.by_dataset import DEFINITIONS
 from admbench.scene.spec import ARGOVERSE1
 
@@ -53,7 +53,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
 
 def write_eval_outputs(result: EvalResult, out: Path) -> dict[str, Path]:
     """``per_actor.parquet``, ``summary.json`` and ``summary.md`` under ``out`` (each atomically)."""
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     return {
         "parquet": write_atomic(out / "per_actor.parquet", lambda p: result.per_actor.write_parquet(p)),
         "json": write_atomic(out / "summary.json",

@@ -29,7 +29,7 @@ from typing import Any
 
 import torch
 
-from admbench.core.atomic import write_atomic
+from admbench.core.atomic import write_stream_atomic
 from admbench.errors import AdmbenchError
 from admbench.models.base import ForecastModel
 
@@ -114,7 +114,7 @@ def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
     half-written file, and a crash mid-write leaves the previous checkpoint intact."""
     data = {**payload, "format": FORMAT, "format_version": FORMAT_VERSION}
     data[DIGEST_KEY] = content_digest(data)
-    return write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
+    return write_stream_atomic(Path(path), lambda fh: torch.save(data, fh))
 
 
 def load_checkpoint(

@@ -195,9 +195,9 @@ def compute_anchors(shards: str | Path, k: int = 6, split: str = "train", seed: 
 
 
 def save_anchors(path: str | Path, record: dict[str, Any]) -> Path:
-    from admbench.core.atomic import write_atomic
+    from admbench.core.atomic import write_stream_atomic
 
-    return write_atomic(Path(path), lambda tmp: torch.save(record, tmp))
+    return write_stream_atomic(Path(path), lambda fh: torch.save(record, fh))
 
 
 def load_anchors(path: str | Path, num_future: int = NUM_FUTURE) -> torch.Tensor:

@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import make_dirs
+from admbench.core.lock import output_locks
 from admbench.errors import AdmbenchError
 from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
@@ -245,15 +247,17 @@ def run_pipeline(
     budget_s = None if pinned else budget_s
     device = resolve_device(device)
     say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    out.mkdir(parents=True, exist_ok=True)
-    work.mkdir(parents=True, exist_ok=True)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
-    try:
-        return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
-                    started, max_steps, bf16)
-    finally:
-        torch.set_num_threads(threads)
+    command_name = "admbench demo" if prof.name.startswith("demo") else "admbench reproduce"
+    with output_locks([out, work], command_name):
+        make_dirs(out)
+        make_dirs(work)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
+        try:
+            return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
+                        started, max_steps, bf16)
+        finally:
+            torch.set_num_threads(threads)
 
 
 def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None) -> None:

@@ -22,12 +22,21 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
     """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there.
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
-    import importlib
-
     from admbench.errors import AdmbenchError
 
     if name not in TABLES:
         raise AdmbenchError(f"unknown table {name!r} (have {', '.join(TABLES)})")
+    if out is not None:
+        from admbench.core.lock import output_lock
+
+        with output_lock(out, f"admbench table {name}"):
+            return _make_table(name, out, paper, command, **kwargs)
+    return _make_table(name, out, paper, command, **kwargs)
+
+
+def _make_table(name: str, out: str | Path | None, paper: bool, command: str | None, **kwargs: Any):
+    import importlib
+
     module, attr = TABLES[name]
     table = getattr(importlib.import_module(module), attr)(**kwargs)
     if kwargs.get("shards") is not None:

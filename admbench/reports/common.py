@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from admbench.core.atomic import write_atomic
+from admbench.core.atomic import make_dirs, write_atomic
 from admbench.core.paths import shown_command
 
 OURS = "admbench (measured)"
@@ -102,7 +102,7 @@ def write_table(table: Table, out: str | Path, with_paper: bool = False, command
     from admbench.core.provenance import machine_description, provenance
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     table.meta.update({
         "command": shown_command(command) if command else "(library call)",
         "device": device,

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import torch
 from torch import nn
 
+from admbench.core.atomic import make_dirs
 from admbench.core.memory import retain_freed_memory
 from admbench.core.provenance import machine_description, provenance
 from admbench.data.batch import Batch
@@ -146,21 +147,11 @@ def _has_split(shards: str | Path, split: str) -> bool:
 
 @contextlib.contextmanager
 def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
-    """Hold RUN/.stage{k}.lock (flock) so two trainings never write the same stage's files at once."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not on POSIX: no lock
+    """Hold RUN/.stage{k}.lock so two trainings never write the same stage's files at once."""
+    from admbench.core.lock import hold_lock
+
+    with hold_lock(run_dir / f".stage{stage}.lock", f"admbench train --stage {stage}", target=run_dir):
         yield
-        return
-    with open(run_dir / f".stage{stage}.lock", "w") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            raise AdmbenchError(f"another training is writing stage {stage} here (lock held)", run_dir) from exc
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -500,7 +491,7 @@ class _Run:
     def run(self) -> TrainResult:
         if not self.ctx.is_main:
             return self._loop()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        make_dirs(self.run_dir)
         with _run_lock(self.run_dir, self.stage):
             # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
             # existing RUN replaces that stage's record and its stale -best checkpoint

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from admbench.core.atomic import make_dirs, os_error
 from admbench.datasets.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.datasets.synth.mapfiles import write_map_files
 from admbench.datasets.synth.traffic import AV2_ROUTES, NUM_STEPS, route_library, simulate_batch
@@ -112,13 +113,22 @@ def write_synthetic_root(
     ``{"root", "seed", "scenes", "splits": {split: n}, "cities": {city: n}, "rows", "bytes",
     "map_files": [names]}``.
     """
+    from admbench.core.lock import output_lock
+
     out = Path(out)
     if fmt not in FORMATS:
         raise AdmbenchError(f"unknown synth format {fmt!r} (expected one of {', '.join(FORMATS)})")
+    with output_lock(out, "admbench synth"):
+        return _write_root(out, scenes, seed, split_fractions, overwrite, progress, workers, fmt)
+
+
+def _write_root(out: Path, scenes: int, seed: int, split_fractions: tuple[float, float, float], overwrite: bool,
+                progress: bool, workers: int, fmt: str) -> dict:
+    """:func:`write_synthetic_root` once the lock of ``out`` is held."""
     av2 = fmt == "av2"
     counts = split_counts(scenes, split_fractions)
     _prepare_target(out, overwrite)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    make_dirs(out.parent)
     _remove_stale_temporaries(out)
     tmp = out.parent / f".{out.name}.synth-tmp-{os.getpid()}"
     if tmp.exists():
@@ -167,6 +177,9 @@ def write_synthetic_root(
         else:
             _collect(map(_write_batch, tasks), summary, bar)
         _publish(tmp, out)
+    except OSError as exc:  # a full or read-only disk while writing the temporary tree
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise os_error(exc, out) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -1,0 +1,123 @@
+"""The one lock every writing command takes: two runs never write the same output at once.
+
+A lock is an ``flock`` on a small file that records the holder's pid and command. The kernel drops
+an ``flock`` when its process dies (``kill -9`` included), so a lock file left by a dead process is
+not held and the next run takes it over; nothing has to guess from a pid whether the holder still
+runs. The file is removed on release, and a taker checks that the file it locked is still the one
+at the path (a release may have removed it in between), so two runs can never both believe they
+hold one lock.
+
+The lock of an output ``OUT`` (a folder or a file) lives beside it, ``.<name>.lock`` in its parent,
+so that it survives ``OUT`` itself being replaced by a finished tree (synth, publish_tree). A
+refusal is one line: which command holds it and its pid (:class:`LockHeld`, exit status 2).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from admbench.errors import AdmbenchError
+
+
+class LockHeld(AdmbenchError):
+    """Another process (or an earlier, still open, call of this one) writes the same output."""
+
+
+def lock_path(target: str | Path, key: str = "") -> Path:
+    """Where the lock of output ``target`` lives: ``.<name>[.<key>].lock`` beside it."""
+    target = Path(os.path.abspath(target))
+    name = target.name or "root"
+    return target.parent / f".{name}{'.' + key if key else ''}.lock"
+
+
+def _holder(path: Path) -> tuple[int | None, str]:
+    """The pid and command recorded in a lock file (None, "" when unreadable or not yet written)."""
+    try:
+        first, _, rest = path.read_text(encoding="utf-8", errors="replace").partition("\n")
+    except OSError:
+        return None, ""
+    return (int(first) if first.strip().isdigit() else None), rest.strip()
+
+
+def _refusal(lock: Path, what: str) -> str:
+    pid, command = _holder(lock)
+    who = f"{command or 'another admbench command'} (pid {pid})" if pid else "another admbench command"
+    return (f"{who} is writing here; wait for it to finish or stop it, then run {what} again "
+            f"(lock: {lock.name})")
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether the open file ``fd`` is still the file at ``path`` (not removed or replaced)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return False
+    own = os.fstat(fd)
+    return (st.st_dev, st.st_ino) == (own.st_dev, own.st_ino)
+
+
+@contextlib.contextmanager
+def hold_lock(lock: str | Path, what: str, target: str | Path | None = None) -> Iterator[Path]:
+    """Hold the lock file ``lock`` for ``what`` (e.g. ``"admbench convert"``) while the block runs.
+
+    Raises :class:`LockHeld` naming ``target`` (default: the lock's folder) and the holder's pid
+    when another open lock holds it, and a one-line :class:`AdmbenchError` when the lock file
+    cannot be created (a read-only or full disk, a path under a file)."""
+    import fcntl
+
+    from admbench.core.atomic import make_dirs, os_error
+
+    lock = Path(lock)
+    shown = Path(target) if target is not None else lock.parent
+    make_dirs(lock.parent)
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)  # no O_TRUNC: the holder's pid stays readable
+        except OSError as exc:
+            raise os_error(exc, lock, "cannot create the lock file") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise LockHeld(_refusal(lock, what), shown) from None
+        except OSError as exc:  # pragma: no cover - a file system without flock
+            os.close(fd)
+            raise os_error(exc, lock, "cannot lock") from None
+        if _same_file(fd, lock):
+            break
+        os.close(fd)  # the holder released and removed it between our open and our flock: try again
+    try:
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n{what}\n".encode())
+        except OSError as exc:
+            raise os_error(exc, lock, "cannot write the lock file") from None
+        yield lock
+    finally:
+        with contextlib.suppress(OSError):
+            if _same_file(fd, lock):
+                os.unlink(lock)  # while still locked: a waiting taker then sees another file and retries
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def output_lock(target: str | Path, what: str, key: str = "") -> Iterator[Path]:
+    """Hold the lock of output ``target`` (a folder or a file) for command ``what``; ``key``
+    separates locks that may be held at once on one output (a conversion's partitions)."""
+    with hold_lock(lock_path(target, key), what, target=target) as lock:
+        yield lock
+
+
+@contextlib.contextmanager
+def output_locks(targets: list[str | Path], what: str) -> Iterator[None]:
+    """Hold the locks of several outputs (each distinct folder once) for one command."""
+    seen: dict[Path, str | Path] = {}
+    for t in targets:
+        seen.setdefault(Path(os.path.abspath(t)), t)
+    with contextlib.ExitStack() as stack:
+        for t in seen.values():
+            stack.enter_context(output_lock(t, what))
+        yield
