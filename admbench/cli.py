@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 
 import click
 
 from admbench import __version__
+from admbench.core.paths import printable
 from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
@@ -67,7 +69,13 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except AdmbenchError as exc:
-            click.echo(f"admbench: error: {exc}", err=True)
+            click.echo(printable(f"admbench: error: {exc}"), err=True)
+            raise click.exceptions.Exit(2) from None
+        except OSError as exc:  # a safety net: the writers report their OS errors as AdmbenchError
+            if exc.filename is None:
+                raise
+            where = os.fsdecode(exc.filename)
+            click.echo(printable(f"admbench: error: {where}: {exc.strerror or exc}"), err=True)
             raise click.exceptions.Exit(2) from None
         except KeyboardInterrupt:
             click.echo("admbench: interrupted", err=True)

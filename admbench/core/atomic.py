@@ -82,9 +82,20 @@ def os_error(exc: OSError, path: Path, doing: str = "cannot write") -> AdmbenchE
     return AdmbenchError(f"{doing}: {reason}" + (f" ({name})" if name else ""), os.fsdecode(where))
 
 
+def check_utf8_path(path: str | Path) -> None:
+    """Refuse, in one line, an output path with bytes that are not UTF-8 (``\\xff``): pyarrow, polars
+    and the MCAP writer take paths as UTF-8 text and cannot open it."""
+    try:
+        os.fspath(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise AdmbenchError("the path holds bytes that are not UTF-8 (shown as \\xNN); admbench writes only "
+                            "to UTF-8 paths: choose another name", path) from None
+
+
 def make_dirs(path: Path) -> Path:
     """``mkdir -p path``, an OS error as one line (e.g. a parent that is a file: ENOTDIR)."""
     path = Path(path)
+    check_utf8_path(path)
     try:
         if not path.is_dir():
             _maybe_fault(path)

@@ -68,10 +68,11 @@ def hold_lock(lock: str | Path, what: str, target: str | Path | None = None) -> 
     cannot be created (a read-only or full disk, a path under a file)."""
     import fcntl
 
-    from admbench.core.atomic import make_dirs, os_error
+    from admbench.core.atomic import check_utf8_path, make_dirs, os_error
 
     lock = Path(lock)
     shown = Path(target) if target is not None else lock.parent
+    check_utf8_path(shown)
     make_dirs(lock.parent)
     while True:
         try:

@@ -55,6 +55,7 @@ import dataclasses
 import numpy as np
 import torch
 
+from admbench.core.paths import printable
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import RADIUS, Scene
 from admbench.scene.raw import RawScene
@@ -263,7 +264,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
         seq_id=int(raw.seq_id),
         city=raw.city,
         split=split,
-        source=raw.source,
+        source=printable(raw.source),
         timestamps=np.asarray(raw.timestamps[:steps], dtype=np.float64),
         track_ids=list(raw.track_ids[:n]),
         object_types=np.asarray(raw.object_types[:n], dtype=np.int8),
