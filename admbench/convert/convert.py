@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -322,8 +322,56 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
 # --- parent side -----------------------------------------------------------------------------------
 
 
-def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool) -> None:
-    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files."""
+def resume_flags(options: ConvertOptions) -> list[str]:
+    """The flags, beyond --root/--maps/--out, of the ``admbench convert`` that ``options`` came from
+    (every command-line option not at its default, --overwrite left out): recorded in the run file
+    so that the hint of an unfinished conversion is exactly the command that resumes it."""
+    words: list[str] = []
+    for f in fields(ConvertOptions):
+        value, default = getattr(options, f.name), f.default
+        if not f.metadata.get("cli") or f.name == "overwrite" or value == default:
+            continue
+        flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+        if f.name == "dataset":
+            value = {"argoverse1": "av1", "argoverse2": "av2"}.get(value, value)
+            if value == "av1":
+                continue
+        if isinstance(value, bool):
+            words.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple):
+            words += [flag, ",".join(map(str, value))]
+        else:
+            words += [flag, str(value)]
+    return words
+
+
+def library_only(options: ConvertOptions) -> dict[str, Any]:
+    """Recorded options that no flag sets, where they differ from the default (a library call's)."""
+    return {f.name: getattr(options, f.name) for f in fields(ConvertOptions)
+            if f.name in RECORDED and not f.metadata.get("cli") and getattr(options, f.name) != f.default}
+
+
+def _nothing_finished(out: Path) -> bool:
+    """Whether a conversion run in ``out`` finished no shard and no manifest (so nothing ties ``out``
+    to that run's inputs and options: a failed first run)."""
+    state = out / STATE_DIR
+    sidecars = [p for p in state.glob("*-[0-9][0-9][0-9][0-9][0-9].json")] if state.is_dir() else []
+    return not sidecars and not any(out.glob("manifest*.json"))
+
+
+def _clear_run(out: Path) -> None:
+    """Remove a conversion run's own files from ``out`` (state, split folders, manifests)."""
+    for child in out.iterdir():
+        if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
+            shutil.rmtree(child)
+        elif child.name.startswith("manifest") and child.suffix == ".json":
+            child.unlink()
+
+
+def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool,
+                 flags: list[str] | None = None) -> None:
+    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files. A run
+    that finished nothing (a failed first conversion) holds no claim: it is cleared and replaced."""
     run_file = out / STATE_DIR / RUN_FILE
     if out.exists() and not out.is_dir():
         raise AdmbenchError("exists and is not a directory", out)
@@ -331,15 +379,14 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
         if not run_file.is_file() and not (out / MANIFEST).is_file() and any(out.iterdir()):
             raise AdmbenchError("--overwrite refuses to clear a non-empty directory that holds no admbench shards",
                                 out)
-        for child in out.iterdir():
-            if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
-                shutil.rmtree(child)
-            elif child.name.startswith("manifest") and child.suffix == ".json":
-                child.unlink()
+        _clear_run(out)
     want = {"options": {**_compatible(options.to_json()), **_versions(options.dataset)}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
-        if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
+        differs = have.get("options") != want["options"] or have.get("inputs") != want["inputs"]
+        if differs and _nothing_finished(out):
+            _clear_run(out)
+        elif differs:
             diff = sorted(k for k in set(want["options"]) | set(have.get("options", {}))
                           if want["options"].get(k) != have.get("options", {}).get(k))
             if have.get("inputs") != want["inputs"]:
@@ -350,7 +397,7 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
         raise AdmbenchError("is not empty and holds no admbench conversion run; choose another --out", out)
     make_dirs(out)
     if not run_file.is_file():
-        atomic_write_json(run_file, want)
+        atomic_write_json(run_file, {**want, "flags": flags or []})
 
 
 def _compatible(options: dict[str, Any]) -> dict[str, Any]:
@@ -653,6 +700,7 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
     """:func:`convert` once its output lock is held."""
     from admbench.scene.spec import dataset_spec
 
+    flags = resume_flags(options)
     options = replace(options, dataset=dataset_spec(options.dataset).name)
     dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
@@ -714,7 +762,7 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
                 left -= len(seq_ids[split])
             seq_ids = {k: v for k, v in seq_ids.items() if v}
             options = replace(options, splits=tuple(seq_ids))
-        _prepare_out(out, options, inputs, overwrite)
+        _prepare_out(out, options, inputs, overwrite, flags)
         for split, listing in listings.items():
             if listing:  # a fresh listing (none saved, or the archive changed)
                 atomic_write_json(_listing_path(out, split), listing)

@@ -9,6 +9,7 @@ HiVT-128 baseline; ``adm-student`` is the one-step student distilled from a diff
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Callable
@@ -93,6 +94,31 @@ def config_from_dict(name: str, d: dict[str, object]) -> typing.Any:
     return dataclasses.replace(cfg, **values)
 
 
+# sizes that must be at least 1 (a layer count may be 0 where the config allows no layer of that kind)
+_POSITIVE = ("hidden", "num_heads", "denoiser_heads", "num_modes", "num_history", "num_future", "diffusion_steps",
+             "estimator_enc_width", "estimator_dec_width", "mlp_estimator_width", "gamma", "stage1_samples")
+# (width, heads): attention splits the width evenly over the heads
+_DIVISIBLE = (("hidden", "num_heads"), ("hidden", "denoiser_heads"))
+
+
+def check_config(name: str, config: object) -> None:
+    """Refuse, before any layer is built, a config that cannot build or train: a size below 1, a
+    width that its heads do not divide, a float that is not finite, a dropout outside [0, 1)."""
+    values = dataclasses.asdict(config)  # type: ignore[call-overload]
+    for key in _POSITIVE:
+        if key in values and not (isinstance(values[key], int) and values[key] >= 1):
+            raise AdmbenchError(f"model {name}: config key {key!r} must be an integer >= 1, got {values[key]!r}")
+    for width, heads in _DIVISIBLE:
+        if width in values and heads in values and values[width] % values[heads]:
+            raise AdmbenchError(f"model {name}: {width} = {values[width]} is not divisible by {heads} = "
+                                f"{values[heads]} (attention splits the width evenly over the heads)")
+    for key, value in values.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise AdmbenchError(f"model {name}: config key {key!r} must be finite, got {value!r}")
+    if "dropout" in values and not 0.0 <= values["dropout"] < 1.0:
+        raise AdmbenchError(f"model {name}: config key 'dropout' must be in [0, 1), got {values['dropout']!r}")
+
+
 def build_model(name: str, config: object | None = None) -> ForecastModel:
     """A fresh model; ``config`` is its dataclass, a dict (see :func:`config_from_dict`) or None (defaults)."""
     entry = _entry(name)
@@ -102,6 +128,7 @@ def build_model(name: str, config: object | None = None) -> ForecastModel:
         config = config_from_dict(name, config)
     elif type(config) is not type(entry.make_config()):
         raise AdmbenchError(f"model {name} needs a {type(entry.make_config()).__name__}, got {type(config).__name__}")
+    check_config(name, config)
     model = entry.build(config, name)
     model.name, model.config = name, config
     return model

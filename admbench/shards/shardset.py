@@ -28,6 +28,7 @@ import hashlib
 import json
 import os
 import re
+import shlex
 import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -172,12 +173,23 @@ def _resume_hint(root: Path) -> str:
         return (f"it holds {len(parts)} partial manifest(s) ({parts[0].name}, ...): convert every partition, then "
                 f"combine them with `admbench convert merge {root} --out {root}`")
     try:
-        inputs = json.loads((root / STATE_DIR / RUN_FILE).read_text()).get("inputs", {})
-        roots = " ".join(str(r) for r in inputs["roots"])
-        cmd = f"admbench convert --root {roots} --maps {inputs['maps']} --out {root}"
+        run = json.loads((root / STATE_DIR / RUN_FILE).read_text())
+        inputs, flags = run.get("inputs", {}), run.get("flags")
+        words = ["admbench", "convert", "--root", *map(str, inputs["roots"])]
+        if inputs.get("maps") is not None:
+            words += ["--maps", str(inputs["maps"])]
+        words += ["--out", str(root)]
+        if flags is None:  # a run file written before the flags were recorded
+            av2 = run.get("options", {}).get("dataset") == "argoverse2"
+            words += ["--dataset", "av2"] if av2 else []
+            tail = " (with the options it was started with)"
+        else:
+            words += [str(w) for w in flags]
+            tail = ""
+        cmd = " ".join(shlex.quote(w) for w in words)
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        cmd = f"admbench convert --root ... --maps ... --out {root}"
-    return f"resume it by running the same command again: `{cmd}` (with the options it was started with)"
+        cmd, tail = f"admbench convert --root ... --maps ... --out {root}", " (with the options it was started with)"
+    return f"resume it by running the same command again: `{cmd}`{tail}"
 
 
 def _read_manifest(root: Path) -> dict[str, Any]:

@@ -8,6 +8,7 @@ typo never silently trains with a default.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -59,6 +60,10 @@ class TrainConfig:
         for name, value in positive.items():
             if not isinstance(value, int) or value < 1:
                 raise AdmbenchError(f"train.{name} must be a positive integer, got {value!r}", where)
+        for name in ("lr", "weight_decay"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise AdmbenchError(f"train.{name} must be a finite number, got {value!r}", where)
         if self.lr <= 0 or self.weight_decay < 0:
             raise AdmbenchError(f"train.lr must be > 0 and weight_decay >= 0 (got {self.lr}, {self.weight_decay})", where)
         if self.max_steps is not None and self.max_steps < 1:
