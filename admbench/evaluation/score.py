@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from admbench.errors import AdmbenchError
 from admbench.inference.predict import Predictions
 from admbench.metrics import by_dataset
@@ -22,6 +24,43 @@ from admbench.scene.spec import ARGOVERSE1, dataset_spec
 def leaderboard_ks(k: int, dataset: str = ARGOVERSE1.name) -> tuple[int, ...]:
     """The dataset's leaderboard K (AV1: 1, 3, 6; AV2: 1, 6) that fit under the model's K, and K itself."""
     return by_dataset.leaderboard_ks(dataset, k)
+
+
+# The ground truth of real scenes lies on the drivable area (Argoverse 1 val: nearly every point); a map
+# of another place leaves almost none of it there. Below this share the map is refused, not scored.
+MIN_TRUTH_ON_MAP = 0.5
+EXTENT_MARGIN = 100.0  # m beyond the outermost lane centerline that a scene's positions may lie
+
+
+def check_map_covers(seq_ids: np.ndarray, cities: Sequence[str], truth: np.ndarray, city_maps: Mapping[str, Any]
+                     ) -> None:
+    """Refuse a map that does not cover the scenes it would score (DAC against another city's map
+    is a number, not a result): each scene's ground truth must lie within the map's extent, and at
+    least :data:`MIN_TRUTH_ON_MAP` of each city's ground-truth points on its drivable area."""
+    city_arr = np.asarray(cities)
+    where = getattr(city_maps, "root", None)
+    for city in np.unique(city_arr):
+        try:
+            city_map = city_maps[str(city)]
+        except KeyError:
+            raise AdmbenchError(f"the map has no city {str(city)!r}, which the scenes are in", where) from None
+        sel = city_arr == city
+        pts = truth[sel]  # [n, F, 2]
+        extent = getattr(city_map, "extent", None)
+        if extent is not None:
+            xmin, ymin, xmax, ymax = extent
+            inside = ((pts[..., 0] >= xmin - EXTENT_MARGIN) & (pts[..., 0] <= xmax + EXTENT_MARGIN)
+                      & (pts[..., 1] >= ymin - EXTENT_MARGIN) & (pts[..., 1] <= ymax + EXTENT_MARGIN)).any(axis=1)
+            if not inside.all():
+                bad = int(np.asarray(seq_ids)[sel][~inside][0])
+                raise AdmbenchError(f"scene {bad} ({city}) lies outside the map of {city} (its lanes span x "
+                                    f"{xmin:.0f}..{xmax:.0f}, y {ymin:.0f}..{ymax:.0f}): the map does not "
+                                    "cover these scenes", where)
+        share = float(np.mean(city_map.on_drivable_area(pts)))
+        if share < MIN_TRUTH_ON_MAP:
+            raise AdmbenchError(f"only {share:.0%} of the ground-truth positions of the {city} scenes lie on this "
+                                f"map's drivable area (at least {MIN_TRUTH_ON_MAP:.0%} expected): the map does not "
+                                "match the scenes", where)
 
 
 def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping[str, Any] | None = None,
@@ -54,6 +93,8 @@ def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping
     }
     if pred.scenario_id is not None:  # Argoverse 2: the scenario UUID beside the seq id derived from it
         cols["scenario_id"] = [sid for sid, k in zip(pred.scenario_id, keep) if k]
+    if city_maps is not None:
+        check_map_covers(pred.seq_id[keep], cities, gt, city_maps)
     summary: dict[str, dict[str, float]] = {}
     for k in ks:
         per = by_dataset.per_actor_metrics(spec.name, f, gt, p, k=k, miss_threshold=miss_threshold)

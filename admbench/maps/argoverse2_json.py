@@ -348,4 +348,6 @@ def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
         doc = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", path) from None
     return Av2LogMap(doc, str(path), cell_size)

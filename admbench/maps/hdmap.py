@@ -256,6 +256,8 @@ def _read_table_index(path: Path, num_rows: int) -> np.ndarray:
         raise AdmbenchError("map file not found", path) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", path) from None
     if not isinstance(doc, dict):
         raise AdmbenchError("expected a JSON object {\"row\": lane_id}", path)
     if len(doc) != num_rows:

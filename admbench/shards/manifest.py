@@ -54,6 +54,8 @@ def read_json(path: Path) -> Any:
         raise AdmbenchError("file not found", path) from exc
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise AdmbenchError(f"not a readable JSON file ({exc})", path) from exc
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", path) from None
 
 
 def sha256_file(path: Path, block: int = 1 << 20) -> str:
@@ -123,7 +125,12 @@ def read_errors(root: Path, name: str) -> list[dict[str, Any]]:
     path = root / name
     if not path.is_file():
         return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    try:
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise AdmbenchError(f"not a readable JSON-lines file ({exc})", path) from None
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", path) from None
 
 
 def load_manifest(path: Path) -> dict[str, Any]:
@@ -138,6 +145,8 @@ def load_manifest(path: Path) -> dict[str, Any]:
         raise ManifestError("file not found", file) from exc
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ManifestError(f"not a readable JSON file ({exc})", file) from exc
+    except RecursionError:
+        raise ManifestError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", file) from None
     if not isinstance(manifest, dict):
         raise ManifestError("not an admbench shard manifest (not a JSON object)", file)
     for key in ("schema_version", "options", "splits"):

@@ -187,7 +187,7 @@ def _resume_hint(root: Path) -> str:
             words += [str(w) for w in flags]
             tail = ""
         cmd = " ".join(shlex.quote(w) for w in words)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
         cmd, tail = f"admbench convert --root ... --maps ... --out {root}", " (with the options it was started with)"
     return f"resume it by running the same command again: `{cmd}`{tail}"
 

@@ -414,7 +414,7 @@ class _Run:
         path = self.run_dir / "config.json"
         try:
             doc = json.loads(path.read_text()) if path.exists() else {}
-        except ValueError:
+        except (ValueError, RecursionError):
             doc = {}
         doc[f"stage{self.stage}"] = {
             "model": self.model_name,

@@ -34,7 +34,7 @@ class MetricsLog:
         for number, line in enumerate(lines, 1):
             try:
                 row = json.loads(line)
-            except json.JSONDecodeError:
+            except (json.JSONDecodeError, RecursionError):
                 row = None
             if isinstance(row, dict) and "epoch" in row:
                 rows.append(row)

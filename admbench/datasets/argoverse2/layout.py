@@ -26,19 +26,41 @@ class ScenarioFiles:
     map: Path  # log_map_archive_<id>.json
 
 
+def _kind(path: Path) -> str | None:
+    """What stands at ``path`` when it is not a regular file (None: a regular file, or nothing)."""
+    import stat
+
+    try:
+        mode = path.lstat().st_mode if not path.exists() else path.stat().st_mode
+    except OSError:
+        return None
+    if stat.S_ISREG(mode):
+        return None
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISLNK, "a broken link"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _require_file(path: Path, folder: Path, pattern: str, missing: str) -> None:
+    """Refuse, precisely, a scenario folder whose ``path`` is absent or not a regular file."""
+    kind = _kind(path)
+    if kind is not None:
+        raise AdmbenchError(f"is {kind}, not a regular file", path)
+    if not path.is_file():
+        others = sorted(p.name for p in folder.glob(pattern) if p.name != path.name)
+        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
+        raise AdmbenchError(missing + hint, folder)
+
+
 def scenario_files(folder: str | Path, split: str) -> ScenarioFiles:
     """The two files of one scenario folder, checked (see the module docstring)."""
     folder = Path(folder)
     sid = folder.name
     parquet, archive = folder / f"scenario_{sid}.parquet", folder / f"log_map_archive_{sid}.json"
-    if not parquet.is_file():
-        others = sorted(p.name for p in folder.glob("scenario_*.parquet"))
-        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
-        raise AdmbenchError(f"no scenario_{sid}.parquet in the scenario folder{hint}", folder)
-    if not archive.is_file():
-        others = sorted(p.name for p in folder.glob("log_map_archive_*.json"))
-        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
-        raise AdmbenchError(f"map file log_map_archive_{sid}.json missing{hint}", folder)
+    _require_file(parquet, folder, "scenario_*.parquet", f"no scenario_{sid}.parquet in the scenario folder")
+    _require_file(archive, folder, "log_map_archive_*.json", f"map file log_map_archive_{sid}.json missing")
     return ScenarioFiles(sid, split, parquet, archive)
 
 
