@@ -40,6 +40,14 @@ def file_format(path: Path) -> str:
     raise AdmbenchError("neither an HDF5 file (Argoverse 1) nor a Parquet file (Argoverse 2)", path)
 
 
+def _require_file(path: Path) -> None:
+    """A submission to check must exist: the same one line (exit status 2) for either format."""
+    if not path.exists():
+        raise AdmbenchError("no such file", path)
+    if not path.is_file():
+        raise AdmbenchError("not a regular file (a submission is one .h5 or .parquet file)", path)
+
+
 def _refuse(fmt: str, given: dict[str, object]) -> None:
     """One line for options that belong to the other benchmark's format."""
     used = [name for name, value in given.items() if value]
@@ -112,6 +120,7 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     when there are any)."""
     from admbench.shards.shardset import ShardSet
 
+    _require_file(file)
     fmt = file_format(file)
     if fmt == "av2":
         _refuse(fmt, {"--shards": shards, "--allow-no-probabilities": allow_no_probabilities})
@@ -158,6 +167,7 @@ def score(file: Path, shards: Path | None, split: str, maps: Path | None, annota
           modes: int) -> None:
     """Score a submission file locally: an Argoverse 1 h5 against the focal agents' futures of a split,
     an Argoverse 2 Parquet against annotations (the challenge's columns, 4 decimals)."""
+    _require_file(file)
     fmt = file_format(file)
     if fmt == "av2":
         _refuse(fmt, {"--shards": shards, "--maps": maps})

@@ -227,13 +227,33 @@ class CityMap:
 # ---- loading -------------------------------------------------------------------------------------
 
 
+NPY_MAGIC = b"\x93NUMPY"
+
+
+def _npy_error(path: Path, exc: Exception) -> AdmbenchError:
+    """One line for a .npy file numpy cannot read, without numpy's advice to unpickle it: a map file
+    is numbers, so a file that does not start like a .npy or claims an object dtype is not one."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(NPY_MAGIC))
+    except OSError as err:
+        return AdmbenchError(f"cannot read the map file ({err.strerror or err})", path)
+    if head != NPY_MAGIC:
+        return AdmbenchError("not a .npy array file (it does not start with the .npy signature)", path)
+    if "pickle" in str(exc):
+        return AdmbenchError("not a numeric .npy array (its header declares Python objects, which admbench "
+                             "never loads)", path)
+    return AdmbenchError(f"not a readable .npy array ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})",
+                         path)
+
+
 def _load_npy(path: Path) -> np.ndarray:
     try:
         return np.load(path, allow_pickle=False)
     except FileNotFoundError:
         raise AdmbenchError("map file not found", path) from None
     except (ValueError, OSError, EOFError) as exc:
-        raise AdmbenchError(f"not a readable .npy array ({exc})", path) from None
+        raise _npy_error(path, exc) from None
 
 
 def _npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype]:
@@ -245,7 +265,7 @@ def _npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype]:
     except FileNotFoundError:
         raise AdmbenchError("map file not found", path) from None
     except (ValueError, OSError, EOFError) as exc:
-        raise AdmbenchError(f"not a readable .npy array ({exc})", path) from None
+        raise _npy_error(path, exc) from None
     return tuple(shape), np.dtype(dtype)
 
 
