@@ -56,8 +56,9 @@ def inject_write_faults(code: int | str, after: int = 0, match: str | None = Non
         _FAULTS.remove(fault)
 
 
-def _maybe_fault(path: Path) -> None:
-    """Raise the injected fault for a write of ``path``, if one applies."""
+def injected_fault(path: Path) -> None:
+    """Raise the injected fault for a write of ``path``, if one applies (called by every write here,
+    and by the writers of a temporary tree that is published whole, which write its files directly)."""
     env = os.environ.get(FAULT_ENV)
     if env:
         code = getattr(errno_codes, env.strip(), None)
@@ -98,11 +99,10 @@ def make_dirs(path: Path) -> Path:
     check_utf8_path(path)
     try:
         if not path.is_dir():
-            _maybe_fault(path)
+            injected_fault(path)
             path.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise AdmbenchError("cannot create the folder: a file of that name (or of a parent's) is in the way",
-                            path) from None
+    except FileExistsError:  # ``path`` itself is a file (a file under it would be ENOTDIR)
+        raise AdmbenchError("cannot create the folder: it is a file, not a folder (ENOTDIR)", path) from None
     except OSError as exc:
         raise os_error(exc, path, "cannot create the folder") from None
     return path
@@ -153,7 +153,7 @@ def write_atomic(path: Path, write: Callable[[Path], object]) -> Path:
     try:
         remove_stale_temps(path)
         write(tmp)
-        _maybe_fault(path)
+        injected_fault(path)
         fsync_path(tmp)
         os.replace(tmp, path)
         fsync_path(path.parent)
@@ -196,7 +196,7 @@ def publish_tree(tmp: Path, out: Path, trash: Path | None = None) -> None:
     ``trash`` (default ``.<name>.old-<pid>`` beside it) and deleted once the new tree is in place, so
     ``out`` is always the old tree or the new one, never a mix."""
     try:
-        _maybe_fault(out)
+        injected_fault(out)
         if out.is_dir() and not any(out.iterdir()):
             out.rmdir()
         if out.exists():

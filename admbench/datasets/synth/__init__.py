@@ -179,7 +179,10 @@ def _write_root(out: Path, scenes: int, seed: int, split_fractions: tuple[float,
         _publish(tmp, out)
     except OSError as exc:  # a full or read-only disk while writing the temporary tree
         shutil.rmtree(tmp, ignore_errors=True)
-        raise os_error(exc, out) from None
+        raise _in_out(os_error(exc, out), tmp, out) from None
+    except AdmbenchError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise _in_out(exc, tmp, out) from None
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -187,6 +190,14 @@ def _write_root(out: Path, scenes: int, seed: int, split_fractions: tuple[float,
         if bar is not None:
             bar.close()
     return summary
+
+
+def _in_out(exc: AdmbenchError, tmp: Path, out: Path) -> AdmbenchError:
+    """The error named by the file's place in ``out``: the temporary tree is gone once it is reported."""
+    if exc.path is None or not Path(exc.path).is_relative_to(tmp):
+        return exc
+    message = str(exc)[len(exc.path) + 2:]
+    return AdmbenchError(message, out / Path(exc.path).relative_to(tmp))
 
 
 def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, tqdm

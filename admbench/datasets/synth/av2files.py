@@ -36,6 +36,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from admbench.core.atomic import injected_fault
 from admbench.datasets.argoverse2.scenario import COLUMNS
 from admbench.datasets.synth.network import LANE_WIDTH, RoadNetwork, build_network
 from admbench.datasets.synth.traffic import AGENT, AV, DS, RouteLibrary, SceneBatch
@@ -168,6 +169,7 @@ def write_av2_batch(folder: Path, batch: SceneBatch, lib: RouteLibrary, ids: lis
         scene_dir = folder / sid
         scene_dir.mkdir(parents=True, exist_ok=True)
         path = scene_dir / f"scenario_{sid}.parquet"
+        injected_fault(path)
         pq.write_table(table.slice(int(offsets[i]), int(offsets[i + 1] - offsets[i])), path, compression="snappy")
         text = _map_text(batch.city, rows[i], area_base + i).encode()
         fd = os.open(scene_dir / map_archive_name(sid), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)

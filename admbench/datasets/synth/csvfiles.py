@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from admbench.core.atomic import injected_fault
 from admbench.datasets.synth.traffic import NUM_STEPS, SceneBatch
 from admbench.scene.raw import AV_TRACK_ID
 
@@ -60,6 +61,7 @@ def write_scene_files(folder: Path, seq_ids: np.ndarray, texts: list[memoryview]
     folder.mkdir(parents=True, exist_ok=True)
     total = 0
     for sid, text in zip(seq_ids.tolist(), texts):
+        injected_fault(folder / f"{sid}.csv")
         fd = os.open(folder / f"{sid}.csv", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
             total += os.write(fd, HEADER) + os.write(fd, text)
