@@ -534,7 +534,7 @@ FILE_BREAKS = {
     "bbox nan": ("bbox_table", _npy_edit(lambda a: np.where(np.arange(a.size).reshape(a.shape) == 5, np.nan, a)),
                  "row 1 is not finite"),
     "bbox inverted": ("bbox_table", _npy_edit(lambda a: a[:, [2, 1, 0, 3]]), "min > max"),
-    "bbox pickle": ("bbox_table", lambda p: np.save(p, np.array([{"a": 1}], dtype=object)), "not a readable .npy"),
+    "bbox pickle": ("bbox_table", lambda p: np.save(p, np.array([{"a": 1}], dtype=object)), "not a numeric .npy"),
     "bbox garbage": ("bbox_table", lambda p: p.write_bytes(b"\x93NUMPY garbage"), "not a readable .npy"),
     "da float": ("driveable_area", _npy_edit(lambda a: a.astype(np.float64)), "2-D uint8 raster"),
     "da 3d": ("driveable_area", _npy_edit(lambda a: a[None]), "2-D uint8 raster"),

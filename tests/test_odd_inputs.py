@@ -175,6 +175,16 @@ def test_eval_refuses_a_map_that_does_not_cover_the_scenes(tiny: Tiny, real_maps
     assert cli("eval", "--checkpoint", "cv", "--shards", tiny.shards, "--maps", tiny.maps).exit_code == 0
 
 
+def test_submit_score_refuses_a_map_that_does_not_cover_the_scenes(tiny: Tiny, real_maps: Path, tmp_path: Path
+                                                                   ) -> None:
+    h5 = tmp_path / "val.h5"
+    assert cli("submit", "--checkpoint", "cv", "--shards", tiny.shards, "--split", "val", "--out", h5).exit_code == 0
+    line = one_error_line(cli("submit", "score", h5, "--shards", tiny.shards, "--split", "val", "--maps", real_maps))
+    assert "the map does not" in line, line
+    res = cli("submit", "score", h5, "--shards", tiny.shards, "--split", "val", "--maps", tiny.maps)
+    assert res.exit_code == 0 and "DAC" in res.stdout, res.output
+
+
 def test_eval_refuses_the_other_citys_map(real_root: Path, real_maps: Path, tmp_path: Path) -> None:
     """Real scenes with the two cities' map files swapped (PIT's files under MIA's names and back)."""
     swapped = tmp_path / "swapped"

@@ -44,14 +44,16 @@ def evaluate(
     city_map: Any = None,
     ks: Sequence[int] | None = None,
     progress: Callable[[int], None] | None = None,
+    check_cover: bool = False,
 ) -> EvalResult:
     """Predict and score: the library form of ``admbench eval`` (``city_map``: an HDMap, needed for
-    DAC and for ``noise_std > 0``)."""
+    DAC and for ``noise_std > 0``; ``check_cover``: refuse a map that does not cover the scenes)."""
     opts = opts or PredictOptions()
     opts = replace(opts, device=resolve_device(opts.device))  # the summary records the device used
     pred = predict(model, scenes, opts, city_map=city_map, progress=progress)
     # DAC needs Argoverse 1's city maps; an AV2 map container only serves the re-framing of noisy scenes
-    per_actor, metrics = score(pred, ks, city_maps=city_map if pred.dataset == ARGOVERSE1.name else None)
+    per_actor, metrics = score(pred, ks, city_maps=city_map if pred.dataset == ARGOVERSE1.name else None,
+                               check_cover=check_cover)
     summary: dict[str, Any] = {
         "model": getattr(model, "name", type(model).__name__),
         "dataset": pred.dataset,
@@ -104,7 +106,8 @@ def _evaluate_checkpoint(checkpoint: str | Path, shards: str | Path, split: str,
     if opts.max_scenes is not None:
         total = min(total, opts.max_scenes)
     with progress_bar(total, f"eval {split}") as bar:
-        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update)
+        result = evaluate(model, shardset.iter_scenes(split), opts, city_map=city_map, progress=bar.update,
+                          check_cover=True)
     result.summary.update(_provenance(checkpoint, meta, shards, split, maps, command, opts.device))
     if out is not None:
         write_eval_outputs(result, Path(out))

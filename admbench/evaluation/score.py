@@ -64,11 +64,13 @@ def check_map_covers(seq_ids: np.ndarray, cities: Sequence[str], truth: np.ndarr
 
 
 def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping[str, Any] | None = None,
-          miss_threshold: float = MISS_THRESHOLD) -> tuple[Any, dict[str, dict[str, float]]]:
+          miss_threshold: float = MISS_THRESHOLD, check_cover: bool = False
+          ) -> tuple[Any, dict[str, dict[str, float]]]:
     """Per-actor metrics (polars DataFrame, one row per actor with a full future) and their means:
     ``{"K=1": {...}, "K=3": {...}, "K=6": {...}}`` (p-/brier- at every K when the model ranks its
     forecasts; DAC when ``city_maps`` is given). Argoverse 2 predictions get AV2's metrics at K=1 and 6
-    (minADE, minADE@FDE, minFDE, MR, brier-minFDE, brier-minADE; no DAC)."""
+    (minADE, minADE@FDE, minFDE, MR, brier-minFDE, brier-minADE; no DAC). ``check_cover``: refuse maps
+    that do not cover the scenes (:func:`check_map_covers`; what ``eval --maps`` does)."""
     import polars as pl
 
     spec = dataset_spec(pred.dataset)
@@ -93,7 +95,7 @@ def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping
     }
     if pred.scenario_id is not None:  # Argoverse 2: the scenario UUID beside the seq id derived from it
         cols["scenario_id"] = [sid for sid, k in zip(pred.scenario_id, keep) if k]
-    if city_maps is not None:
+    if city_maps is not None and check_cover:
         check_map_covers(pred.seq_id[keep], cities, gt, city_maps)
     summary: dict[str, dict[str, float]] = {}
     for k in ks:

@@ -255,6 +255,9 @@ def score_submission(
     p = None if probs is None else np.stack([probs[int(i)] for i in ids])
     results = leaderboard_metrics(forecasts, gt, p, ks=ks)
     if city_maps is not None:
+        from admbench.evaluation.score import check_map_covers
+
+        check_map_covers(ids, cities, gt, city_maps)
         for k, res in results.items():
             res["DAC"] = float(per_scene_dac(forecasts, cities, city_maps, k=k, probabilities=p).mean())
     return results
