@@ -25,7 +25,7 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
 
 def _train_args(t: Tiny, run: Path) -> list[object]:
     return ["train", "--shards", t.shards, "--out", run, "--model", "hivt", "--config", t.small_toml,
-            "--epochs", 40, "--batch-size", 2, "--checkpoint-every", 1, "--num-threads", 1, "--val-split", "none"]
+            "--epochs", 16, "--batch-size", 2, "--checkpoint-every", 1, "--num-threads", 1, "--val-split", "none"]
 
 
 def _weights(path: Path) -> dict[str, torch.Tensor]:
