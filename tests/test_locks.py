@@ -138,11 +138,19 @@ def test_two_concurrent_conversions_into_one_folder(tiny: Tiny, tmp_path: Path, 
     assert not list(out.rglob("*.mcap")) and not list(out.rglob("*.tmp-*"))
 
 
-def test_partitions_take_separate_locks(tmp_path: Path) -> None:
+def test_partitions_run_side_by_side_and_exclude_a_whole_run(tmp_path: Path) -> None:
     out = tmp_path / "shards"
     with output_lock(out, "admbench convert", key="part-0-of-2"):
         with output_lock(out, "admbench convert", key="part-1-of-2"):
             pass
-        with pytest.raises(LockHeld):
+        with pytest.raises(LockHeld, match=rf"admbench convert \(pid {os.getpid()}\).*part-0-of-2"):
             with output_lock(out, "admbench convert", key="part-0-of-2"):
                 pass
+        with pytest.raises(LockHeld, match=rf"admbench convert \(pid {os.getpid()}\)"):
+            with output_lock(out, "admbench convert"):  # the whole folder, e.g. --overwrite
+                pass
+    with output_lock(out, "admbench convert"):
+        with pytest.raises(LockHeld, match=rf"admbench convert \(pid {os.getpid()}\)"):
+            with output_lock(out, "admbench convert", key="part-1-of-2"):
+                pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

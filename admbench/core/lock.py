@@ -43,10 +43,19 @@ def _holder(path: Path) -> tuple[int | None, str]:
 
 
 def _refusal(lock: Path, what: str) -> str:
+    from admbench.core.atomic import pid_alive
+
     pid, command = _holder(lock)
+    shown = lock.name
+    if pid is None or not pid_alive(pid):  # held shared: the file may still name a dead exclusive holder  # held shared (a partition of a conversion): the partitions' own locks name them
+        for part in sorted(lock.parent.glob(f"{lock.name[:-len('.lock')]}.*.lock")):
+            pid, command = _holder(part)
+            if pid is not None:
+                shown = part.name
+                break
     who = f"{command or 'another admbench command'} (pid {pid})" if pid else "another admbench command"
     return (f"{who} is writing here; wait for it to finish or stop it, then run {what} again "
-            f"(lock: {lock.name})")
+            f"(lock: {shown})")
 
 
 def _same_file(fd: int, path: Path) -> bool:
@@ -60,12 +69,15 @@ def _same_file(fd: int, path: Path) -> bool:
 
 
 @contextlib.contextmanager
-def hold_lock(lock: str | Path, what: str, target: str | Path | None = None) -> Iterator[Path]:
+def hold_lock(lock: str | Path, what: str, target: str | Path | None = None, shared: bool = False
+              ) -> Iterator[Path]:
     """Hold the lock file ``lock`` for ``what`` (e.g. ``"admbench convert"``) while the block runs.
 
     Raises :class:`LockHeld` naming ``target`` (default: the lock's folder) and the holder's pid
     when another open lock holds it, and a one-line :class:`AdmbenchError` when the lock file
-    cannot be created (a read-only or full disk, a path under a file)."""
+    cannot be created (a read-only or full disk, a path under a file). ``shared``: any number of
+    shared holders at once, none beside an exclusive one (a shared holder records no pid and leaves
+    the file in place; the next exclusive holder removes it)."""
     import fcntl
 
     from admbench.core.atomic import check_utf8_path, make_dirs, os_error
@@ -80,7 +92,7 @@ def hold_lock(lock: str | Path, what: str, target: str | Path | None = None) -> 
         except OSError as exc:
             raise os_error(exc, lock, "cannot create the lock file") from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
             raise LockHeld(_refusal(lock, what), shown) from None
@@ -91,25 +103,33 @@ def hold_lock(lock: str | Path, what: str, target: str | Path | None = None) -> 
             break
         os.close(fd)  # the holder released and removed it between our open and our flock: try again
     try:
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n{what}\n".encode())
-        except OSError as exc:
-            raise os_error(exc, lock, "cannot write the lock file") from None
+        if not shared:
+            try:
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n{what}\n".encode())
+            except OSError as exc:
+                raise os_error(exc, lock, "cannot write the lock file") from None
         yield lock
     finally:
         with contextlib.suppress(OSError):
-            if _same_file(fd, lock):
+            if not shared and _same_file(fd, lock):
                 os.unlink(lock)  # while still locked: a waiting taker then sees another file and retries
         os.close(fd)
 
 
 @contextlib.contextmanager
 def output_lock(target: str | Path, what: str, key: str = "") -> Iterator[Path]:
-    """Hold the lock of output ``target`` (a folder or a file) for command ``what``; ``key``
-    separates locks that may be held at once on one output (a conversion's partitions)."""
-    with hold_lock(lock_path(target, key), what, target=target) as lock:
-        yield lock
+    """Hold the lock of output ``target`` (a folder or a file) for command ``what``. ``key``: one of
+    several writers that may share the output (a conversion's partitions): each holds the output's
+    lock shared and its own ``key`` lock exclusively, so partitions run side by side while a writer
+    of the whole output (no key) excludes them all."""
+    if not key:
+        with hold_lock(lock_path(target), what, target=target) as lock:
+            yield lock
+        return
+    with hold_lock(lock_path(target), what, target=target, shared=True):
+        with hold_lock(lock_path(target, key), what, target=target) as lock:
+            yield lock
 
 
 @contextlib.contextmanager
