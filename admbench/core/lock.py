@@ -43,15 +43,18 @@ def _holder(path: Path) -> tuple[int | None, str]:
 
 
 def _refusal(lock: Path, what: str) -> str:
+    """The one line of a refusal: the holder's command and pid, from the lock file or, when the lock
+    is held shared (a conversion's partitions, which record no pid there), from their own locks."""
     from admbench.core.atomic import pid_alive
 
     pid, command = _holder(lock)
     shown = lock.name
-    if pid is None or not pid_alive(pid):  # held shared: the file may still name a dead exclusive holder  # held shared (a partition of a conversion): the partitions' own locks name them
+    if pid is None or not pid_alive(pid):  # the file may still name a dead earlier holder
+        pid, command = None, ""
         for part in sorted(lock.parent.glob(f"{lock.name[:-len('.lock')]}.*.lock")):
-            pid, command = _holder(part)
-            if pid is not None:
-                shown = part.name
+            part_pid, part_command = _holder(part)
+            if part_pid is not None and pid_alive(part_pid):
+                pid, command, shown = part_pid, part_command, part.name
                 break
     who = f"{command or 'another admbench command'} (pid {pid})" if pid else "another admbench command"
     return (f"{who} is writing here; wait for it to finish or stop it, then run {what} again "
