@@ -22,11 +22,12 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import sys
 
 import click
 
 from admbench import __version__
-from admbench.core.paths import printable
+from admbench.core.paths import ESCAPE_ERRORS, printable
 from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
@@ -98,7 +99,12 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: exits with the status of the command (see the module docstring).
 
     Click's standalone mode calls ``sys.exit`` itself; before, ``standalone_mode=False`` returned the
-    code of ``ctx.exit(1)`` and this function dropped it, so failed checks exited 0."""
+    code of ``ctx.exit(1)`` and this function dropped it, so failed checks exited 0. A terminal whose
+    encoding is strict gets the bytes of a non-UTF-8 path escaped (``\\xff``) instead of an
+    encoding error in the middle of the output."""
+    for stream in (sys.stdout, sys.stderr):
+        if getattr(stream, "errors", None) == "strict" and hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors=ESCAPE_ERRORS)
     cli.main(args=argv, prog_name="admbench")
 
 

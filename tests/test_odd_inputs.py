@@ -130,6 +130,22 @@ def test_a_non_utf8_byte_in_root_converts_and_in_out_is_one_line(tiny: Tiny, tmp
         assert "s\\xff" in one_error_line(cli(*args))
 
 
+def test_a_non_utf8_path_in_the_output_of_a_strict_terminal(tiny: Tiny, tmp_path: Path) -> None:
+    """The entry point on a terminal whose encoding is strict UTF-8: the summary that records the
+    command (with a ``\\xff`` map path) is printed, escaped, not cut by an encoding error."""
+    import subprocess
+
+    from tests.helpers.cli import entry_point
+
+    maps = Path(os.fsdecode(bytes(tmp_path) + b"/m\xff"))
+    shutil.copytree(tiny.maps, maps)
+    env = {**os.environ, "PYTHONIOENCODING": "utf-8:strict", "OMP_NUM_THREADS": "1",
+           "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.run([*entry_point(), "eval", "--checkpoint", "cv", "--shards", str(tiny.shards), "--maps",
+                           maps], capture_output=True, env=env, timeout=300)
+    assert proc.returncode == 0 and b"m\\xff" in proc.stdout and b"Traceback" not in proc.stderr, proc.stderr
+
+
 def test_a_missing_non_utf8_root_is_one_printable_line(tiny: Tiny, tmp_path: Path) -> None:
     line = one_error_line(cli("convert", "--root", os.fsdecode(b"/nowhere/\xff"), "--maps", tiny.maps,
                               "--out", tmp_path / "s"))

@@ -10,6 +10,7 @@ which no UTF-8 writer accepts: :func:`printable` is how such a path is printed o
 
 from __future__ import annotations
 
+import codecs
 import os
 import re
 from pathlib import Path
@@ -34,17 +35,22 @@ def shown_command(command: str, cwd: str | Path | None = None) -> str:
     return "".join(_shown_word(w, cwd) for w in re.split(r"(\s+)", command))
 
 
+ESCAPE_ERRORS = "admbench-escape"  # codec error handler: an undecodable path byte as ``\\xNN``
+
+
+def _escape(exc: UnicodeError) -> tuple[str, int]:
+    """``\\xNN`` for each byte that ``surrogateescape`` carried in, ``\\uNNNN`` for other lone surrogates."""
+    if not isinstance(exc, UnicodeEncodeError):
+        raise exc
+    text = exc.object[exc.start:exc.end]
+    return "".join(f"\\x{ord(c) - 0xDC00:02x}" if 0xDC80 <= ord(c) <= 0xDCFF else f"\\u{ord(c):04x}"
+                   for c in text), exc.end
+
+
+codecs.register_error(ESCAPE_ERRORS, _escape)
+
+
 def printable(text: str) -> str:
-    """``text`` as the terminal can show it: a path's undecodable bytes (``\\xff`` in an argument,
-    held as a lone surrogate) are written back as ``\\xff`` instead of failing the print."""
-    try:
-        text.encode("utf-8")
-        return text
-    except UnicodeEncodeError:
-        return text.encode("utf-8", "surrogateescape" if _only_escapes(text) else "backslashreplace").decode(
-            "utf-8", "backslashreplace")
-
-
-def _only_escapes(text: str) -> bool:
-    """Whether every lone surrogate of ``text`` is one ``surrogateescape`` made from a byte."""
-    return all(not 0xD800 <= ord(c) <= 0xDFFF or 0xDC80 <= ord(c) <= 0xDCFF for c in text)
+    """``text`` as a UTF-8 writer accepts it: a path's undecodable bytes (``\\xff`` in an argument,
+    held as a lone surrogate) are written back as ``\\xff`` instead of failing the write."""
+    return text.encode("utf-8", ESCAPE_ERRORS).decode("utf-8")
