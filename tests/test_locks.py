@@ -154,3 +154,15 @@ def test_partitions_run_side_by_side_and_exclude_a_whole_run(tmp_path: Path) -> 
             with output_lock(out, "admbench convert", key="part-1-of-2"):
                 pass
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_two_spellings_of_one_output_share_its_lock(tmp_path: Path) -> None:
+    (tmp_path / "real").mkdir()
+    (tmp_path / "alias").symlink_to(tmp_path / "real")
+    with output_lock(tmp_path / "real" / "shards", "admbench convert"):
+        with pytest.raises(LockHeld):
+            with output_lock(tmp_path / "alias" / "shards", "admbench convert"):
+                pass
+        with pytest.raises(LockHeld):
+            with output_lock(tmp_path / "real" / ".." / "real" / "shards", "admbench convert"):
+                pass

@@ -27,8 +27,9 @@ class LockHeld(AdmbenchError):
 
 
 def lock_path(target: str | Path, key: str = "") -> Path:
-    """Where the lock of output ``target`` lives: ``.<name>[.<key>].lock`` beside it."""
-    target = Path(os.path.abspath(target))
+    """Where the lock of output ``target`` lives: ``.<name>[.<key>].lock`` beside it (links resolved,
+    so two spellings of one output share its lock)."""
+    target = Path(target).resolve()
     name = target.name or "root"
     return target.parent / f".{name}{'.' + key if key else ''}.lock"
 
@@ -140,7 +141,7 @@ def output_locks(targets: list[str | Path], what: str) -> Iterator[None]:
     """Hold the locks of several outputs (each distinct folder once) for one command."""
     seen: dict[Path, str | Path] = {}
     for t in targets:
-        seen.setdefault(Path(os.path.abspath(t)), t)
+        seen.setdefault(Path(t).resolve(), t)
     with contextlib.ExitStack() as stack:
         for t in seen.values():
             stack.enter_context(output_lock(t, what))
