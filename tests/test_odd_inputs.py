@@ -269,6 +269,13 @@ def test_a_deeply_nested_av2_map_is_one_line(av2_root: Path, tmp_path: Path) -> 
     assert f"{archive}: nested too deeply" in line, line
 
 
+def test_a_deeply_nested_train_config_is_one_line(tiny: Tiny, tmp_path: Path) -> None:
+    toml = tmp_path / "deep.toml"
+    toml.write_text("[train]\nlr = " + DEEP + "\n")
+    line = one_error_line(cli("train", "--shards", tiny.shards, "--out", tmp_path / "run", "--config", toml))
+    assert f"{toml}: nested too deeply" in line, line
+
+
 # --- random .npy bytes ----------------------------------------------------------------------------------
 
 

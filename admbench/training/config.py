@@ -99,6 +99,11 @@ def read_config_file(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
         raise AdmbenchError("config file not found", path) from exc
     except tomllib.TOMLDecodeError as exc:
         raise AdmbenchError(f"not valid TOML: {exc}", path) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AdmbenchError(f"cannot read the config file ({exc})", path) from None
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or tables inside one another past the TOML "
+                            "reader's limit)", path) from None
     extra = sorted(set(doc) - {"model", "train"})
     if extra:
         raise AdmbenchError(f"unknown section(s) {', '.join(extra)}; expected [model] and [train]", path)
