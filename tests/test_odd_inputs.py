@@ -155,11 +155,13 @@ def test_a_missing_non_utf8_root_is_one_printable_line(tiny: Tiny, tmp_path: Pat
 # --- absurd training settings and model sizes -----------------------------------------------------------
 
 
-@pytest.mark.parametrize("value", ["nan", "inf", "-inf"])
-def test_train_refuses_a_learning_rate_that_is_not_finite(tiny: Tiny, tmp_path: Path, value: str) -> None:
+@pytest.mark.parametrize(("flag", "value"), [("--lr", "nan"), ("--lr", "inf"), ("--lr", "-inf"),
+                                           ("--weight-decay", "nan")])
+def test_train_refuses_a_learning_rate_that_is_not_finite(tiny: Tiny, tmp_path: Path, flag: str, value: str
+                                                          ) -> None:
     line = one_error_line(cli("train", "--shards", tiny.shards, "--out", tmp_path / "run", "--model", "hivt",
-                              "--config", tiny.small_toml, "--max-steps", 1, "--lr", value))
-    assert "train.lr must be a finite number" in line, line
+                              "--config", tiny.small_toml, "--max-steps", 1, flag, value))
+    assert f"train.{flag[2:].replace('-', '_')} must be a finite number" in line, line
     assert not (tmp_path / "run" / "stage1.pt").exists()
 
 
