@@ -26,7 +26,8 @@ def leaderboard_ks(k: int, dataset: str = ARGOVERSE1.name) -> tuple[int, ...]:
     return by_dataset.leaderboard_ks(dataset, k)
 
 
-# The ground truth of real scenes lies on the drivable area (Argoverse 1 val: nearly every point); a map
+# The ground truth of real scenes lies on the drivable area (Argoverse 1 val mini: 99-100 % of the AGENTs'
+# points, 78-83 % of all actors'; docs/reliability.md); a map
 # of another place leaves almost none of it there. Below this share the map is refused, not scored.
 MIN_TRUTH_ON_MAP = 0.5
 EXTENT_MARGIN = 100.0  # m beyond the outermost lane centerline that a scene's positions may lie
