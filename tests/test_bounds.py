@@ -86,7 +86,7 @@ def test_av1_tracks_per_scenario_are_capped() -> None:
 
 
 def test_real_av1_scenes_lie_far_inside_the_bounds(real_root: Path) -> None:
-    """The bounds are at least five times the maxima of the real val scenes (docs/reliability-limits.md)."""
+    """The bounds are at least five times the maxima of the real val scenes (docs/reliability.md)."""
     coord = jump = 0.0
     rows = tracks = 0
     with tarfile.open(real_root / "forecasting_val_mini.tar.gz", "r:gz") as tf:
@@ -333,7 +333,7 @@ def test_scene_actor_and_lane_caps(monkeypatch: pytest.MonkeyPatch, real_root: P
 
 
 def test_limits_are_stated_in_the_docs() -> None:
-    doc = (Path(__file__).resolve().parents[1] / "docs" / "reliability-limits.md").read_text()
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "reliability.md").read_text()
     for value in (f"{limits.MAX_CITY_COORD:,.0f}", f"{limits.MAX_STEP_JUMP:,.0f}", f"{limits.MAX_SPEED:,.0f}",
                   f"{limits.MAX_TRACKS:,}", f"{limits.MAX_LANE_SEGMENTS:,}", f"{limits.MAX_AV2_MAP_LANES:,}"):
         assert value in doc, value

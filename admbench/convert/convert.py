@@ -39,10 +39,11 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import make_dirs
 from admbench.core.options import option
 from admbench.core.provenance import provenance
 from admbench.core.workers import one_thread_per_worker
@@ -304,7 +305,7 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
     if scenes:
         for fmt in options.formats:
             path = shard_path(out, task.split, task.index, fmt)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            make_dirs(path.parent)
             if fmt == "parquet":
                 from admbench.shards.parquet import write_parquet_shard
 
@@ -321,8 +322,56 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
 # --- parent side -----------------------------------------------------------------------------------
 
 
-def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool) -> None:
-    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files."""
+def resume_flags(options: ConvertOptions) -> list[str]:
+    """The flags, beyond --root/--maps/--out, of the ``admbench convert`` that ``options`` came from
+    (every command-line option not at its default, --overwrite left out): recorded in the run file
+    so that the hint of an unfinished conversion is exactly the command that resumes it."""
+    words: list[str] = []
+    for f in fields(ConvertOptions):
+        value, default = getattr(options, f.name), f.default
+        if not f.metadata.get("cli") or f.name == "overwrite" or value == default:
+            continue
+        flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+        if f.name == "dataset":
+            value = {"argoverse1": "av1", "argoverse2": "av2"}.get(value, value)
+            if value == "av1":
+                continue
+        if isinstance(value, bool):
+            words.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple):
+            words += [flag, ",".join(map(str, value))]
+        else:
+            words += [flag, str(value)]
+    return words
+
+
+def library_only(options: ConvertOptions) -> dict[str, Any]:
+    """Recorded options that no flag sets, where they differ from the default (a library call's)."""
+    return {f.name: getattr(options, f.name) for f in fields(ConvertOptions)
+            if f.name in RECORDED and not f.metadata.get("cli") and getattr(options, f.name) != f.default}
+
+
+def _nothing_finished(out: Path) -> bool:
+    """Whether a conversion run in ``out`` finished no shard and no manifest (so nothing ties ``out``
+    to that run's inputs and options: a failed first run)."""
+    state = out / STATE_DIR
+    sidecars = [p for p in state.glob("*-[0-9][0-9][0-9][0-9][0-9].json")] if state.is_dir() else []
+    return not sidecars and not any(out.glob("manifest*.json"))
+
+
+def _clear_run(out: Path) -> None:
+    """Remove a conversion run's own files from ``out`` (state, split folders, manifests)."""
+    for child in out.iterdir():
+        if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
+            shutil.rmtree(child)
+        elif child.name.startswith("manifest") and child.suffix == ".json":
+            child.unlink()
+
+
+def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool,
+                 flags: list[str] | None = None) -> None:
+    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files. A run
+    that finished nothing (a failed first conversion) holds no claim: it is cleared and replaced."""
     run_file = out / STATE_DIR / RUN_FILE
     if out.exists() and not out.is_dir():
         raise AdmbenchError("exists and is not a directory", out)
@@ -330,15 +379,14 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
         if not run_file.is_file() and not (out / MANIFEST).is_file() and any(out.iterdir()):
             raise AdmbenchError("--overwrite refuses to clear a non-empty directory that holds no admbench shards",
                                 out)
-        for child in out.iterdir():
-            if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
-                shutil.rmtree(child)
-            elif child.name.startswith("manifest") and child.suffix == ".json":
-                child.unlink()
+        _clear_run(out)
     want = {"options": {**_compatible(options.to_json()), **_versions(options.dataset)}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
-        if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
+        differs = have.get("options") != want["options"] or have.get("inputs") != want["inputs"]
+        if differs and _nothing_finished(out):
+            _clear_run(out)
+        elif differs:
             diff = sorted(k for k in set(want["options"]) | set(have.get("options", {}))
                           if want["options"].get(k) != have.get("options", {}).get(k))
             if have.get("inputs") != want["inputs"]:
@@ -347,9 +395,9 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                                 "use --overwrite to start over, or another --out", out)
     elif out.is_dir() and any(p.name != STATE_DIR for p in out.iterdir()):
         raise AdmbenchError("is not empty and holds no admbench conversion run; choose another --out", out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     if not run_file.is_file():
-        atomic_write_json(run_file, want)
+        atomic_write_json(run_file, {**want, "flags": flags or []})
 
 
 def _compatible(options: dict[str, Any]) -> dict[str, Any]:
@@ -637,10 +685,22 @@ def convert(
     every worker was ready: process start, imports, map loading; 0 without a pool), so that a
     benchmark can state the steady rate beside the wall clock.
     """
-    from admbench.scene.spec import dataset_spec
+    from admbench.core.lock import output_lock
 
     options = options or ConvertOptions()
     options.check()
+    # partitions may share one --out (each writes only its own shards and manifest): one lock each
+    key = "" if options.num_partitions == 1 else f"part-{options.partition}-of-{options.num_partitions}"
+    with output_lock(out, "admbench convert", key=key):
+        return _convert(roots, maps, Path(out), options, hdmap=hdmap, timings=timings)
+
+
+def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: ConvertOptions, *, hdmap: Any,
+             timings: dict[str, float] | None) -> dict[str, Any]:
+    """:func:`convert` once its output lock is held."""
+    from admbench.scene.spec import dataset_spec
+
+    flags = resume_flags(options)
     options = replace(options, dataset=dataset_spec(options.dataset).name)
     dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
@@ -702,7 +762,7 @@ def convert(
                 left -= len(seq_ids[split])
             seq_ids = {k: v for k, v in seq_ids.items() if v}
             options = replace(options, splits=tuple(seq_ids))
-        _prepare_out(out, options, inputs, overwrite)
+        _prepare_out(out, options, inputs, overwrite, flags)
         for split, listing in listings.items():
             if listing:  # a fresh listing (none saved, or the archive changed)
                 atomic_write_json(_listing_path(out, split), listing)
@@ -794,7 +854,15 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     Checks: same schema version and options, one partition count, every partition once, no shard
     twice, every planned shard present, and each file's size and sha256.
     """
+    from admbench.core.lock import output_lock
+
     out = Path(out)
+    with output_lock(out, "admbench convert merge"):
+        return _merge(inputs, out)
+
+
+def _merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
+    """:func:`merge` once its output lock is held."""
     parts: list[tuple[Path, dict[str, Any]]] = []
     for p in inputs:
         p = Path(p)
@@ -819,7 +887,7 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     seen = sorted(m["partition"]["index"] for _, m in parts)
     if seen != list(range(count)):
         raise AdmbenchError(f"partitions given: {seen}; need each of 0..{count - 1} exactly once")
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     splits: dict[str, Any] = {}
     for split in first["options"]["splits"]:
         planned = first["splits"][split]["num_shards_planned"]

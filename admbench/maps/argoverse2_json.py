@@ -349,6 +349,9 @@ def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
             doc = json.loads(data)
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+        except RecursionError:
+            raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON "
+                                "reader's limit)", path) from None
         out = Av2LogMap(doc, str(path), cell_size)
     if out.num_lanes > MAX_AV2_MAP_LANES:
         raise AdmbenchError(f"{out.num_lanes} lane segments, more than a scenario map holds ({MAX_AV2_MAP_LANES})",

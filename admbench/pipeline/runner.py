@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import make_dirs
+from admbench.core.lock import output_locks
 from admbench.core.progress import Heartbeat
 from admbench.errors import AdmbenchError
 from admbench.pipeline import origin
@@ -263,16 +265,18 @@ def run_pipeline(
         if plan_path.is_file():
             _check_stored_plan(plan_path, prof, budget_s, folder_option)
     say = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    out.mkdir(parents=True, exist_ok=True)
-    work.mkdir(parents=True, exist_ok=True)
-    origin.record(work, want)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
-    try:
-        return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
-                    started, max_steps, bf16)
-    finally:
-        torch.set_num_threads(threads)
+    command_name = "admbench demo" if prof.name.startswith("demo") else "admbench reproduce"
+    with output_locks([out, work], command_name):
+        make_dirs(out)
+        make_dirs(work)
+        origin.record(work, want)
+        threads = torch.get_num_threads()
+        torch.set_num_threads(num_threads or (prof.pinned_threads if pinned else None) or default_threads())
+        try:
+            return _run(prof, root, maps, out, work, budget_s, synth_seed, device, workers, resume, command, say,
+                        started, max_steps, bf16)
+        finally:
+            torch.set_num_threads(threads)
 
 
 def _check_stored_plan(path: Path, prof: Profile, budget_s: float | None, option: str = "--work") -> None:

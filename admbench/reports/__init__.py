@@ -23,12 +23,22 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
     (``smoke_test``: a ``--quick`` run's table, marked so on its first line).
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
-    import importlib
-
     from admbench.errors import AdmbenchError
 
     if name not in TABLES:
         raise AdmbenchError(f"unknown table {name!r} (have {', '.join(TABLES)})")
+    if out is not None:
+        from admbench.core.lock import output_lock
+
+        with output_lock(out, f"admbench table {name}"):
+            return _make_table(name, out, paper, command, smoke_test, **kwargs)
+    return _make_table(name, out, paper, command, smoke_test, **kwargs)
+
+
+def _make_table(name: str, out: str | Path | None, paper: bool, command: str | None, smoke_test: bool,
+                **kwargs: Any):
+    import importlib
+
     module, attr = TABLES[name]
     table = getattr(importlib.import_module(module), attr)(**kwargs)
     if kwargs.get("shards") is not None:

@@ -8,6 +8,7 @@ typo never silently trains with a default.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -68,6 +69,10 @@ class TrainConfig:
         for name, value in positive.items():
             if not isinstance(value, int) or value < 1:
                 raise AdmbenchError(f"train.{name} must be a positive integer, got {value!r}", where)
+        for name in ("lr", "weight_decay"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise AdmbenchError(f"train.{name} must be a finite number, got {value!r}", where)
         if self.lr <= 0 or self.weight_decay < 0:
             raise AdmbenchError(f"train.lr must be > 0 and weight_decay >= 0 (got {self.lr}, {self.weight_decay})", where)
         if self.lr_schedule not in LR_SCHEDULES:
@@ -108,6 +113,11 @@ def read_config_file(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
         raise AdmbenchError("config file not found", path) from exc
     except tomllib.TOMLDecodeError as exc:
         raise AdmbenchError(f"not valid TOML: {exc}", path) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise AdmbenchError(f"cannot read the config file ({exc})", path) from None
+    except RecursionError:
+        raise AdmbenchError("nested too deeply to read (arrays or tables inside one another past the TOML "
+                            "reader's limit)", path) from None
     extra = sorted(set(doc) - {"model", "train"})
     if extra:
         raise AdmbenchError(f"unknown section(s) {', '.join(extra)}; expected [model] and [train]", path)
