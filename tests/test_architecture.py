@@ -121,6 +121,24 @@ def flow_violations() -> tuple[list[str], set[str]]:
     return problems, excused
 
 
+def test_the_package_never_imports_the_developers_bench() -> None:
+    """``benchmarks/`` (floor replay, side-by-side timing of checkouts) is not installed: no module of
+    admbench may import it, lazily or not, and the package list leaves it out."""
+    import tomllib
+
+    stray = []
+    for path in _modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else [])
+            stray += [f"{path.relative_to(PACKAGE.parent)}:{node.lineno} imports {n}" for n in names
+                      if n.split(".")[0] == "benchmarks"]
+    assert not stray, "admbench imports the developers' bench:\n" + "\n".join(stray)
+    assert (PACKAGE.parent / "benchmarks" / "__init__.py").is_file()
+    found = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]["find"]
+    assert found["include"] == ["admbench*"]
+
+
 def test_the_checker_sees_relative_and_lazy_imports() -> None:
     """The import reader itself: lazy (function-level), relative and TYPE_CHECKING imports are found."""
     assert {room for _, _, room in imported_rooms(PACKAGE / "scene" / "contract.py")} == {"errors", "scene"}
@@ -186,9 +204,7 @@ CONCEPTS = {
     "split aliases": (r"[\"'](forecasting_sample|test_obs)[\"']\s*:\s*[\"'](sample|test)[\"']", ("scene/splits.py",)),
     "history/horizon lengths": (r"^\s*(NUM_HISTORY|NUM_FUTURE|NUM_STEPS|HORIZON|OBS_STEPS)\s*=\s*\d"
                                 r"|\bnum_(history|future)=\d", ("scene/contract.py", "scene/spec.py")),
-    # bench/timing_worker.py runs in a *baseline* checkout too (bench --baseline), which may predate
-    # admbench.inference, so it calls the model interface that every version has
-    "model.predict outside inference": (r"\.predict\(", ("inference/", "models/", "bench/timing_worker.py")),
+    "model.predict outside inference": (r"\.predict\(", ("inference/", "models/")),
     "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
     "benchmark registry": (r"^\s*BENCHMARKS\s*[:=]", ("bench/__init__.py",)),

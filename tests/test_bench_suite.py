@@ -19,7 +19,7 @@ def test_the_plan_runs_every_benchmark_the_docs_quote(tmp_path: Path) -> None:
     assert [s.name for s in steps][:2] == ["input-av1-city", "input-av2-city"]  # inputs first
     assert any(s.args[:2] == ("maps", "bench") for s in steps)
     inference = next(s for s in steps if s.name == "inference")
-    assert "--floor" in inference.args and inference.args[inference.args.index("--hidden") + 1] == "128"
+    assert inference.args[inference.args.index("--hidden") + 1] == "128"
     quick = plan(tmp_path, quick=True)
     assert next(s for s in quick if s.name == "inference").args[3] == "32"
     real = plan(tmp_path, root=tmp_path / "argoverse1")

@@ -77,19 +77,3 @@ def test_conditioning_blocks_change_nothing(monkeypatch: pytest.MonkeyPatch) -> 
     # them by metres.
     scale = float(np.abs(whole).max())
     np.testing.assert_allclose(run(), whole, rtol=1e-5, atol=1e-6 * scale)
-
-
-@pytest.mark.slow  # two worker processes, each importing torch and building models
-def test_side_by_side_bench_against_itself() -> None:
-    """``bench inference --baseline`` runs both checkouts in worker processes and reports both."""
-    from pathlib import Path
-
-    from admbench.bench.inference import run_side_by_side
-
-    root = Path(__file__).resolve().parents[1]
-    out = run_side_by_side(root, hidden=16, k=6, actors=6, lanes=20, repeats=2, warmup=1, rounds=2,
-                           samplers=("adm-5", "ddim-3"), threads=1)
-    for spec in ("adm-5", "ddim-3"):
-        r = out["results"][spec]
-        assert r["repeats"] == 2 and r["now_median_ms"] > 0 and r["base_median_ms"] > 0
-    assert set(out["split_ms"]) == {"encoder", "estimator", "denoiser steps", "heads"}

@@ -256,25 +256,6 @@ def test_bench_train_reports_throughput(tmp_path: Path, zoo_shards: Path, monkey
     assert all(r["scenes_per_s"] > 0 and 0 <= r["data_share"] < 1 for r in rows)
 
 
-def test_bench_train_floor(tmp_path: Path, zoo_shards: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``--floor`` adds one step's matrix products and draws replayed alone and the scenes/s ceiling they set
-    (admbench.bench.floor; tests/test_bench_floor.py checks the recording and replay)."""
-    from click.testing import CliRunner
-
-    from admbench.cli import cli
-
-    _real_zoo(monkeypatch)
-    res = CliRunner().invoke(cli, ["bench", "train", "--shards", str(zoo_shards), "--hidden", "8", "--steps", "1",
-                                   "--warmup", "0", "--batch-size", "3", "--floor", "--out", str(tmp_path / "b.json")])
-    assert res.exit_code == 0, res.output + repr(res.exception)
-    (row,) = json.loads((tmp_path / "b.json").read_text())["results"]
-    fl = row["floor"]
-    assert fl["products"] > 0 and fl["gmac"] > 0 and fl["replay_ms"] > 0 and fl["step_scenes"] == 3
-    assert fl["draws"] > 0 and fl["draw_ms"] > 0  # dropout's masks in training mode
-    assert fl["scenes_per_s_ceiling"] == pytest.approx(fl["step_scenes"] / (fl["floor_ms"] / 1e3))
-    assert f"ceiling {fl['scenes_per_s_ceiling']:.2f} scenes/s" in res.output
-
-
 def test_non_finite_loss_stops_before_the_update(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     from tests.helpers.train import TinyModel
 

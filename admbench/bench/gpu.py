@@ -129,7 +129,7 @@ def latency(shards: Path, device: str, hidden: int, samplers: tuple[str, ...], r
 
 def training(shards: Path, device: str, hidden: int, batch_size: int, steps: int, warmup: int) -> dict[str, Any]:
     """Scenes/s of ADM stage 1 at ``batch_size``, fp32 and bf16 autocast (the same steps otherwise)."""
-    from admbench.bench.train import measure
+    from admbench.training.throughput import measure
 
     rows = {}
     for precision in ("fp32", "bf16"):

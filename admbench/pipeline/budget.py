@@ -4,7 +4,7 @@ Calibration (a few seconds, on the run's own shards and machine, untrained weigh
 cost does not depend on their values):
 
 - training: seconds per optimiser step of ADM stage 1, ADM stage 2 and HiVT at the run's batch size
-  (:func:`admbench.bench.train.measure`, one untimed warm-up step, then one or two timed steps);
+  (:func:`admbench.training.throughput.measure`, one untimed warm-up step, then one or two timed steps);
 - inference: seconds per scene of the encoder and of one denoiser call, solved from two batched
   evaluations (ADM-5 and DDIM-15, best of two), the same at batch 1 for the one-by-one timing rows, and the
   cost of re-framing a noisy scene (constant velocity with noise, no network).
@@ -83,7 +83,6 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     """Measure training and inference costs on ``shards`` (see the module docstring). ``quick`` (smoke
     runs): one timed training step without warm-up and two scenes, one repeat: every measurement is
     still made, but the predicted times are rough."""
-    from admbench.bench.train import measure
     from admbench.evaluation.evaluate import load_maps
     from admbench.inference.load import shard_lengths
     from admbench.inference.options import SamplerOptions
@@ -91,6 +90,7 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     from admbench.models.checkpoint import build_model_from_dict
     from admbench.reports.scenes import load_eval_scenes, run_metrics
     from admbench.shards.shardset import ShardSet
+    from admbench.training.throughput import measure
 
     t0 = time.perf_counter()
     step_s = {}

@@ -1,6 +1,6 @@
-"""The floor records exactly the matrix products and random draws a call runs (forward and
-backward, each once, with their shapes), replays those and only those, and the benchmarks report what it
-measured; it refuses the settings it cannot measure with one line and exit status 2."""
+"""The floor (benchmarks/replay.py, benchmarks/floor.py) records exactly the matrix products and random
+draws a call runs (forward and backward, each once, with their shapes), replays those and only those,
+and ``python -m benchmarks.floor`` reports what it measured; bad options get one line and exit status 2."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from admbench.bench import floor
-from admbench.bench.floor import Draw, Product, capture
+from benchmarks import replay as floor
+from benchmarks.replay import Draw, Product, capture
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -80,11 +80,11 @@ def test_replay_runs_each_recorded_product(monkeypatch: pytest.MonkeyPatch) -> N
     assert floor.replay_ms([]) == 0.0
 
 
-def test_inference_bench_floor_reports_the_replay() -> None:
-    from admbench.bench.inference import run_inference_bench
+def test_inference_floor_reports_the_replay() -> None:
+    from benchmarks.floor import inference_floor
 
-    out = run_inference_bench(hidden=16, k=2, actors=5, lanes=10, repeats=1, warmup=0, slow_repeats=1,
-                              samplers=("ddpm-1000", "adm-5"), threads=1, floor=True)
+    out = inference_floor(hidden=16, k=2, actors=5, lanes=10, repeats=1, warmup=0, slow_repeats=1,
+                          samplers=("ddpm-1000", "adm-5"), threads=1)
     fl = out["floor"]
     assert list(fl["parts"]) == ["encoder", "estimator", "denoiser steps", "heads"]
     for part in fl["parts"].values():
@@ -100,25 +100,61 @@ def test_inference_bench_floor_reports_the_replay() -> None:
     assert fl["ratio_bound_replay"] >= fl["ratio_now"] - 1e-9 and fl["ratio_bound_rate"] >= fl["ratio_now"] - 1e-9
 
 
-def test_inference_bench_floor_is_refused_with_a_baseline(tmp_path: Path) -> None:
-    from admbench.cli import main
-
-    with pytest.raises(SystemExit) as exc:
-        main(["bench", "inference", "--hidden", "16", "--floor", "--baseline", str(tmp_path)])
-    assert exc.value.code == 2
-
-
-def test_inference_bench_floor_table() -> None:
+def test_inference_floor_table() -> None:
     from click.testing import CliRunner
 
-    from admbench.bench.inference import command
+    from benchmarks.floor import cli
 
-    res = CliRunner().invoke(command, ["--hidden", "16", "--actors", "5", "--lanes", "10", "--threads", "1",
-                                       "--repeats", "1", "--warmup", "0", "--sampler", "adm-5", "--floor"])
+    res = CliRunner().invoke(cli, ["inference", "--hidden", "16", "--actors", "5", "--lanes", "10", "--threads", "1",
+                                   "--repeats", "1", "--warmup", "0", "--sampler", "adm-5"])
     assert res.exit_code == 0, res.output
     lines = res.output.splitlines()
+    assert lines[0].startswith("machine: ") and any(line.lstrip().startswith("adm-5") for line in lines)
     start = next(i for i, line in enumerate(lines) if line.startswith("matrix products and random draws of one ADM forecast"))
     assert lines[start + 1].split()[:2] == ["part", "measured"]
     assert [line.split()[0] for line in lines[start + 2:start + 6]] == ["encoder", "estimator", "denoiser", "heads"]
     assert lines[start + 6].strip().startswith("ADM-5 floor: ")
     assert not any("DDPM-1000 / ADM-5" in line for line in lines)  # no DDPM-1000 timed, no ratio
+
+
+@pytest.fixture(scope="module")
+def train_shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Six train scenes in a shard directory with its manifest."""
+    from admbench.shards.write import write_shard_set
+    from tests.helpers.train import make_scenes
+
+    shards = tmp_path_factory.mktemp("shards")
+    write_shard_set(shards, {"train": make_scenes(6, seed=2)}, radius=50.0)
+    return shards
+
+
+def test_train_floor_adds_the_step_replay_and_its_ceiling(tmp_path: Path, train_shards: Path) -> None:
+    """One step's matrix products and draws replayed alone and the scenes/s ceiling they set, beside
+    the row ``admbench bench train`` prints."""
+    import json
+
+    from click.testing import CliRunner
+
+    from benchmarks.floor import cli
+
+    res = CliRunner().invoke(cli, ["train", "--shards", str(train_shards), "--hidden", "8", "--steps", "1",
+                                   "--warmup", "0", "--batch-size", "3", "--out", str(tmp_path / "b.json")])
+    assert res.exit_code == 0, res.output + repr(res.exception)
+    assert "| adm | 8 |" in res.output and "machine: cpu" in res.output
+    (row,) = json.loads((tmp_path / "b.json").read_text())["results"]
+    fl = row["floor"]
+    assert fl["products"] > 0 and fl["gmac"] > 0 and fl["replay_ms"] > 0 and fl["step_scenes"] == 3
+    assert fl["draws"] > 0 and fl["draw_ms"] > 0  # dropout's masks in training mode
+    assert fl["scenes_per_s_ceiling"] == pytest.approx(fl["step_scenes"] / (fl["floor_ms"] / 1e3))
+    assert f"ceiling {fl['scenes_per_s_ceiling']:.2f} scenes/s" in res.output
+
+
+def test_bad_options_are_one_line_and_exit_2(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+
+    from benchmarks.floor import cli
+
+    res = CliRunner().invoke(cli, ["train", "--shards", str(tmp_path), "--hidden", "8,x"])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines() == ["cli: error: --hidden must be comma-separated integers, "
+                                               "got '8,x'"]

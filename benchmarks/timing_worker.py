@@ -1,6 +1,6 @@
-"""The timed operations of ``bench inference``/``bench train``, in process or as a worker process.
+"""The timed operations of the side-by-side timing (:mod:`benchmarks.baseline`), as a worker process.
 
-Run as a script (:class:`admbench.bench.baseline.CodeWorker` does, with ``PYTHONPATH`` at any
+Run as a script (:class:`benchmarks.baseline.CodeWorker` does, with ``PYTHONPATH`` at any
 checkout) it reads one JSON request per line on stdin and answers one JSON line on stdout. It
 imports only what every checkout since the first benchmarks has (``build_model``, ``collate``,
 ``random_scene``, ``predict``/``encode``/``estimator``/``run``/``heads``, ``losses``,
@@ -73,43 +73,23 @@ def time_inference(a: dict[str, Any]) -> dict[str, list[float]]:
     return out
 
 
-def adm_parts(model: Any, batch: Any, k: int, generator: torch.Generator | None) -> list[tuple[str, Callable[[], Any]]]:
-    """One ADM forecast of the batch's AGENTs as its parts, (name, call) in the order they run:
-    encoder with the aggregator, estimator, the gamma denoising steps, heads. Each call leaves what
-    the next one reads, so they are run in this order (under ``torch.inference_mode``)."""
-    held: dict[str, Any] = {}
-    smp = model.sampler("adm")
+def _split_module() -> Any:
+    """admbench/bench/split.py of the checkout holding this worker, loaded by path: it imports nothing
+    of admbench, so both sides' forecasts are split by the same code, whichever admbench is imported."""
+    import importlib.util
+    from pathlib import Path
 
-    def encoder() -> None:
-        held["local"], held["glob"], held["phi"] = model.encode(batch, batch.agent_index)
-
-    def estimator() -> None:
-        held["start"] = model.estimator(held["phi"]).prior
-
-    def denoiser() -> None:
-        model.run(smp, held["phi"], k, start=held["start"], generator=generator)
-
-    def heads() -> None:
-        model.heads.logits(model.heads.features(held["local"], held["glob"])).softmax(-1)
-
-    return [("encoder", encoder), ("estimator", estimator), ("denoiser steps", denoiser), ("heads", heads)]
-
-
-def component_split(model: Any, batch: Any, k: int, generator: torch.Generator | None,
-                    warmup: int = 2) -> dict[str, float]:
-    """Wall ms of each part of one ADM forecast (:func:`adm_parts`), after ``warmup`` untimed ones."""
-    out: dict[str, float] = {}
-    parts = adm_parts(model, batch, k, generator)
-    with torch.inference_mode():
-        for _ in range(warmup + 1):
-            for name, call in parts:
-                _, out[name], _ = timed(call)
-    return out
+    path = Path(__file__).resolve().parents[1] / "admbench" / "bench" / "split.py"
+    spec = importlib.util.spec_from_file_location("_admbench_split", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def split_inference(a: dict[str, Any]) -> dict[str, float]:
-    """:func:`component_split` of the set-up model."""
-    return component_split(state["model"], state["batch"], state["k"], state["gen"], a["warmup"])
+    """``component_split`` (admbench/bench/split.py) of the set-up model."""
+    return _split_module().component_split(state["model"], state["batch"], state["k"], state["gen"], a["warmup"])
 
 
 def setup_train(a: dict[str, Any]) -> dict[str, Any]:

@@ -15,6 +15,7 @@ operand at the same speed to within a few per cent, which the replay does not mo
 
 ``gemm_rate`` measures the machine's best matrix-product throughput (one large square product) at
 the current thread count, to say how far these small products are from the hardware's own limit.
+:mod:`benchmarks.floor` applies this to a forecast and a training step.
 """
 
 from __future__ import annotations
