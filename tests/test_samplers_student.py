@@ -52,6 +52,31 @@ def test_derive_student_copies_the_teacher_and_its_denoiser(tmp_path: Path) -> N
         derive_student(bad, tmp_path / "x.pt")
 
 
+def test_derive_stage1_carries_every_weight_but_the_estimator(tmp_path: Path) -> None:
+    """ADM-MLP's stage 1 from ADM's (the one derivation the student's uses too): the encoder, denoiser
+    and heads carried exactly, a fresh MLP estimator seeded by the source's training seed, and a
+    source whose other weights do not fit refused with one line."""
+    from admbench.models.checkpoint import derive_stage1
+
+    src = _teacher(tmp_path)
+    first = derive_stage1(src, "adm-mlp", {"estimator": "mlp"}, tmp_path / "mlp" / "stage1.pt")
+    data = load_checkpoint(first, expect_model="adm-mlp", expect_stage=1)
+    assert data["model_config"]["estimator"] == "mlp" and data["derived_from"] == str(src)
+    assert (data["step"], data["epoch"], data["train_config"]) == (7, 1, {"seed": 3})
+    teacher = load_checkpoint(src)["model_state"]
+    state = data["model_state"]
+    for k, v in state.items():
+        if not k.startswith("estimator."):
+            assert torch.equal(v, teacher[k]), k
+    assert any(k.startswith("estimator.") for k in state)
+    again = load_checkpoint(derive_stage1(src, "adm-mlp", {"estimator": "mlp"}, tmp_path / "again.pt"))
+    assert all(torch.equal(v, again["model_state"][k]) for k, v in state.items())  # the seed fixes the estimator
+    with pytest.raises(AdmbenchError, match="cannot derive a adm-mlp stage-1 checkpoint: weights differ at"):
+        derive_stage1(src, "adm-mlp", {"estimator": "mlp", "hidden": 32, "estimator_enc_width": 32},
+                      tmp_path / "x.pt")
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_imle_loss_is_the_nearest_candidate_per_teacher_sample_and_trains_only_the_student() -> None:
     torch.manual_seed(0)
     model = build_model("adm-student", {**SMALL, "estimator": "none", "distill_teacher_steps": 2,

@@ -22,6 +22,7 @@ scene's focal AGENT (the actor the benchmark scores); it needs no ground truth.
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -133,13 +134,7 @@ def derive_student(teacher: str | Path, dst: str | Path, overrides: dict[str, An
     student initialised as a copy of its denoiser (the estimator, if any, is dropped)."""
     import dataclasses
 
-    from admbench.models.checkpoint import (
-        build_model_from_dict,
-        load_checkpoint,
-        load_state,
-        model_config_dict,
-        save_checkpoint,
-    )
+    from admbench.models.checkpoint import derive_stage1, load_checkpoint, without_estimator
 
     data = load_checkpoint(teacher, expect_stage=1)
     if data["model_name"] not in DIFFUSION_MODELS:
@@ -147,14 +142,11 @@ def derive_student(teacher: str | Path, dst: str | Path, overrides: dict[str, An
                             f"not {data['model_name']!r}", teacher)
     known = {f.name for f in dataclasses.fields(StudentConfig)}
     cfg = {k: v for k, v in data["model_config"].items() if k in known}
-    cfg.update({"estimator": "none", "sampler": "student", "sampler_steps": None, **(overrides or {})})
-    model = build_model_from_dict("adm-student", cfg, where=teacher)
-    state = {k: v for k, v in data["model_state"].items() if not k.startswith("estimator.")}
-    state.update({"student." + k[len("denoiser."):]: v for k, v in state.items() if k.startswith("denoiser.")})
-    load_state(model, state, teacher)
-    return save_checkpoint(dst, {
-        "model_name": "adm-student", "model_config": model_config_dict(model),
-        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "stage": 1, "step": int(data.get("step", 0)), "epoch": int(data.get("epoch", 0)),
-        "train_config": data.get("train_config", {}), "derived_from": str(teacher),
-    })
+
+    def carry(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        kept = without_estimator(state)
+        return {**kept, **{"student." + k[len("denoiser."):]: v for k, v in kept.items() if k.startswith("denoiser.")}}
+
+    return derive_stage1(teacher, "adm-student", {"estimator": "none", "sampler": "student", "sampler_steps": None,
+                                                  **(overrides or {})},
+                         dst, data={**data, "model_config": cfg}, carry=carry, fresh=())

@@ -6,7 +6,6 @@ into a wall-clock budget; ``report`` the ``report.md`` writer.
 """
 
 from admbench.pipeline.profiles import DEMO, PROFILES, QUICK, REAL, Profile
-from admbench.pipeline.runner import PipelineResult, StepRecord, derive_stage1, run_pipeline
+from admbench.pipeline.runner import PipelineResult, StepRecord, run_pipeline
 
-__all__ = ["DEMO", "PROFILES", "QUICK", "REAL", "PipelineResult", "Profile", "StepRecord", "derive_stage1",
-           "run_pipeline"]
+__all__ = ["DEMO", "PROFILES", "QUICK", "REAL", "PipelineResult", "Profile", "StepRecord", "run_pipeline"]

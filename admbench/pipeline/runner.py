@@ -107,41 +107,6 @@ class _Steps:
         return rec
 
 
-def derive_stage1(src: Path, name: str, overrides: dict[str, Any], dst: Path) -> Path:
-    """A stage-1 checkpoint of zoo model ``name`` holding the trained weights of ``src``.
-
-    Stage 1 trains the encoder, denoiser and heads but never the estimator, so ADM-MLP's stage 1 *is*
-    ADM's stage 1 with an (untrained) MLP estimator in place of ADM's: Table III then compares the two
-    estimators on the same frozen denoiser, as the paper does. Every non-estimator weight must carry
-    over with its shape; the estimator keeps its fresh seeded initialisation."""
-    import torch
-
-    from admbench.models.checkpoint import (
-        build_model_from_dict,
-        load_checkpoint,
-        model_config_dict,
-        save_checkpoint,
-    )
-
-    data = load_checkpoint(src, expect_stage=1)
-    torch.manual_seed(int(data.get("train_config", {}).get("seed", 0) or 0))
-    model = build_model_from_dict(name, {**data["model_config"], **overrides}, where=src)
-    state = model.state_dict()
-    shared = {k: v for k, v in data["model_state"].items() if not k.startswith("estimator.")}
-    bad = [k for k in state if not k.startswith("estimator.") and
-           (k not in shared or tuple(shared[k].shape) != tuple(state[k].shape))]
-    if bad:
-        raise AdmbenchError(f"cannot derive a {name} stage-1 checkpoint: weights differ at {', '.join(bad[:5])}", src)
-    state.update(shared)
-    model.load_state_dict(state, strict=True)
-    return save_checkpoint(dst, {
-        "model_name": name, "model_config": model_config_dict(model),
-        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "stage": 1, "step": int(data.get("step", 0)), "epoch": int(data.get("epoch", 0)),
-        "train_config": data.get("train_config", {}), "derived_from": str(src),
-    })
-
-
 def shrunk_profile(prof: Profile, max_scenes: int) -> Profile:
     """``prof`` for a smoke run (``--max-scenes``): the tables' scenes, renders and training batches cut to
     ``max_scenes`` scenes; the subsets the full run takes of the tables' scenes (the DDPM subset, the
@@ -374,6 +339,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         shards, adm2.parent, stage=2, init_from=adm1, config=tcfg("adm-stage2"), resume=True)))
 
     def mlp() -> dict[str, Any]:
+        from admbench.models.checkpoint import derive_stage1
+
         derive_stage1(adm1, "adm-mlp", {"estimator": "mlp"}, mlp1)
         return trained(train(shards, mlp2.parent, stage=2, init_from=mlp1, config=tcfg("adm-mlp-stage2"),
                              resume=True))
