@@ -343,3 +343,27 @@ def test_check_model_refuses_another_radius_or_horizon(shard_dir: Path, tmp_path
                          "model_state": model.state_dict(), "stage": 1})
     line = _one_line_error(_main(capsys, "eval", "--checkpoint", str(ck), "--shards", str(shard_dir), "--device", "cpu"))
     assert f"{ck}: model 'hivt' was configured with radius 30.0 (shards: 50.0)" in line
+
+
+def test_eval_and_submit_read_the_manifest_once_and_leave_the_options_as_given(
+        shard_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One open of the shard folder serves the model's lengths, the fit check and the scenes; the
+    caller's options are copied, not changed (the device resolved, the focal track chosen)."""
+    from admbench.evaluation.evaluate import EvalOptions, evaluate_checkpoint
+    from admbench.shards import shardset
+    from admbench.submission.predict import checkpoint_predictions
+
+    reads: list[Path] = []
+    real = shardset._read_manifest
+    monkeypatch.setattr(shardset, "_read_manifest", lambda root: reads.append(root) or real(root))
+    opts = EvalOptions(device="auto", agents="all")
+    result = evaluate_checkpoint("cv", shard_dir, "val", opts)
+    assert reads == [shard_dir] and result.summary["num_scenes"] == 4
+    assert (opts.device, opts.agents) == ("auto", "all")
+    from admbench.core.device import resolve_device
+
+    assert result.summary["options"]["device"] == resolve_device("auto")
+    reads.clear()
+    pred = checkpoint_predictions("cv", shard_dir, "test", opts)
+    assert reads == [shard_dir] and int(pred.is_focal.sum()) == pred.num_actors == 3
+    assert (opts.device, opts.agents) == ("auto", "all")

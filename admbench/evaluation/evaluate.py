@@ -86,7 +86,7 @@ def evaluate_checkpoint(
 
     opts = opts or PredictOptions()
     opts.check()  # a bad option is reported before any file is opened
-    opts.device = resolve_device(opts.device)
+    opts = replace(opts, device=resolve_device(opts.device))  # the caller's options stay as given
     shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
     city_map = load_maps(maps, shardset.options.dataset)

@@ -3,6 +3,7 @@ leaderboard h5 from Argoverse 1 shards, the challenge Parquet from Argoverse 2 s
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +32,8 @@ def checkpoint_predictions(
     from admbench.shards.shardset import ShardSet
 
     opts = opts or PredictOptions()
-    opts.agents = "focal"
-    opts.device = resolve_device(opts.device)
+    # a copy (the caller's options stay as given): the focal track, on the resolved device
+    opts = replace(opts, agents="focal", device=resolve_device(opts.device))
     opts.check()  # a bad option is reported before any input is read
     shardset = ShardSet.open(shards)
     if out is not None:
