@@ -208,6 +208,7 @@ CONCEPTS = {
     "table names": (r"TABLE_NAMES\s*=|^\s*TABLES\s*[:=]|[\"'](accuracy|ablation)[\"'],\s*[\"']inference-time[\"']|"
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
     "benchmark registry": (r"^\s*BENCHMARKS\s*[:=]", ("bench/__init__.py",)),
+    "default seed": (r"(=|\(|,)\s*2022\b|[\"']2022[\"']", ("core/seeds.py",)),
 }
 
 
@@ -222,13 +223,17 @@ def test_the_one_definitions_exist() -> None:
     """Each concept's home really defines it (so the checks above cannot pass on an empty search)."""
     from admbench.core.atomic import write_atomic
     from admbench.core.device import resolve_device
+    from admbench.core.seeds import DEFAULT_SEED
+    from admbench.inference.options import PredictOptions
     from admbench.metrics.argoverse1 import MISS_THRESHOLD
     from admbench.scene.contract import NUM_FUTURE, NUM_HISTORY, RADIUS
     from admbench.scene.splits import SPLIT_ALIASES
+    from admbench.training.config import TrainConfig
 
     assert callable(write_atomic) and callable(resolve_device)
     assert (MISS_THRESHOLD, RADIUS, NUM_HISTORY, NUM_FUTURE) == (2.0, 50.0, 20, 30)
     assert SPLIT_ALIASES["test_obs"] == "test" and SPLIT_ALIASES["forecasting_sample"] == "sample"
+    assert DEFAULT_SEED == PredictOptions().seed == TrainConfig().seed == 2022
     for concept, (pattern, allowed) in CONCEPTS.items():
         if concept in ("fsync", "model.predict outside inference"):
             continue

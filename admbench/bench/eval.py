@@ -26,6 +26,8 @@ from typing import Any
 import click
 import numpy as np
 
+from admbench.core.seeds import DEFAULT_SEED
+
 MODELS = {"adm-5": ("adm", "adm"), "hivt": ("hivt", None), "cv": ("cv", None)}  # spec -> (zoo name, sampler)
 AV1_VAL_SCENES = 39_472
 
@@ -45,7 +47,7 @@ def _timed_eval(model: Any, scenes: list, batch_size: int, sampler: str | None, 
 
 def run_eval_bench(shards: Path | None = None, split: str = "val", scenes: int = 64, hidden: int = 128,
                    models: tuple[str, ...] = ("adm-5", "hivt"), batch_size: int = 32, rounds: int = 2,
-                   device: str = "cpu", threads: int | None = None, seed: int = 2022,
+                   device: str = "cpu", threads: int | None = None, seed: int = DEFAULT_SEED,
                    val_scenes: int = AV1_VAL_SCENES, city_scenes: int | None = None,
                    workers: int = 1) -> dict[str, Any]:
     """Every measurement of the module docstring; one JSON-able dict. Without ``shards`` a synthetic

@@ -31,6 +31,8 @@ from typing import Any
 import click
 import numpy as np
 
+from admbench.core.seeds import DEFAULT_SEED
+
 # The paper's Table II (ms, one agent, K = 6, their GPU; adm-paper.md s.7) and the released HiVT-128 log.
 PAPER_MS: dict[str, float] = {"adm-5": 136.7, "ddim-5": 136.0, "ddim-20": 322.8, "ddim-50": 671.8,
                               "ddpm-1000": 11578.9, "hivt": 51.3}
@@ -154,7 +156,7 @@ def evaluation(shards: Path, device: str, hidden: int, scenes: int, batch_size: 
             ("adm-5 scene by scene", "adm", 1, single))
     for label, name, bs, n in runs:
         model = build_model(name, {"hidden": hidden})
-        opts = PredictOptions(device=device, batch_size=bs, max_scenes=n, seed=2022)
+        opts = PredictOptions(device=device, batch_size=bs, max_scenes=n, seed=DEFAULT_SEED)
         part: dict[str, Any] = {}
         t0, c0 = time.perf_counter(), time.process_time()
         with peak_memory(device, part):  # the scenes stream from the shards (never all in memory)

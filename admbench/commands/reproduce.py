@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from admbench.core.seeds import DEFAULT_SEED
+
 
 @click.command()
 @click.option("--root", required=True, type=click.Path(path_type=Path, exists=True),
@@ -23,7 +25,7 @@ import click
 @click.option("--budget-minutes", type=float,
               help="Fit the epochs to this wall-clock target on this machine (default: the pinned epochs of "
                    "the real-mini profile, the same on every machine; about an hour on a 2-core CPU).")
-@click.option("--seed", type=int, help="Training and evaluation seed (default 2022, the committed run's).")
+@click.option("--seed", type=int, help=f"Training and evaluation seed (default {DEFAULT_SEED}, the committed run's).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")
 @click.option("--workers", default=2, show_default=True, type=int, help="Conversion worker processes.")

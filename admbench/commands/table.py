@@ -11,6 +11,7 @@ import click
 from admbench.commands.invocation import command_line
 from admbench.commands.options import click_options
 from admbench.commands.suggest import SuggestingGroup
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.inference.options import PredictOptions
 
 
@@ -115,7 +116,7 @@ def _ints(text: str) -> tuple[int, ...]:
 @click.option("--hivt", help="HiVT checkpoint: the Gaussian prior's moments (and a one-pass row).")
 @click.option("--student", help="adm-student checkpoint distilled from --stage1 (one-step row).")
 @click.option("--nfes", default="1,2,5,10", show_default=True, help="Comma-separated denoiser-call counts.")
-@click.option("--seeds", default="2022", show_default=True, help="Comma-separated sampling seeds (seed spread).")
+@click.option("--seeds", default=str(DEFAULT_SEED), show_default=True, help="Comma-separated sampling seeds (seed spread).")
 @click.option("--noise-scale", type=float, help="Injected-noise scale of every stochastic step (default: the model's).")
 @click.option("--no-ddpm", is_flag=True, help="Leave out the DDPM-1000 reference (1000 calls per scene).")
 @click.option("--timing-scenes", default=20, show_default=True, type=int, help="Scenes timed one by one.")

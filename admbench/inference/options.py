@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 from admbench.core.options import option
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import OptionError
 
 # the diffusion models' samplers: models.samplers.SAMPLER_NAMES and the one-step student's (models.student);
@@ -49,7 +50,7 @@ class PredictOptions(SamplerOptions):
                          choices=AGENT_MODES)
     noise_std: float = option(0.0, "Gaussian noise (m) on observed city positions; needs --maps.")
     batch_size: int = option(32, "Scenes per batch.")
-    seed: int = option(2022, "Seed of the sampler's generator (and of the noise).")
+    seed: int = option(DEFAULT_SEED, "Seed of the sampler's generator (and of the noise).")
     device: str = option("auto", "auto, cpu or cuda[:N].")
     max_scenes: int | None = option(None, "Only the first N scenes of the split.")
 

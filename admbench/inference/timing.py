@@ -19,6 +19,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import torch
 
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.data.batch import collate
 from admbench.inference.forecast import sample, sync
 from admbench.inference.options import SamplerOptions
@@ -42,7 +43,7 @@ def time_calls(fn: Callable[[int], object], count: int, device: torch.device, wa
 
 
 def time_predict(model: ForecastModel, scenes: Sequence[Scene], device: str, sampling: SamplerOptions | None = None,
-                 warmup: int = 3, seed: int = 2022) -> np.ndarray:
+                 warmup: int = 3, seed: int = DEFAULT_SEED) -> np.ndarray:
     """Milliseconds of forecasting each scene's AGENT, one scene per call (batch 1, already on the
     device, encoder included), after ``warmup`` untimed calls over the first scenes."""
     return time_predict_interleaved([(model, sampling or SamplerOptions(), len(scenes))], scenes, device,
@@ -50,7 +51,7 @@ def time_predict(model: ForecastModel, scenes: Sequence[Scene], device: str, sam
 
 
 def time_predict_interleaved(runs: Sequence[tuple[ForecastModel, SamplerOptions, int]], scenes: Sequence[Scene],
-                             device: str, warmup: int = 3, seed: int = 2022) -> list[np.ndarray]:
+                             device: str, warmup: int = 3, seed: int = DEFAULT_SEED) -> list[np.ndarray]:
     """Milliseconds per scene of each run ``(model, sampling, n)`` on its first ``n`` of ``scenes``
     (batch 1, AGENT, encoder included, as :func:`time_predict`), the runs' calls interleaved: every
     run makes ``warmup`` untimed calls (over its first scenes, wrapping), then scene ``i`` is timed

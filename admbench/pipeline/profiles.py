@@ -45,6 +45,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.scene.contract import RADIUS
 
 # A small encoder/denoiser shared by the diffusion models and HiVT (CPU budgets of minutes).
@@ -74,7 +75,7 @@ class Profile:
     hivt_config: dict[str, Any]
     batch_size: int = 16
     lr: float = 5e-3  # 10x the paper's 5e-4, for schedules of a few hundred steps (see the module docstring)
-    seed: int = 2022
+    seed: int = DEFAULT_SEED
     stage1_lr: float | None = None  # ADM stage 1 only (None: ``lr``)
     eval_scenes: int | None = 64  # val scenes every table evaluates (fewer if the split is smaller; None: all)
     eval_share: float = 0.30  # at most this share of the time left after calibration goes to the tables
@@ -89,7 +90,7 @@ class Profile:
     # sampling seeds (the seed spread), and the one-step student's distillation (epochs, optional step cap)
     fast_scenes: int = 24
     fast_nfes: tuple[int, ...] = (1, 2, 5, 10)
-    fast_seeds: tuple[int, ...] = (2022, 2023)
+    fast_seeds: tuple[int, ...] = (DEFAULT_SEED, DEFAULT_SEED + 1)
     distill_epochs: int = 1
     distill_max_steps: int | None = None
     render_mcap: bool = True  # also write one scene as MCAP (Foxglove) beside the PNGs
@@ -114,7 +115,7 @@ QUICK = Profile(
     name="demo-quick", budget_minutes=1.5, synth_scenes=360,
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
-    render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(2022,), distill_max_steps=3,
+    render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(DEFAULT_SEED,), distill_max_steps=3,
     smoke=True,
 )
 # demo: pinned steps (see the module docstring); budget_minutes applies to --budget-minutes runs only
@@ -142,7 +143,7 @@ DEMO_AV2 = Profile(
     name="demo-av2", budget_minutes=9.0, synth_scenes=300, dataset="argoverse2",
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=32, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
-    render_scenes=2, fast_scenes=6, fast_nfes=(1, 5, 10), fast_seeds=(2022,), distill_max_steps=8,
+    render_scenes=2, fast_scenes=6, fast_nfes=(1, 5, 10), fast_seeds=(DEFAULT_SEED,), distill_max_steps=8,
     pinned_epochs=dict(PINNED_DEMO_AV2_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_AV2_STEP_CAPS), pinned_threads=1,
 )
 QUICK_AV2 = dataclasses.replace(
@@ -157,7 +158,7 @@ REAL = Profile(
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=200, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
-    fast_scenes=200, fast_seeds=(2022, 2023, 2024), distill_epochs=3,
+    fast_scenes=200, fast_seeds=(DEFAULT_SEED, DEFAULT_SEED + 1, DEFAULT_SEED + 2), distill_epochs=3,
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL, QUICK_AV2, DEMO_AV2)}
 

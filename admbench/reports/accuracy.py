@@ -9,6 +9,7 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
@@ -28,7 +29,7 @@ def accuracy_table(
     k: int = 6,
     device: str = "auto",
     batch_size: int = 32,
-    seed: int = 2022,
+    seed: int = DEFAULT_SEED,
 ) -> Table:
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)

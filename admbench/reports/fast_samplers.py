@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.inference.options import PredictOptions, SamplerOptions
 from admbench.inference.timing import time_predict_interleaved
 from admbench.models.base import ForecastModel
@@ -94,7 +95,7 @@ def fast_samplers_table(
     k: int = 6,
     device: str = "auto",
     batch_size: int = 32,
-    seed: int = 2022,
+    seed: int = DEFAULT_SEED,
     noise_scale: float | None = None,
     anchors_k: int = 6,
     with_ddpm: bool = True,

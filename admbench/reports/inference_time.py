@@ -17,6 +17,7 @@ import numpy as np
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.inference.options import SamplerOptions
 from admbench.inference.timing import time_predict_interleaved
 from admbench.reports import paper
@@ -41,7 +42,7 @@ def inference_time_table(
     k: int = 6,
     device: str = "auto",
     batch_size: int = 32,
-    seed: int = 2022,
+    seed: int = DEFAULT_SEED,
 ) -> Table:
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)

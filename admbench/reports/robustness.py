@@ -9,6 +9,7 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import load_maps
 from admbench.maps.load import load_city_maps
@@ -32,7 +33,7 @@ def robustness_table(
     k: int = 6,
     device: str = "auto",
     batch_size: int = 32,
-    seed: int = 2022,
+    seed: int = DEFAULT_SEED,
 ) -> Table:
     if maps is None:
         raise AdmbenchError("the robustness table needs --maps: noisy scenes are framed again with the map")

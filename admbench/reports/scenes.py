@@ -7,6 +7,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import evaluate
 from admbench.inference.load import load_model_or_baseline
@@ -86,7 +87,7 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
 
 
 def run_metrics(model: ForecastModel, scenes: Sequence[Scene], *, k: int = 6, sampler: str | None = None,
-                steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = 2022,
+                steps: int | None = None, device: str = "cpu", batch_size: int = 32, seed: int = DEFAULT_SEED,
                 noise_std: float = 0.0, city_map: Any = None) -> dict[str, float]:
     """Official metrics at K (top-K by probability) for the focal AGENTs of ``scenes``."""
     opts = PredictOptions(k=k, sampler=sampler, steps=steps, device=device, batch_size=batch_size, seed=seed,

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from admbench.core.options import option
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import AdmbenchError
 
 # Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
@@ -30,7 +31,7 @@ class TrainConfig:
     batch_size: int = option(32, "Scenes per batch and rank")
     lr: float = option(5e-4, "Peak AdamW learning rate, cosine to 0")
     weight_decay: float = option(1e-4, "AdamW weight decay on layer weights")
-    seed: int = option(2022, "Seed for init, shuffling and noise")
+    seed: int = option(DEFAULT_SEED, "Seed for init, shuffling and noise")
     device: str = option("auto", "auto, cpu or cuda[:N]")
     max_steps: int | None = option(None, "Stop (with a checkpoint) after this many optimiser steps in total")
     checkpoint_every: int = option(1000, "Steps between mid-epoch checkpoints (0: epoch ends only)")
