@@ -166,19 +166,21 @@ def test_submit_writes_a_challenge_parquet_that_validates(shards: Path, adm_run:
 
 
 def test_tables_and_render_run_on_av2_shards(shards: Path, adm_run: Path, tmp_path: Path) -> None:
+    from admbench.inference.options import PredictOptions
     from admbench.reports import make_table
 
+    cpu = PredictOptions(device="cpu")
     table, _ = make_table("accuracy", out=tmp_path / "t", checkpoints=[("ADM", str(adm_run / "stage2.pt"))],
-                          shards=shards, device="cpu")
+                          shards=shards, opts=cpu)
     assert [r["method"] for r in table.rows] == ["ADM", "constant velocity"]
     assert all(np.isfinite(r["minFDE"]) and r["minADE"] <= r["minADE@FDE"] for r in table.rows)
     assert "p-minFDE" not in table.columns and table.paper_rows == []
     assert any("Official Argoverse 2 definitions" in n for n in table.notes)
     table, _ = make_table("ablation", out=tmp_path / "t", stage1=str(adm_run / "stage1.pt"), mlp=None,
-                          adm=str(adm_run / "stage2.pt"), shards=shards, ks=(6,), ddim_steps=2, device="cpu")
+                          adm=str(adm_run / "stage2.pt"), shards=shards, ks=(6,), ddim_steps=2, opts=cpu)
     assert [r["estimator"] for r in table.rows] == ["none (DDIM from i.i.d. noise)", "ADM"]
     table, _ = make_table("robustness", out=tmp_path / "t", checkpoints=[("CV", "cv")], shards=shards,
-                          maps=shards.parent / "root", stds=(0.0, 0.5), device="cpu")
+                          maps=shards.parent / "root", stds=(0.0, 0.5), opts=cpu)
     clean, noisy = table.rows
     assert clean["minFDE"] != noisy["minFDE"] and "50 observed city positions" in table.notes[0]
     scenario = ShardSet.open(shards).load_scenes("val")[0].scenario_id  # AV2: --scene takes the UUID too

@@ -157,13 +157,15 @@ def test_ablation_table(run) -> None:
 
 
 def test_robustness_table(run, monkeypatch: pytest.MonkeyPatch) -> None:
+    from admbench.inference.options import PredictOptions
     from admbench.reports import make_table, robustness
     from tests.helpers.maps import NoLanes
 
     monkeypatch.setattr(robustness, "load_city_maps", lambda maps: NoLanes())
     out = run["root"] / "tables"
     table, paths = make_table("robustness", out=out, paper=True, checkpoints=[("ADM", run["stage2"]), ("CV", "cv")],
-                              shards=run["shards"], maps=run["root"], stds=(0.0, 0.5, 1.0), device="cpu")
+                              shards=run["shards"], maps=run["root"], stds=(0.0, 0.5, 1.0),
+                              opts=PredictOptions(device="cpu"))
     assert [(r["method"], r["noise_std"]) for r in table.rows] == [(m, s) for m in ("ADM", "CV") for s in (0, 0.5, 1)]
     cv = [r["minFDE"] for r in table.rows if r["method"] == "CV"]
     assert cv[2] > cv[0]  # noisy history hurts constant velocity

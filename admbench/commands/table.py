@@ -30,10 +30,12 @@ def _common(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def _run(name: str, out: Path, paper: bool, **kwargs: Any) -> None:
+    from admbench.commands.options import pop_options
     from admbench.reports import make_table
     from admbench.reports.common import markdown
 
-    table, paths = make_table(name, out=out, paper=paper, command=command_line(), **kwargs)
+    opts = pop_options(PredictOptions, kwargs)  # the common flags: scene cap, device, batch size, seed
+    table, paths = make_table(name, out=out, paper=paper, command=command_line(), opts=opts, **kwargs)
     click.echo(markdown(table, paper), nl=False)
     click.echo("wrote " + ", ".join(str(p) for p in paths.values()))
 

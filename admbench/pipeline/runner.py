@@ -360,10 +360,12 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     steps.run("train adm-student (distill)", [student.parent / "stage1.pt", student], distil)
 
     # 4. tables ----------------------------------------------------------------------------------
+    from admbench.inference.options import PredictOptions
     from admbench.reports import make_table
 
     cmd = command or "(library call: admbench.pipeline.run_pipeline)"
-    common = {"shards": shards, "split": "val", "max_scenes": n_eval, "device": device, "seed": prof.seed}
+    evaluation = PredictOptions(max_scenes=n_eval, device=device, seed=prof.seed)
+    common = {"shards": shards, "split": "val", "opts": evaluation}
     specs: dict[str, dict[str, Any]] = {
         "inference-time": {"stage1": adm1, "stage2": adm2, "hivt": hivt, "ddpm_max_scenes": prof.ddpm_scenes,
                            "ddim_steps": prof.ddim_steps, "timing_scenes": prof.timing_scenes,
@@ -374,7 +376,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
                        "stds": prof.robustness_stds},
         "fast-samplers": {"stage1": adm1, "stage2": adm2, "hivt": hivt, "student": student, "nfes": prof.fast_nfes,
                           "seeds": prof.fast_seeds, "timing_scenes": prof.timing_scenes, "warmup": prof.timing_warmup,
-                          "max_scenes": min(n_eval, prof.fast_scenes)},
+                          "opts": dataclasses.replace(evaluation, max_scenes=min(n_eval, prof.fast_scenes))},
     }
     for name, kwargs in specs.items():
         def table(name: str = name, kwargs: dict[str, Any] = kwargs) -> dict[str, Any]:

@@ -19,7 +19,9 @@ TABLES: dict[str, tuple[str, str]] = {
 
 def make_table(name: str, out: str | Path | None = None, paper: bool = False, command: str | None = None,
                **kwargs: Any):
-    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there.
+    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there. Every
+    builder takes ``opts`` (:class:`~admbench.inference.options.PredictOptions`): the k, device, batch
+    size, seed and scene cap of its evaluations.
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
     import importlib
@@ -41,6 +43,7 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
         from admbench.core.device import resolve_device
         from admbench.reports.common import write_table
 
+        opts = kwargs.get("opts")
         paths = write_table(table, out, with_paper=paper, command=command,
-                            device=resolve_device(kwargs.get("device", "auto")))
+                            device=resolve_device("auto" if opts is None else opts.device))
     return table, paths

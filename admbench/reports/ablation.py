@@ -9,7 +9,7 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
-from admbench.core.seeds import DEFAULT_SEED
+from admbench.inference.options import PredictOptions
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
@@ -25,12 +25,11 @@ def ablation_table(
     split: str = "val",
     ks: Sequence[int] = (6, 20, 40),
     ddim_steps: int = 30,
-    max_scenes: int | None = None,
-    device: str = "auto",
-    batch_size: int = 32,
-    seed: int = DEFAULT_SEED,
+    opts: PredictOptions | None = None,
 ) -> Table:
-    device = resolve_device(device)
+    opts = opts or PredictOptions()  # the evaluation's k, device, batch size, seed and scene cap
+    batch_size, seed, max_scenes = opts.batch_size, opts.seed, opts.max_scenes
+    device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     rows = []
     m1, _ = load(stage1, device, shards)
@@ -43,8 +42,8 @@ def ablation_table(
         if ck is None:
             continue
         model, _ = load(ck, device, shards)
-        met = run_metrics(model, scenes, k=6, sampler="adm", device=device, batch_size=batch_size, seed=seed)
-        rows.append({"estimator": label, "params": parameter_count(getattr(model, "estimator", None)), "K": 6,
+        met = run_metrics(model, scenes, k=opts.k, sampler="adm", device=device, batch_size=batch_size, seed=seed)
+        rows.append({"estimator": label, "params": parameter_count(getattr(model, "estimator", None)), "K": opts.k,
                      "sampler": "adm", "scenes": len(scenes), **_pick(met)})
     notes = [
         f"{split} split of `{shown_path(shards)}`: {len(scenes)} scenes, focal AGENT, official definitions.",

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
-from admbench.core.seeds import DEFAULT_SEED
+from admbench.inference.options import PredictOptions
 from admbench.reports import paper
 from admbench.reports.common import Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
@@ -25,13 +25,11 @@ def accuracy_table(
     shards: str | Path,
     split: str = "val",
     include_cv: bool = True,
-    max_scenes: int | None = None,
-    k: int = 6,
-    device: str = "auto",
-    batch_size: int = 32,
-    seed: int = DEFAULT_SEED,
+    opts: PredictOptions | None = None,
 ) -> Table:
-    device = resolve_device(device)
+    opts = opts or PredictOptions()  # the evaluation's k, device, batch size, seed and scene cap
+    k, batch_size, seed, max_scenes = opts.k, opts.batch_size, opts.seed, opts.max_scenes
+    device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     specs = list(checkpoints) + ([("constant velocity", "cv")] if include_cv else [])
     columns = COLUMNS if scenes[0].spec.name == ARGOVERSE1.name else AV2_COLUMNS

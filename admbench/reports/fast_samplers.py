@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
-from admbench.core.seeds import DEFAULT_SEED
 from admbench.inference.options import PredictOptions, SamplerOptions
 from admbench.inference.timing import time_predict_interleaved
 from admbench.models.base import ForecastModel
@@ -87,25 +86,23 @@ def fast_samplers_table(
     hivt: str | Path | None = None,
     student: str | Path | None = None,
     split: str = "val",
-    max_scenes: int | None = None,
     nfes: Sequence[int] = DEFAULT_NFES,
     seeds: Sequence[int] | None = None,
     timing_scenes: int = 20,
     warmup: int = 3,
-    k: int = 6,
-    device: str = "auto",
-    batch_size: int = 32,
-    seed: int = DEFAULT_SEED,
     noise_scale: float | None = None,
     anchors_k: int = 6,
     with_ddpm: bool = True,
+    opts: PredictOptions | None = None,
 ) -> Table:
-    """Build the table (see the module docstring). ``seeds``: the sampling seeds (default ``[seed]``);
+    """Build the table (see the module docstring). ``seeds``: the sampling seeds (default ``[opts.seed]``);
     ``noise_scale`` overrides every stochastic sampler's
     injected-noise scale; anchors are read from (or computed into) ``<stage1 folder>/anchors.pt``."""
     from admbench.models.priors import AnchoredPrior, GaussianMarginalPrior, PriorForecaster, anchors_for
 
-    device = resolve_device(device)
+    opts = opts or PredictOptions()  # the evaluation's k, device, batch size, seed and scene cap
+    k, batch_size, seed, max_scenes = opts.k, opts.batch_size, opts.seed, opts.max_scenes
+    device = resolve_device(opts.device)
     seeds = [int(s) for s in seeds] if seeds else [int(seed)]
     scenes = load_eval_scenes(shards, split, max_scenes)
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]

@@ -17,8 +17,7 @@ import numpy as np
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
-from admbench.core.seeds import DEFAULT_SEED
-from admbench.inference.options import SamplerOptions
+from admbench.inference.options import PredictOptions, SamplerOptions
 from admbench.inference.timing import time_predict_interleaved
 from admbench.reports import paper
 from admbench.reports.common import Table
@@ -33,18 +32,16 @@ def inference_time_table(
     shards: str | Path,
     split: str = "val",
     hivt: str | Path | None = None,
-    max_scenes: int | None = None,
     ddpm_max_scenes: int | None = None,
     ddim_steps: Sequence[int] = (50, 30, 20, 5),
     adm_steps: int | None = None,
     timing_scenes: int = 20,
     warmup: int = 3,
-    k: int = 6,
-    device: str = "auto",
-    batch_size: int = 32,
-    seed: int = DEFAULT_SEED,
+    opts: PredictOptions | None = None,
 ) -> Table:
-    device = resolve_device(device)
+    opts = opts or PredictOptions()  # the evaluation's k, device, batch size, seed and scene cap
+    k, batch_size, seed, max_scenes = opts.k, opts.batch_size, opts.seed, opts.max_scenes
+    device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     n_ddpm = len(scenes) if ddpm_max_scenes is None else min(ddpm_max_scenes, len(scenes))
     timed = scenes[: max(1, min(timing_scenes, len(scenes)))]

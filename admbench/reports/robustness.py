@@ -9,9 +9,9 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
-from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import load_maps
+from admbench.inference.options import PredictOptions
 from admbench.maps.load import load_city_maps
 from admbench.reports import paper
 from admbench.reports.common import Table
@@ -29,15 +29,13 @@ def robustness_table(
     maps: str | Path,
     split: str = "val",
     stds: Sequence[float] = DEFAULT_STDS,
-    max_scenes: int | None = None,
-    k: int = 6,
-    device: str = "auto",
-    batch_size: int = 32,
-    seed: int = DEFAULT_SEED,
+    opts: PredictOptions | None = None,
 ) -> Table:
     if maps is None:
         raise AdmbenchError("the robustness table needs --maps: noisy scenes are framed again with the map")
-    device = resolve_device(device)
+    opts = opts or PredictOptions()  # the evaluation's k, device, batch size, seed and scene cap
+    k, batch_size, seed, max_scenes = opts.k, opts.batch_size, opts.seed, opts.max_scenes
+    device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     dataset = ShardSet.open(shards).options.dataset
     city_map = load_city_maps(maps) if dataset == ARGOVERSE1.name else load_maps(maps, dataset)
