@@ -411,7 +411,7 @@ def test_non_ascii_and_unequal_length_track_ids() -> None:
     assert scene.track_ids == [AV, "o", "agent-é"] and scene.agent_index == 2
 
 
-def test_rows_at_19_follow_file_row_order() -> None:
+def test_rows_at_now_follow_file_row_order() -> None:
     """HiVT queries lanes per row of ``df[TIMESTAMP == timestamps[19]]`` in file order; the reader
     records that order, which differs from the actor order when rows of step 19 are shuffled."""
     rows = rows_0csv_like()
@@ -419,4 +419,4 @@ def test_rows_at_19_follow_file_row_order() -> None:
     rows[at19[0]], rows[at19[2]] = rows[at19[2]], rows[at19[0]]  # AGENT row first, AV row last
     raw = read(to_csv(rows))
     assert raw.track_ids == [AV, OTHER, AGENT]  # actor order: first appearance (step 0)
-    assert raw.rows_at_19.tolist() == [2, 1, 0]  # AGENT, OTHERS, AV as the file lists step 19
+    assert raw.rows_at_now.tolist() == [2, 1, 0]  # AGENT, OTHERS, AV as the file lists step 19

@@ -336,8 +336,8 @@ def test_real_scenes_match_reference_and_csv_reader(real_root):
                 np.testing.assert_array_equal(getattr(theirs, name)[:mine.num_observed],
                                               getattr(mine, name)[:mine.num_observed], err_msg=name)
             assert (theirs.av_index, theirs.agent_index) == (mine.av_index, mine.agent_index)
-            if theirs.rows_at_19 is not None:
-                np.testing.assert_array_equal(theirs.rows_at_19, mine.rows_at_19)
+            if theirs.rows_at_now is not None:
+                np.testing.assert_array_equal(theirs.rows_at_now, mine.rows_at_now)
             checked += 1
             if checked == 3:
                 break

@@ -42,7 +42,7 @@ def _scenes() -> list[Scene]:
     test.valid = np.ascontiguousarray(test.valid[:, :20])
     test.padding_mask[:, 20:] = True
     test.validate()
-    scenes[1].rows_at_19 = np.arange(scenes[1].num_actors, dtype=np.int64)[::-1].copy()
+    scenes[1].rows_at_now = np.arange(scenes[1].num_actors, dtype=np.int64)[::-1].copy()
     return scenes
 
 

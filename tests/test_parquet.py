@@ -30,7 +30,7 @@ from tests.helpers.scenes import assert_same_scene, framed_scenes
 @pytest.fixture(scope="module")
 def scenes() -> list[Scene]:
     out = framed_scenes(40, split_of=lambda i: "test" if i % 5 == 0 else "val")
-    out[1].rows_at_19 = None
+    out[1].rows_at_now = None
     # a scene with no lanes (hence no pairs)
     rng = np.random.default_rng(9)
     far = ToyMap([lane(3, (5000, 5000), (5001, 5000))])

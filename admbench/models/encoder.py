@@ -271,9 +271,9 @@ class HiVTEncoder(nn.Module):
         """Global embeddings for the rows of ``local`` (all actors, or ``need``), or with ``targets``
         (a subset of ``need``) [len(targets), D] for them alone: the last layer's output is read
         only there, so it attends and runs its MLP for those rows only."""
-        valid19 = ~batch.padding_mask[:, self.num_history - 1]
+        valid_now = ~batch.padding_mask[:, self.num_history - 1]
         src, dst = same_scene_pairs(batch.actor_ptr, batch.actor_scene)
-        keep = valid19[src] & valid19[dst]
+        keep = valid_now[src] & valid_now[dst]
         inv = self._positions(need, batch.num_actors, cos.device)
         if inv is not None:
             keep &= inv[dst] >= 0  # then src (same scene, valid at 19) is needed too

@@ -8,8 +8,8 @@ literature; the raw city-frame tracks are kept beside them so that a scene can b
 Shapes: N actors (those with a row in the observed window, in HiVT's order), T timestamps
 (spec.num_steps for train/val/sample, spec.num_history for test), L lane segments, E lane-actor
 pairs. H = spec.num_history, F = spec.num_future, S = H + F of the scene's dataset
-(:mod:`admbench.scene.spec`: 20 / 30 for Argoverse 1, 50 / 60 for Argoverse 2). Names ending in
-``_19`` are AV1's spelling of "at step ``spec.now``".
+(:mod:`admbench.scene.spec`: 20 / 30 for Argoverse 1, 50 / 60 for Argoverse 2). "Now" is
+``spec.now``, the last observed step (19 on Argoverse 1, 49 on Argoverse 2).
 """
 
 from __future__ import annotations
@@ -67,9 +67,9 @@ class Scene:
     traffic_controls: np.ndarray  # bool [L]
     lane_actor_index: np.ndarray  # int64 [2, E], rows (lane segment, actor)
     lane_actor_vectors: np.ndarray  # float32 [E, 2], lane start - actor position at step now
-    # actors with a CSV row at step 19, in file row order (see RawScene.rows_at_19); kept so that a
+    # actors with a row at step now, in file row order (see RawScene.rows_at_now); kept so that a
     # re-framed scene (raw_from_scene -> build_scene) orders lanes and pairs exactly as HiVT. Optional.
-    rows_at_19: np.ndarray | None = None  # int64 [K]
+    rows_at_now: np.ndarray | None = None  # int64 [K]
     # which dataset (a key of admbench.scene.spec.SPECS): fixes H, F and the object-type vocabulary
     dataset: str = ARGOVERSE1.name
     # AV2 only: track category per actor (0 fragment, 1 unscored, 2 scored, 3 focal; see
@@ -141,7 +141,8 @@ class Scene:
         if e and (self.lane_actor_index.min() < 0 or self.lane_actor_index[0].max() >= lanes
                   or self.lane_actor_index[1].max() >= n):
             raise AdmbenchError(f"{where}: lane_actor_index points outside [0, L) x [0, N)")
-        r19 = self.rows_at_19
-        if r19 is not None and (not isinstance(r19, np.ndarray) or r19.ndim != 1 or r19.dtype != np.int64
-                                or (r19.size and (r19.min() < 0 or r19.max() >= n))):
-            raise AdmbenchError(f"{where}: field rows_at_19 should be int64[K] with values in [0, {n})")
+        rows_now = self.rows_at_now
+        if rows_now is not None and (not isinstance(rows_now, np.ndarray) or rows_now.ndim != 1
+                                     or rows_now.dtype != np.int64
+                                     or (rows_now.size and (rows_now.min() < 0 or rows_now.max() >= n))):
+            raise AdmbenchError(f"{where}: field rows_at_now should be int64[K] with values in [0, {n})")

@@ -242,12 +242,12 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
     x, y = local_frames(positions, padding, hist)
 
     # lanes around the actors with a row at step now, queried in CSV row order (AV1)
-    if raw.rows_at_19 is not None:
-        rows19 = np.asarray(raw.rows_at_19, dtype=np.int64)
+    if raw.rows_at_now is not None:
+        rows_now = np.asarray(raw.rows_at_now, dtype=np.int64)
     else:
-        rows19 = np.flatnonzero(valid[:, now]).astype(np.int64)
+        rows_now = np.flatnonzero(valid[:, now]).astype(np.int64)
     cmap = _city_map_for(city_map, raw.city)
-    centre, half = _query_squares(city_xy[rows19, now].astype(_F32), radius)
+    centre, half = _query_squares(city_xy[rows_now, now].astype(_F32), radius)
     q_idx, l_row = cmap.lane_rows_in_boxes(centre, half)
     q_idx, l_row = np.asarray(q_idx, dtype=np.int64), np.asarray(l_row, dtype=np.int64)
     if l_row.size:
@@ -257,7 +257,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
         lane_positions = np.zeros((0, 2), dtype=_F32)
         lane_vectors = np.zeros((0, 2), dtype=_F32)
         inter, turn, traffic = np.zeros(0, bool), np.zeros(0, np.int8), np.zeros(0, bool)
-    la_index, la_vectors = lane_actor_pairs(lane_positions, positions[rows19, now], rows19, radius)
+    la_index, la_vectors = lane_actor_pairs(lane_positions, positions[rows_now, now], rows_now, radius)
 
     return Scene(
         seq_id=int(raw.seq_id),
@@ -286,7 +286,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
         traffic_controls=traffic,
         lane_actor_index=la_index,
         lane_actor_vectors=np.ascontiguousarray(la_vectors, dtype=_F32),
-        rows_at_19=rows19,
+        rows_at_now=rows_now,
         dataset=spec.name,
         categories=None if raw.categories is None else np.asarray(raw.categories[:n], dtype=np.int8),
         scenario_id=raw.scenario_id,
@@ -308,7 +308,7 @@ def raw_from_scene(scene: Scene) -> RawScene:
         av_index=scene.av_index,
         agent_index=scene.agent_index,
         num_observed=scene.num_actors,
-        rows_at_19=None if scene.rows_at_19 is None else scene.rows_at_19.copy(),
+        rows_at_now=None if scene.rows_at_now is None else scene.rows_at_now.copy(),
         dataset=scene.dataset,
         categories=None if scene.categories is None else scene.categories.copy(),
         scenario_id=scene.scenario_id,

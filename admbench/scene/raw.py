@@ -29,10 +29,11 @@ class RawScene:
     av_index: int
     agent_index: int
     num_observed: int  # tracks [0, num_observed) have a row among the first 20 timestamps
-    # track index of each CSV row at timestamp 19, in file row order (HiVT's ``df_19``: it queries
-    # lanes and pairs lanes with actors in this order, and rows within a timestamp are not sorted in
-    # real files). None = actors valid at step 19 in track order (exact only if the file agrees).
-    rows_at_19: np.ndarray | None = None  # int64 [K]
+    # track index of each row at the last observed step (spec.now: 19 on AV1, 49 on AV2), in file
+    # row order (HiVT's ``df_19``: it queries lanes and pairs lanes with actors in this order, and rows
+    # within a timestamp are not sorted in real files). None = actors valid at step now in track order
+    # (exact only if the file agrees).
+    rows_at_now: np.ndarray | None = None  # int64 [K]
     # the dataset whose spec (admbench.scene.spec) gives H and F; AV2 adds categories and the UUID
     dataset: str = "argoverse1"
     categories: np.ndarray | None = None  # int8 [N], AV2 TrackCategory values

@@ -261,7 +261,7 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
     implicit = [implicit_vectors(np.asarray(s.lane_positions, np.float32), np.asarray(s.lane_vectors, np.float32))
                 for s in scenes]
     rest = [s.lane_vectors[~m] for s, m in zip(scenes, implicit)]
-    rows19 = [s.rows_at_19 for s in scenes]
+    rows19 = [s.rows_at_now for s in scenes]
     k19 = np.array([0 if r is None else len(r) for r in rows19], dtype=np.int64)
     rows19_arr = _list(pa.array(_cat([r for r in rows19 if r is not None], np.int32)), k19)
     if any(r is None for r in rows19):
@@ -280,7 +280,7 @@ def scenes_to_table(scenes: Sequence[Scene]) -> pa.Table:
         "agent_index": pa.array([s.agent_index for s in scenes], pa.int32()),
         "valid": _list(pa.array(_cat([s.valid for s in scenes], bool)), nt),
         "city_positions": _list(pa.array(_cat([s.city_positions for s in scenes], np.float64, (2,)).ravel()), 2 * nt),
-        "rows_at_19": rows19_arr,
+        "rows_at_19": rows19_arr,  # Scene.rows_at_now under the format's (AV1) name
         "origin": _fixed(_cat([s.origin for s in scenes], np.float64, (2,)), 2),
         "theta": pa.array([float(s.theta) for s in scenes], pa.float64()),
         "positions": _list(pa.array(_cat([s.positions for s in scenes], np.float32, (steps, 2)).ravel()),
@@ -399,7 +399,7 @@ class SceneColumns:
     pair_actor: np.ndarray  # int32 [E], scene-local actor
     lane_actor_vectors: np.ndarray | None  # float32 [E, 2]; None if decoded with pair_vectors=False
     rows19_ptr: np.ndarray | None  # int64 [S+1]
-    rows_at_19: np.ndarray | None  # int64 [K]
+    rows_at_now: np.ndarray | None  # int64 [K]
     rows19_null: np.ndarray | None  # bool [S]
     track_ids: pa.Array | None  # ListArray<string> [S], decoded lazily (only Scene objects need it)
     categories: np.ndarray | None = None  # int8 [N], AV2 only
@@ -542,7 +542,7 @@ def decode_table(table: pa.Table, where: str = "table", with_pair_vectors: bool 
         pair_actor=pair_actor,
         lane_actor_vectors=lane_actor_vectors,
         rows19_ptr=rows19_ptr,
-        rows_at_19=None if rows19 is None else _np(rows19, np.int64),
+        rows_at_now=None if rows19 is None else _np(rows19, np.int64),
         rows19_null=None if rows19_col is None
         else np.asarray(rows19_col.is_null().to_numpy(zero_copy_only=False), dtype=bool),
         track_ids=opt("track_ids", lambda c: c),
@@ -615,8 +615,8 @@ def columns_to_scenes(cols: SceneColumns) -> list[Scene]:
             traffic_controls=cols.traffic_controls[l0:l1].copy(),
             lane_actor_index=np.stack([cols.pair_lane[e0:e1], cols.pair_actor[e0:e1]]).astype(np.int64),
             lane_actor_vectors=cols.lane_actor_vectors[e0:e1].copy(),
-            rows_at_19=None if cols.rows19_null[i]
-            else cols.rows_at_19[cols.rows19_ptr[i]:cols.rows19_ptr[i + 1]].copy(),
+            rows_at_now=None if cols.rows19_null[i]
+            else cols.rows_at_now[cols.rows19_ptr[i]:cols.rows19_ptr[i + 1]].copy(),
             dataset=cols.dataset,
             categories=None if cols.categories is None else cols.categories[a0:a1].copy(),
             scenario_id=None if cols.scenario_id is None else cols.scenario_id[i],

@@ -78,9 +78,11 @@ ARRAY_FIELDS: tuple[str, ...] = (
     "traffic_controls",
     "lane_actor_index",
     "lane_actor_vectors",
-    "rows_at_19",  # optional (Scene.rows_at_19 may be None)
+    "rows_at_19",  # Scene.rows_at_now (AV1's name for the last observed step); optional (may be None)
 )
 OPTIONAL_ARRAYS = frozenset({"y", "rows_at_19"})
+# field name in the message -> Scene attribute, where the two differ (the message's names are the format's)
+ATTRIBUTE_OF: dict[str, str] = {"rows_at_19": "rows_at_now"}
 # version 2 appends these after the version-1 fields (string scalars, then tensors)
 DATASET_SCALARS: tuple[str, ...] = ("dataset", "scenario_id")
 DATASET_ARRAYS: tuple[str, ...] = ("categories",)
@@ -195,7 +197,7 @@ def encode_scene(scene: Scene) -> bytes:
     if extended:
         msg.dataset, msg.scenario_id = scene.dataset, scene.scenario_id or ""
     for name in ARRAY_FIELDS + (DATASET_ARRAYS if extended else ()):
-        arr = getattr(scene, name)
+        arr = getattr(scene, ATTRIBUTE_OF.get(name, name))
         if arr is None:
             continue
         arr = np.ascontiguousarray(arr)
@@ -252,7 +254,7 @@ def decode_scene(data: bytes, schema_data: bytes | None = None, where: str = "sc
         av_index=int(msg.av_index),
         agent_index=int(msg.agent_index),
         theta=float(msg.theta),
-        **arrays,  # type: ignore[arg-type]
+        **{ATTRIBUTE_OF.get(n, n): a for n, a in arrays.items()},  # type: ignore[arg-type]
         **({"dataset": msg.dataset, "scenario_id": msg.scenario_id or None} if extended else {}),
     )
     scene.validate()

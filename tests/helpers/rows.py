@@ -48,7 +48,7 @@ def raw_from_rows(rows: list[Row], seq_id: int = 1, city: str = "PIT") -> RawSce
                     track_ids=tracks, object_types=types, positions=pos, valid=valid,
                     av_index=tracks.index(AV_TRACK_ID),
                     agent_index=next(i for i, r in enumerate(tracks) if types[i] == 1),
-                    num_observed=len(observed), rows_at_19=np.array(rows19, dtype=np.int64))
+                    num_observed=len(observed), rows_at_now=np.array(rows19, dtype=np.int64))
 
 
 def track(tid: str, otype: str, steps, start=(0.0, 0.0), vel=(1.0, 0.0), stamps=STAMPS) -> list[Row]:

@@ -429,7 +429,7 @@ class _Parser:
             av_index=av_index,
             agent_index=agent_index,
             num_observed=num_observed,
-            rows_at_19=actor[t_idx == NUM_HISTORY - 1].astype(np.int64),  # file row order (HiVT's df_19)
+            rows_at_now=actor[t_idx == NUM_HISTORY - 1].astype(np.int64),  # file row order (HiVT's df_19)
         )
 
     def _single_track(

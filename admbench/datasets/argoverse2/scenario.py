@@ -376,7 +376,7 @@ def to_raw_scene(s: Av2Scenario) -> RawScene:
         av_index=s.av_index,
         agent_index=s.focal_index,
         num_observed=s.num_observed,
-        rows_at_19=None,  # actors present at step 49, in track order
+        rows_at_now=None,  # actors present at step 49, in track order
         dataset=ARGOVERSE2.name,
         categories=s.categories,
         scenario_id=s.scenario_id,
