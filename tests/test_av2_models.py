@@ -21,7 +21,7 @@ from admbench.models.zoo import MODEL_NAMES, build_model
 from admbench.scene.spec import ARGOVERSE2
 from admbench.shards.shardset import ShardSet
 from admbench.training.loop import train
-from tests.helpers.cli import assert_user_error, run_admbench
+from tests.helpers.cli import admbench_in_process, assert_user_error
 from tests.helpers.zoo import small_config
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -95,7 +95,7 @@ def test_an_av1_checkpoint_is_refused_on_av2_shards(shards: Path, tmp_path: Path
     path = save_checkpoint(tmp_path / "av1.pt", {
         "model_name": "hivt", "model_config": model_config_dict(model), "stage": 1,
         "model_state": {k: v.detach().clone() for k, v in model.state_dict().items()}})
-    res = run_admbench("eval", "--checkpoint", path, "--shards", shards, "--split", "val", "--device", "cpu")
+    res = admbench_in_process("eval", "--checkpoint", path, "--shards", shards, "--split", "val", "--device", "cpu")
     assert_user_error(res, path, "num_history 20 (shards: 50)", "num_future 30 (shards: 60)")
     # a library caller that skips the check meets the encoder's own refusal, not a shape error
     with pytest.raises(AdmbenchError, match="built for 20 observed steps, the batch has 50"):
@@ -103,8 +103,8 @@ def test_an_av1_checkpoint_is_refused_on_av2_shards(shards: Path, tmp_path: Path
 
 
 def test_eval_prints_the_av2_metrics(shards: Path, adm_run: Path, tmp_path: Path) -> None:
-    res = run_admbench("eval", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--split", "val",
-                       "--device", "cpu", "--out", tmp_path / "ev")
+    res = admbench_in_process("eval", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--split", "val",
+                              "--device", "cpu", "--out", tmp_path / "ev")
     assert res.code == 0, res
     assert "Official Argoverse 2 definitions" in res.out and "minADE is the smallest ADE of the K" in res.out
     header = next(line for line in res.out.splitlines() if line.startswith("| K |"))
@@ -147,15 +147,15 @@ def test_submit_writes_a_challenge_parquet_that_validates(shards: Path, adm_run:
     from admbench.submission.argoverse2_parquet import validate_submission_parquet
 
     out = tmp_path / "sub.parquet"
-    res = run_admbench("submit", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--out", out,
-                       "--device", "cpu")
+    res = admbench_in_process("submit", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--out", out,
+                              "--device", "cpu")
     assert res.code == 0 and "warning" not in res.err, res
     test = ShardSet.open(shards).load_scenes("test")
     expected = {s.scenario_id: {s.track_ids[s.agent_index]} for s in test}
     assert validate_submission_parquet(out, expected) == []
-    res = run_admbench("submit", "validate", out)
+    res = admbench_in_process("submit", "validate", out)
     assert res.code == 0 and "valid Argoverse 2 submission" in res.out, res
-    bad = run_admbench("submit", "--checkpoint", "cv", "--shards", shards, "--out", tmp_path / "sub.h5")
+    bad = admbench_in_process("submit", "--checkpoint", "cv", "--shards", shards, "--out", tmp_path / "sub.h5")
     assert_user_error(bad, "sub.h5", ".parquet")
     submission = pytest.importorskip("av2.datasets.motion_forecasting.eval.submission")
     read = submission.ChallengeSubmission.from_parquet(out)
@@ -184,8 +184,8 @@ def test_tables_and_render_run_on_av2_shards(shards: Path, adm_run: Path, tmp_pa
     clean, noisy = table.rows
     assert clean["minFDE"] != noisy["minFDE"] and "50 observed city positions" in table.notes[0]
     scenario = ShardSet.open(shards).load_scenes("val")[0].scenario_id  # AV2: --scene takes the UUID too
-    res = run_admbench("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene", scenario,
-                       "--out", tmp_path / "s.png", "--device", "cpu")
+    res = admbench_in_process("render", "--checkpoint", adm_run / "stage2.pt", "--shards", shards, "--scene",
+                              scenario, "--out", tmp_path / "s.png", "--device", "cpu")
     assert res.code == 0 and (tmp_path / "s.png").stat().st_size > 1000, res
 
 

@@ -65,3 +65,17 @@ def assert_usage_error(res: Result, *needles: object) -> None:
     assert "Traceback" not in res.err + res.out and "Error: " in res.err, res
     for needle in needles:
         assert str(needle) in res.err, f"{needle!r} not in stderr"
+
+
+def admbench_in_process(*args: object) -> Result:
+    """``admbench ARGS...`` through click's runner in this process: the same command, output and exit
+    status without an interpreter's start-up, for tests whose point is what a command does rather
+    than how the entry point exits (that is :func:`run_admbench`'s)."""
+    from click.testing import CliRunner
+
+    from admbench.cli import cli
+
+    res = CliRunner().invoke(cli, [str(a) for a in args], prog_name="admbench")
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        raise res.exception
+    return Result(res.exit_code, res.stdout, res.stderr)
