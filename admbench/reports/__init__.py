@@ -20,7 +20,9 @@ TABLES: dict[str, tuple[str, str]] = {
 def make_table(name: str, out: str | Path | None = None, paper: bool = False, command: str | None = None,
                smoke_test: bool = False, **kwargs: Any):
     """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there
-    (``smoke_test``: a ``--quick`` run's table, marked so on its first line).
+    (``smoke_test``: a ``--quick`` run's table, marked so on its first line). Every builder takes
+    ``opts`` (:class:`~admbench.inference.options.PredictOptions`): the k, device, batch size, seed and
+    scene cap of its evaluations.
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
     from admbench.errors import AdmbenchError
@@ -52,6 +54,7 @@ def _make_table(name: str, out: str | Path | None, paper: bool, command: str | N
         from admbench.core.device import resolve_device
         from admbench.reports.common import write_table
 
+        opts = kwargs.get("opts")
         paths = write_table(table, out, with_paper=paper, command=command,
-                            device=resolve_device(kwargs.get("device", "auto")), smoke_test=smoke_test)
+                            device=resolve_device("auto" if opts is None else opts.device), smoke_test=smoke_test)
     return table, paths

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from admbench.core.options import option
+from admbench.core.seeds import DEFAULT_SEED
 from admbench.errors import AdmbenchError
 
 # Fields that define the optimisation trajectory: a resumed run must keep them, or it would not
@@ -37,7 +38,7 @@ class TrainConfig:
     weight_decay: float = option(1e-4, "AdamW weight decay on layer weights")
     lr_schedule: str = option("cosine-step", "cosine-step: cosine to 0 over the run's steps, updated every step; "
                               "cosine-epoch: HiVT's CosineAnnealingLR(T_max=epochs), stepped once per epoch")
-    seed: int = option(2022, "Seed for init, shuffling and noise")
+    seed: int = option(DEFAULT_SEED, "Seed for init, shuffling and noise")
     device: str = option("auto", "auto, cpu or cuda[:N]")
     max_steps: int | None = option(None, "Stop (with a checkpoint) after this many optimiser steps in total")
     checkpoint_every: int = option(1000, "Steps between mid-epoch checkpoints (0: epoch ends only)")
