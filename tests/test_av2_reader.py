@@ -100,10 +100,10 @@ def _defects():
         cat = pc.if_else(pc.equal(t.column("object_category"), 3), 2, t.column("object_category"))
         return _replace(t, "object_category", cat), "no focal track(s)"
 
-    def short_focal(t):
+    def unobserved_focal(t):  # a focal track with future rows only: no history to forecast from
         keep = pc.invert(pc.and_(pc.equal(t.column("track_id"), t.column("focal_track_id")),
-                                 pc.equal(t.column("timestep"), 80)))
-        return t.filter(keep), "has 109 of the 110 steps"
+                                 pc.less(t.column("timestep"), 50)))
+        return t.filter(keep), "has no row in the observed window"
 
     def wrong_id(t):
         return _replace(t, "scenario_id", pa.array(["other"] * t.num_rows)), "does not match the file name"
@@ -131,7 +131,7 @@ def _defects():
     def no_city(t):  # a column the reader asks for as a dictionary is missing
         return t.drop_columns(["city"]), "missing column(s) city"
 
-    return [drop, extra, wrong_type, null, no_focal, short_focal, wrong_id, unknown_type, duplicate, nan, bad_category,
+    return [drop, extra, wrong_type, null, no_focal, unobserved_focal, wrong_id, unknown_type, duplicate, nan, bad_category,
             two_cities, no_city]
 
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from admbench.core.device import resolve_device
 from admbench.evaluation.outputs import write_eval_outputs
-from admbench.evaluation.score import score
+from admbench.evaluation.score import left_out, score
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
 from admbench.inference.predict import Predictions, predict
@@ -57,7 +57,8 @@ def evaluate(
         "dataset": pred.dataset,
         "num_scenes": int(len(np.unique(pred.seq_id))),
         "num_actors": int(pred.num_actors),
-        "num_scored": int(pred.has_ground_truth.sum()),
+        "num_scored": int(per_actor.height),
+        "num_left_out": left_out(pred),
         "options": asdict(opts),
         "metrics": metrics,
         "predict_seconds": pred.seconds,

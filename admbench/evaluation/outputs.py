@@ -34,6 +34,8 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
         f"(agents: {opts.get('agents')}, sampler: {opts.get('sampler') or 'model default'}, "
         f"steps: {opts.get('steps') or 'default'}, noise std: {opts.get('noise_std')} m). "
         + _definitions(summary.get("dataset", ARGOVERSE1.name)),
+        *([f"{summary['num_left_out']} forecast actor(s) left out of the metrics: no valid future step "
+           "(a track that misses every future step, or the last observed one)."] if summary.get("num_left_out") else []),
         "",
         "| K | " + " | ".join(names) + " |",
         "|---|" + "---|" * len(names),

@@ -12,11 +12,17 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numpy as np
+
 from admbench.errors import AdmbenchError
 from admbench.inference.predict import Predictions
 from admbench.metrics import by_dataset
 from admbench.metrics.argoverse1 import MISS_THRESHOLD, per_scene_dac
-from admbench.scene.spec import ARGOVERSE1, dataset_spec
+from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2, dataset_spec
+
+
+def spec_is_av2(dataset: str) -> bool:
+    return dataset_spec(dataset).name == ARGOVERSE2.name
 
 
 def leaderboard_ks(k: int, dataset: str = ARGOVERSE1.name) -> tuple[int, ...]:
@@ -24,9 +30,30 @@ def leaderboard_ks(k: int, dataset: str = ARGOVERSE1.name) -> tuple[int, ...]:
     return by_dataset.leaderboard_ks(dataset, k)
 
 
+def scored_actors(pred: Predictions) -> tuple[np.ndarray, np.ndarray | None]:
+    """(which actors are scored [A], their future-step mask [A', F] or None when every step counts).
+
+    Argoverse 1 scores actors with the whole 30-step future (argoverse-api's rule). Argoverse 2 scores
+    every forecast actor with at least one target step, gaps masked by QCNet's rule
+    (:mod:`admbench.metrics.argoverse2`); an actor without one -- its track misses every future step,
+    or the last observed step, which masks the whole future as HiVT and QCNet do -- is left out and
+    counted (``left_out``)."""
+    if spec_is_av2(pred.dataset) and pred.ground_truth_valid is not None:
+        keep = pred.ground_truth_valid.any(axis=1)
+        return keep, pred.ground_truth_valid[keep]
+    return pred.has_ground_truth, None
+
+
+def left_out(pred: Predictions) -> int:
+    """How many forecast actors :func:`scored_actors` leaves out (0 for a split without futures)."""
+    if pred.ground_truth is None:
+        return 0
+    return int((~scored_actors(pred)[0]).sum())
+
+
 def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping[str, Any] | None = None,
           miss_threshold: float = MISS_THRESHOLD) -> tuple[Any, dict[str, dict[str, float]]]:
-    """Per-actor metrics (polars DataFrame, one row per actor with a full future) and their means:
+    """Per-actor metrics (polars DataFrame, one row per scored actor, :func:`scored_actors`) and their means:
     ``{"K=1": {...}, "K=3": {...}, "K=6": {...}}`` (p-/brier- at every K when the model ranks its
     forecasts; DAC when ``city_maps`` is given). Argoverse 2 predictions get AV2's metrics at K=1 and 6
     (minADE, minADE@FDE, minFDE, MR, brier-minFDE, brier-minADE; no DAC)."""
@@ -39,9 +66,10 @@ def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping
     if pred.ground_truth is None:
         raise AdmbenchError("this split has no future to score against (the test split never does)")
     ks = tuple(ks) if ks is not None else leaderboard_ks(pred.trajectories.shape[1], spec.name)
-    keep = pred.has_ground_truth
+    keep, valid = scored_actors(pred)
     if not keep.any():
-        raise AdmbenchError(f"no forecast actor has a complete {spec.num_future}-step future to score against")
+        need = "a valid future step" if valid is not None else f"a complete {spec.num_future}-step future"
+        raise AdmbenchError(f"no forecast actor has {need} to score against")
     f, gt = pred.trajectories[keep], pred.ground_truth[keep]
     p = None if pred.probabilities is None else pred.probabilities[keep]
     cities = [c for c, k in zip(pred.city, keep) if k]
@@ -56,7 +84,7 @@ def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping
         cols["scenario_id"] = [sid for sid, k in zip(pred.scenario_id, keep) if k]
     summary: dict[str, dict[str, float]] = {}
     for k in ks:
-        per = by_dataset.per_actor_metrics(spec.name, f, gt, p, k=k, miss_threshold=miss_threshold)
+        per = by_dataset.per_actor_metrics(spec.name, f, gt, p, k=k, miss_threshold=miss_threshold, valid=valid)
         names = list(by_dataset.metric_names(spec.name, p is not None))
         if city_maps is not None:
             per["DAC"] = per_scene_dac(f, cities, city_maps, k=k, probabilities=p)

@@ -43,6 +43,9 @@ class Predictions:
     probabilities: np.ndarray | None  # float64 [A, K] as the model gave them (None: no ranking)
     ground_truth: np.ndarray | None  # float64 [A, F, 2], clean city-frame future (None: test split)
     has_ground_truth: np.ndarray  # bool [A], all F future steps observed
+    # bool [A, F]: the future steps that are targets (HiVT's mask: a row exists, and the actor has a
+    # row at the last observed step and two observed rows); None for the test split
+    ground_truth_valid: np.ndarray | None = None
     seconds: float = 0.0  # wall time spent inside model.predict
     dataset: str = ARGOVERSE1.name  # the scenes' dataset: picks the metrics (admbench.evaluation.score)
     scenario_id: list[str] | None = None  # [A], AV2's scenario UUIDs (None for AV1 scenes)
@@ -94,7 +97,7 @@ def predict(
     rng = np.random.default_rng(opts.seed)
     sampling = opts.sampling
     parts: dict[str, list] = {k: [] for k in ("seq", "city", "track", "actor", "focal", "traj", "prob", "gt", "has",
-                                              "scenario", "dataset")}
+                                              "scenario", "dataset", "gt_valid")}
     seconds = 0.0
     if opts.max_scenes is not None:
         scenes = itertools.islice(scenes, opts.max_scenes)
@@ -126,6 +129,7 @@ def predict(
         probabilities=np.concatenate(parts["prob"]) if has_probs else None,
         ground_truth=np.concatenate(parts["gt"]) if has_gt else None,
         has_ground_truth=np.concatenate(parts["has"]) if has_gt else np.zeros(sum(map(len, parts["seq"])), bool),
+        ground_truth_valid=np.concatenate(parts["gt_valid"]) if has_gt else None,
         seconds=seconds,
         dataset=_one_dataset(parts["dataset"]),
         scenario_id=None if any(s is None for s in parts["scenario"]) else [s for part in parts["scenario"] for s in part],
@@ -161,11 +165,14 @@ def _collect(parts: dict[str, list], clean: Sequence[Scene], batch: Batch, fc: B
     if all(len(s.timestamps) >= steps for s in clean):
         pos = np.concatenate([s.city_positions[:, hist:steps] for s in clean])  # clean, raw
         val = np.concatenate([s.valid[:, hist:steps] for s in clean])
+        target = np.concatenate([~s.padding_mask[:, hist:steps] for s in clean])
         parts["gt"].append(pos[idx].astype(np.float64))
-        parts["has"].append(val[idx].all(axis=1))
+        parts["has"].append(val[idx].all(axis=1) & target[idx].all(axis=1))
+        parts["gt_valid"].append(target[idx])
     else:
         parts["gt"].append(None)
         parts["has"].append(np.zeros(len(idx), dtype=bool))
+        parts["gt_valid"].append(None)
 
 
 def predict_agent(model: ForecastModel, scene: Scene, opts: PredictOptions) -> tuple[np.ndarray, np.ndarray]:

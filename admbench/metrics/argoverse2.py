@@ -28,6 +28,16 @@ scenario's focal track with M forecasts:
    are an error, as in av2; probabilities that sum to 0 give NaN brier values, as in av2;
 6. every value is the mean over scenarios (the script rounds the means to 4 decimals for display).
 
+**Futures with gaps.** The challenge script scores complete 60-step futures (av2's functions take
+no mask, and its test annotations hold a full focal track). A val focal track can miss steps
+(av2-api issues #47 and #209); given a per-step ``valid`` mask, the rule is QCNet's
+(``metrics/min_ade.py``, ``min_fde.py``, ``mr.py``, ``brier.py`` with ``valid_filter``'s
+``keep_invalid_final_step=True``): ADE is the mean distance over the valid steps, FDE the distance
+at the *last valid* step, a miss is that FDE above the threshold, and brier-minFDE adds
+``(1 - p)²`` to that FDE. A track without a single valid future step has no value and must be left
+out by the caller (:func:`admbench.evaluation.score.score` does, and counts it). On complete futures
+the values are the challenge's to the bit (the masked path is not taken).
+
 Everything is vectorised over scenarios ([S, M, H, 2] arrays) in float64;
 tests/test_metrics_av2.py checks it against av2's own functions, combined as the challenge script
 does, to 1e-9 on random and degenerate inputs.
@@ -87,28 +97,49 @@ def _check(forecasts: np.ndarray, ground_truth: np.ndarray, probabilities: np.nd
     return f, gt, p
 
 
+def _check_valid(valid: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+    """The per-step mask [S, H] as bool, or None when every step is valid (the challenge's path)."""
+    if valid is None:
+        return None
+    v = np.asarray(valid, dtype=bool)
+    if v.shape != shape:
+        raise AdmbenchError(f"the ground-truth valid mask must be [S, H] = {list(shape)}, got {list(v.shape)}")
+    if not v.any(axis=1).all():
+        row = int(np.flatnonzero(~v.any(axis=1))[0])
+        raise AdmbenchError(f"scenario {row} has no valid future step to score (leave it out of the metrics)")
+    return None if v.all() else v
+
+
 def per_scenario_metrics(
     forecasts: np.ndarray,
     ground_truth: np.ndarray,
     probabilities: np.ndarray | None = None,
     k: int = MAX_GUESSES,
     miss_threshold: float = MISS_THRESHOLD,
+    valid: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-scenario values whose means are :func:`forecasting_metrics`.
 
-    ``forecasts`` [S, M, H, 2], ``ground_truth`` [S, H, 2], ``probabilities`` [S, M] or None. Keys
+    ``forecasts`` [S, M, H, 2], ``ground_truth`` [S, H, 2], ``probabilities`` [S, M] or None,
+    ``valid`` [S, H] or None (every step valid; see "Futures with gaps" in the module docstring). Keys
     (each [S]): ``minADE``, ``minADE@FDE``, ``minFDE``, ``MR`` (0/1), ``best_index`` (the min-FDE
     forecast's index in the *input* order) and, with probabilities, ``best_probability`` (normalised),
     ``brier-minFDE`` and ``brier-minADE``."""
     f, gt, p = _check(forecasts, ground_truth, probabilities, k)
+    v = _check_valid(valid, gt.shape[:2])
     s = f.shape[0]
     # the top min(K, M) by descending probability, stable (ties keep the given order): the same
     # selection as Argoverse 1's; its renormalisation over the top K is not AV2's, so it is not used
     kept, _, order = prune(f, p, k)  # [S, K', H, 2], [S, K']
     dist = point_distances(kept, gt)  # [S, K', H]
-    fde_all = dist[:, :, -1]
-    ade_all = dist.mean(axis=2)
     rows = np.arange(s)
+    if v is None:
+        fde_all = dist[:, :, -1]
+        ade_all = dist.mean(axis=2)
+    else:  # QCNet's rule: ADE over the valid steps, FDE at the last valid one
+        last = v.shape[1] - 1 - np.argmax(v[:, ::-1], axis=1)  # [S]
+        fde_all = dist[rows, :, last]
+        ade_all = np.where(v[:, None], dist, 0.0).sum(axis=2) / v.sum(axis=1)[:, None]
     fde_idx = np.argmin(fde_all, axis=1)  # first minimum, as np.argmin in the challenge script
     ade_idx = np.argmin(ade_all, axis=1)
     fde = fde_all[rows, fde_idx]
@@ -137,10 +168,11 @@ def forecasting_metrics(
     probabilities: np.ndarray | None = None,
     k: int = MAX_GUESSES,
     miss_threshold: float = MISS_THRESHOLD,
+    valid: np.ndarray | None = None,
 ) -> dict[str, float]:
     """Means over scenarios of :func:`per_scenario_metrics`: minADE, minADE@FDE, minFDE, MR and, with
     probabilities, brier-minFDE and brier-minADE. Any rigid frame gives the same values."""
-    per = per_scenario_metrics(forecasts, ground_truth, probabilities, k, miss_threshold)
+    per = per_scenario_metrics(forecasts, ground_truth, probabilities, k, miss_threshold, valid)
     if per["minFDE"].size == 0:
         raise AdmbenchError("no scenarios to evaluate")
     names = METRIC_NAMES + (PROB_METRIC_NAMES if probabilities is not None else ())

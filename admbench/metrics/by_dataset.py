@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from admbench.errors import AdmbenchError
 from admbench.metrics import argoverse1, argoverse2
 from admbench.metrics.argoverse1 import MISS_THRESHOLD
 from admbench.scene.spec import ARGOVERSE2, dataset_spec
@@ -41,10 +42,15 @@ def metric_names(dataset: str, ranked: bool) -> tuple[str, ...]:
 
 def per_actor_metrics(dataset: str, forecasts: np.ndarray, ground_truth: np.ndarray,
                       probabilities: np.ndarray | None, k: int,
-                      miss_threshold: float = MISS_THRESHOLD) -> dict[str, np.ndarray]:
+                      miss_threshold: float = MISS_THRESHOLD,
+                      valid: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Per-actor values of :func:`metric_names` plus ``best_index`` (the min-FDE forecast), by the
-    dataset's official definitions (AV1 on its 30-step horizon, AV2 on its 60 steps)."""
+    dataset's official definitions (AV1 on its 30-step horizon, AV2 on its 60 steps). ``valid``
+    [A, F] marks the future steps that exist (AV2: QCNet's rule for gaps; AV1 scores full futures
+    only, so it must be None or all True there)."""
     if _is_av2(dataset):
         return argoverse2.per_scenario_metrics(forecasts, ground_truth, probabilities, k=k,
-                                               miss_threshold=miss_threshold)
+                                               miss_threshold=miss_threshold, valid=valid)
+    if valid is not None and not np.asarray(valid, dtype=bool).all():
+        raise AdmbenchError("Argoverse 1 metrics score complete futures only")
     return argoverse1.per_scene_metrics(forecasts, ground_truth, probabilities, k=k, miss_threshold=miss_threshold)

@@ -53,16 +53,23 @@ def validate(
             batch = batch.to(device)
             fc = forecast_batch(model, batch, batch.agent_index[:take], sampling, generator, frame="scene")
             # the model's K modes, unranked: the official definitions without probabilities
-            metrics = per_actor_metrics(batch.dataset, fc.trajectories, scene_frame_truth(batch, fc.actor_index),
-                                        None, k=k)
+            # the target steps (a focal track with gaps scores on its valid steps, one without any is
+            # left out: admbench.evaluation.score.scored_actors)
+            target = (~batch.padding_mask[fc.actor_index, batch.num_history:]).cpu().numpy()
+            keep = target.any(axis=1)
+            count += take
+            if not keep.any():
+                continue
+            metrics = per_actor_metrics(batch.dataset, fc.trajectories[keep],
+                                        scene_frame_truth(batch, fc.actor_index)[keep], None, k=k,
+                                        valid=None if target[keep].all() else target[keep])
             for name, values in per.items():
                 values.append(metrics[name])
-            count += take
             if max_scenes is not None and count >= max_scenes:
                 break
     finally:
         model.train(was_training)
-    if count == 0:
+    if count == 0 or not per["minFDE"]:
         return {}
     means = {name: float(np.concatenate(values).mean()) for name, values in per.items()}
     return {"val_minADE": means["minADE"], "val_minFDE": means["minFDE"], "val_MR": means["MR"], "val_scenes": count}

@@ -6,8 +6,10 @@ more, ``map_id`` and ``slice_id`` (its test fixture does), which are read when p
 (:data:`OPTIONAL_COLUMNS`). Anything else -- a missing or unknown column, a wrong Arrow type, a
 null, a track whose type or category changes, two rows for one (track, timestep), an unknown
 object type or city, a scenario id that differs from the file name, no focal track, a focal
-track shorter than the observed window (or, in train/val, than the whole scenario) -- is an
-:class:`~admbench.errors.AdmbenchError` naming the file.
+track with no row in the observed window (or, in the test split, none at the last observed step) --
+is an :class:`~admbench.errors.AdmbenchError` naming the file. A focal track that misses other steps
+is read with those steps marked not valid (``valid``), as every other track; docs/readers.md says
+how the framing, the losses and the metrics treat them.
 
 The result equals ``av2.datasets.motion_forecasting.scenario_serialization.
 load_argoverse_scenario_parquet`` field for field (tests/test_av2_reader.py): the same track
@@ -315,15 +317,18 @@ class _Checker:
         focal_index = int(focal[0])
         if ids[focal_index] != meta["focal_track_id"]:
             self.fail(f"focal_track_id {meta['focal_track_id']!r} does not match the focal track {ids[focal_index]!r}")
-        need = ARGOVERSE2.num_history if split == "test" else ARGOVERSE2.num_steps
-        have = int(valid[focal_index, :need].sum())
-        if have < need:
-            window = "observed window" if split == "test" else "scenario"
-            self.fail(f"focal track {ids[focal_index]} has {have} of the {need} steps of the {window}")
+        now = ARGOVERSE2.now
+        # a focal track with gaps is kept, its missing steps masked (docs/readers.md, "Focal tracks with
+        # gaps"); one without any observed row has no history to forecast from, and a test focal track
+        # without a row at `now` has no position to forecast from
+        if not valid[focal_index, :ARGOVERSE2.num_history].any():
+            self.fail(f"focal track {ids[focal_index]} has no row in the observed window (timesteps 0-{now})")
+        if split == "test" and not valid[focal_index, now]:
+            self.fail(f"focal track {ids[focal_index]} has no row at timestep {now} (the last observed step), "
+                      "which a test forecast starts from")
         if AV_TRACK_ID not in ids:
             self.fail(f"no {AV_TRACK_ID} track (the ego vehicle)")
         av_index = ids.index(AV_TRACK_ID)
-        now = ARGOVERSE2.now
         if not valid[av_index, now - 1 : now + 1].all():
             self.fail(f"the {AV_TRACK_ID} track has no row at timestep {now - 1} or {now}, needed for the scene frame")
 
