@@ -96,3 +96,31 @@ def test_focal_futures_fork_on_the_av2_axis() -> None:
     # the focal track moves along its route over the whole 11 s, history included (no clamping)
     arc = batch.arc[agent]
     assert (arc[:, 0] > 0).all() and (arc[:, -1] < (lib.xy.shape[1] - 1) * 0.5).all()
+
+
+def test_focal_gaps_convert_by_default(root: Path, tmp_path: Path) -> None:
+    """``--focal-gaps``: that share of focal tracks miss steps (never step 49); the rest of the files are
+    those of a run without gaps, and the whole root converts with the default flags."""
+    from admbench.convert.convert import ConvertOptions, convert
+
+    gapped = tmp_path / "gapped"
+    summary = write_synthetic_root(gapped, 24, seed=5, fmt="av2", focal_gaps=0.5)
+    assert 4 <= summary["focal_gaps"] <= 20 and summary["rows"] < write_synthetic_root(
+        tmp_path / "plain", 24, seed=5, fmt="av2")["rows"]
+    seen = 0
+    for split in ("train", "val"):
+        for files in split_folders(gapped, split):
+            s = read_av2_scenario(files.scenario, split=split)
+            ref = read_av2_scenario(root / split / files.scenario_id / files.scenario.name, split=split)
+            f = s.focal_index
+            assert s.valid[f, ARGOVERSE2.now]
+            if not s.valid[f].all():
+                seen += 1
+                np.testing.assert_array_equal(s.positions[f][s.valid[f]], ref.positions[f][s.valid[f]])
+            others = np.arange(s.num_tracks) != f
+            np.testing.assert_array_equal(s.valid[others], ref.valid[others])
+    assert seen >= 2
+    manifest = convert([gapped], None, tmp_path / "out", ConvertOptions(dataset="av2", progress=False))
+    assert sum(v["num_scenes"] for v in manifest["splits"].values()) == 24
+    with pytest.raises(AdmbenchError, match="Argoverse 2 format only"):
+        write_synthetic_root(tmp_path / "x", 3, focal_gaps=0.1)

@@ -68,27 +68,33 @@ def _prepare_target(out: Path, overwrite: bool) -> None:
         raise AdmbenchError("directory is not empty (pass --overwrite to replace it)", out)
 
 
-def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int, str]) -> tuple[str, int, int, int]:
-    """Simulate and write one batch; returns (city, scenes, rows, bytes). Runs in a worker too."""
-    folder, seed, city, split_index, chunk, seq_ids, steps, fmt = task
+def _write_batch(task: tuple[Path, int, str, int, int, np.ndarray, int, str, float]
+                 ) -> tuple[str, int, int, int, int]:
+    """Simulate and write one batch; returns (city, scenes, rows, bytes, gapped focal tracks). Runs in a
+    worker too."""
+    folder, seed, city, split_index, chunk, seq_ids, steps, fmt, focal_gaps = task
     city_index = CITIES.index(city)
     batch_rng = np.random.default_rng([seed, split_index, city_index, chunk])
     if fmt == "av2":
-        return _write_av2_batch(folder, batch_rng, city, len(seq_ids), steps, area_base=int(seq_ids[0]))
+        # the gaps draw from their own stream: a run without gaps writes the same files as before
+        gap_rng = np.random.default_rng([seed, split_index, city_index, chunk, 0x6A95])
+        return _write_av2_batch(folder, batch_rng, city, len(seq_ids), steps, area_base=int(seq_ids[0]),
+                                gap_rng=gap_rng, focal_gaps=focal_gaps)
     batch = simulate_batch(route_library(city), batch_rng, len(seq_ids))
     written = write_scene_files(folder, seq_ids, batch_csv_texts(batch, steps))
-    return city, len(seq_ids), int(batch.valid[:, :steps].sum()), written
+    return city, len(seq_ids), int(batch.valid[:, :steps].sum()), written, 0
 
 
 def _write_av2_batch(folder: Path, rng: np.random.Generator, city: str, n: int, steps: int,
-                     area_base: int) -> tuple[str, int, int, int]:
-    from admbench.datasets.synth.av2files import scenario_ids, write_av2_batch
+                     area_base: int, gap_rng: np.random.Generator, focal_gaps: float) -> tuple[str, int, int, int, int]:
+    from admbench.datasets.synth.av2files import gap_focal_tracks, scenario_ids, write_av2_batch
 
     lib = route_library(city, **AV2_ROUTES)
     ids = scenario_ids(rng, n)
     batch = simulate_batch(lib, rng, n, num_steps=ARGOVERSE2.num_steps, present=ARGOVERSE2.now, uniform_time=True)
+    gapped = gap_focal_tracks(batch, gap_rng, focal_gaps)
     written = write_av2_batch(folder, batch, lib, ids, steps, area_base)
-    return city, n, int(batch.valid[:, :steps].sum()), written
+    return city, n, int(batch.valid[:, :steps].sum()), written, gapped
 
 
 def write_synthetic_root(
@@ -101,6 +107,7 @@ def write_synthetic_root(
     progress: bool = False,
     workers: int = 1,
     fmt: str = "av1",
+    focal_gaps: float = 0.0,
 ) -> dict:
     """Write a complete synthetic Argoverse 1 root (``fmt="av2"``: Argoverse 2 root) at ``out``;
     returns what was written.
@@ -110,12 +117,17 @@ def write_synthetic_root(
     sibling directory that is renamed to ``out`` only when complete, so an interrupted run leaves
     nothing half-written; a non-empty ``out`` is refused unless ``overwrite``. Returns
     ``{"root", "seed", "scenes", "splits": {split: n}, "cities": {city: n}, "rows", "bytes",
-    "map_files": [names]}``.
+    "map_files": [names]}`` (AV2 adds ``"focal_gaps"``: how many focal tracks miss steps, drawn
+    with probability ``focal_gaps`` per scene).
     """
     out = Path(out)
     if fmt not in FORMATS:
         raise AdmbenchError(f"unknown synth format {fmt!r} (expected one of {', '.join(FORMATS)})")
     av2 = fmt == "av2"
+    if not 0.0 <= focal_gaps <= 1.0:
+        raise AdmbenchError(f"focal_gaps must be a fraction in [0, 1], got {focal_gaps}")
+    if focal_gaps and not av2:
+        raise AdmbenchError("focal_gaps applies to the Argoverse 2 format only (AV1 agents are complete)")
     counts = split_counts(scenes, split_fractions)
     _prepare_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -130,6 +142,7 @@ def write_synthetic_root(
                      "cities": dict.fromkeys(CITIES, 0), "rows": 0, "bytes": 0, "map_files": []}
     if av2:
         summary["format"] = "av2"
+        summary["focal_gaps"] = 0
         summary["splits"] = {split_name(k): v for k, v in counts.items()}
     tasks = []
     start = 0
@@ -144,7 +157,8 @@ def write_synthetic_root(
         for city in CITIES:
             city_ids = ids[pit] if city == "PIT" else ids[~pit]
             for chunk, lo in enumerate(range(0, len(city_ids), BATCH)):
-                tasks.append((folder, seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps, fmt))
+                tasks.append((folder, seed, city, split_index, chunk, city_ids[lo : lo + BATCH], steps, fmt,
+                              focal_gaps))
     bar = None
     if progress:
         from tqdm import tqdm
@@ -177,7 +191,9 @@ def write_synthetic_root(
 
 
 def _collect(results, summary: dict, bar) -> None:  # noqa: ANN001 - iterator, tqdm
-    for city, n, rows, written in results:
+    for city, n, rows, written, gapped in results:
+        if "focal_gaps" in summary:
+            summary["focal_gaps"] += gapped
         summary["cities"][city] += n
         summary["rows"] += rows
         summary["bytes"] += written

@@ -7,6 +7,8 @@ types and values follow the official format (:data:`admbench.datasets.argoverse2
 
 * track ids are the decimal track numbers, the ego vehicle is ``AV``; every synthetic actor is a
   ``vehicle`` (the city has cars only);
+* with ``focal_gaps`` (``admbench synth --format av2 --focal-gaps F``), about F of the scenes'
+  focal tracks miss steps at the end or in the middle (:func:`gap_focal_tracks`);
 * categories: the AGENT is the focal track (3); OTHERS present at all 110 steps are scored (2),
   the AV and OTHERS with at least 30 steps are unscored (1), the rest are fragments (0);
 * heading is the route's tangent at the actor's place (the direction of its lane), velocity the
@@ -156,6 +158,38 @@ def scenario_table(batch: SceneBatch, lib: RouteLibrary, ids: list[str], steps: 
     table = pa.Table.from_arrays([columns[name] for name in _SCHEMA.names], schema=_SCHEMA)
     offsets = np.concatenate([[0], np.cumsum(np.bincount(scene, minlength=batch.num_scenes))])
     return table, offsets
+
+
+GAP_END_MAX = 10  # a gapped focal track misses its last 1..10 steps ...
+GAP_RUN_MAX = 6  # ... or a run of 1..6 steps inside the scenario, clear of the last observed step
+
+
+def gap_focal_tracks(batch: SceneBatch, rng: np.random.Generator, fraction: float) -> int:
+    """Remove steps from the focal track of about ``fraction`` of the scenes (in place, on
+    ``batch.valid``), as real AV2 train/val files sometimes have (av2-api issues #47, #209): half
+    of them lose their last steps, half a run in the middle; the last observed step (49) always
+    stays, so every such scenario converts and scores (docs/readers.md). Returns how many scenes
+    were gapped. ``fraction`` 0 draws nothing, so the files are those of a run without gaps."""
+    if fraction <= 0:
+        return 0
+    b = batch.num_scenes
+    chosen = np.flatnonzero(rng.random(b) < fraction)
+    steps = batch.valid.shape[1]
+    now = ARGOVERSE2.now
+    at_end = rng.random(len(chosen)) < 0.5
+    length = np.where(at_end, rng.integers(1, GAP_END_MAX + 1, len(chosen)),
+                      rng.integers(1, GAP_RUN_MAX + 1, len(chosen)))
+    # a middle run starts in [1, now - run) or (now, steps - run - 1): never at step 0's only row,
+    # never on the last observed step, never the track's end
+    late = rng.random(len(chosen)) < 0.5
+    start_early = rng.integers(1, np.maximum(now - length, 2))
+    start_late = rng.integers(now + 1, steps - length - 1)
+    start = np.where(at_end, steps - length, np.where(late, start_late, start_early))
+    t = np.arange(steps)
+    drop = (t[None] >= start[:, None]) & (t[None] < (start + length)[:, None])
+    drop[:, now] = False
+    batch.valid[batch.agent[chosen]] &= ~drop
+    return int(len(chosen))
 
 
 def write_av2_batch(folder: Path, batch: SceneBatch, lib: RouteLibrary, ids: list[str], steps: int,
