@@ -82,8 +82,9 @@ STAGE_CHUNK = 64  # files that go through each stage of the per-scene path toget
 ON_ERROR = ("fail", "skip")
 # the options that decide the bytes of the output: recorded in the manifest as ``options``, in this order
 RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius", "row_group_size", "limit",
-            "dataset")
+            "dataset", "centerline")
 DATASETS = ("av1", "av2", "argoverse1", "argoverse2")
+CENTERLINES = ("json", "av2")  # admbench.maps.argoverse2_json.CENTERLINES
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,9 @@ class ConvertOptions:
                                      cli=False)
     dataset: str = option("argoverse1", "av1: Argoverse 1 CSVs + --maps; av2: Argoverse 2 roots "
                           "(<split>/<scenario_id>/ folders, maps inside).", choices=DATASETS)
+    centerline: str = option("json", "Argoverse 2 lane centerlines: json, the map archive's own (a lane "
+                             "without one gets av2's); av2, av2's get_lane_segment_centerline for every "
+                             "lane (10 points from the boundaries).", choices=CENTERLINES)
 
     def check(self) -> None:
         """Reject values that cannot convert, naming the field."""
@@ -136,10 +140,18 @@ class ConvertOptions:
             raise OptionError("limit", f"must be at least 1 (got {self.limit})")
         if self.dataset not in DATASETS:
             raise OptionError("dataset", f"must be one of {', '.join(DATASETS)} (got {self.dataset!r})")
+        if self.centerline not in CENTERLINES:
+            raise OptionError("centerline", f"must be one of {', '.join(CENTERLINES)} (got {self.centerline!r})")
+        if self.centerline != "json" and self.dataset not in ("av2", "argoverse2"):
+            raise OptionError("centerline", "applies to Argoverse 2 maps only (--dataset av2)")
 
     def to_json(self) -> dict[str, Any]:
-        """The recorded options, as the manifest stores them."""
-        return {name: list(v) if isinstance(v := getattr(self, name), tuple) else v for name in RECORDED}
+        """The recorded options, as the manifest stores them (``centerline`` only when not the default
+        ``json``, so that runs converted without the option keep their manifests and resume)."""
+        out = {name: list(v) if isinstance(v := getattr(self, name), tuple) else v for name in RECORDED}
+        if out["centerline"] == "json":
+            del out["centerline"]
+        return out
 
 
 @dataclass
@@ -200,7 +212,8 @@ def _load_maps() -> None:
     _HDMAP.load_all()
 
 
-def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str) -> list[Callable[[Any, Any], Any]]:
+def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str,
+                 centerline: str = "json") -> list[Callable[[Any, Any], Any]]:
     """The per-scene path cut into stages, each ``stage(file, previous stage's result)``; the last
     returns the validated Scene. Argoverse 1: parse the CSV bytes, frame. Argoverse 2: read the
     scenario Parquet, read its map archive, frame. A file meets its checks in the same order as in
@@ -223,7 +236,7 @@ def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str) -> list
 
         def log_map(f: Any, read: tuple[Any, Any]) -> tuple[Any, Any]:
             files, raw = read
-            city_map = read_av2_map(files.map, scenario_id=files.scenario_id)
+            city_map = read_av2_map(files.map, scenario_id=files.scenario_id, centerline=centerline)
             if raw.seq_id != f.seq_id:
                 raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {f.seq_id}", f.name)
             return raw, city_map
@@ -267,7 +280,8 @@ def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -
     scenes and errors in file order, and with ``on_error="fail"`` the first bad file in file order
     is the one named (a chunk's later files are converted in vain before the error is raised)."""
     hdmap = hdmap if hdmap is not None else _HDMAP
-    stages = scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset)
+    stages = scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset,
+                          centerline=options.centerline)
     scenes, errors = [], []
     files, task.files = task.files, []
     for start in range(0, len(files), STAGE_CHUNK):

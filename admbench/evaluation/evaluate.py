@@ -90,7 +90,7 @@ def evaluate_checkpoint(
     opts.device = resolve_device(opts.device)
     shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
-    city_map = load_maps(maps, shardset.options.dataset)
+    city_map = load_maps(maps, shardset.options.dataset, shardset.options.get("centerline", "json"))
     total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
         total = min(total, opts.max_scenes)
@@ -102,9 +102,10 @@ def evaluate_checkpoint(
     return result
 
 
-def load_maps(maps: str | Path | None, dataset: str) -> Any:
+def load_maps(maps: str | Path | None, dataset: str, centerline: str = "json") -> Any:
     """The maps named by ``--maps`` for shards of ``dataset``: Argoverse 1's ``map_files`` folder (both
-    cities; DAC and noise), or an Argoverse 2 raw root (each scenario's own map; noise only); None: none."""
+    cities; DAC and noise), or an Argoverse 2 raw root (each scenario's own map, with the centerlines
+    the shards were converted with; noise only); None: none."""
     if maps is None:
         return None
     if dataset == ARGOVERSE1.name:
@@ -113,7 +114,7 @@ def load_maps(maps: str | Path | None, dataset: str) -> Any:
         return load_city_maps(maps)
     from admbench.datasets.argoverse2.maps import ScenarioMaps
 
-    return ScenarioMaps(maps)
+    return ScenarioMaps(maps, centerline)
 
 
 def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[str, Any]:  # noqa: ANN001

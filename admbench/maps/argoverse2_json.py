@@ -22,6 +22,12 @@ Readings taken (docs/hdmap.md):
   ``centerlines = {lane_segment['id']: Polyline.from_json_data(lane_segment['centerline'])}`` and
   its lane features use those polylines; HiVT's AV2 ports follow QCNet. The JSON's z is 0 in the
   real files (the boundaries carry the height), so only x, y are used for framing.
+* **Lanes without a centerline** (the lane segments of the AV2 sensor and lidar datasets' archives,
+  same schema otherwise) get av2's: ``ArgoverseStaticMap`` never reads the key, and its
+  ``get_lane_segment_centerline`` derives one from the boundaries (10 points,
+  :mod:`admbench.maps.av2_centerline`). ``read_av2_map(..., centerline="av2")`` (``convert
+  --centerline av2``) uses av2's for every lane, for models built on av2's map API; on the real
+  maps it differs from the JSON's (median 7 mm, up to 0.56 m).
 * **Box query**: a lane's box is the min/max over its centerline and both boundaries; a lane is
   returned for a query point when that box overlaps the square ``[x - r, x + r] x [y - r, y + r]``
   (touching counts), by the same exact grid index as AV1's halluc-bbox query. This is a
@@ -30,7 +36,7 @@ Readings taken (docs/hdmap.md):
 * Drivable-area polygons are kept as listed (``av2`` appends the first vertex again to close the
   ring; :meth:`Av2LogMap.drivable_area` does the same).
 
-Any structural problem (not JSON, a missing key, a wrong type, an unknown lane or mark type, an
+Any structural problem (not JSON, a missing key other than a lane's ``centerline``, a wrong type, an unknown lane or mark type, an
 element whose ``id`` differs from its key, a polyline with fewer than two points, a non-finite
 coordinate) is an :class:`~admbench.errors.AdmbenchError` naming the file.
 """
@@ -106,7 +112,7 @@ class Av2LogMap:
         areas = self._elements(doc, "drivable_areas")
         crossings = self._elements(doc, "pedestrian_crossings")
         for i, lane in enumerate(lanes):
-            absent = [k for k in LANE_KEYS if k not in lane]
+            absent = [k for k in LANE_KEYS if k not in lane and k != "centerline"]
             if absent:
                 self._fail(f"lane_segments[{i}] (id {lane.get('id')!r}) lacks {', '.join(absent)}")
 
@@ -129,20 +135,58 @@ class Av2LogMap:
 
         self.drivable_ids = self._ids(areas, "drivable_areas")
         self.crossing_ids = self._ids(crossings, "pedestrian_crossings")
+        # a lane without ``centerline`` (the sensor and lidar datasets' archives) gets av2's, from its
+        # boundaries (set_centerlines below)
+        has_centre = np.array(["centerline" in lane for lane in lanes], dtype=bool).reshape(-1)
         groups = [
-            ("centerline", [lane["centerline"] for lane in lanes], "lane"),
+            ("centerline", [lane["centerline"] for lane in lanes if "centerline" in lane], "lane"),
             ("left_lane_boundary", [lane["left_lane_boundary"] for lane in lanes], "lane"),
             ("right_lane_boundary", [lane["right_lane_boundary"] for lane in lanes], "lane"),
             ("area_boundary", [self._key(a, "area_boundary", "drivable area") for a in areas], "drivable area"),
             ("edge1", [self._key(c, "edge1", "pedestrian crossing") for c in crossings], "pedestrian crossing"),
             ("edge2", [self._key(c, "edge2", "pedestrian crossing") for c in crossings], "pedestrian crossing"),
         ]
-        ids = {"lane": self.lane_ids, "drivable area": self.drivable_ids, "pedestrian crossing": self.crossing_ids}
+        ids = {"lane": self.lane_ids, "drivable area": self.drivable_ids, "pedestrian crossing": self.crossing_ids,
+               "centred lane": self.lane_ids[has_centre]}
+        groups[0] = (*groups[0][:2], "centred lane")
         (self.centerline_ptr, self.centerline_points), (self.left_ptr, self.left_points), \
             (self.right_ptr, self.right_points), (self.drivable_ptr, self.drivable_points), \
             (self.edge1_ptr, self.edge1_points), (self.edge2_ptr, self.edge2_points) = self._polylines(groups, ids)
+        if not has_centre.all():
+            self._splice_av2_centerlines(~has_centre)
 
         self._finish(cell_size)
+
+    def _splice_av2_centerlines(self, lanes: np.ndarray) -> None:
+        """Give the lanes marked in ``lanes`` (bool [L]) av2's centerline from their boundaries
+        (:mod:`admbench.maps.av2_centerline`); the others keep theirs (``centerline_ptr`` /
+        ``centerline_points`` hold, on entry, the kept lanes' polylines only)."""
+        from admbench.maps.av2_centerline import midpoint_centerlines
+
+        c_ptr, c_pts = midpoint_centerlines(self.left_ptr, self.left_points, self.right_ptr, self.right_points)
+        if not np.isfinite(c_pts).all():
+            row = int(np.flatnonzero(~np.isfinite(c_pts).all(axis=1))[0]) // int(c_ptr[1])
+            self._fail(f"lane {self.lane_ids[row]}: a boundary repeats a point, so av2's centerline of it is "
+                       "not finite")
+        kept_len = np.diff(self.centerline_ptr)
+        lengths = np.diff(c_ptr)
+        lengths[~lanes] = kept_len
+        ptr = np.zeros(len(lengths) + 1, dtype=np.int64)
+        np.cumsum(lengths, out=ptr[1:])
+        points = np.empty((int(ptr[-1]), 3), dtype=np.float64)
+        own = np.repeat(~lanes, lengths)
+        points[own] = self.centerline_points
+        points[~own] = c_pts.reshape(-1, c_ptr[1], 3)[lanes].reshape(-1, 3)
+        self.centerline_ptr, self.centerline_points = ptr, points
+
+    def use_av2_centerlines(self) -> Av2LogMap:
+        """Replace every lane's centerline by av2's ``get_lane_segment_centerline`` (10 points from the
+        boundaries) and rebuild the lane boxes; returns the map (``convert --centerline av2``)."""
+        self.centerline_ptr = np.zeros(1, dtype=np.int64)
+        self.centerline_points = np.zeros((0, 3))
+        self._splice_av2_centerlines(np.ones(self.num_lanes, dtype=bool))
+        self._finish(self.cell_size)
+        return self
 
     @classmethod
     def from_arrays(cls, name: str, arrays: dict[str, np.ndarray], cell_size: float = DEFAULT_CELL_SIZE) -> Av2LogMap:
@@ -326,9 +370,21 @@ class Av2LogMap:
                 f"pedestrian_crossings={len(self.crossing_ids)})")
 
 
+CENTERLINES = ("json", "av2")
+
+
 def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
-                 cell_size: float = DEFAULT_CELL_SIZE) -> Av2LogMap:
-    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id."""
+                 cell_size: float = DEFAULT_CELL_SIZE, centerline: str = "json") -> Av2LogMap:
+    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id.
+    ``centerline``: ``json`` the archive's own (av2's for a lane without one), ``av2`` av2's for
+    every lane (see the module docstring)."""
+    if centerline not in CENTERLINES:
+        raise AdmbenchError(f"unknown centerline source {centerline!r} (expected one of {', '.join(CENTERLINES)})")
+    amap = _read(Path(path), scenario_id, cell_size)
+    return amap.use_av2_centerlines() if centerline == "av2" else amap
+
+
+def _read(path: Path, scenario_id: str | None, cell_size: float) -> Av2LogMap:
     path = Path(path)
     if scenario_id is not None and path.name != map_archive_name(scenario_id):
         raise AdmbenchError(f"map file name does not match scenario {scenario_id} "

@@ -23,15 +23,16 @@ CACHED_MAPS = 64  # maps kept decoded (a table reads each scene's map once per n
 class ScenarioMaps:
     """The map of every scene of an AV2 raw root (folders ``<split>/<scenario_id>/``), read on demand."""
 
-    def __init__(self, root: str | Path) -> None:
+    def __init__(self, root: str | Path, centerline: str = "json") -> None:
         self.root = Path(root)
+        self.centerline = centerline  # as the shards were converted (convert --centerline)
         if not self.root.is_dir():
             raise AdmbenchError("Argoverse 2 root not found (expected <root>/<split>/<scenario_id>/)", self.root)
         self._read = lru_cache(maxsize=CACHED_MAPS)(self._load)
 
     def _load(self, split: str, scenario_id: str) -> Av2LogMap:
         files = scenario_files(self.root / split / scenario_id, split)
-        return read_av2_map(files.map, scenario_id=files.scenario_id)
+        return read_av2_map(files.map, scenario_id=files.scenario_id, centerline=self.centerline)
 
     def for_scene(self, scene: Scene) -> Av2LogMap:
         """The map of ``scene`` (an AV2 scene: its ``scenario_id`` names the folder)."""
