@@ -44,8 +44,9 @@ class _ConvertGroup(click.Group):
 @click.group(cls=_ConvertGroup, invoke_without_command=True)
 @click.option("--root", "roots", multiple=True, type=click.Path(path_type=Path),
               help="Argoverse 1 root (folders train/data, val/data, ...) or official .tar.gz archive(s); with "
-                   "--dataset av2 an Argoverse 2 root (train/, val/, test/ of scenario folders); repeatable, "
-                   "and several may follow one --root.")
+                   "--dataset av2 an Argoverse 2 root (train/, val/, test/ of scenario folders) or one folder "
+                   "of scenario folders (with --split NAME; without it, test when they have no futures); "
+                   "repeatable, and several may follow one --root.")
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (both cities; Argoverse 1 only).")
 @click.option("--out", type=click.Path(path_type=Path), help="Shard directory to write.")
 @click_options(ConvertOptions)
@@ -61,6 +62,10 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
         return
     roots = roots + tuple(Path(a) for a in ctx.meta.get("convert_extra_roots", []))
     av2 = options.get("dataset") in ("av2", "argoverse2")
+    if maps is None and not av2 and roots:
+        from admbench.convert.convert import refuse_av2_as_av1
+
+        refuse_av2_as_av1(roots)
     if not roots or out is None or (maps is None and not av2):
         raise click.UsageError("convert needs --root, --maps and --out (--dataset av2: --root and --out; "
                                "or the subcommand: merge)")

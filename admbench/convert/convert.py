@@ -406,6 +406,26 @@ def _listing(out: Path, split: str, source: Any, keep_bytes: int = 0) -> tuple[l
     return ids, {"key": key, "seq_ids": sorted(ids)}
 
 
+def refuse_av2_as_av1(roots: Sequence[Path]) -> None:
+    """Converting Argoverse 2 data as Argoverse 1 (the default dataset) names the fix."""
+    from admbench.datasets.argoverse2.layout import looks_like_av2
+
+    for root in roots:
+        if looks_like_av2(root):
+            raise AdmbenchError("this looks like Argoverse 2 (scenario_<id>.parquet folders); add --dataset av2", root)
+
+
+def refuse_shared_scenarios(by_split: dict[str, Any]) -> None:
+    """One AV2 scenario in two splits (a train/val mix-up) would train on what it validates on: refuse,
+    naming both folders."""
+    seen: dict[int, Path] = {}
+    for source in by_split.values():
+        for sid, folder in source._index().items():
+            if sid in seen:
+                raise AdmbenchError(f"scenario {Path(folder).name} is in two splits: {seen[sid]} and {folder}")
+            seen[sid] = Path(folder)
+
+
 def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,
                 partition: tuple[int, int] = (0, 1)) -> tuple[dict[str, int], list[ShardTask]]:
     """Deterministic shards: per split sorted ids in chunks; partition I of P takes global shards k % P == I."""
@@ -676,6 +696,7 @@ def convert(
     else:
         from admbench.datasets.argoverse1.sources import discover_sources
 
+        refuse_av2_as_av1(roots)
         if maps is None:
             raise AdmbenchError("Argoverse 1 conversion needs --maps (the map_files directory)")
         maps = Path(maps)
@@ -709,6 +730,8 @@ def convert(
             if len(set(ids)) != len(ids):
                 raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
             seq_ids[split] = ids
+        if dataset == "argoverse2":
+            refuse_shared_scenarios(by_split)
         if limit is not None:
             left = limit
             for split in list(seq_ids):

@@ -1,4 +1,6 @@
-"""The official Argoverse 2 on-disk layout, read in place: ``<root>/<split>/<scenario_id>/``.
+"""The official Argoverse 2 on-disk layout, read in place: ``<root>/<split>/<scenario_id>/``, or a
+plain folder of ``<scenario_id>/`` folders converted as one split (``--split NAME``; test when the
+scenarios have no future rows).
 
 Each scenario folder holds exactly ``scenario_<id>.parquet`` and ``log_map_archive_<id>.json``,
 with ``<id>`` the folder's name (the av2-api and every AV2 data loader rely on that). A folder
@@ -8,6 +10,7 @@ in a folder are ignored (the official archives hold none, but a user's copy may 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,11 +45,12 @@ def scenario_files(folder: str | Path, split: str) -> ScenarioFiles:
     return ScenarioFiles(sid, split, parquet, archive)
 
 
-def split_folders(root: str | Path, split: str) -> list[ScenarioFiles]:
-    """Every scenario of ``<root>/<split>/``, sorted by scenario id (a deterministic order)."""
+def split_folders(root: str | Path, split: str, *, base: Path | None = None) -> list[ScenarioFiles]:
+    """Every scenario of ``<root>/<split>/`` (or of the folder ``base``, a plain folder of scenario
+    folders taken as ``split``), sorted by scenario id (a deterministic order)."""
     if split not in SPLITS:
         raise AdmbenchError(f"unknown split {split!r} (expected one of {', '.join(SPLITS)})")
-    base = Path(root) / split
+    base = Path(root) / split if base is None else Path(base)
     if not base.is_dir():
         raise AdmbenchError(f"split folder not found (expected <root>/{split}/<scenario_id>/)", base)
     folders = sorted((p for p in base.iterdir() if p.is_dir()), key=lambda p: p.name)
@@ -81,9 +85,11 @@ class Av2SplitSource:
     # task before submitting any (to order them largest first) without reading a byte
     holds_files = True
 
-    def __init__(self, root: str | Path, split: str) -> None:
+    def __init__(self, root: str | Path, split: str, *, plain: bool = False) -> None:
         self.split = split
-        self.location = Path(root) / split
+        # plain: ``root`` itself holds the scenario folders (``convert --root FOLDER --split NAME``)
+        self.location = Path(root) if plain else Path(root) / split
+        self._plain = plain
         self._by_id: dict[int, Path] | None = None
 
     def _index(self) -> dict[int, Path]:
@@ -91,7 +97,8 @@ class Av2SplitSource:
             from admbench.datasets.argoverse2.scenario import seq_id_of
 
             by_id: dict[int, Path] = {}
-            for files in split_folders(self.location.parent, self.split):
+            for files in split_folders(self.location.parent, self.split,
+                                       base=self.location if self._plain else None):
                 sid = seq_id_of(files.scenario_id)
                 if sid in by_id:
                     raise AdmbenchError(f"scenarios {by_id[sid].name} and {files.scenario_id} share seq id {sid} "
@@ -113,14 +120,83 @@ class Av2SplitSource:
 
 
 def discover_av2_sources(roots: list[Path], splits: tuple[str, ...] | None = None) -> dict[str, Av2SplitSource]:
-    """{split: source} for the AV2 splits under ``roots`` (each an AV2 root holding split folders),
-    in train/val/test/sample order; a split found under two roots is an error."""
+    """{split: source} for the AV2 splits under ``roots``, in train/val/test/sample order; a split
+    found under two roots is an error. A root is either an AV2 root holding split folders
+    (``<root>/<split>/<scenario_id>/``) or a plain folder of scenario folders, which is the split
+    ``splits`` names (one only) or, without one, the test split when its scenarios have no future
+    rows (:func:`plain_folder_split`)."""
     found: dict[str, Av2SplitSource] = {}
     for root in roots:
-        for split in available_splits(root):
-            if splits is not None and split not in splits:
-                continue
-            if split in found:
-                raise AdmbenchError(f"split {split} found twice ({found[split].location} and {Path(root) / split})")
-            found[split] = Av2SplitSource(root, split)
+        have = available_splits(root)
+        if not have and is_scenario_folder_set(root):
+            sources = [Av2SplitSource(root, plain_folder_split(root, splits), plain=True)]
+        elif not have:
+            raise AdmbenchError("no argoverse2 split found: expected <root>/<split>/<scenario_id>/ (split one of "
+                                f"{', '.join(SPLITS)}), or a folder of <scenario_id>/ folders with --split NAME", root)
+        else:
+            sources = [Av2SplitSource(root, split) for split in have if splits is None or split in splits]
+        for source in sources:
+            if source.split in found:
+                raise AdmbenchError(f"split {source.split} found twice ({found[source.split].location} and "
+                                    f"{source.location})")
+            found[source.split] = source
     return {s: found[s] for s in SPLITS if s in found}
+
+
+def _scenario_subfolders(folder: Path, limit: int = 8) -> list[Path]:
+    """Up to ``limit`` subfolders of ``folder`` that hold their own ``scenario_<name>.parquet``."""
+    hits: list[Path] = []
+    if not folder.is_dir():
+        return hits
+    with os.scandir(folder) as entries:  # d_type, no stat per entry: an AV1 data folder holds 200k CSVs
+        for entry in entries:
+            if entry.is_dir() and os.path.isfile(os.path.join(entry.path, f"scenario_{entry.name}.parquet")):
+                hits.append(Path(entry.path))
+                if len(hits) >= limit:
+                    break
+    return sorted(hits)
+
+
+def is_scenario_folder_set(folder: str | Path) -> bool:
+    """Whether ``folder`` directly holds AV2 scenario folders (``<scenario_id>/scenario_<id>.parquet``)."""
+    return bool(_scenario_subfolders(Path(folder), 1))
+
+
+def looks_like_av2(path: str | Path) -> bool:
+    """Whether ``path`` looks like Argoverse 2 data: an AV2 root, a folder of scenario folders, one
+    scenario folder or one scenario file (so that converting it as Argoverse 1 can say so)."""
+    path = Path(path)
+    if path.is_file():
+        return path.name.startswith("scenario_") and path.suffix == ".parquet"
+    if not path.is_dir():
+        return False
+    if (path / f"scenario_{path.name}.parquet").is_file() or is_scenario_folder_set(path):
+        return True
+    return any(is_scenario_folder_set(path / s) for s in SPLITS)
+
+
+def plain_folder_split(folder: str | Path, splits: tuple[str, ...] | None) -> str:
+    """The split a plain folder of scenario folders is converted as: the one ``--split`` names, or
+    test when the first scenarios have no row past the observed window (test files hold the 50
+    observed steps only); otherwise the split must be named."""
+    folder = Path(folder)
+    if splits is not None:
+        if len(splits) != 1:
+            raise AdmbenchError(f"a folder of scenario folders is one split; --split names {len(splits)} "
+                                f"({', '.join(splits)})", folder)
+        return splits[0]
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    from admbench.scene.spec import ARGOVERSE2
+
+    for sub in _scenario_subfolders(folder, 3):
+        path = sub / f"scenario_{sub.name}.parquet"
+        try:
+            steps = pq.read_table(path, columns=["timestep"]).column("timestep")
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is the user's to fix
+            raise AdmbenchError(f"not a readable AV2 scenario file ({exc})", path) from None
+        if len(steps) and pc.max(steps).as_py() >= ARGOVERSE2.num_history:
+            raise AdmbenchError("a folder of scenario folders with futures: name its split with --split "
+                                "(train, val or sample)", folder)
+    return "test"
