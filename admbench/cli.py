@@ -29,13 +29,13 @@ from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "synth": ("admbench.commands.synth", "synth", "Write a synthetic city in the exact Argoverse 1 on-disk formats."),
-    "maps": ("admbench.commands.maps", "maps", "Inspect and query Argoverse 1 HD maps."),
-    "convert": ("admbench.commands.convert", "convert", "Convert Argoverse 1 CSVs + maps to Parquet/MCAP scene shards."),
-    "inspect": ("admbench.commands.inspect", "inspect", "Summarise a CSV, split folder, archive or shard directory."),
+    "synth": ("admbench.commands.synth", "synth", "Write a synthetic city in the exact Argoverse 1 or 2 on-disk formats."),
+    "maps": ("admbench.commands.maps", "maps", "Inspect and query Argoverse 1 HD maps (AV2 maps come with each scenario)."),
+    "convert": ("admbench.commands.convert", "convert", "Convert Argoverse 1 or 2 scenarios + maps to Parquet/MCAP scene shards."),
+    "inspect": ("admbench.commands.inspect", "inspect", "Summarise raw Argoverse 1 or 2 data, or a shard directory."),
     "models": ("admbench.commands.models", "models", "List the model zoo with parameter counts."),
     "train": ("admbench.commands.train", "train", "Train stage 1 / stage 2 (or a one-stage baseline)."),
-    "eval": ("admbench.commands.eval", "eval_", "Evaluate a checkpoint on a split (official Argoverse metrics)."),
+    "eval": ("admbench.commands.eval", "eval_", "Evaluate a checkpoint on a split (the official metrics of its dataset, AV1 or AV2)."),
     "table": ("admbench.commands.table", "table", "Produce the paper's tables (Markdown + CSV + PNG)."),
     "submit": ("admbench.commands.submit", "submit", "Write, validate and score leaderboard files (AV1 h5, AV2 Parquet)."),
     "render": ("admbench.commands.render", "render", "Render a scene with predictions to PNG or MCAP."),
@@ -83,7 +83,7 @@ class LazyGroup(click.Group):
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="admbench")
 def cli() -> None:
-    """admbench: from raw Argoverse 1 to the ADM paper's tables."""
+    """admbench: from raw Argoverse 1 or Argoverse 2 motion-forecasting data to the ADM paper's tables."""
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -165,7 +165,7 @@ def _defects():
          "scored tracks missing (scenario/track): scen-001/F"),
         ("unexpected scenario", lambda t: pa.concat_tables([t, _replace(t.slice(0, 12), "scenario_id",
                                                                        pa.array(["other"] * 12))]),
-         "unexpected scenarios (not in the annotations): other"),
+         "unexpected scenarios (not among those expected): other"),
     ]
 
 
@@ -339,7 +339,7 @@ def test_real_focal_tracks_round_trip(tmp_path: Path) -> None:
     pq.write_table(pa.table({c: [r[i] for r in ann] for i, c in enumerate(cols)}), tmp_path / "ann.parquet")
     sub = write_submission_parquet(preds, tmp_path / "real.parquet")
     problems = validate_submission_parquet(sub, read_annotations(tmp_path / "ann.parquet").focal())
-    assert problems == [f"1 unexpected scenarios (not in the annotations): {observed_only[0]}"]
+    assert problems == [f"1 unexpected scenarios (not among those expected): {observed_only[0]}"]
     scored = {s: p for s, p in preds.items() if s not in observed_only}
     sub = write_submission_parquet(scored, tmp_path / "real.parquet")
     results, notes = score_submission_parquet(sub, tmp_path / "ann.parquet")

@@ -21,7 +21,9 @@ from admbench.inference.options import PredictOptions
 @click.option("--out", type=click.Path(path_type=Path), help="Write per_actor.parquet, summary.json, summary.md here.")
 @click_options(PredictOptions)
 def eval_(checkpoint: str, shards: Path, split: str, maps: Path | None, out: Path | None, **options: Any) -> None:
-    """Evaluate a checkpoint on a split with the official Argoverse 1 metrics."""
+    """Evaluate a checkpoint on a split with the official metrics of the shards' dataset: Argoverse 1's
+    (argoverse-api) or Argoverse 2's (av2's challenge script; focal tracks with gaps scored on their
+    valid steps, docs/evaluation.md)."""
     from admbench.evaluation.evaluate import evaluate_checkpoint
     from admbench.evaluation.outputs import summary_markdown
 

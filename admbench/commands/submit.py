@@ -97,8 +97,10 @@ def _check_written(path: Path, pred: Any, shards: Path, split: str, modes: int) 
 
 @submit.command()
 @click.argument("file", type=click.Path(path_type=Path))
-@click.option("--shards", type=click.Path(path_type=Path), help="Check sequence ids against this shard directory.")
-@click.option("--split", default="test", show_default=True)
+@click.option("--shards", type=click.Path(path_type=Path),
+              help="Check coverage against this shard directory's split: its sequence ids (Argoverse 1), or its "
+                   "scenarios' focal tracks (Argoverse 2).")
+@click.option("--split", default="test", show_default=True, help="The shard split the file must cover.")
 @click.option("--modes", default=6, show_default=True, type=int, help="Trajectories required per sequence.")
 @click.option("--allow-no-probabilities", is_flag=True, help="Argoverse 1: accept a 3-column file without probabilities.")
 @click.option("--annotations", type=click.Path(path_type=Path),
@@ -111,8 +113,10 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
 
     fmt = file_format(file)
     if fmt == "av2":
-        _refuse(fmt, {"--shards": shards, "--allow-no-probabilities": allow_no_probabilities})
-        _validate_av2(file, annotations, modes)
+        _refuse(fmt, {"--allow-no-probabilities": allow_no_probabilities})
+        if shards is not None and annotations is not None:
+            raise AdmbenchError("give --shards or --annotations, not both (each names what the file must cover)")
+        _validate_av2(file, annotations, modes, shards, split)
         return
     _refuse(fmt, {"--annotations": annotations})
     from admbench.submission.argoverse1_h5 import validate_submission
@@ -127,19 +131,35 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     click.echo(f"{file}: valid ({what})")
 
 
-def _validate_av2(file: Path, annotations: Path | None, modes: int) -> None:
+def shard_focal_tracks(shards: Path, split: str) -> dict[str, set[str]]:
+    """``{scenario_id: {focal track id}}`` of an Argoverse 2 shard split: what a submission for it covers."""
+    from admbench.shards.shardset import ShardSet
+
+    shardset = ShardSet.open(shards)
+    if shardset.options.dataset != "argoverse2":
+        raise AdmbenchError(f"holds {shardset.options.dataset} shards; an Argoverse 2 submission needs "
+                            "Argoverse 2 shards", shards)
+    return {str(s.scenario_id): {str(s.track_ids[s.agent_index])} for s in shardset.iter_scenes(split)}
+
+
+def _validate_av2(file: Path, annotations: Path | None, modes: int, shards: Path | None = None,
+                  split: str = "test") -> None:
     from admbench.submission.argoverse2_parquet import read_annotations, validate_submission_parquet
 
     if not file.is_file():
         raise AdmbenchError("no such file", file)
-    expected = read_annotations(annotations).focal() if annotations is not None else None
+    expected = None
+    if annotations is not None:
+        expected, source = read_annotations(annotations).focal(), str(annotations)
+    elif shards is not None:
+        expected, source = shard_focal_tracks(shards, split), f"split {split!r} of {shards}"
     problems = validate_submission_parquet(file, expected, num_modes=modes)
     if problems:
         for p in problems:
             click.echo(f"{file}: {p}")
         click.get_current_context().exit(1)
-    what = (f"all {len(expected)} scenarios of {annotations}" if expected is not None
-            else "scenario ids not checked: give --annotations")
+    what = (f"all {len(expected)} scenarios of {source}" if expected is not None
+            else "scenario ids not checked: give --shards DIR --split test, or --annotations")
     click.echo(f"{file}: valid Argoverse 2 submission, {modes} modes per track ({what})")
 
 

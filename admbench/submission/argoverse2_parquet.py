@@ -298,7 +298,7 @@ def _coverage_problems(rows: _Rows, expected: Mapping[str, Collection[str]]) -> 
         problems.append(f"{len(lacking)} scored tracks missing (scenario/track): {_names(lacking)}")
     unexpected = [s for s in have if s not in expected]
     if unexpected:
-        problems.append(f"{len(unexpected)} unexpected scenarios (not in the annotations): {_names(unexpected)}")
+        problems.append(f"{len(unexpected)} unexpected scenarios (not among those expected): {_names(unexpected)}")
     return problems
 
 
