@@ -1,4 +1,4 @@
-"""``admbench inspect PATH``: summarise raw inputs (converters.inspect_raw) or shards (converters.shard_inspect)."""
+"""``admbench inspect PATH``: summarise raw Argoverse 1 or 2 inputs, or shards (admbench.shards.inspect)."""
 
 from __future__ import annotations
 
@@ -13,15 +13,25 @@ import click
               help="Shards: check sizes, hashes and every scene. Raw inputs (always read in full): "
                    "go on past bad scenes and list them all.")
 @click.option("--scene", "scene", type=int, default=None, metavar="SEQ_ID",
-              help="Describe this one scenario in detail.")
+              help="Describe this one scenario in detail (AV2: the seq id is the UUID's first 15 hex digits).")
 def inspect(path: Path, verify: bool, scene: int | None) -> None:
-    """Summarise a CSV, a split folder, a .tar.gz archive, an Argoverse root, or a shard directory."""
+    """Summarise raw data or a shard directory: Argoverse 1 (a CSV, a split folder, a .tar.gz archive, a
+    root) or Argoverse 2 (a root, a split folder or plain folder of scenario folders, one scenario folder)."""
     from admbench.shards.shardset import looks_like_shard_dir
 
     if looks_like_shard_dir(path):
         from admbench.shards.inspect import inspect_shards
 
         click.echo(inspect_shards(path, verify, scene))
+        return
+    from admbench.datasets.argoverse2.layout import looks_like_av2
+
+    if looks_like_av2(path):
+        from admbench.datasets.argoverse2.inspect_raw import inspect_av2_raw
+
+        report = inspect_av2_raw(path, verify=verify, scene=scene)
+        click.echo(report.text)
+        report.raise_if_problems()
         return
     from admbench.datasets.argoverse1.inspect_raw import inspect_raw
 
