@@ -164,10 +164,11 @@ class Av2LogMap:
         from admbench.maps.av2_centerline import midpoint_centerlines
 
         c_ptr, c_pts = midpoint_centerlines(self.left_ptr, self.left_points, self.right_ptr, self.right_points)
-        if not np.isfinite(c_pts).all():
-            row = int(np.flatnonzero(~np.isfinite(c_pts).all(axis=1))[0]) // int(c_ptr[1])
-            self._fail(f"lane {self.lane_ids[row]}: a boundary repeats a point, so av2's centerline of it is "
-                       "not finite")
+        per_lane = c_pts.reshape(len(lanes), -1, 3)
+        bad = lanes & ~np.isfinite(per_lane).all(axis=(1, 2))
+        if bad.any():
+            self._fail(f"lane {self.lane_ids[int(np.flatnonzero(bad)[0])]}: a boundary repeats a point, so av2's "
+                       "centerline of it is not finite")
         kept_len = np.diff(self.centerline_ptr)
         lengths = np.diff(c_ptr)
         lengths[~lanes] = kept_len
@@ -176,7 +177,7 @@ class Av2LogMap:
         points = np.empty((int(ptr[-1]), 3), dtype=np.float64)
         own = np.repeat(~lanes, lengths)
         points[own] = self.centerline_points
-        points[~own] = c_pts.reshape(-1, c_ptr[1], 3)[lanes].reshape(-1, 3)
+        points[~own] = per_lane[lanes].reshape(-1, 3)
         self.centerline_ptr, self.centerline_points = ptr, points
 
     def use_av2_centerlines(self) -> Av2LogMap:
