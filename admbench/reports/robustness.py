@@ -38,8 +38,10 @@ def robustness_table(
         raise AdmbenchError("the robustness table needs --maps: noisy scenes are framed again with the map")
     device = resolve_device(device)
     scenes = load_eval_scenes(shards, split, max_scenes)
-    dataset = ShardSet.open(shards).options.dataset
-    city_map = load_city_maps(maps) if dataset == ARGOVERSE1.name else load_maps(maps, dataset)
+    built = ShardSet.open(shards).options
+    dataset = built.dataset
+    city_map = (load_city_maps(maps) if dataset == ARGOVERSE1.name
+                else load_maps(maps, dataset, built.get("centerline", "json")))
     rows = []
     for name, ck in checkpoints:
         model, _ = load(ck, device, shards)
