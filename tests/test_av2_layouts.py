@@ -74,3 +74,13 @@ def test_same_scenario_in_two_splits(tmp_path: Path) -> None:
         convert([copy], None, tmp_path / "out", AV2)
     text = str(err.value)
     assert str(copy / "train") in text and str(copy / "val") in text
+
+
+def test_help_names_both_datasets() -> None:
+    runner = CliRunner()
+    top = runner.invoke(cli, ["--help"]).output
+    assert "Argoverse 2" in top and "Argoverse 1 or 2" in top
+    ev = runner.invoke(cli, ["eval", "--help"]).output
+    assert "Argoverse 1 metrics" not in ev and "Argoverse 2" in ev
+    val = runner.invoke(cli, ["submit", "validate", "--help"]).output
+    assert "Argoverse 2" in val and "--shards" in val

@@ -125,9 +125,9 @@ def write_synthetic_root(
         raise AdmbenchError(f"unknown synth format {fmt!r} (expected one of {', '.join(FORMATS)})")
     av2 = fmt == "av2"
     if not 0.0 <= focal_gaps <= 1.0:
-        raise AdmbenchError(f"focal_gaps must be a fraction in [0, 1], got {focal_gaps}")
+        raise AdmbenchError(f"--focal-gaps must be a fraction in [0, 1], got {focal_gaps}")
     if focal_gaps and not av2:
-        raise AdmbenchError("focal_gaps applies to the Argoverse 2 format only (AV1 agents are complete)")
+        raise AdmbenchError("--focal-gaps applies to the Argoverse 2 format only (--format av2)")
     counts = split_counts(scenes, split_fractions)
     _prepare_target(out, overwrite)
     out.parent.mkdir(parents=True, exist_ok=True)
