@@ -46,10 +46,11 @@ def gapped_copy(tmp_path: Path, split: str, drop: list[int], name: str = "av2") 
     return tmp_path / name, folder / files.scenario.name
 
 
+@pytest.mark.parametrize("split", ["train", "val", "sample"])
 @pytest.mark.parametrize("drop", [END, MIDDLE, END + MIDDLE, [49]], ids=["end", "middle", "both", "now"])
-def test_read_equals_av2_loader(tmp_path: Path, drop: list[int]) -> None:
-    _, path = gapped_copy(tmp_path, "train", drop)
-    ours = read_av2_scenario(path, split="train")
+def test_read_equals_av2_loader(tmp_path: Path, drop: list[int], split: str) -> None:
+    _, path = gapped_copy(tmp_path, split, drop)
+    ours = read_av2_scenario(path, split=split)
     f = ours.focal_index
     assert not ours.valid[f, drop].any() and int(ours.valid[f].sum()) == 110 - len(drop)
     ser = pytest.importorskip("av2.datasets.motion_forecasting.scenario_serialization")

@@ -58,3 +58,12 @@ def test_same_scenario_in_two_splits(tmp_path: Path) -> None:
     result = _inspect(copy)
     assert result.exit_code == 2 and "is in two splits: train and val" in result.output
 
+
+
+def test_plain_folder_with_futures(tmp_path: Path) -> None:
+    plain = tmp_path / "mine"
+    for sub in (real_av2_root() / "val").iterdir():
+        shutil.copytree(sub, plain / sub.name)
+    result = _inspect(plain)
+    assert result.exit_code == 0, result.output
+    assert "1 complete (110 steps)" in result.output

@@ -26,8 +26,8 @@ from admbench.datasets.argoverse2.layout import (
     SPLITS,
     Av2SplitSource,
     discover_av2_sources,
+    has_futures,
     is_scenario_folder_set,
-    plain_folder_split,
     scenario_files,
 )
 from admbench.datasets.argoverse2.scenario import read_av2_scenario, seq_id_of
@@ -129,12 +129,16 @@ def format_av2_split(s: Av2SplitSummary) -> str:
 def _sources(path: Path) -> dict[str, Av2SplitSource]:
     """The splits ``path`` holds: a root, a split folder or plain folder, or one scenario folder."""
     if (path / f"scenario_{path.name}.parquet").is_file():  # one scenario folder
-        split = path.parent.name if path.parent.name in SPLITS else plain_folder_split(path.parent, None)
+        split = path.parent.name if path.parent.name in SPLITS else ("train" if has_futures(path.parent) else "test")
         source = Av2SplitSource(path.parent, split, plain=True)
         source._by_id = {seq_id_of(path.name): path}
         return {split: source}
     if path.name in SPLITS and is_scenario_folder_set(path):
         return {path.name: Av2SplitSource(path, path.name, plain=True)}
+    if is_scenario_folder_set(path) and not (path / "train").is_dir():
+        # a plain folder: test without futures, else read with the 110-step checks of train/val
+        split = "train" if has_futures(path) else "test"
+        return {split: Av2SplitSource(path, split, plain=True)}
     return discover_av2_sources([path])
 
 

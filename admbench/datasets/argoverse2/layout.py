@@ -185,18 +185,25 @@ def plain_folder_split(folder: str | Path, splits: tuple[str, ...] | None) -> st
             raise AdmbenchError(f"a folder of scenario folders is one split; --split names {len(splits)} "
                                 f"({', '.join(splits)})", folder)
         return splits[0]
+    if has_futures(folder):
+        raise AdmbenchError("a folder of scenario folders with futures: name its split with --split "
+                            "(train, val or sample)", folder)
+    return "test"
+
+
+def has_futures(folder: str | Path, look: int = 3) -> bool:
+    """Whether any of the first ``look`` scenarios of a plain folder has a row past the observed window."""
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     from admbench.scene.spec import ARGOVERSE2
 
-    for sub in _scenario_subfolders(folder, 3):
+    for sub in _scenario_subfolders(Path(folder), look):
         path = sub / f"scenario_{sub.name}.parquet"
         try:
             steps = pq.read_table(path, columns=["timestep"]).column("timestep")
         except Exception as exc:  # noqa: BLE001 - any unreadable file is the user's to fix
             raise AdmbenchError(f"not a readable AV2 scenario file ({exc})", path) from None
         if len(steps) and pc.max(steps).as_py() >= ARGOVERSE2.num_history:
-            raise AdmbenchError("a folder of scenario folders with futures: name its split with --split "
-                                "(train, val or sample)", folder)
-    return "test"
+            return True
+    return False
