@@ -21,10 +21,14 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
+import sys
 
 import click
 
 from admbench import __version__
+from admbench.commands.suggest import SuggestingGroup
+from admbench.core.paths import ESCAPE_ERRORS, printable
 from admbench.errors import AdmbenchError
 
 # name -> (module, attribute, one-line help). Order is the order of the data flow.
@@ -39,7 +43,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "table": ("admbench.commands.table", "table", "Produce the paper's tables (Markdown + CSV + PNG)."),
     "submit": ("admbench.commands.submit", "submit", "Write, validate and score leaderboard files (AV1 h5, AV2 Parquet)."),
     "render": ("admbench.commands.render", "render", "Render a scene with predictions to PNG or MCAP."),
-    "bench": ("admbench.commands.bench", "bench", "Benchmarks: convert, loader, inference, train."),
+    "bench": ("admbench.commands.bench", "bench", "Benchmarks: synth, convert, loader, inference, train, samplers, eval, gpu; all of them."),
     "demo": ("admbench.commands.demo", "demo", "Run the whole pipeline on a synthetic city."),
     "reproduce": ("admbench.commands.reproduce", "reproduce", "Regenerate the reference results on real Argoverse 1 scenes."),
     "spread": ("admbench.commands.spread", "spread", "Run-to-run spread of the tables of several pipeline runs."),
@@ -50,7 +54,7 @@ def _available() -> list[str]:
     return [name for name, (mod, _, _) in COMMANDS.items() if importlib.util.find_spec(mod) is not None]
 
 
-class LazyGroup(click.Group):
+class LazyGroup(SuggestingGroup):
     """A group that imports a command's module only when that command runs."""
 
     def list_commands(self, ctx: click.Context) -> list[str]:
@@ -67,7 +71,13 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except AdmbenchError as exc:
-            click.echo(f"admbench: error: {exc}", err=True)
+            click.echo(printable(f"admbench: error: {exc}"), err=True)
+            raise click.exceptions.Exit(2) from None
+        except OSError as exc:  # a safety net: the writers report their OS errors as AdmbenchError
+            if exc.filename is None:
+                raise
+            where = os.fsdecode(exc.filename)
+            click.echo(printable(f"admbench: error: {where}: {exc.strerror or exc}"), err=True)
             raise click.exceptions.Exit(2) from None
         except KeyboardInterrupt:
             click.echo("admbench: interrupted", err=True)
@@ -90,7 +100,12 @@ def main(argv: list[str] | None = None) -> None:
     """Console entry point: exits with the status of the command (see the module docstring).
 
     Click's standalone mode calls ``sys.exit`` itself; before, ``standalone_mode=False`` returned the
-    code of ``ctx.exit(1)`` and this function dropped it, so failed checks exited 0."""
+    code of ``ctx.exit(1)`` and this function dropped it, so failed checks exited 0. A terminal whose
+    encoding is strict gets the bytes of a non-UTF-8 path escaped (``\\xff``) instead of an
+    encoding error in the middle of the output."""
+    for stream in (sys.stdout, sys.stderr):
+        if getattr(stream, "errors", None) == "strict" and hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors=ESCAPE_ERRORS)
     cli.main(args=argv, prog_name="admbench")
 
 

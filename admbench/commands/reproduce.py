@@ -13,8 +13,8 @@ import click
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (default: ROOT/map_files).")
 @click.option("--profile", "profile_name", type=click.Choice(["real-mini", "paper"]), default="real-mini",
               show_default=True,
-              help="real-mini: small models, pinned epochs, about an hour on a CPU. paper: the paper's models "
-                   "(HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
+              help="real-mini: small models, pinned epochs, about an hour on a 2-core CPU (reports/real-mini). "
+                   "paper: the paper's models (HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
 @click.option("--out", type=click.Path(path_type=Path, file_okay=False),
               help="report.md and the tables (Markdown, CSV, plots): what may be committed "
                    "(default: reports/<profile>).")
@@ -45,7 +45,8 @@ def reproduce(root: Path, maps: Path | None, out: Path | None, work: Path | None
     work = work if work is not None else Path("work") / out.name
     result = run_pipeline(root, maps, out, work=work, profile=profile_name, budget_minutes=budget_minutes,
                           seed=seed, device=device, num_threads=num_threads, workers=workers, resume=not fresh,
-                          command=command_line(), max_steps=max_steps, max_scenes=max_scenes, bf16=bf16)
+                          command=command_line(), max_steps=max_steps, max_scenes=max_scenes, bf16=bf16,
+                          folder_option="--work")
     h = result.headline
     if h:
         click.echo(f"ADM minFDE {h['adm_minFDE']:.3f} m vs constant velocity {h['cv_minFDE']:.3f} m (val, K=6)")

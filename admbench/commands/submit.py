@@ -16,6 +16,7 @@ import click
 
 from admbench.commands.invocation import command_line
 from admbench.commands.options import click_options, flags_for_options, pop_options
+from admbench.commands.suggest import SuggestingGroup
 from admbench.errors import AdmbenchError
 from admbench.inference.options import PredictOptions
 
@@ -40,6 +41,14 @@ def file_format(path: Path) -> str:
     raise AdmbenchError("neither an HDF5 file (Argoverse 1) nor a Parquet file (Argoverse 2)", path)
 
 
+def _require_file(path: Path) -> None:
+    """A submission to check must exist: the same one line (exit status 2) for either format."""
+    if not path.exists():
+        raise AdmbenchError("no such file", path)
+    if not path.is_file():
+        raise AdmbenchError("not a regular file (a submission is one .h5 or .parquet file)", path)
+
+
 def _refuse(fmt: str, given: dict[str, object]) -> None:
     """One line for options that belong to the other benchmark's format."""
     used = [name for name, value in given.items() if value]
@@ -48,7 +57,7 @@ def _refuse(fmt: str, given: dict[str, object]) -> None:
         raise AdmbenchError(f"{', '.join(used)} do(es) not apply to {kind} file")
 
 
-@click.group(invoke_without_command=True)
+@click.group(cls=SuggestingGroup, invoke_without_command=True)
 @click.option("--checkpoint", help="Checkpoint to predict with (or 'cv').")
 @click.option("--shards", type=click.Path(path_type=Path), help="Shard directory (manifest.json).")
 @click.option("--split", default="test", show_default=True, help="Split to predict (test for the leaderboard).")
@@ -66,11 +75,14 @@ def submit(ctx: click.Context, checkpoint: str | None, shards: Path | None, spli
     missing = [n for n, v in (("--checkpoint", checkpoint), ("--shards", shards), ("--out", out)) if v is None]
     if missing:
         raise AdmbenchError(f"admbench submit needs {', '.join(missing)} (or a subcommand: validate, score)")
+    from admbench.core.lock import output_lock
+
     opts = pop_options(PredictOptions, options)
-    with flags_for_options(ctx):
-        pred = checkpoint_predictions(checkpoint, shards, split, opts, out=out)
-    path = write_predictions(pred, out)
-    problems = _check_written(path, pred, shards, split, opts.k)
+    with output_lock(out, "admbench submit"):
+        with flags_for_options(ctx):
+            pred = checkpoint_predictions(checkpoint, shards, split, opts, out=out)
+        path = write_predictions(pred, out)
+        problems = _check_written(path, pred, shards, split, opts.k)
     click.echo(f"wrote {path} ({path.stat().st_size:,} bytes) for split {split!r}; command: {command_line()}")
     for p in problems:
         click.echo(f"warning: {p}", err=True)
@@ -111,6 +123,7 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     when there are any)."""
     from admbench.shards.shardset import ShardSet
 
+    _require_file(file)
     fmt = file_format(file)
     if fmt == "av2":
         _refuse(fmt, {"--allow-no-probabilities": allow_no_probabilities})
@@ -175,6 +188,7 @@ def score(file: Path, shards: Path | None, split: str, maps: Path | None, annota
           modes: int) -> None:
     """Score a submission file locally: an Argoverse 1 h5 against the focal agents' futures of a split,
     an Argoverse 2 Parquet against annotations (the challenge's columns, 4 decimals)."""
+    _require_file(file)
     fmt = file_format(file)
     if fmt == "av2":
         _refuse(fmt, {"--shards": shards, "--maps": maps})

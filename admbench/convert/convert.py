@@ -34,16 +34,16 @@ from __future__ import annotations
 
 import multiprocessing
 import shutil
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from admbench.core.atomic import make_dirs
 from admbench.core.options import option
 from admbench.core.provenance import provenance
 from admbench.core.workers import one_thread_per_worker
@@ -110,7 +110,8 @@ class ConvertOptions:
     row_group_size: int = option(1024, "Scenes per Parquet row group.", cli=False)
     limit: int | None = option(None, "First N scenes only (sorted ids, splits in order; benchmarks, quick looks).",
                                cli=False)
-    progress: bool | None = option(None, "Progress bar (None: only on a terminal).", cli=False)
+    progress: bool | None = option(None, "Progress (None: a bar on a terminal, a line every 10 s in a log; False: "
+                                   "none).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
     listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Decompressed archive bytes the listings may hold for "
                                      "the conversion (an archive that fits is decompressed once, not twice).",
@@ -318,7 +319,7 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
     if scenes:
         for fmt in options.formats:
             path = shard_path(out, task.split, task.index, fmt)
-            path.parent.mkdir(parents=True, exist_ok=True)
+            make_dirs(path.parent)
             if fmt == "parquet":
                 from admbench.shards.parquet import write_parquet_shard
 
@@ -335,8 +336,56 @@ def write_shard(task: ShardTask, scenes: list[Any], errors: list[dict], out: Pat
 # --- parent side -----------------------------------------------------------------------------------
 
 
-def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool) -> None:
-    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files."""
+def resume_flags(options: ConvertOptions) -> list[str]:
+    """The flags, beyond --root/--maps/--out, of the ``admbench convert`` that ``options`` came from
+    (every command-line option not at its default, --overwrite left out): recorded in the run file
+    so that the hint of an unfinished conversion is exactly the command that resumes it."""
+    words: list[str] = []
+    for f in fields(ConvertOptions):
+        value, default = getattr(options, f.name), f.default
+        if not f.metadata.get("cli") or f.name == "overwrite" or value == default:
+            continue
+        flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+        if f.name == "dataset":
+            value = {"argoverse1": "av1", "argoverse2": "av2"}.get(value, value)
+            if value == "av1":
+                continue
+        if isinstance(value, bool):
+            words.append(flag if value else f"--no-{flag[2:]}")
+        elif isinstance(value, tuple):
+            words += [flag, ",".join(map(str, value))]
+        else:
+            words += [flag, str(value)]
+    return words
+
+
+def library_only(options: ConvertOptions) -> dict[str, Any]:
+    """Recorded options that no flag sets, where they differ from the default (a library call's)."""
+    return {f.name: getattr(options, f.name) for f in fields(ConvertOptions)
+            if f.name in RECORDED and not f.metadata.get("cli") and getattr(options, f.name) != f.default}
+
+
+def _nothing_finished(out: Path) -> bool:
+    """Whether a conversion run in ``out`` finished no shard and no manifest (so nothing ties ``out``
+    to that run's inputs and options: a failed first run)."""
+    state = out / STATE_DIR
+    sidecars = [p for p in state.glob("*-[0-9][0-9][0-9][0-9][0-9].json")] if state.is_dir() else []
+    return not sidecars and not any(out.glob("manifest*.json"))
+
+
+def _clear_run(out: Path) -> None:
+    """Remove a conversion run's own files from ``out`` (state, split folders, manifests)."""
+    for child in out.iterdir():
+        if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
+            shutil.rmtree(child)
+        elif child.name.startswith("manifest") and child.suffix == ".json":
+            child.unlink()
+
+
+def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], overwrite: bool,
+                 flags: list[str] | None = None) -> None:
+    """Claim ``out`` for this run: refuse a directory holding another run or unrelated files. A run
+    that finished nothing (a failed first conversion) holds no claim: it is cleared and replaced."""
     run_file = out / STATE_DIR / RUN_FILE
     if out.exists() and not out.is_dir():
         raise AdmbenchError("exists and is not a directory", out)
@@ -344,15 +393,14 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
         if not run_file.is_file() and not (out / MANIFEST).is_file() and any(out.iterdir()):
             raise AdmbenchError("--overwrite refuses to clear a non-empty directory that holds no admbench shards",
                                 out)
-        for child in out.iterdir():
-            if child.name in (STATE_DIR, *SPLIT_ORDER) and child.is_dir():
-                shutil.rmtree(child)
-            elif child.name.startswith("manifest") and child.suffix == ".json":
-                child.unlink()
+        _clear_run(out)
     want = {"options": {**_compatible(options.to_json()), **_versions(options.dataset)}, "inputs": inputs}
     if run_file.is_file():
         have = read_json(run_file)
-        if have.get("options") != want["options"] or have.get("inputs") != want["inputs"]:
+        differs = have.get("options") != want["options"] or have.get("inputs") != want["inputs"]
+        if differs and _nothing_finished(out):
+            _clear_run(out)
+        elif differs:
             diff = sorted(k for k in set(want["options"]) | set(have.get("options", {}))
                           if want["options"].get(k) != have.get("options", {}).get(k))
             if have.get("inputs") != want["inputs"]:
@@ -361,9 +409,9 @@ def _prepare_out(out: Path, options: ConvertOptions, inputs: dict[str, Any], ove
                                 "use --overwrite to start over, or another --out", out)
     elif out.is_dir() and any(p.name != STATE_DIR for p in out.iterdir()):
         raise AdmbenchError("is not empty and holds no admbench conversion run; choose another --out", out)
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     if not run_file.is_file():
-        atomic_write_json(run_file, want)
+        atomic_write_json(run_file, {**want, "flags": flags or []})
 
 
 def _compatible(options: dict[str, Any]) -> dict[str, Any]:
@@ -671,10 +719,22 @@ def convert(
     every worker was ready: process start, imports, map loading; 0 without a pool), so that a
     benchmark can state the steady rate beside the wall clock.
     """
-    from admbench.scene.spec import dataset_spec
+    from admbench.core.lock import output_lock
 
     options = options or ConvertOptions()
     options.check()
+    # partitions may share one --out (each writes only its own shards and manifest): one lock each
+    key = "" if options.num_partitions == 1 else f"part-{options.partition}-of-{options.num_partitions}"
+    with output_lock(out, "admbench convert", key=key):
+        return _convert(roots, maps, Path(out), options, hdmap=hdmap, timings=timings)
+
+
+def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: ConvertOptions, *, hdmap: Any,
+             timings: dict[str, float] | None) -> dict[str, Any]:
+    """:func:`convert` once its output lock is held."""
+    from admbench.scene.spec import dataset_spec
+
+    flags = resume_flags(options)
     options = replace(options, dataset=dataset_spec(options.dataset).name)
     dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
@@ -739,7 +799,7 @@ def convert(
                 left -= len(seq_ids[split])
             seq_ids = {k: v for k, v in seq_ids.items() if v}
             options = replace(options, splits=tuple(seq_ids))
-        _prepare_out(out, options, inputs, overwrite)
+        _prepare_out(out, options, inputs, overwrite, flags)
         for split, listing in listings.items():
             if listing:  # a fresh listing (none saved, or the archive changed)
                 atomic_write_json(_listing_path(out, split), listing)
@@ -759,11 +819,10 @@ def convert(
                 todo.append(task)
         _clean_tmp(out, todo)
 
-        from tqdm import tqdm
+        from admbench.core.progress import progress_bar
 
         total = sum(len(t.seq_ids) for t in todo)
-        show = sys.stderr.isatty() if progress is None else progress
-        bar = tqdm(total=total, unit="scene", desc="convert", disable=not show, dynamic_ncols=True)
+        bar = progress_bar(total, "convert", unit="scene", show=progress)
 
         def on_done(record: dict[str, Any]) -> None:
             done[(record["split"], record["index"])] = record
@@ -832,14 +891,25 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     Checks: same schema version and options, one partition count, every partition once, no shard
     twice, every planned shard present, and each file's size and sha256.
     """
+    from admbench.core.lock import output_lock
+
     out = Path(out)
+    with output_lock(out, "admbench convert merge"):
+        return _merge(inputs, out)
+
+
+def _merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
+    """:func:`merge` once its output lock is held."""
     parts: list[tuple[Path, dict[str, Any]]] = []
     for p in inputs:
         p = Path(p)
         files = sorted(p.glob("manifest.part-*-of-*.json")) if p.is_dir() else [p]
         if not files:
             raise AdmbenchError("holds no partial manifest (manifest.part-I-of-P.json)", p)
-        parts += [(f.parent, load_manifest(f)) for f in files]
+        for f in files:
+            part = load_manifest(f)
+            _confine_part(f, part)
+            parts.append((f.parent, part))
     first = parts[0][1]
     for root, m in parts:
         if "partition" not in m:
@@ -854,7 +924,7 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
     seen = sorted(m["partition"]["index"] for _, m in parts)
     if seen != list(range(count)):
         raise AdmbenchError(f"partitions given: {seen}; need each of 0..{count - 1} exactly once")
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     splits: dict[str, Any] = {}
     for split in first["options"]["splits"]:
         planned = first["splits"][split]["num_shards_planned"]
@@ -888,6 +958,31 @@ def merge(inputs: Sequence[Path], out: Path) -> dict[str, Any]:
                 "splits": splits}
     atomic_write_json(out / MANIFEST, manifest)
     return manifest
+
+
+def _confine_part(file: Path, part: dict[str, Any]) -> None:
+    """Refuse a partial manifest that names a file outside its folder (``../../etc/passwd``, an absolute
+    path, a link out), with the readers' own check, before a byte is copied or a manifest written."""
+    from admbench.shards.errors import ManifestError
+    from admbench.shards.shardset import confined_name
+
+    root = file.parent
+    splits = part.get("splits")
+    if not isinstance(splits, dict):
+        raise ManifestError("splits is not an object", file)
+    for name, split in splits.items():
+        if not isinstance(split, dict) or not isinstance(split.get("shards"), list):
+            raise ManifestError(f"split {name!r} has no list of shards", file)
+        if split.get("errors") is not None:
+            confined_name(root, split["errors"], ".jsonl", file, kind="errors")
+        for k, shard in enumerate(split["shards"]):
+            files = shard.get("files") if isinstance(shard, dict) else None
+            if not isinstance(files, dict) or not files:
+                raise ManifestError(f"split {name!r}: shard #{k} lists no files", file)
+            for fmt, entry in files.items():
+                if fmt not in FORMAT_SUFFIX or not isinstance(entry, dict):
+                    raise ManifestError(f"split {name!r}: shard #{k} has an unknown or malformed {fmt!r} file", file)
+                confined_name(root, entry.get("name"), FORMAT_SUFFIX[fmt], file, kind=fmt)
 
 
 def _bring(root: Path, out: Path, entry: dict[str, Any]) -> None:

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from admbench.core.atomic import write_atomic
+from admbench.core.atomic import make_dirs, write_atomic
 from admbench.metrics.by_dataset import DEFINITIONS
 from admbench.scene.spec import ARGOVERSE1
 
@@ -43,6 +43,7 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     for key, vals in metrics.items():
         lines.append(f"| {key[2:]} | " + " | ".join(f"{vals[n]:.4f}" for n in names) + " |")
     machine = summary.get("machine", {})
+    lines += _forecast_lines(summary.get("forecasts"))
     lines += [
         "",
         f"- checkpoint: `{summary.get('checkpoint')}`",
@@ -53,9 +54,19 @@ def summary_markdown(summary: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _forecast_lines(stats: Mapping[str, Any] | None) -> list[str]:
+    """The spread and smoothness of the K forecasts (admbench.evaluation.forecast_stats), if computed."""
+    if not stats:
+        return []
+    gt = stats.get("smooth_gt_m")
+    return ["", f"Forecasts: diversity {stats['diversity_m']:.4f} m (mean pairwise distance of the K final points); "
+                f"smoothness {stats['smooth_m']:.4f} m (mean norm of the second difference; ground truth "
+                + ("–" if gt is None else f"{gt:.4f}") + " m)."]
+
+
 def write_eval_outputs(result: EvalResult, out: Path) -> dict[str, Path]:
     """``per_actor.parquet``, ``summary.json`` and ``summary.md`` under ``out`` (each atomically)."""
-    out.mkdir(parents=True, exist_ok=True)
+    make_dirs(out)
     return {
         "parquet": write_atomic(out / "per_actor.parquet", lambda p: result.per_actor.write_parquet(p)),
         "json": write_atomic(out / "summary.json",

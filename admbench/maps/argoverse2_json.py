@@ -51,8 +51,10 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, query_all, rows_of_ids
+from admbench.scene.limits import MAX_AV2_MAP_LANES, MAX_CITY_COORD
 
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")  # av2.map.lane_segment.LaneType
 LANE_MARK_TYPES: tuple[str, ...] = (  # av2.map.lane_segment.LaneMarkType, declaration order
@@ -66,6 +68,9 @@ LANE_KEYS: tuple[str, ...] = (
     "is_intersection", "lane_type",
 )
 _XYZ = itemgetter("x", "y", "z")
+MAX_MAP_BYTES = 32 << 20
+"""The largest map archive read (real ones hold 94-185 KB): a larger file is refused by its size,
+before a byte is parsed."""
 BRUTE_FORCE_LANES = 1024
 """Up to this many lanes the box query tests every lane (a scenario map has a few hundred): the same
 pairs as the grid index, without the cost of building one per scenario."""
@@ -376,9 +381,10 @@ CENTERLINES = ("json", "av2")
 
 def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
                  cell_size: float = DEFAULT_CELL_SIZE, centerline: str = "json") -> Av2LogMap:
-    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id.
-    ``centerline``: ``json`` the archive's own (av2's for a lane without one), ``av2`` av2's for
-    every lane (see the module docstring)."""
+    """Read ``log_map_archive_<id>.json``; with ``scenario_id``, the name must carry that id. The file
+    must be a regular file of at most :data:`MAX_MAP_BYTES` (a symbolic link is refused unopened), and
+    hold at most :data:`~admbench.scene.limits.MAX_AV2_MAP_LANES` lanes. ``centerline``: ``json`` the
+    archive's own (av2's for a lane without one), ``av2`` av2's for every lane (see the module docstring)."""
     if centerline not in CENTERLINES:
         raise AdmbenchError(f"unknown centerline source {centerline!r} (expected one of {', '.join(CENTERLINES)})")
     amap = _read(Path(path), scenario_id, cell_size)
@@ -390,19 +396,25 @@ def _read(path: Path, scenario_id: str | None, cell_size: float) -> Av2LogMap:
     if scenario_id is not None and path.name != map_archive_name(scenario_id):
         raise AdmbenchError(f"map file name does not match scenario {scenario_id} "
                             f"(expected {map_archive_name(scenario_id)})", path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise AdmbenchError("map file not found", path) from None
-    except OSError as exc:
-        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+    data = read_capped(path, MAX_MAP_BYTES, "an AV2 map archive", follow_links=False, missing="map file not found")
     from admbench.maps.argoverse2_plain import read_plain_map
 
-    fast = read_plain_map(data, str(path), cell_size)
-    if fast is not None:
-        return fast
-    try:  # anything the fast reader does not take: Python's json, whose checks name every defect
-        doc = json.loads(data)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
-    return Av2LogMap(doc, str(path), cell_size)
+    out = read_plain_map(data, str(path), cell_size)
+    if out is None:
+        try:  # anything the fast reader does not take: Python's json, whose checks name every defect
+            doc = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise AdmbenchError(f"not valid JSON ({exc})", path) from None
+        except RecursionError:
+            raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON "
+                                "reader's limit)", path) from None
+        out = Av2LogMap(doc, str(path), cell_size)
+    if out.num_lanes > MAX_AV2_MAP_LANES:
+        raise AdmbenchError(f"{out.num_lanes} lane segments, more than a scenario map holds ({MAX_AV2_MAP_LANES})",
+                            path)
+    boxes = out.bboxes  # a lane's box spans its centerline and boundaries; the lane grid spans the boxes
+    if boxes.size and max(-boxes.min(), boxes.max()) > MAX_CITY_COORD:
+        lane = int(np.flatnonzero((np.abs(boxes) > MAX_CITY_COORD).any(axis=1))[0])
+        raise AdmbenchError(f"lane {out.lane_ids[lane]}: a point lies outside the city frame "
+                            f"(|x|, |y| <= {MAX_CITY_COORD:.0f} m)", path)
+    return out

@@ -29,7 +29,7 @@ from typing import Any
 
 import torch
 
-from admbench.core.atomic import write_atomic
+from admbench.core.atomic import write_stream_atomic
 from admbench.errors import AdmbenchError
 from admbench.models.base import ForecastModel
 
@@ -114,7 +114,27 @@ def save_checkpoint(path: str | Path, payload: Mapping[str, Any]) -> Path:
     half-written file, and a crash mid-write leaves the previous checkpoint intact."""
     data = {**payload, "format": FORMAT, "format_version": FORMAT_VERSION}
     data[DIGEST_KEY] = content_digest(data)
-    return write_atomic(Path(path), lambda tmp: torch.save(data, tmp))
+    return write_stream_atomic(Path(path), lambda fh: torch.save(data, fh))
+
+
+def read_plain(path: str | Path) -> Any:
+    """``torch.load(path, weights_only=True)`` on the CPU: tensors and plain data only, anything else
+    (or a file that is not a torch.save archive) refused with one AdmbenchError naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise AdmbenchError("checkpoint not found", path)
+    if not zipfile.is_zipfile(path):
+        raise AdmbenchError("not a readable checkpoint (not a torch.save zip archive)", path)
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "GLOBAL" in ln]
+        why = lines[0].split(". Please")[0] if lines else "weights_only unpickler rejected it"
+        raise AdmbenchError(
+            f"refused to load: the file holds objects other than tensors and plain data ({why})", path
+        ) from exc
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as exc:
+        raise AdmbenchError(f"not a readable checkpoint ({type(exc).__name__}: {exc})", path) from exc
 
 
 def load_checkpoint(
@@ -125,20 +145,7 @@ def load_checkpoint(
     ``expect_model``/``expect_stage`` turn "this is a checkpoint of another model / stage" into a
     clear error instead of a shape mismatch three calls later."""
     path = Path(path)
-    if not path.is_file():
-        raise AdmbenchError("checkpoint not found", path)
-    if not zipfile.is_zipfile(path):
-        raise AdmbenchError("not a readable checkpoint (not a torch.save zip archive)", path)
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as exc:
-        lines = [ln.strip() for ln in str(exc).splitlines() if "Unsupported" in ln or "GLOBAL" in ln]
-        why = lines[0].split(". Please")[0] if lines else "weights_only unpickler rejected it"
-        raise AdmbenchError(
-            f"refused to load: the file holds objects other than tensors and plain data ({why})", path
-        ) from exc
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as exc:
-        raise AdmbenchError(f"not a readable checkpoint ({type(exc).__name__}: {exc})", path) from exc
+    data = read_plain(path)
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise AdmbenchError("not an admbench checkpoint (no 'format' marker)", path)
     version = data.get("format_version")

@@ -26,8 +26,8 @@ fitted to a 9-minute budget, a fresh clone on a busy 2-core machine once planned
 reported ADM 8.86 m against constant velocity's 7.33 m (and DDPM-1000 at 1000.7 m). The pinned counts
 are those of the good budget-fitted run at revision 47d8514 (9.0 min on a faster 2-core VM, 1 thread:
 ADM 4.71 m, constant velocity 7.36 m): ADM stage 1 6 epochs (264 steps of the 700-scene train split at
-batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. On the project's current VM
-they take 23.4 min idle and give ADM 4.820 m against 7.359 m; shorter pinned settings lost the verdict
+batch 16), ADM stage 2 3 epochs, ADM-MLP stage 2 22 steps, HiVT 6 epochs. On an idle 2-core Intel Xeon VM
+they take 23.4 min and give ADM 4.820 m against 7.359 m; shorter pinned settings lost the verdict
 (stage 2 at 44 steps: ADM 10.15 m against 7.00 m; at 88: 6.54 m against 7.00 m; docs/demo.md). One thread, because torch splits
 reductions by thread: runs with 1 and with 2 threads differ in the last bits, and after hundreds of steps
 in the weights. On a loaded machine 1 thread is also the faster (:func:`admbench.pipeline.runner.default_threads`).
@@ -85,7 +85,7 @@ class Profile:
     ablation_ks: tuple[int, ...] = (6, 20, 40)
     robustness_stds: tuple[float, ...] = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
     render_scenes: int = 3
-    # fast-samplers table (issue 14): its scenes (the first of the eval scenes, DDPM-1000 included), NFEs,
+    # fast-samplers table: its scenes (the first of the eval scenes, DDPM-1000 included), NFEs,
     # sampling seeds (the seed spread), and the one-step student's distillation (epochs, optional step cap)
     fast_scenes: int = 24
     fast_nfes: tuple[int, ...] = (1, 2, 5, 10)
@@ -104,6 +104,7 @@ class Profile:
     pinned_threads: int | None = None
     checkpoint_every: int = 0  # training steps between mid-epoch checkpoints (0: epoch ends only)
     dataset: str = "argoverse1"  # the synthetic city's format and the shards' dataset (a key of scene.spec.SPECS)
+    smoke: bool = False  # a smoke test of the pipeline: its report says its numbers are not results
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -114,6 +115,7 @@ QUICK = Profile(
     adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(2022,), distill_max_steps=3,
+    smoke=True,
 )
 # demo: pinned steps (see the module docstring); budget_minutes applies to --budget-minutes runs only
 PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 6}
@@ -124,15 +126,16 @@ DEMO = Profile(
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
-# demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz).
-# A step costs 4-5x AV1's, not only 2.5x (measured by the calibration of demo --dataset av2 --quick on the
-# 2-core VM, load ~1.8: ADM stage 1 1.55 s, stage 2 10.2 s, HiVT 1.20 s per step at batch 16, against the AV1
-# demo's 0.38 s and 1.95 s): attention runs over 50 observed and 60 future steps and the synthetic AV2 scenes
-# hold more actors. So a smaller city (300 scenes: 210 train, 14 steps an epoch at batch 16), far fewer
-# pinned steps (ADM stage 1 70, stage 2 12, ADM-MLP 4, HiVT 56) and fewer table scenes than the AV1 demo,
-# to stay under 10 minutes on the 2-core VM (measured: docs/demo.md#argoverse-2). This is a smoke run of the
-# whole AV2 path, not a trained model: with 12 stage-2 steps ADM is not expected to beat constant velocity.
-# Same model sizes, learning rate and thread pinning as the AV1 demo.
+# demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz). A
+# step costs 4-5x AV1's, not only 2.5x (measured by the calibration of demo --dataset av2 --quick on the
+# 2-core Intel Xeon VM, load ~1.8: ADM stage 1 1.55 s, stage 2 10.2 s, HiVT 1.20 s per step at batch 16,
+# against the AV1 demo's 0.38 s and 1.95 s): attention runs over 50 observed and 60 future steps and the
+# synthetic AV2 scenes hold more actors. So a smaller city (300 scenes: 210 train, 14 steps an epoch at
+# batch 16), far fewer pinned steps (ADM stage 1 70, stage 2 12, ADM-MLP 4, HiVT 56) and fewer table scenes
+# than the AV1 demo, to stay under 10 minutes on a 2-core Intel Xeon VM (measured:
+# docs/demo.md#argoverse-2). This is a smoke run of the whole AV2 path, not a trained model: with 12 stage-2
+# steps ADM is not expected to beat constant velocity. Same model sizes, learning rate and thread pinning as
+# the AV1 demo.
 PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 1, "adm-mlp-stage2": 1, "hivt": 4}
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-stage2": 12, "adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(
@@ -159,7 +162,7 @@ REAL = Profile(
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL, QUICK_AV2, DEMO_AV2)}
 
 
-# -- paper: the paper's own run (issue 12) ---------------------------------------------------------
+# -- paper: the paper's own run ----------------------------------------------------------------
 # Every value is sourced; the departures are named in docs/scale.md ("The paper profile").
 # Encoder: HiVT-128 (adm-paper.md s.7 "Encoder": 1 AA/AL layer, 4 temporal, 3 global, 8 heads, 50 m,
 # D = 128; dropout 0.1 and 6 modes from HiVT's released hparams). Denoiser: MID-style, hidden 128,

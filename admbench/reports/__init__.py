@@ -18,16 +18,27 @@ TABLES: dict[str, tuple[str, str]] = {
 
 
 def make_table(name: str, out: str | Path | None = None, paper: bool = False, command: str | None = None,
-               **kwargs: Any):
-    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there.
+               smoke_test: bool = False, **kwargs: Any):
+    """Build table ``name`` with the builder's keyword arguments; with ``out``, write it there
+    (``smoke_test``: a ``--quick`` run's table, marked so on its first line).
 
     Returns ``(table, paths)`` (paths is empty without ``out``)."""
-    import importlib
-
     from admbench.errors import AdmbenchError
 
     if name not in TABLES:
         raise AdmbenchError(f"unknown table {name!r} (have {', '.join(TABLES)})")
+    if out is not None:
+        from admbench.core.lock import output_lock
+
+        with output_lock(out, f"admbench table {name}"):
+            return _make_table(name, out, paper, command, smoke_test, **kwargs)
+    return _make_table(name, out, paper, command, smoke_test, **kwargs)
+
+
+def _make_table(name: str, out: str | Path | None, paper: bool, command: str | None, smoke_test: bool,
+                **kwargs: Any):
+    import importlib
+
     module, attr = TABLES[name]
     table = getattr(importlib.import_module(module), attr)(**kwargs)
     if kwargs.get("shards") is not None:
@@ -42,5 +53,5 @@ def make_table(name: str, out: str | Path | None = None, paper: bool = False, co
         from admbench.reports.common import write_table
 
         paths = write_table(table, out, with_paper=paper, command=command,
-                            device=resolve_device(kwargs.get("device", "auto")))
+                            device=resolve_device(kwargs.get("device", "auto")), smoke_test=smoke_test)
     return table, paths

@@ -28,6 +28,7 @@ from typing import Any, Protocol
 import torch
 from torch import nn
 
+from admbench.core.atomic import make_dirs
 from admbench.core.memory import retain_freed_memory
 from admbench.core.provenance import machine_description, provenance
 from admbench.data.batch import Batch
@@ -46,6 +47,7 @@ from admbench.training.distributed import DistContext
 from admbench.training.metrics_log import MetricsLog
 from admbench.training.optim import build_optimizer, cosine_schedule
 from admbench.training.rng import capture_rng, restore_rng, seed_everything
+from admbench.training.tb_log import EventLog
 from admbench.training.validate import validate
 
 DEFAULT_MODEL = "adm"
@@ -146,21 +148,11 @@ def _has_split(shards: str | Path, split: str) -> bool:
 
 @contextlib.contextmanager
 def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
-    """Hold RUN/.stage{k}.lock (flock) so two trainings never write the same stage's files at once."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not on POSIX: no lock
+    """Hold RUN/.stage{k}.lock so two trainings never write the same stage's files at once."""
+    from admbench.core.lock import hold_lock
+
+    with hold_lock(run_dir / f".stage{stage}.lock", f"admbench train --stage {stage}", target=run_dir):
         yield
-        return
-    with open(run_dir / f".stage{stage}.lock", "w") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            raise AdmbenchError(f"another training is writing stage {stage} here (lock held)", run_dir) from exc
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -210,6 +202,7 @@ def train(
     model: str | None = None,
     model_config: Mapping[str, Any] | None = None,
     init_from: str | Path | None = None,
+    init_encoder_from: str | Path | None = None,
     config: TrainConfig | Mapping[str, Any] | None = None,
     resume: bool = False,
     train_loader: Loader | None = None,
@@ -222,6 +215,8 @@ def train(
     * stage 2: ``init_from`` is a stage-1 checkpoint; its model and config are used, with
       ``model_config`` keys layered on top (e.g. an encoder-freezing switch); ``out`` defaults to
       the checkpoint's folder.  ``model``, if given, must match the checkpoint.
+    * ``init_encoder_from``: stage 1 of a fresh model starts its HiVT encoder from this checkpoint's
+      (:mod:`admbench.training.encoder_init`; ignored on ``resume``, which continues the stored weights).
     * ``config``: a full :class:`TrainConfig`, or a dict of overrides on top of the defaults
       (on ``resume``: on top of the stored config; schedule-defining fields may not change).
     * ``resume``: continue from RUN/stage{k}.pt when it exists (else start fresh).
@@ -234,6 +229,8 @@ def train(
         raise AdmbenchError(f"--stage must be 1 or 2, got {stage}")
     if init_from is not None and stage != 2:
         raise AdmbenchError("--from starts stage 2 from a stage-1 checkpoint; use it with --stage 2")
+    if init_encoder_from is not None and stage != 1:
+        raise AdmbenchError("--init-encoder-from starts stage 1's encoder; stage 2 takes the stage-1 checkpoint's")
     run_dir = Path(out) if out is not None else Path(init_from).parent if init_from is not None else None
     if run_dir is None:
         raise AdmbenchError("--out RUN is required (stage 2 defaults to the folder of --from)")
@@ -259,7 +256,7 @@ def train(
         if cfg.deterministic and ctx.device.type == "cpu":
             set_deterministic(True, warn_only=True)
         run = _Run(ctx, cfg, run_dir, stage, model, model_config, init_from, stored, shards,
-                   train_loader, val_loader, argv)
+                   train_loader, val_loader, argv, init_encoder_from)
         result = run.run()
         # every rank leaves together, after rank 0 has written its last checkpoint: a caller that
         # chains stage 2 onto stage 1 in the same group reads a finished stage1.pt on every rank, and
@@ -283,8 +280,10 @@ class _Run:
     def __init__(self, ctx: DistContext, cfg: TrainConfig, run_dir: Path, stage: int, model: str | None,
                  model_config: Mapping[str, Any] | None, init_from: str | Path | None,
                  stored: dict[str, Any] | None, shards: str | Path | None, train_loader: Loader | None,
-                 val_loader: Loader | None, argv: Sequence[str] | None) -> None:
+                 val_loader: Loader | None, argv: Sequence[str] | None,
+                 init_encoder_from: str | Path | None = None) -> None:
         self.ctx, self.cfg, self.run_dir, self.stage = ctx, cfg, run_dir, stage
+        self.init_encoder_from = None if init_encoder_from is None else str(init_encoder_from)
         self.latest = run_dir / f"stage{stage}.pt"
         self.best_path = run_dir / f"stage{stage}-best.pt"
         self.init_from = None if init_from is None else str(init_from)
@@ -324,6 +323,9 @@ class _Run:
             else:
                 print(f"admbench train: no {cfg.val_split!r} split in {shards}; no validation, no -best checkpoint",
                       file=sys.stderr)
+        if shards is not None:  # every shard this run reads, checked before the first step (not after an epoch)
+            ShardSet.open(shards).verify_files(
+                [cfg.train_split] + ([cfg.val_split] if self.val_loader is not None and val_loader is None else []))
         self.val_sampler, self.val_steps = cfg.val_sampler, cfg.val_steps
         if self.val_sampler is None and stage < max(self.model.stages):
             # the model's default sampler belongs to its last stage (ADM's needs the stage-2 estimator);
@@ -334,11 +336,12 @@ class _Run:
             raise AdmbenchError(f"no training batches in split {cfg.train_split!r}", shards)
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.optimizer = build_optimizer(self.model, trainable, cfg.lr, cfg.weight_decay)
-        self.scheduler = cosine_schedule(self.optimizer, self.total_steps)
+        self.scheduler = cosine_schedule(self.optimizer, self.total_steps, self.steps_per_epoch, cfg.lr_schedule)
         self.step = self.epoch = self.position = 0
         self.best: float | None = None
         self.stats = _EpochStats()
-        self.log = MetricsLog(run_dir, stage)
+        self.log = MetricsLog(run_dir, stage, csv=cfg.logger != "none")
+        self.events: EventLog | None = None  # opened by run() on the main rank
         if stored is not None:
             self._restore(stored)
         else:
@@ -365,13 +368,24 @@ class _Run:
                                         self.init_from)
             load_state(net, src["model_state"], self.init_from)
             return net
+        encoder_state = None
+        if self.init_encoder_from is not None:
+            from admbench.training.encoder_init import encoder_overrides, read_encoder
+
+            shape, encoder_state = read_encoder(self.init_encoder_from)
+            overrides = encoder_overrides(shape, overrides, self.init_encoder_from)
         # a fresh model takes its time axis from the shards it trains on (50 / 60 steps on Argoverse 2);
         # a [model] config that names other lengths is kept, and refused by check_fits_shards below
         if self.shards is not None:
             from admbench.inference.load import shard_lengths
 
             overrides = {**shard_lengths(self.shards), **(overrides or {})}
-        return build_model_from_dict(name or DEFAULT_MODEL, overrides)
+        net = build_model_from_dict(name or DEFAULT_MODEL, overrides)
+        if encoder_state is not None:
+            from admbench.training.encoder_init import load_encoder
+
+            load_encoder(net, encoder_state, self.init_encoder_from)
+        return net
 
     def _restore(self, s: dict[str, Any]) -> None:
         old_world = int(s.get("world_size", 1))
@@ -423,7 +437,7 @@ class _Run:
         path = self.run_dir / "config.json"
         try:
             doc = json.loads(path.read_text()) if path.exists() else {}
-        except ValueError:
+        except (ValueError, RecursionError):
             doc = {}
         doc[f"stage{self.stage}"] = {
             "model": self.model_name,
@@ -431,6 +445,7 @@ class _Run:
             "train": self.cfg.to_dict(),
             "stage": self.stage,
             "init_from": self.init_from,
+            "init_encoder_from": self.init_encoder_from,
             "shards": None if self.shards is None else str(Path(self.shards).resolve()),
             "world_size": self.ctx.world_size,
             "device": str(self.ctx.device),
@@ -467,6 +482,7 @@ class _Run:
             "metrics": dict(metrics or {}),
             "train_config": self.cfg.to_dict(),
             "init_from": self.init_from,
+            "init_encoder_from": self.init_encoder_from,
             **provenance(),
             "versions": package_versions(),
         }
@@ -482,12 +498,12 @@ class _Run:
 
     # -- the loop ----------------------------------------------------------------------------------
 
-    def _progress(self):  # noqa: ANN202 - tqdm or a stand-in
-        show = self.cfg.progress if self.cfg.progress is not None else sys.stderr.isatty()
-        from tqdm import tqdm
+    def _progress(self):  # noqa: ANN202 - a tqdm bar or its log-line stand-in
+        from admbench.core.progress import progress_bar
 
-        return tqdm(total=self.total_steps, initial=self.step, disable=not (show and self.ctx.is_main),
-                    desc=f"{self.model_name} stage {self.stage}", unit="step", dynamic_ncols=True, leave=False)
+        show = self.cfg.progress if self.ctx.is_main else False
+        return progress_bar(self.total_steps, f"{self.model_name} stage {self.stage}", unit="step", show=show,
+                            initial=self.step)
 
     def _batches(self) -> Iterator[Batch]:
         """This epoch's batches after the ``position`` already consumed (same order as before a resume)."""
@@ -500,15 +516,21 @@ class _Run:
     def run(self) -> TrainResult:
         if not self.ctx.is_main:
             return self._loop()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        make_dirs(self.run_dir)
         with _run_lock(self.run_dir, self.stage):
-            # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
-            # existing RUN replaces that stage's record and its stale -best checkpoint
-            self.log.truncate_from(self.epoch)
-            if self.stored is None and self.best_path.exists():
-                self.best_path.unlink()
-            self._write_run_config()
-            return self._loop()
+            # first, so that a missing tensorboard package is reported before anything in RUN changes
+            self.events = EventLog(self.run_dir, self.stage, enabled=self.cfg.logger == "tensorboard",
+                                   resume_step=self.step if self.stored is not None else None)
+            try:
+                # a resumed run drops rows a killed run logged after its last checkpoint; a fresh run in an
+                # existing RUN replaces that stage's record and its stale -best checkpoint
+                self.log.truncate_from(self.epoch)
+                if self.stored is None and self.best_path.exists():
+                    self.best_path.unlink()
+                self._write_run_config()
+                return self._loop()
+            finally:
+                self.events.close()
 
     def _loop(self) -> TrainResult:
         cfg, ctx = self.cfg, self.ctx
@@ -528,8 +550,11 @@ class _Run:
                         break
                     batch = batch.to(ctx.device, non_blocking=True)
                     t1 = time.perf_counter()
+                    lr = self.optimizer.param_groups[0]["lr"]
                     loss_value, terms = self._step(batch)
                     t2 = time.perf_counter()
+                    if self.events is not None:
+                        self.events.step(self.step, loss_value, lr)
                     self.stats.add(terms, batch.num_scenes, t1 - t0, t2 - t0)
                     result.losses.append(loss_value)
                     bar.update(1)
@@ -592,6 +617,10 @@ class _Run:
             t0 = time.perf_counter()
             val = validate(self.model, self.val_loader, ctx.device, k=cfg.val_k, max_scenes=cfg.val_scenes,
                            sampler=self.val_sampler, steps=self.val_steps, seed=cfg.seed)
+            bad = sorted(k for k, v in val.items() if isinstance(v, float) and not math.isfinite(v))
+            if bad:  # before the checkpoint: the last one saved stays the last good state
+                raise AdmbenchError(f"validation {', '.join(bad)} not finite at epoch {self.epoch} (step {self.step}): "
+                                    f"the model diverged; lower --lr or check the data", self.run_dir)
             row.update(val)
             if val:
                 row["val_time_s"] = time.perf_counter() - t0
@@ -605,4 +634,6 @@ class _Run:
         self._save(metrics=row, best=is_best)
         if ctx.is_main:
             self.log.append(row)
+            if self.events is not None:
+                self.events.epoch(row)
         return row

@@ -6,6 +6,11 @@ Each scenario folder holds exactly ``scenario_<id>.parquet`` and ``log_map_archi
 with ``<id>`` the folder's name (the av2-api and every AV2 data loader rely on that). A folder
 that lacks either file, or names a different id, is refused with one line naming it; other files
 in a folder are ignored (the official archives hold none, but a user's copy may hold notes).
+
+As in an Argoverse 1 split folder, the two files must be the folder's own: a symbolic link is
+refused before it is opened (a map archive linked to ``/etc/passwd`` would otherwise be read and
+its text end up in ``errors.jsonl``), and so is a scenario folder that links out of its split
+folder. The root and split folders themselves may be links (the user chose them).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from admbench.core.files import refuse_link, refuse_link_out_of
 from admbench.errors import AdmbenchError
 
 SPLITS = ("train", "val", "test", "sample")
@@ -29,19 +35,45 @@ class ScenarioFiles:
     map: Path  # log_map_archive_<id>.json
 
 
+def _kind(path: Path) -> str | None:
+    """What stands at ``path`` when it is not a regular file (None: a regular file, or nothing)."""
+    import stat
+
+    try:
+        mode = path.lstat().st_mode if not path.exists() else path.stat().st_mode
+    except OSError:
+        return None
+    if stat.S_ISREG(mode):
+        return None
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISLNK, "a broken link"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _require_file(path: Path, folder: Path, pattern: str, missing: str) -> None:
+    """Refuse, precisely, a scenario folder whose ``path`` is absent or not a regular file."""
+    kind = _kind(path)
+    if kind is not None:
+        raise AdmbenchError(f"is {kind}, not a regular file", path)
+    if not path.is_file():
+        others = sorted(p.name for p in folder.glob(pattern) if p.name != path.name)
+        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
+        raise AdmbenchError(missing + hint, folder)
+
+
 def scenario_files(folder: str | Path, split: str) -> ScenarioFiles:
     """The two files of one scenario folder, checked (see the module docstring)."""
     folder = Path(folder)
     sid = folder.name
     parquet, archive = folder / f"scenario_{sid}.parquet", folder / f"log_map_archive_{sid}.json"
-    if not parquet.is_file():
-        others = sorted(p.name for p in folder.glob("scenario_*.parquet"))
-        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
-        raise AdmbenchError(f"no scenario_{sid}.parquet in the scenario folder{hint}", folder)
-    if not archive.is_file():
-        others = sorted(p.name for p in folder.glob("log_map_archive_*.json"))
-        hint = f" (found {', '.join(others)}: ids do not match the folder)" if others else ""
-        raise AdmbenchError(f"map file log_map_archive_{sid}.json missing{hint}", folder)
+    if folder.is_symlink():
+        refuse_link_out_of(folder, folder.parent)
+    refuse_link(parquet)
+    refuse_link(archive)
+    _require_file(parquet, folder, "scenario_*.parquet", f"no scenario_{sid}.parquet in the scenario folder")
+    _require_file(archive, folder, "log_map_archive_*.json", f"map file log_map_archive_{sid}.json missing")
     return ScenarioFiles(sid, split, parquet, archive)
 
 
