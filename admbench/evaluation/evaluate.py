@@ -19,7 +19,7 @@ from admbench.core.device import resolve_device
 from admbench.errors import AdmbenchError
 from admbench.evaluation.forecast_stats import forecast_stats
 from admbench.evaluation.outputs import write_eval_outputs
-from admbench.evaluation.score import score
+from admbench.evaluation.score import left_out, score
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
 from admbench.inference.predict import Predictions, predict
@@ -69,7 +69,8 @@ def evaluate(
         "dataset": pred.dataset,
         "num_scenes": int(len(np.unique(pred.seq_id))),
         "num_actors": int(pred.num_actors),
-        "num_scored": int(pred.has_ground_truth.sum()),
+        "num_scored": int(per_actor.height),
+        "num_left_out": left_out(pred),
         "options": asdict(opts),
         "metrics": metrics,
         "forecasts": forecast_stats(pred),
@@ -112,7 +113,7 @@ def _evaluate_checkpoint(checkpoint: str | Path, shards: str | Path, split: str,
     opts = replace(opts, device=resolve_device(opts.device))  # the caller's options stay as given
     shardset = ShardSet.open(shards)
     model, meta = load_model_or_baseline(checkpoint, opts.device, shards=shardset)
-    city_map = load_maps(maps, shardset.options.dataset)
+    city_map = load_maps(maps, shardset.options.dataset, shardset.options.get("centerline", "json"))
     total = shardset.num_scenes(split)
     if opts.max_scenes is not None:
         total = min(total, opts.max_scenes)
@@ -126,9 +127,10 @@ def _evaluate_checkpoint(checkpoint: str | Path, shards: str | Path, split: str,
     return result
 
 
-def load_maps(maps: str | Path | None, dataset: str) -> Any:
+def load_maps(maps: str | Path | None, dataset: str, centerline: str = "json") -> Any:
     """The maps named by ``--maps`` for shards of ``dataset``: Argoverse 1's ``map_files`` folder (both
-    cities; DAC and noise), or an Argoverse 2 raw root (each scenario's own map; noise only); None: none."""
+    cities; DAC and noise), or an Argoverse 2 raw root (each scenario's own map, with the centerlines
+    the shards were converted with; noise only); None: none."""
     if maps is None:
         return None
     if dataset == ARGOVERSE1.name:
@@ -137,7 +139,7 @@ def load_maps(maps: str | Path | None, dataset: str) -> Any:
         return load_city_maps(maps)
     from admbench.datasets.argoverse2.maps import ScenarioMaps
 
-    return ScenarioMaps(maps)
+    return ScenarioMaps(maps, centerline)
 
 
 def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[str, Any]:  # noqa: ANN001

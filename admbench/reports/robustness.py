@@ -38,8 +38,10 @@ def robustness_table(
     k, batch_size, seed, max_scenes = opts.k, opts.batch_size, opts.seed, opts.max_scenes
     device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
-    dataset = ShardSet.open(shards).options.dataset
-    city_map = load_city_maps(maps) if dataset == ARGOVERSE1.name else load_maps(maps, dataset)
+    built = ShardSet.open(shards).options
+    dataset = built.dataset
+    city_map = (load_city_maps(maps) if dataset == ARGOVERSE1.name
+                else load_maps(maps, dataset, built.get("centerline", "json")))
     rows = []
     for name, ck in checkpoints:
         model, _ = load(ck, device, shards)
