@@ -77,7 +77,7 @@ def test_smoke_run_shrinks_the_papers_run_and_skips_nothing() -> None:
     smoke = shrunk_profile(PAPER, 2)
     changed = {k for k, v in dataclasses.asdict(smoke).items() if v != getattr(PAPER, k)}
     assert changed == {"eval_scenes", "ddpm_scenes", "fast_scenes", "timing_scenes", "timing_warmup",
-                       "render_scenes", "batch_size"}
+                       "render_scenes", "batch_size", "smoke"}  # smoke: its report says it is a smoke test
     assert (smoke.eval_scenes, smoke.render_scenes, smoke.batch_size) == (2, 2, 2)
     # the subsets of the tables' scenes stay subsets, as in the full run
     assert (smoke.ddpm_scenes, smoke.fast_scenes, smoke.timing_scenes, smoke.timing_warmup) == (1, 1, 1, 0)

@@ -394,11 +394,14 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
     def learning_curves() -> dict[str, Any]:
         from admbench.reports.curves import plot_learning_curves
 
+        png = tables / "learning-curves.png"
+        png.unlink(missing_ok=True)  # no picture of an earlier run's curves survives a redone step
         drawn = plot_learning_curves({"ADM": adm1.parent, "ADM-MLP": mlp2.parent, "HiVT": hivt.parent,
-                                      "student": student.parent}, tables / "learning-curves.png")
+                                      "student": student.parent}, png)
         return {"drawn": drawn}
 
-    steps.run("learning curves", [tables / "learning-curves.png"], learning_curves)
+    # no outputs listed: a run whose trainings stop before an epoch ends (a smoke run) draws none
+    steps.run("learning curves", [], learning_curves)
     if tables.resolve() != (out / "tables").resolve():
         (out / "tables").mkdir(parents=True, exist_ok=True)
         for p in sorted(tables.iterdir()):
