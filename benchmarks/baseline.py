@@ -23,6 +23,8 @@ from typing import Any
 import click
 import numpy as np
 
+from admbench.bench.inference import timing_options
+from admbench.bench.train import step_options
 from admbench.errors import AdmbenchError
 from benchmarks import Lab, timing_worker
 
@@ -188,15 +190,7 @@ _BASELINE = click.option("--baseline", required=True, type=click.Path(path_type=
 
 @cli.command("inference")
 @_BASELINE
-@click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width.")
-@click.option("--k", "k", default=6, show_default=True, help="Modes per actor.")
-@click.option("--actors", default=33, show_default=True, help="Actors of the synthetic scene (median Argoverse).")
-@click.option("--lanes", default=450, show_default=True, help="Lane segments of the synthetic scene.")
-@click.option("--repeats", default=30, show_default=True, help="Timed calls per fast sampler.")
-@click.option("--warmup", default=3, show_default=True, help="Untimed calls before timing.")
-@click.option("--slow-repeats", default=3, show_default=True, help="Timed calls for samplers over 100 steps.")
-@click.option("--sampler", "samplers", multiple=True, help="Sampler spec (repeatable), e.g. ddim-30; "
-              "default those of admbench bench inference.")
+@timing_options
 @click.option("--threads", type=int, default=None, help="torch.set_num_threads in both workers (default: torch's).")
 @click.option("--rounds", default=6, show_default=True, help="Interleaved blocks per sampler.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
@@ -213,14 +207,7 @@ def inference(baseline: Path, hidden: int, k: int, actors: int, lanes: int, repe
 
 @cli.command("train")
 @_BASELINE
-@click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory.")
-@click.option("--split", default="train", show_default=True)
-@click.option("--hidden", default="64,128", show_default=True, help="Comma-separated hidden sizes.")
-@click.option("--models", default="adm", show_default=True, help="Comma-separated zoo models (e.g. adm,hivt).")
-@click.option("--stage", default=1, show_default=True, type=int)
-@click.option("--steps", default=10, show_default=True, type=int, help="Timed steps per configuration.")
-@click.option("--warmup", default=2, show_default=True, type=int, help="Untimed steps first.")
-@click.option("--batch-size", default=32, show_default=True, type=int)
+@step_options
 @click.option("--num-threads", type=int, help="torch.set_num_threads in both workers (default: torch's).")
 @click.option("--rounds", default=3, show_default=True, type=int, help="Interleaved blocks.")
 def train(baseline: Path, shards: Path, split: str, hidden: str, models: str, stage: int, steps: int, warmup: int,

@@ -19,6 +19,8 @@ from typing import Any
 import click
 import torch
 
+from admbench.bench.inference import timing_options
+from admbench.bench.train import step_options
 from admbench.errors import AdmbenchError
 from benchmarks import Lab
 from benchmarks.replay import capture, gemm_rate, summarise
@@ -131,15 +133,7 @@ def cli() -> None:
 
 
 @cli.command("inference")
-@click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width.")
-@click.option("--k", "k", default=6, show_default=True, help="Modes per actor.")
-@click.option("--actors", default=33, show_default=True, help="Actors of the synthetic scene (median Argoverse).")
-@click.option("--lanes", default=450, show_default=True, help="Lane segments of the synthetic scene.")
-@click.option("--repeats", default=30, show_default=True, help="Timed calls per fast sampler.")
-@click.option("--warmup", default=3, show_default=True, help="Untimed calls before timing.")
-@click.option("--slow-repeats", default=3, show_default=True, help="Timed calls for samplers over 100 steps.")
-@click.option("--sampler", "samplers", multiple=True, help="Sampler spec (repeatable), e.g. ddim-30; "
-              "default those of admbench bench inference.")
+@timing_options
 @click.option("--shards", type=click.Path(path_type=Path, file_okay=False, exists=True), default=None,
               help="Use a real scene from this shard directory instead of a synthetic one.")
 @click.option("--split", default="val", show_default=True, help="Split of --shards to take the scene from.")
@@ -160,14 +154,7 @@ def inference(hidden: int, k: int, actors: int, lanes: int, repeats: int, warmup
 
 
 @cli.command("train")
-@click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory.")
-@click.option("--split", default="train", show_default=True)
-@click.option("--hidden", default="64,128", show_default=True, help="Comma-separated hidden sizes.")
-@click.option("--models", default="adm", show_default=True, help="Comma-separated zoo models (e.g. adm,hivt).")
-@click.option("--stage", default=1, show_default=True, type=int)
-@click.option("--steps", default=10, show_default=True, type=int, help="Timed steps per configuration.")
-@click.option("--warmup", default=2, show_default=True, type=int, help="Untimed steps first.")
-@click.option("--batch-size", default=32, show_default=True, type=int)
+@step_options
 @click.option("--num-threads", type=int, help="torch.set_num_threads (default: torch's).")
 @click.option("--out", type=click.Path(path_type=Path), help="Also write the figures as JSON here.")
 def train(shards: Path, split: str, hidden: str, models: str, stage: int, steps: int, warmup: int,

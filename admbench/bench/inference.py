@@ -13,6 +13,7 @@ at a converted shard directory, in which case the scene whose actor count is clo
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -138,16 +139,26 @@ def print_report(out: dict) -> None:  # noqa: ANN001 - the dict run_inference_be
     click.echo(f"load average (1 min) at the end: {out['load_avg_1m']}")
 
 
+def timing_options(command: Any) -> Any:
+    """The options of a latency run on one scene (model width, modes, the scene, repeats, samplers):
+    ``bench inference``'s, shared by the developers' floor and baseline benches."""
+    for opt in reversed([
+        click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width."),
+        click.option("--k", "k", default=6, show_default=True, help="Modes per actor."),
+        click.option("--actors", default=33, show_default=True, help="Actors of the synthetic scene (median Argoverse)."),
+        click.option("--lanes", default=450, show_default=True, help="Lane segments of the synthetic scene."),
+        click.option("--repeats", default=30, show_default=True, help="Timed calls per fast sampler."),
+        click.option("--warmup", default=3, show_default=True, help="Untimed calls before timing."),
+        click.option("--slow-repeats", default=3, show_default=True, help="Timed calls for samplers over 100 steps."),
+        click.option("--sampler", "samplers", multiple=True, help="Sampler spec (repeatable), e.g. ddim-30; "
+                     f"default {' '.join(DEFAULT_SAMPLERS)}."),
+    ]):
+        command = opt(command)
+    return command
+
+
 @click.command("inference")
-@click.option("--hidden", default=128, show_default=True, help="Encoder/denoiser width.")
-@click.option("--k", "k", default=6, show_default=True, help="Modes per actor.")
-@click.option("--actors", default=33, show_default=True, help="Actors of the synthetic scene (median Argoverse).")
-@click.option("--lanes", default=450, show_default=True, help="Lane segments of the synthetic scene.")
-@click.option("--repeats", default=30, show_default=True, help="Timed calls per fast sampler.")
-@click.option("--warmup", default=3, show_default=True, help="Untimed calls before timing.")
-@click.option("--slow-repeats", default=3, show_default=True, help="Timed calls for samplers over 100 steps.")
-@click.option("--sampler", "samplers", multiple=True, help="Sampler spec (repeatable), e.g. ddim-30; "
-              f"default {' '.join(DEFAULT_SAMPLERS)}.")
+@timing_options
 @click.option("--shards", type=click.Path(path_type=Path, file_okay=False, exists=True), default=None,
               help="Use a real scene from this shard directory instead of a synthetic one.")
 @click.option("--split", default="val", show_default=True, help="Split of --shards to take the scene from.")

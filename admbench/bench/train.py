@@ -31,15 +31,25 @@ def markdown(rows: list[dict[str, Any]], machine: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def step_options(command: Any) -> Any:
+    """The options of a training-step timing (shards, models, sizes, steps, batch): ``bench train``'s,
+    shared by the developers' floor and baseline benches."""
+    for opt in reversed([
+        click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory."),
+        click.option("--split", default="train", show_default=True),
+        click.option("--hidden", default="64,128", show_default=True, help="Comma-separated hidden sizes."),
+        click.option("--models", default="adm", show_default=True, help="Comma-separated zoo models (e.g. adm,hivt)."),
+        click.option("--stage", default=1, show_default=True, type=int),
+        click.option("--steps", default=10, show_default=True, type=int, help="Timed steps per configuration."),
+        click.option("--warmup", default=2, show_default=True, type=int, help="Untimed steps first."),
+        click.option("--batch-size", default=32, show_default=True, type=int),
+    ]):
+        command = opt(command)
+    return command
+
+
 @click.command("train")
-@click.option("--shards", type=click.Path(path_type=Path), required=True, help="Shard directory.")
-@click.option("--split", default="train", show_default=True)
-@click.option("--hidden", default="64,128", show_default=True, help="Comma-separated hidden sizes.")
-@click.option("--models", default="adm", show_default=True, help="Comma-separated zoo models (e.g. adm,hivt).")
-@click.option("--stage", default=1, show_default=True, type=int)
-@click.option("--steps", default=10, show_default=True, type=int, help="Timed steps per configuration.")
-@click.option("--warmup", default=2, show_default=True, type=int, help="Untimed steps first.")
-@click.option("--batch-size", default=32, show_default=True, type=int)
+@step_options
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads (default: torch's).")
 @click.option("--out", type=click.Path(path_type=Path), help="Also write the figures as JSON here.")
