@@ -74,6 +74,15 @@ def test_heartbeat_speaks_every_interval_unless_a_loop_reported() -> None:
     assert quiet == []
 
 
+def test_heartbeat_leaves_no_silence_longer_than_its_interval() -> None:
+    times: list[float] = []
+    start = time.monotonic()
+    with Heartbeat("table robustness", lambda _: times.append(time.monotonic()), interval=0.8):
+        time.sleep(4.2)
+    gaps = [b - a for a, b in zip([start, *times], times)]
+    assert len(times) >= 4 and max(gaps) <= 0.8 + 0.1  # the interval, with scheduling slack
+
+
 def test_heartbeat_counts_the_scenes_forecast_meanwhile() -> None:
     said: list[str] = []
     with Heartbeat("table ablation", said.append, interval=0.2):

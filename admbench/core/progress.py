@@ -168,7 +168,8 @@ class Heartbeat:
         _reported()
         tick = min(1.0, self.interval / 4)
         while not self.stop.wait(tick):
-            if _open_bars[0] or seconds_since_report() < self.interval:
+            # one tick early, so that no silence in the log outlasts the interval
+            if _open_bars[0] or seconds_since_report() < self.interval - tick:
                 continue
             elapsed = time.monotonic() - start
             line = f"[{self.name}] running for {fmt_duration(elapsed)}"
