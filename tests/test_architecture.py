@@ -274,7 +274,8 @@ def test_option_defaults_live_on_the_dataclasses() -> None:
             if "choices" in f.metadata:
                 assert tuple(param.type.choices) == f.metadata["choices"]
     assert checked > 30
-    stray = _only_in(grep(r"default=512\b|DEFAULT_SHARD_SIZE"), "convert/convert.py")
+    stray = _only_in(grep(r"default=512\b|DEFAULT_SHARD_SIZE"), "convert/options.py",
+                     "convert/convert.py")  # defined in options, re-exported by the public face
     assert not stray, "the shard size's default is restated:\n" + "\n".join(stray)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from admbench.convert import convert as convert_module
+from admbench.convert import scenes as convert_module
 from admbench.convert.convert import ConvertOptions, ShardTask, convert_files, convert_scene
 from admbench.datasets.argoverse2.layout import Av2SplitSource
 from admbench.datasets.synth import write_synthetic_root

@@ -37,7 +37,7 @@ def test_one_thread_per_worker_ignores_initargs() -> None:
 
 def _worker_map_state() -> dict[str, int]:
     """The cities a converter worker holds after its warm-up, with their lane counts."""
-    from admbench.convert import convert as C
+    from admbench.convert import worker as C
 
     C._load_maps()
     return {name: cm.num_lanes for name, cm in C._HDMAP._cities.items()}

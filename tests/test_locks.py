@@ -106,6 +106,7 @@ def test_two_concurrent_conversions_into_one_folder(tiny: Tiny, tmp_path: Path, 
     """The first conversion is held inside its first shard write; a second one into the same folder
     is refused at once, and the folder then holds the first run's manifest and files only."""
     import admbench.convert.convert as conv
+    import admbench.convert.write as shard_writer
 
     out = tmp_path / "shards"
     inside, release = threading.Event(), threading.Event()
@@ -116,7 +117,7 @@ def test_two_concurrent_conversions_into_one_folder(tiny: Tiny, tmp_path: Path, 
         assert release.wait(60)
         return real_write(*args, **kwargs)
 
-    monkeypatch.setattr(conv, "write_shard", slow_write)
+    monkeypatch.setattr(shard_writer, "write_shard", slow_write)
     results: list[object] = []
     first = threading.Thread(target=lambda: results.append(conv.convert(
         [tiny.root], tiny.maps, out, conv.ConvertOptions(formats=("parquet",), progress=False))))
@@ -130,7 +131,7 @@ def test_two_concurrent_conversions_into_one_folder(tiny: Tiny, tmp_path: Path, 
         release.set()
         first.join(120)
     assert len(results) == 1
-    monkeypatch.setattr(conv, "write_shard", real_write)
+    monkeypatch.setattr(shard_writer, "write_shard", real_write)
     from admbench.shards.shardset import ShardSet
 
     shardset = ShardSet.open(out)  # verified: every file is the first run's, as its manifest says

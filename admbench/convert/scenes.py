@@ -1,0 +1,109 @@
+"""The per-scene path: one raw file (an Argoverse 1 CSV, an Argoverse 2 scenario folder) -> a
+validated Scene, cut into stages that a chunk of files goes through together."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from admbench.convert import worker
+from admbench.convert.options import ConvertOptions, ShardTask
+from admbench.errors import AdmbenchError
+
+STAGE_CHUNK = 64  # files that go through each stage of the per-scene path together (convert_files)
+
+
+
+
+def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str,
+                 centerline: str = "json") -> list[Callable[[Any, Any], Any]]:
+    """The per-scene path cut into stages, each ``stage(file, previous stage's result)``; the last
+    returns the validated Scene. Argoverse 1: parse the CSV bytes, frame. Argoverse 2: read the
+    scenario Parquet, read its map archive, frame. A file meets its checks in the same order as in
+    one pass, so each bad file fails with the same message."""
+    from admbench.scene.frames import build_scene
+
+    def framed(raw: Any, city_map: Any) -> Any:
+        scene = build_scene(raw, city_map, split, radius=radius)
+        scene.validate()
+        return scene
+
+    if dataset == "argoverse2":
+        from admbench.datasets.argoverse2.layout import scenario_files
+        from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
+        from admbench.maps.argoverse2_json import read_av2_map
+
+        def scenario(f: Any, _: Any) -> tuple[Any, Any]:
+            files = scenario_files(f.name, split)
+            return files, to_raw_scene(read_av2_scenario(files.scenario, split=split))
+
+        def log_map(f: Any, read: tuple[Any, Any]) -> tuple[Any, Any]:
+            files, raw = read
+            city_map = read_av2_map(files.map, scenario_id=files.scenario_id, centerline=centerline)
+            if raw.seq_id != f.seq_id:
+                raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {f.seq_id}", f.name)
+            return raw, city_map
+
+        return [scenario, log_map, lambda _f, read: framed(*read)]
+    from admbench.datasets.argoverse1.csv_reader import read_scenario
+
+    return [lambda f, _: read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id),
+            lambda _f, raw: framed(raw, hdmap)]
+
+
+def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float,
+                  dataset: str = "argoverse1") -> Any:
+    """One CSV's bytes (AV1), or one scenario folder named ``name`` (AV2) -> a validated Scene."""
+    from admbench.datasets.argoverse1.sources import ScenarioFile
+
+    result: Any = None
+    f = ScenarioFile(seq_id=seq_id, name=name, data=data)
+    for stage in scene_stages(split=split, hdmap=hdmap, radius=radius, dataset=dataset):
+        result = stage(f, result)
+    return result
+
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc) if isinstance(exc, AdmbenchError) else f"{type(exc).__name__}: {exc}"
+
+
+def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -> tuple[list[Any], list[dict]]:
+    """The scenes of ``task.files`` (in their order) and the rejected ones' error records.
+
+    The files go through the stages of :func:`scene_stages` :data:`STAGE_CHUNK` at a time, each
+    stage over the whole chunk before the next: one library's code (pyarrow, msgspec, the framing's
+    numpy and torch) then stays hot in the core's caches, which made an Argoverse 2 scene ~10 %
+    cheaper than going file by file (docs/convert.md). The outcome is that of one file at a time:
+    scenes and errors in file order, and with ``on_error="fail"`` the first bad file in file order
+    is the one named (a chunk's later files are converted in vain before the error is raised)."""
+    hdmap = hdmap if hdmap is not None else worker._HDMAP
+    stages = scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset,
+                          centerline=options.centerline)
+    scenes, errors = [], []
+    files, task.files = task.files, []
+    for start in range(0, len(files), STAGE_CHUNK):
+        chunk = files[start:start + STAGE_CHUNK]
+        files[start:start + len(chunk)] = [None] * len(chunk)
+        results: list[Any] = [None] * len(chunk)
+        failed: dict[int, Exception] = {}
+        for n, stage in enumerate(stages):
+            for i, f in enumerate(chunk):
+                if i in failed:
+                    continue
+                try:
+                    results[i] = stage(f, results[i])
+                except Exception as exc:  # any failure of one file is that file's error, named with it
+                    failed[i] = exc
+            if n == 0:  # the CSV bytes are parsed: release them
+                chunk = [replace(f, data=b"") if f.data else f for f in chunk]
+        for i, f in enumerate(chunk):
+            if i not in failed:
+                scenes.append(results[i])
+            elif options.on_error == "fail":
+                raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {_reason(failed[i])} "
+                                    "(use --on-error skip to convert the rest and list rejected scenes)") from None
+            else:
+                errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": _reason(failed[i])})
+    return scenes, errors
