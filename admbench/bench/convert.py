@@ -29,6 +29,7 @@ from typing import Any
 
 import click
 
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 
 
@@ -100,32 +101,11 @@ class TreeRSS:
 
 def _parse_only(files: list[Any], split: str, dataset: str = "argoverse1") -> tuple[int, int]:
     """Read ``files`` as the converter's workers do, without framing: (scenes, raw bytes)."""
-    nbytes = 0
-    if dataset == "argoverse2":
-        from admbench.datasets.argoverse2.layout import scenario_files
-        from admbench.datasets.argoverse2.load import load_scenario_folder
-
-        for f in files:
-            load_scenario_folder(f.name, split)
-            paths = scenario_files(f.name, split)
-            nbytes += paths.scenario.stat().st_size + paths.map.stat().st_size
-        return len(files), nbytes
-    from admbench.datasets.argoverse1.csv_reader import read_scenario
-
-    for f in files:
-        read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id)
-        nbytes += len(f.data)
-    return len(files), nbytes
+    return get_dataset(dataset).parse_only(files, split)
 
 
 def _sources(roots: Sequence[Path], dataset: str) -> dict[str, Any]:
-    if dataset == "argoverse2":
-        from admbench.datasets.argoverse2.layout import discover_av2_sources
-
-        return discover_av2_sources(list(roots))
-    from admbench.datasets.argoverse1.sources import discover_sources
-
-    return discover_sources(list(roots))
+    return get_dataset(dataset).discover_sources(list(roots))
 
 
 def parse_floor(roots: Sequence[Path], workers: int, limit: int | None, chunk: int,
@@ -189,8 +169,6 @@ def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
     The first ``warmup`` scenes go through every stage once untimed before: a stage's first calls
     in a process pay one-off costs (lazy imports, first kernels, caches) that a worker pays once,
     not per scene, and a cold pass charged them to the per-scene figures (docs/convert.md)."""
-    from admbench.maps.hdmap import HDMap
-
     files = []
     for split, source in _sources(roots, dataset).items():
         for f in source.iter_files(set(sorted(source.seq_ids())[: count - len(files)])):
@@ -198,8 +176,8 @@ def stage_profile(roots: Sequence[Path], maps: Path | None, count: int,
         if len(files) >= count:
             break
     hdmap, loaded = None, {}
-    if dataset != "argoverse2":
-        hdmap = HDMap(maps)
+    if not get_dataset(dataset).maps_in_scenes:
+        hdmap = get_dataset(dataset).conversion_map(maps)
         t = time.perf_counter()
         hdmap.load_all()
         loaded = {"map_load_s": time.perf_counter() - t}
@@ -249,9 +227,7 @@ def _read_stages(files: list[tuple[str, Any]], dataset: str,
         t = time.perf_counter()
         results = [stages[split][n](f, r) for (split, f), r in zip(files, results)]
         out[name] = (time.perf_counter() - t) / len(files) * 1e3
-    if dataset == "argoverse2":
-        return out, [(split, raw, city_map) for (split, _), (raw, city_map) in zip(files, results)]
-    return out, [(split, raw, hdmap) for (split, _), raw in zip(files, results)]
+    return out, [(split, raw, city_map) for (split, _), (raw, city_map) in zip(files, results)]
 
 
 def _bytes(manifest: dict[str, Any], fmt: str) -> int:
@@ -293,8 +269,9 @@ def run_bench(roots: Sequence[Path], maps: Path | None, workers: int, limit: int
 def format_report(r: dict[str, Any], command: str) -> str:
     floor = r["floor"]
     raw_per = floor["bytes"] / max(floor["scenes"], 1)
-    av2 = r.get("dataset") == "argoverse2"
-    raw, floor_label = ("files", "floor: reading alone") if av2 else ("CSV", "floor: CSV parse alone")
+    adapter = get_dataset(r.get("dataset", "argoverse1"))
+    raw, floor_label = adapter.raw_kind, f"floor: {adapter.reading} alone"
+    av2 = adapter.maps_in_scenes  # a map archive read per scene, no HD map loaded per process
     lines = [f"admbench bench convert  ({command})",
              "machine: " + ", ".join(f"{k}={v}" for k, v in r["machine"].items()),
              f"dataset={r.get('dataset', 'argoverse1')} workers={r['workers']} shard_size={r['shard_size']} "
@@ -348,13 +325,14 @@ def command(roots: tuple[Path, ...], maps: Path | None, dataset: str, workers: i
     reading floor, memory, bytes per scene."""
     if workers < 1:
         raise AdmbenchError("--workers must be at least 1")
-    if dataset == "av1" and maps is None:
-        raise AdmbenchError("bench convert needs --maps for Argoverse 1 (--dataset av2 takes none)")
-    if dataset == "av2" and maps is not None:
-        raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
+    adapter = get_dataset(dataset)
+    if not adapter.maps_in_scenes and maps is None:
+        raise AdmbenchError(f"bench convert needs --maps for {adapter.title} (--dataset av2 takes none)")
+    if adapter.maps_in_scenes and maps is not None:
+        raise AdmbenchError(f"{adapter.title} scenarios carry their own maps: drop --maps")
     cmd = (f"admbench bench convert {' '.join('--root ' + str(r) for r in roots)}"
            + (f" --maps {maps}" if maps else " --dataset av2") + f" --workers {workers}"
            f" --shard-size {shard_size}" + (f" --limit {limit}" if limit else ""))
-    name = "argoverse2" if dataset == "av2" else "argoverse1"
+    name = adapter.name
     result = run_bench(roots, maps, workers, limit, shard_size, profile_scenes, name)
     click.echo(format_report(result, cmd))

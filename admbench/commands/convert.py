@@ -61,12 +61,12 @@ def convert(ctx: click.Context, roots: tuple[Path, ...], maps: Path | None, out:
     if ctx.invoked_subcommand is not None:
         return
     roots = roots + tuple(Path(a) for a in ctx.meta.get("convert_extra_roots", []))
-    av2 = options.get("dataset") in ("av2", "argoverse2")
-    if maps is None and not av2 and roots:
-        from admbench.convert.convert import refuse_av2_as_av1
+    from admbench.datasets.registry import get_dataset
 
-        refuse_av2_as_av1(roots)
-    if not roots or out is None or (maps is None and not av2):
+    dataset = get_dataset(options.get("dataset") or ConvertOptions.dataset)
+    if maps is None and not dataset.maps_in_scenes and roots:
+        dataset.refuse_roots(roots)
+    if not roots or out is None or (maps is None and not dataset.maps_in_scenes):
         raise click.UsageError("convert needs --root, --maps and --out (--dataset av2: --root and --out; "
                                "or the subcommand: merge)")
     from admbench.convert.convert import convert as run

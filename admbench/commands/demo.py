@@ -41,6 +41,7 @@ def demo(out: Path | None, quick: bool, budget_minutes: float | None, seed: int,
     Everything goes to --out: report.md, tables/, renders/, submission/, shards/, runs/."""
     from admbench.commands.invocation import command_line
     from admbench.core.progress import fmt_duration
+    from admbench.datasets.registry import get_dataset
     from admbench.pipeline import run_pipeline
 
     out = out if out is not None else default_out(dataset, quick)
@@ -48,9 +49,10 @@ def demo(out: Path | None, quick: bool, budget_minutes: float | None, seed: int,
                           budget_minutes=budget_minutes, synth_seed=seed, device=device, num_threads=num_threads,
                           resume=not fresh, command=command_line(), folder_option="--out")
     h = result.headline
+    adapter = get_dataset(dataset)
     if h:
         click.echo(f"ADM minFDE {h['adm_minFDE']:.3f} m vs constant velocity {h['cv_minFDE']:.3f} m (val, K=6"
-                   + (")" if dataset == "av1" else ", Argoverse 2 definitions)")
+                   + (")" if adapter.reference_metrics else f", {adapter.title} definitions)")
                    + (": a smoke test, not a result" if quick else ""))
     reused = sum(r.status == "reused" for r in result.steps)
     click.echo(f"wrote {result.report}: the run took {fmt_duration(result.total_seconds)}"

@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 from admbench.core.options import option
-from admbench.errors import OptionError
+from admbench.datasets.registry import BUILTIN, get_dataset
+from admbench.errors import AdmbenchError, OptionError
 from admbench.scene.contract import RADIUS
 from admbench.scene.splits import SPLITS, split_name
 
@@ -24,7 +25,8 @@ ON_ERROR = ("fail", "skip")
 # the options that decide the bytes of the output: recorded in the manifest as ``options``, in this order
 RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius", "row_group_size", "limit",
             "dataset", "centerline")
-DATASETS = ("av1", "av2", "argoverse1", "argoverse2")
+# the command line's choices: every built-in dataset by alias and by name
+DATASETS = tuple(n for d in BUILTIN for n in (d.alias, d.spec.name))
 CENTERLINES = ("json", "av2")  # admbench.maps.argoverse2_json.CENTERLINES
 
 
@@ -80,11 +82,13 @@ class ConvertOptions:
             raise OptionError("on_error", f"must be fail or skip (got {self.on_error!r})")
         if self.limit is not None and self.limit < 1:
             raise OptionError("limit", f"must be at least 1 (got {self.limit})")
-        if self.dataset not in DATASETS:
-            raise OptionError("dataset", f"must be one of {', '.join(DATASETS)} (got {self.dataset!r})")
+        try:
+            dataset = get_dataset(self.dataset)
+        except AdmbenchError:
+            raise OptionError("dataset", f"must be one of {', '.join(DATASETS)} (got {self.dataset!r})") from None
         if self.centerline not in CENTERLINES:
             raise OptionError("centerline", f"must be one of {', '.join(CENTERLINES)} (got {self.centerline!r})")
-        if self.centerline != "json" and self.dataset not in ("av2", "argoverse2"):
+        if self.centerline not in dataset.centerlines:
             raise OptionError("centerline", "applies to Argoverse 2 maps only (--dataset av2)")
 
     def to_json(self) -> dict[str, Any]:
@@ -130,8 +134,8 @@ def resume_flags(options: ConvertOptions) -> list[str]:
             continue
         flag = f.metadata.get("flag") or "--" + f.name.replace("_", "-")
         if f.name == "dataset":
-            value = {"argoverse1": "av1", "argoverse2": "av2"}.get(value, value)
-            if value == "av1":
+            value = get_dataset(value).alias
+            if value == get_dataset(default).alias:
                 continue
         if isinstance(value, bool):
             words.append(flag if value else f"--no-{flag[2:]}")

@@ -8,27 +8,17 @@ from pathlib import Path
 from typing import Any
 
 from admbench.convert.options import SPLIT_ORDER, ShardTask
-from admbench.errors import AdmbenchError
+from admbench.datasets.registry import get_dataset
 
 
 def refuse_av2_as_av1(roots: Sequence[Path]) -> None:
     """Converting Argoverse 2 data as Argoverse 1 (the default dataset) names the fix."""
-    from admbench.datasets.argoverse2.layout import looks_like_av2
-
-    for root in roots:
-        if looks_like_av2(root):
-            raise AdmbenchError("this looks like Argoverse 2 (scenario_<id>.parquet folders); add --dataset av2", root)
+    get_dataset("argoverse1").refuse_roots(roots)
 
 
 def refuse_shared_scenarios(by_split: dict[str, Any]) -> None:
-    """One AV2 scenario in two splits (a train/val mix-up) would train on what it validates on: refuse,
-    naming both folders."""
-    seen: dict[int, Path] = {}
-    for source in by_split.values():
-        for sid, folder in source._index().items():
-            if sid in seen:
-                raise AdmbenchError(f"scenario {Path(folder).name} is in two splits: {seen[sid]} and {folder}")
-            seen[sid] = Path(folder)
+    """One AV2 scenario in two splits (a train/val mix-up): refused, naming both folders."""
+    get_dataset("argoverse2").check_sources(by_split)
 
 
 def plan_shards(seq_ids_by_split: dict[str, list[int]], shard_size: int,

@@ -16,11 +16,12 @@ from admbench.convert.options import (
     normalise_splits,
     resume_flags,
 )
-from admbench.convert.plan import pieces_per_shard, plan_shards, refuse_av2_as_av1, refuse_shared_scenarios
+from admbench.convert.plan import pieces_per_shard, plan_shards
 from admbench.convert.pool import _Runner
 from admbench.convert.resume import _clean_tmp, _listing, _listing_path, _prepare_out
 from admbench.convert.stream import _stream_split
 from admbench.convert.write import _write_manifest
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.scene.splits import canonical_split
 from admbench.shards.manifest import (
@@ -64,10 +65,9 @@ def convert(
 def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: ConvertOptions, *, hdmap: Any,
              timings: dict[str, float] | None) -> dict[str, Any]:
     """:func:`convert` once its output lock is held."""
-    from admbench.scene.spec import dataset_spec
-
     flags = resume_flags(options)
-    options = replace(options, dataset=dataset_spec(options.dataset).name)
+    adapter = get_dataset(options.dataset)
+    options = replace(options, dataset=adapter.name)
     dataset = options.dataset
     workers, shard_size, on_error, limit = options.workers, options.shard_size, options.on_error, options.limit
     overwrite, progress, buffer_bytes = options.overwrite, options.progress, options.buffer_bytes
@@ -79,22 +79,8 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
             raise AdmbenchError("no such file or directory", r)
     out = Path(out)
     wanted = normalise_splits(options.splits)
-    if dataset == "argoverse2":
-        from admbench.datasets.argoverse2.layout import discover_av2_sources
-
-        if maps is not None:
-            raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
-        sources: dict[str, Any] = discover_av2_sources(roots, wanted)
-    else:
-        from admbench.datasets.argoverse1.sources import discover_sources
-
-        refuse_av2_as_av1(roots)
-        if maps is None:
-            raise AdmbenchError("Argoverse 1 conversion needs --maps (the map_files directory)")
-        maps = Path(maps)
-        if not maps.is_dir():
-            raise AdmbenchError("map directory not found", maps)
-        sources = discover_sources(roots, wanted)
+    maps = adapter.check_inputs(roots, maps)
+    sources = adapter.discover_sources(roots, wanted)
     by_split = {canonical_split(k): v for k, v in sources.items()}
     if wanted is not None:
         missing = [s for s in wanted if s not in by_split]
@@ -105,12 +91,10 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
     options = replace(options, splits=tuple(s for s in SPLIT_ORDER if s in by_split), formats=formats)
     inputs = {"roots": [str(r.resolve()) for r in roots], "maps": None if maps is None else str(maps.resolve())}
     started = time.perf_counter()
-    if dataset == "argoverse2":
+    if adapter.maps_in_scenes:
         hdmap = None
     elif hdmap is None:
-        from admbench.maps.hdmap import HDMap
-
-        hdmap = HDMap(maps)
+        hdmap = adapter.conversion_map(maps)
     runner = _Runner(workers, hdmap)
     try:
         seq_ids = {}
@@ -122,8 +106,7 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
             if len(set(ids)) != len(ids):
                 raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
             seq_ids[split] = ids
-        if dataset == "argoverse2":
-            refuse_shared_scenarios(by_split)
+        adapter.check_sources(by_split)
         if limit is not None:
             left = limit
             for split in list(seq_ids):

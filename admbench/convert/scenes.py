@@ -9,47 +9,28 @@ from typing import Any
 
 from admbench.convert import worker
 from admbench.convert.options import ConvertOptions, ShardTask
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 
 STAGE_CHUNK = 64  # files that go through each stage of the per-scene path together (convert_files)
 
 
-
-
 def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str,
                  centerline: str = "json") -> list[Callable[[Any, Any], Any]]:
-    """The per-scene path cut into stages, each ``stage(file, previous stage's result)``; the last
-    returns the validated Scene. Argoverse 1: parse the CSV bytes, frame. Argoverse 2: read the
-    scenario Parquet, read its map archive, frame. A file meets its checks in the same order as in
-    one pass, so each bad file fails with the same message."""
+    """The per-scene path cut into stages, each ``stage(file, previous stage's result)``: the dataset's
+    read stages (:meth:`~admbench.datasets.base.Dataset.read_stages`; Argoverse 1: parse the CSV bytes;
+    Argoverse 2: read the scenario Parquet, read its map archive), then the framing, whose result is
+    the validated Scene. A file meets its checks in the same order as in one pass, so each bad file
+    fails with the same message."""
     from admbench.scene.frames import build_scene
 
-    def framed(raw: Any, city_map: Any) -> Any:
+    def framed(_f: Any, read: tuple[Any, Any]) -> Any:
+        raw, city_map = read
         scene = build_scene(raw, city_map, split, radius=radius)
         scene.validate()
         return scene
 
-    if dataset == "argoverse2":
-        from admbench.datasets.argoverse2.layout import scenario_files
-        from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
-        from admbench.maps.argoverse2_json import read_av2_map
-
-        def scenario(f: Any, _: Any) -> tuple[Any, Any]:
-            files = scenario_files(f.name, split)
-            return files, to_raw_scene(read_av2_scenario(files.scenario, split=split))
-
-        def log_map(f: Any, read: tuple[Any, Any]) -> tuple[Any, Any]:
-            files, raw = read
-            city_map = read_av2_map(files.map, scenario_id=files.scenario_id, centerline=centerline)
-            if raw.seq_id != f.seq_id:
-                raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {f.seq_id}", f.name)
-            return raw, city_map
-
-        return [scenario, log_map, lambda _f, read: framed(*read)]
-    from admbench.datasets.argoverse1.csv_reader import read_scenario
-
-    return [lambda f, _: read_scenario(f.data, name=f.name, split=split, seq_id=f.seq_id),
-            lambda _f, raw: framed(raw, hdmap)]
+    return [*get_dataset(dataset).read_stages(split, hdmap, centerline), framed]
 
 
 def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any, radius: float,
@@ -62,7 +43,6 @@ def convert_scene(data: bytes, *, name: str, split: str, seq_id: int, hdmap: Any
     for stage in scene_stages(split=split, hdmap=hdmap, radius=radius, dataset=dataset):
         result = stage(f, result)
     return result
-
 
 
 def _reason(exc: Exception) -> str:

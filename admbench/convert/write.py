@@ -29,11 +29,9 @@ def _schema_version(dataset: str = "argoverse1") -> Any:
 
 def _versions(dataset: str = "argoverse1") -> dict[str, Any]:
     """The on-disk format versions: shards written under other versions are not resumed."""
-    from admbench.shards.mcap_schema import DATASET_MESSAGE_VERSION, SCENE_MESSAGE_VERSION
+    from admbench.shards.mcap_schema import message_version
 
-    mcap = SCENE_MESSAGE_VERSION if dataset == "argoverse1" else DATASET_MESSAGE_VERSION
-    return {"parquet_schema_version": _schema_version(dataset), "mcap_scene_version": mcap}
-
+    return {"parquet_schema_version": _schema_version(dataset), "mcap_scene_version": message_version(dataset)}
 
 
 def convert_shard(task: ShardTask, out: Path, options: ConvertOptions, hdmap: Any = None) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from admbench.core.device import resolve_device
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.evaluation.forecast_stats import forecast_stats
 from admbench.evaluation.outputs import write_eval_outputs
@@ -25,7 +26,6 @@ from admbench.inference.options import PredictOptions
 from admbench.inference.predict import Predictions, predict
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.scene.spec import ARGOVERSE1
 
 EvalOptions = PredictOptions  # eval scores exactly what it predicted: its options are the prediction's
 
@@ -59,7 +59,7 @@ def evaluate(
     name = getattr(model, "name", type(model).__name__)
     pred.require_finite(name, source)
     # DAC needs Argoverse 1's city maps; an AV2 map container only serves the re-framing of noisy scenes
-    per_actor, metrics = score(pred, ks, city_maps=city_map if pred.dataset == ARGOVERSE1.name else None,
+    per_actor, metrics = score(pred, ks, city_maps=city_map if get_dataset(pred.dataset).drivable_area else None,
                                check_cover=check_cover)
     bad = [f"{m} at {k}" for k, vals in metrics.items() for m, v in vals.items() if not np.isfinite(v)]
     if bad:
@@ -133,13 +133,7 @@ def load_maps(maps: str | Path | None, dataset: str, centerline: str = "json") -
     the shards were converted with; noise only); None: none."""
     if maps is None:
         return None
-    if dataset == ARGOVERSE1.name:
-        from admbench.maps.load import load_city_maps
-
-        return load_city_maps(maps)
-    from admbench.datasets.argoverse2.maps import ScenarioMaps
-
-    return ScenarioMaps(maps, centerline)
+    return get_dataset(dataset).eval_maps(Path(maps), centerline)
 
 
 def _provenance(checkpoint, meta, shards, split, maps, command, device) -> dict[str, Any]:  # noqa: ANN001

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from admbench.core.atomic import make_dirs, write_atomic
-from admbench.metrics.by_dataset import DEFINITIONS
+from admbench.metrics.by_dataset import summary_definitions
 from admbench.scene.spec import ARGOVERSE1
 
 if TYPE_CHECKING:
@@ -17,9 +17,7 @@ if TYPE_CHECKING:
 
 def _definitions(dataset: str) -> str:
     """Whose metric definitions the summary's numbers follow (AV1's sentence unchanged)."""
-    if dataset == ARGOVERSE1.name:
-        return "Official Argoverse 1 definitions; K = top-K by probability."
-    return DEFINITIONS[dataset] + " K = top-K by probability (K=1: the most probable forecast)."
+    return summary_definitions(dataset)
 
 
 def summary_markdown(summary: Mapping[str, Any]) -> str:

@@ -1,4 +1,5 @@
-"""Which official definitions score a dataset's forecasts: Argoverse 1's or Argoverse 2's.
+"""Which official definitions score a dataset's forecasts: Argoverse 1's or Argoverse 2's, as the
+dataset's adapter names them (:attr:`admbench.datasets.base.Dataset.metrics`).
 
 Evaluation (:mod:`admbench.evaluation.score`) and training validation
 (:mod:`admbench.training.validate`) call these, so a dataset's metric names, its leaderboard K and
@@ -8,14 +9,18 @@ its per-actor values are chosen in one place. The definitions themselves stay in
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.metrics import argoverse1, argoverse2
 from admbench.metrics.argoverse1 import MISS_THRESHOLD
-from admbench.scene.spec import ARGOVERSE2, dataset_spec
 
-# one line for reports: whose definitions the numbers follow
+# the definitions an adapter's ``metrics`` names
+MODULES = {"argoverse1": argoverse1, "argoverse2": argoverse2}
+# one line for reports: whose definitions the numbers follow, by the adapter's ``metrics``
 DEFINITIONS = {
     "argoverse1": "Official Argoverse 1 definitions (argoverse-api): minADE is the ADE of the min-FDE forecast.",
     "argoverse2": "Official Argoverse 2 definitions (av2's challenge script): minADE is the smallest ADE of the "
@@ -24,19 +29,37 @@ DEFINITIONS = {
 }
 
 
-def _is_av2(dataset: str) -> bool:
-    return dataset_spec(dataset).name == ARGOVERSE2.name
+# the evaluation summary's line (Argoverse 1's sentence as it always was)
+SUMMARY_DEFINITIONS = {
+    "argoverse1": "Official Argoverse 1 definitions; K = top-K by probability.",
+    "argoverse2": DEFINITIONS["argoverse2"] + " K = top-K by probability (K=1: the most probable forecast).",
+}
+
+
+def definitions(dataset: str) -> Any:
+    """The module of the definitions that score ``dataset`` (:data:`MODULES`)."""
+    return MODULES[get_dataset(dataset).metrics]
+
+
+def definitions_note(dataset: str) -> str:
+    """One line for a report: whose definitions ``dataset``'s numbers follow."""
+    return DEFINITIONS[get_dataset(dataset).metrics]
+
+
+def summary_definitions(dataset: str) -> str:
+    """The evaluation summary's line on the definitions and the meaning of K."""
+    return SUMMARY_DEFINITIONS[get_dataset(dataset).metrics]
 
 
 def leaderboard_ks(dataset: str, k: int) -> tuple[int, ...]:
     """The leaderboard's K (AV1: 1, 3, 6; AV2: 1, 6) that fit under the model's K, and K itself."""
-    board = argoverse2.LEADERBOARD_KS if _is_av2(dataset) else argoverse1.LEADERBOARD_KS
+    board = definitions(dataset).LEADERBOARD_KS
     return tuple(sorted({kk for kk in board if kk <= k} | {k}))
 
 
 def metric_names(dataset: str, ranked: bool) -> tuple[str, ...]:
     """The per-actor metrics of ``dataset`` (with the probability-aware ones when ``ranked``)."""
-    mod = argoverse2 if _is_av2(dataset) else argoverse1
+    mod = definitions(dataset)
     return mod.METRIC_NAMES + (mod.PROB_METRIC_NAMES if ranked else ())
 
 
@@ -48,7 +71,7 @@ def per_actor_metrics(dataset: str, forecasts: np.ndarray, ground_truth: np.ndar
     dataset's official definitions (AV1 on its 30-step horizon, AV2 on its 60 steps). ``valid``
     [A, F] marks the future steps that exist (AV2: QCNet's rule for gaps; AV1 scores full futures
     only, so it must be None or all True there)."""
-    if _is_av2(dataset):
+    if definitions(dataset) is argoverse2:
         return argoverse2.per_scenario_metrics(forecasts, ground_truth, probabilities, k=k,
                                                miss_threshold=miss_threshold, valid=valid)
     if valid is not None and not np.asarray(valid, dtype=bool).all():

@@ -12,9 +12,11 @@ from typing import Any
 
 from admbench.core.atomic import write_atomic
 from admbench.core.paths import shown_command, shown_path
+from admbench.datasets.registry import get_dataset
 from admbench.pipeline.budget import Plan
 from admbench.pipeline.profiles import Profile
 from admbench.reports import TABLES
+from admbench.submission.formats import for_dataset
 
 
 def headline(tables: Path) -> dict[str, Any]:
@@ -63,6 +65,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
 
     machine = machine_description()
     prov = provenance()
+    dataset = get_dataset(profile.dataset)
     same = work.resolve() == out.resolve()
     reused = [r for r in steps if getattr(r, "status", "") == "reused"]
     took = f"; this run took **{_fmt_s(total_s)}** of wall clock"
@@ -91,7 +94,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         lines += [
             "## Headline",
             "",
-            f"ADM minFDE (K=6, val{'' if profile.dataset == 'argoverse1' else ', ' + profile.dataset + ' definitions'}) "
+            f"ADM minFDE (K=6, val{'' if dataset.reference_metrics else ', ' + profile.dataset + ' definitions'}) "
             f"**{head['adm_minFDE']:.3f} m** vs constant velocity "
             f"**{head['cv_minFDE']:.3f} m** (ratio {head['ratio']:.2f}: ADM is {verdict}); "
             f"HiVT {head['hivt_minFDE']:.3f} m, ADM-MLP {head['mlp_minFDE']:.3f} m.",
@@ -174,11 +177,7 @@ def write_report(*, out: Path, work: Path, profile: Profile, plan: Plan, steps: 
         f"`{shown_path(d['file'])}`{'' if same else ' (work directory, not committed)'}: {d['sequences']} sequences, "
         f"{d['bytes']:,} bytes, validation: **{'valid' if d['valid'] else 'INVALID'}**"
         + ("" if d["valid"] else " — " + "; ".join(d["problems"])),
-        ("(`admbench submit validate` checks: the official layout, 6x30 rows per sequence, every test id once, "
-         "probabilities summing to 1)." if profile.dataset == "argoverse1" else
-         "(the Argoverse 2 challenge Parquet, as av2's `ChallengeSubmission.from_parquet` reads it; `admbench submit "
-         "validate` checks: the official columns and types, 6 rows of 60 positions per focal track, every test "
-         "scenario once, probabilities summing to 1 per scenario, no tie at the top probability)."),
+        for_dataset(profile.dataset).checks,
         "",
         "## Rendered val scenes (ADM, K=6)",
         "",

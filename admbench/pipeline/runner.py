@@ -33,10 +33,12 @@ from typing import Any
 from admbench.core.atomic import make_dirs
 from admbench.core.lock import output_locks
 from admbench.core.progress import Heartbeat
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.pipeline import origin
 from admbench.pipeline.budget import Plan, calibrate, make_plan, pinned_plan
 from admbench.pipeline.profiles import PROFILES, Profile
+from admbench.submission.formats import for_dataset
 
 MARKERS = ".pipeline"
 PUBLISHED_SUFFIXES = (".md", ".csv", ".png")  # what goes from work/tables to out/tables
@@ -214,7 +216,7 @@ def run_pipeline(
     root, out = Path(root), Path(out)
     work = Path(work) if work is not None else out
     # Argoverse 1 reads map_files; an Argoverse 2 scenario carries its own map, found in the raw root
-    maps = Path(maps) if maps is not None else root / "map_files" if prof.dataset == "argoverse1" else root
+    maps = Path(maps) if maps is not None else get_dataset(prof.dataset).default_maps(root)
     pinned = budget_minutes is None and bool(prof.pinned_epochs)
     budget_s = 60.0 * (budget_minutes if budget_minutes is not None else prof.budget_minutes)
     if budget_s <= 0:
@@ -264,7 +266,8 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
          device: str, workers: int, resume: bool, command: str | None, say: Callable[[str], None],
          started: float, max_steps: int | None = None, bf16: bool = False) -> PipelineResult:
     steps = _Steps(work, resume, say)
-    av1 = prof.dataset == "argoverse1"
+    dataset = get_dataset(prof.dataset)
+    submission_format = for_dataset(prof.dataset)
     shards = work / "shards"
     runs = work / "runs"
     tables = work / "tables"
@@ -279,10 +282,10 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
             from admbench.datasets.synth import write_synthetic_root
 
             s = write_synthetic_root(root, prof.synth_scenes, synth_seed, overwrite=True, workers=workers,
-                                     fmt="av1" if av1 else "av2", progress=True)
+                                     fmt=dataset.alias, progress=True)
             return {"scenes": s["scenes"], "splits": s["splits"], "seed": synth_seed, "bytes": s["bytes"]}
 
-        folders = ["map_files", "train", "val", "test_obs"] if av1 else ["train", "val", "test"]
+        folders = dataset.raw_folders
         steps.run("synth", [root / f for f in folders], synth, clear=False)
 
     redo_shards = steps.redone or not resume  # new inputs, or --fresh: the converter starts over
@@ -294,7 +297,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         opts = ConvertOptions(splits=("train", "val", "test"), workers=workers, formats=("parquet",), mcap_viz=False,
                               progress=None, overwrite=redo_shards and shards.is_dir(), dataset=prof.dataset)
         before = _manifest_splits(shards)
-        man = run_convert([root], maps if av1 else None, shards, opts)
+        man = run_convert([root], None if dataset.maps_in_scenes else maps, shards, opts)
         # shards converted beforehand (e.g. for torchrun training) and only verified here: the
         # checkpoints trained on them are kept
         return {"splits": {k: v["num_scenes"] for k, v in man["splits"].items()},
@@ -409,26 +412,16 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
                 shutil.copyfile(p, out / "tables" / p.name)
 
     # 5. submission ------------------------------------------------------------------------------
-    h5 = work / "submission" / ("test.h5" if av1 else "test.parquet")
+    h5 = work / "submission" / ("test" + submission_format.suffixes[0])
 
     def submission() -> dict[str, Any]:
         from admbench.inference.options import PredictOptions
-        from admbench.shards.shardset import ShardSet
         from admbench.submission.predict import write_submission_for_checkpoint
 
         write_submission_for_checkpoint(adm2, shards, h5, split="test",
                                         opts=PredictOptions(device=device, seed=prof.seed))
-        if av1:
-            from admbench.submission.argoverse1_h5 import validate_submission
-
-            expected = ShardSet.open(shards).seq_ids("test")
-            problems = validate_submission(h5, expected, num_modes=6)
-        else:
-            from admbench.submission.argoverse2_parquet import validate_submission_parquet
-
-            scenes = ShardSet.open(shards).load_scenes("test")
-            expected = {s.scenario_id: {s.track_ids[s.agent_index]} for s in scenes}
-            problems = validate_submission_parquet(h5, expected, num_modes=6)
+        expected = submission_format.expected(shards, "test")
+        problems = submission_format.validate(h5, expected, 6)
         return {"file": str(h5), "bytes": h5.stat().st_size, "sequences": len(expected), "problems": problems,
                 "valid": not problems}
 

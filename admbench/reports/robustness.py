@@ -12,11 +12,9 @@ from admbench.core.paths import shown_path
 from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import load_maps
 from admbench.inference.options import PredictOptions
-from admbench.maps.load import load_city_maps
 from admbench.reports import paper
 from admbench.reports.common import FORECAST_NOTE, Table
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
-from admbench.scene.spec import ARGOVERSE1
 from admbench.shards.shardset import ShardSet
 
 COLUMNS = ["method", "noise_std", "scenes", "minADE", "minFDE", "minFDE@1", "MR", "diversity_m", "smooth_m",
@@ -40,8 +38,7 @@ def robustness_table(
     scenes = load_eval_scenes(shards, split, max_scenes)
     built = ShardSet.open(shards).options
     dataset = built.dataset
-    city_map = (load_city_maps(maps) if dataset == ARGOVERSE1.name
-                else load_maps(maps, dataset, built.get("centerline", "json")))
+    city_map = load_maps(maps, dataset, built.get("centerline", "json"))  # the dataset's own map reader
     rows = []
     for name, ck in checkpoints:
         model, _ = load(ck, device, shards)

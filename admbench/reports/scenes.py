@@ -12,7 +12,7 @@ from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import evaluate
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
-from admbench.metrics.by_dataset import DEFINITIONS
+from admbench.metrics.by_dataset import definitions_note
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
 from admbench.scene.spec import ARGOVERSE1
@@ -77,7 +77,7 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
     if spec.name == ARGOVERSE1.name:
         return []
     notes = [f"{spec.name}: {spec.num_history} observed / {spec.num_future} future steps at {spec.hz:g} Hz; "
-             + DEFINITIONS[spec.name]]
+             + definitions_note(spec.name)]
     if spec.name != ARGOVERSE1.name:
         notes.append("minADE can exceed minFDE here: the two are minima over the K forecasts taken separately, "
                      "and K spread-out forecasts bring an end point close to the truth more easily than a whole "

@@ -64,6 +64,25 @@ SPECS: dict[str, DatasetSpec] = {s.name: s for s in (ARGOVERSE1, ARGOVERSE2)}
 ALIASES: dict[str, str] = {"av1": "argoverse1", "av2": "argoverse2"}
 
 
+BUILTIN_SPECS = frozenset(SPECS)
+
+
+def register_spec(spec: DatasetSpec, alias: str) -> None:
+    """Make a dataset's spec known by name and alias (called by :func:`admbench.datasets.registry.register`,
+    the one place a dataset is added)."""
+    SPECS[spec.name] = spec
+    ALIASES[alias] = spec.name
+
+
+def unregister_spec(name: str) -> None:
+    """Forget a spec added by :func:`register_spec`."""
+    if name in BUILTIN_SPECS:
+        raise ValueError(f"{name!r} is built in")
+    del SPECS[name]
+    for alias in [a for a, n in ALIASES.items() if n == name]:
+        del ALIASES[alias]
+
+
 def dataset_spec(name: str) -> DatasetSpec:
     """The spec called ``name`` (``argoverse1``/``av1`` or ``argoverse2``/``av2``); else a user error."""
     spec = SPECS.get(ALIASES.get(name, name))

@@ -57,7 +57,7 @@ loader gathers batches from it without building per-scene objects.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,11 +66,29 @@ import pyarrow as pa
 from admbench import __version__
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
-from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2, SPECS, DatasetSpec, dataset_spec
+from admbench.scene.spec import ARGOVERSE1, SPECS, DatasetSpec, dataset_spec
 
 SCHEMA_VERSION: int = 4  # Argoverse 1 shards (no dataset key)
 AV2_SCHEMA_VERSION: int = 5  # the first version with a dataset key; Argoverse 2 shards
-SCHEMA_VERSIONS: dict[str, int] = {ARGOVERSE1.name: SCHEMA_VERSION, ARGOVERSE2.name: AV2_SCHEMA_VERSION}
+
+
+class _SchemaVersions(Mapping[str, int]):
+    """The schema version of each known dataset's shards (``scene.spec.SPECS``, so a registered dataset
+    is included): Argoverse 1's own, every other dataset the first version with a dataset key."""
+
+    def __getitem__(self, name: str) -> int:
+        if name not in SPECS:
+            raise KeyError(name)
+        return SCHEMA_VERSION if name == ARGOVERSE1.name else AV2_SCHEMA_VERSION
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(SPECS)
+
+    def __len__(self) -> int:
+        return len(SPECS)
+
+
+SCHEMA_VERSIONS: Mapping[str, int] = _SchemaVersions()
 VERSION_KEY = b"admbench.schema_version"
 ADMBENCH_VERSION_KEY = b"admbench.version"
 DATASET_KEY = b"admbench.dataset"
@@ -139,15 +157,16 @@ def schema_for(spec: DatasetSpec | str) -> pa.Schema:
     spec = dataset_spec(spec) if isinstance(spec, str) else spec
     if spec.name == ARGOVERSE1.name:
         return SCHEMA
-    return _SCHEMAS[spec.name]
+    schema = _SCHEMAS.get(spec)
+    if schema is None:  # built once per dataset spec
+        columns = [_with_time_axis(f, spec) for f in _COLUMNS] + _AV2_COLUMNS
+        schema = _SCHEMAS[spec] = pa.schema(columns).with_metadata({
+            VERSION_KEY: str(SCHEMA_VERSIONS[spec.name]).encode(), ADMBENCH_VERSION_KEY: __version__.encode(),
+            DATASET_KEY: spec.name.encode()})
+    return schema
 
 
-_SCHEMAS: dict[str, pa.Schema] = {
-    name: pa.schema([_with_time_axis(f, spec) for f in _COLUMNS] + _AV2_COLUMNS).with_metadata({
-        VERSION_KEY: str(SCHEMA_VERSIONS[name]).encode(), ADMBENCH_VERSION_KEY: __version__.encode(),
-        DATASET_KEY: name.encode()})
-    for name, spec in SPECS.items() if name != ARGOVERSE1.name
-}
+_SCHEMAS: dict[DatasetSpec, pa.Schema] = {}
 
 
 def schema_dataset(schema: pa.Schema) -> str:

@@ -175,7 +175,7 @@ def _drawn_types(scene: Scene) -> np.ndarray:
     """int64 [N] index into _DRAWN_TYPES: AV1 object types as they are; AV2 types shifted past them,
     with the AV and the focal track drawn as AV1's AV and AGENT."""
     types = scene.object_types.astype(np.int64)
-    if scene.dataset == ARGOVERSE1.name:
+    if scene.spec.object_types == OBJECT_TYPES:  # Argoverse 1's vocabulary: drawn as it is
         return types
     types = types + len(OBJECT_TYPES)
     types[scene.av_index] = OBJECT_TYPES.index("AV")

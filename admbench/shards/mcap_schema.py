@@ -179,12 +179,19 @@ def _narrow(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+def message_version(dataset: str) -> int:
+    """The scene message version a dataset's shards are written with: Argoverse 1 keeps version 1 (its
+    shards stay byte for byte what they were), every other dataset version 2 with the dataset fields."""
+    return SCENE_MESSAGE_VERSION if dataset == ARGOVERSE1.name else DATASET_MESSAGE_VERSION
+
+
 def encode_scene(scene: Scene) -> bytes:
     """Serialise a scene to an ``admbench.Scene`` message (arrays as dtype + shape + raw bytes;
     version 2 with the dataset fields for a scene that is not Argoverse 1)."""
-    extended = scene.dataset != ARGOVERSE1.name
+    version = message_version(scene.dataset)
+    extended = version == DATASET_MESSAGE_VERSION
     msg = scene_message_class(extended)(
-        version=DATASET_MESSAGE_VERSION if extended else SCENE_MESSAGE_VERSION,
+        version=version,
         seq_id=int(scene.seq_id),
         city=scene.city,
         split=scene.split,

@@ -45,6 +45,7 @@ import numpy as np
 import pyarrow as pa
 
 from admbench.core.arrow_buffer import read_arrow_buffer
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
 from admbench.scene.spec import SPECS
@@ -188,14 +189,14 @@ def _resume_hint(root: Path) -> str:
             words += ["--maps", str(inputs["maps"])]
         words += ["--out", str(root)]
         if flags is None:  # a run file written before the flags were recorded
-            av2 = run.get("options", {}).get("dataset") == "argoverse2"
-            words += ["--dataset", "av2"] if av2 else []
+            alias = get_dataset(run.get("options", {}).get("dataset") or "argoverse1").alias
+            words += ["--dataset", alias] if alias != get_dataset("argoverse1").alias else []  # av1: the default
             tail = " (with the options it was started with)"
         else:
             words += [str(w) for w in flags]
             tail = ""
         cmd = " ".join(shlex.quote(w) for w in words)
-    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError):
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, RecursionError, AdmbenchError):
         cmd, tail = f"admbench convert --root ... --maps ... --out {root}", " (with the options it was started with)"
     return f"resume it by running the same command again: `{cmd}`{tail}"
 

@@ -6,14 +6,11 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from admbench.errors import AdmbenchError
 from admbench.inference.options import PredictOptions
 from admbench.inference.predict import Predictions
-from admbench.scene.spec import ARGOVERSE2
-
-SUFFIXES = {"argoverse1": (".h5", ".hdf5"), "argoverse2": (".parquet",)}
+from admbench.submission.forecasts import challenge_predictions, focal_tracks, normalised_probabilities
+from admbench.submission.formats import for_dataset
 
 
 def checkpoint_predictions(
@@ -48,53 +45,16 @@ def checkpoint_predictions(
 
 def check_suffix(dataset: str, out: str | Path) -> None:
     """Refuse an output name of the other benchmark's format (an h5 from AV2 shards, a Parquet from AV1)."""
-    want = SUFFIXES[dataset]
-    if Path(out).suffix.lower() not in want:
-        what = "the Argoverse 2 challenge Parquet" if dataset == ARGOVERSE2.name else "an Argoverse 1 leaderboard h5"
-        raise AdmbenchError(f"{dataset} shards give {what}: the output must end in {' or '.join(want)}", out)
-
-
-def normalised_probabilities(pred: Predictions) -> np.ndarray:
-    """[A, K] probabilities summing to 1 per actor (uniform for a model that does not rank)."""
-    if pred.probabilities is None:
-        k = pred.trajectories.shape[1]
-        return np.full(pred.trajectories.shape[:2], 1.0 / k)
-    return pred.probabilities / pred.probabilities.sum(axis=1, keepdims=True)
-
-
-def challenge_predictions(pred: Predictions) -> dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]:
-    """``{scenario_id: {focal track id: ((K, 60, 2), (K,))}}`` as
-    :func:`admbench.submission.argoverse2_parquet.write_submission_parquet` takes it."""
-    if pred.dataset != ARGOVERSE2.name or pred.scenario_id is None:
-        raise AdmbenchError(f"a challenge Parquet needs Argoverse 2 predictions, these are {pred.dataset}'s")
-    probs = normalised_probabilities(pred)
-    out: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
-    for i in np.flatnonzero(pred.is_focal):
-        out.setdefault(str(pred.scenario_id[i]), {})[str(pred.track_id[i])] = (pred.trajectories[i], probs[i])
-    return out
-
-
-def focal_tracks(pred: Predictions) -> dict[str, set[str]]:
-    """``{scenario_id: {focal track id}}`` of the predicted scenes (what the file must cover)."""
-    return {sid: set(tracks) for sid, tracks in challenge_predictions(pred).items()}
+    fmt = for_dataset(dataset)
+    if Path(out).suffix.lower() not in fmt.suffixes:
+        raise AdmbenchError(f"{dataset} shards give {fmt.what}: the output must end in {' or '.join(fmt.suffixes)}",
+                            out)
 
 
 def write_predictions(pred: Predictions, out: str | Path) -> Path:
     """``pred`` as its benchmark's file: the challenge Parquet (AV2) or the leaderboard h5 (AV1)."""
     check_suffix(pred.dataset, out)
-    if pred.dataset == ARGOVERSE2.name:
-        from admbench.submission.argoverse2_parquet import write_submission_parquet
-
-        return write_submission_parquet(challenge_predictions(pred), out)
-    from admbench.submission.argoverse1_h5 import write_submission_h5
-
-    order = np.argsort(pred.seq_id, kind="stable")
-    traj = {int(pred.seq_id[i]): pred.trajectories[i] for i in order}
-    probs = None
-    if pred.probabilities is not None:
-        p = normalised_probabilities(pred)
-        probs = {int(pred.seq_id[i]): p[i] for i in order}
-    return write_submission_h5(traj, probs, out)
+    return for_dataset(pred.dataset).write(pred, out)
 
 
 def write_submission_for_checkpoint(
@@ -108,3 +68,7 @@ def write_submission_for_checkpoint(
     scene of ``split``, written to ``out``: a leaderboard h5 (AV1 shards) or the challenge Parquet
     (AV2 shards)."""
     return write_predictions(checkpoint_predictions(checkpoint, shards, split, opts, out=out), out)
+
+
+__all__ = ["challenge_predictions", "check_suffix", "checkpoint_predictions", "focal_tracks",
+           "normalised_probabilities", "write_predictions", "write_submission_for_checkpoint"]
