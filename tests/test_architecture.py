@@ -164,6 +164,34 @@ def test_no_room_holds_more_than_a_quarter_of_the_code() -> None:
     assert not too_big, f"rooms over {MAX_SHARE:.0%} of {total} lines: {too_big}"
 
 
+MAX_FILE_LINES = 450  # a module past this holds more than one idea: split it by idea
+
+
+def test_no_file_is_over_the_line_cap() -> None:
+    too_long = {str(p.relative_to(PACKAGE.parent)): n for p in _modules() if (n := len(_lines(p))) > MAX_FILE_LINES}
+    assert not too_long, f"files over {MAX_FILE_LINES} lines (split them by idea): {too_long}"
+
+
+# Comparisons of a dataset's name outside admbench/datasets/: downstream code asks the dataset's
+# adapter (admbench.datasets.registry.get_dataset) instead; the few left are on-disk format facts.
+DATASET_BRANCH = r'dataset ==|== "argoverse2"|== "argoverse1"'
+MAX_DATASET_BRANCHES = 3
+
+
+def test_downstream_code_asks_the_dataset_adapter() -> None:
+    hits = _only_in(grep(DATASET_BRANCH, exclude_comments=False), "datasets/")
+    assert len(hits) <= MAX_DATASET_BRANCHES, (
+        f"{len(hits)} dataset-name comparisons outside admbench/datasets/ (at most {MAX_DATASET_BRANCHES}); "
+        "ask the adapter instead:\n" + "\n".join(hits))
+
+
+def test_the_dataset_rule_sees_a_comparison() -> None:
+    """The pattern catches the branching it forbids (so the rule cannot pass on an empty search)."""
+    rx = re.compile(DATASET_BRANCH)
+    assert rx.search('if opts.dataset == "argoverse2":') and rx.search('av1 = name == "argoverse1"')
+    assert not rx.search("if get_dataset(name).maps_in_scenes:")
+
+
 def test_the_docs_name_every_room() -> None:
     doc = (PACKAGE.parent / "docs" / "architecture.md").read_text()
     rooms = {room_of(p) for p in _modules() if p.parent != PACKAGE} | {"errors", "render", "cli"}
