@@ -19,6 +19,8 @@ from admbench.errors import AdmbenchError
 from admbench.scene.frames import build_scene
 from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2
 from admbench.shards import arrow_schema as schema
+from admbench.shards.arrow_decode import decode_table
+from admbench.shards.arrow_encode import scenes_to_table
 from admbench.shards.mcap import read_mcap_scenes, write_mcap_shard
 from admbench.shards.mcap_schema import message_class_from_schema, scene_schema_data
 from admbench.shards.parquet import read_parquet_shard, write_parquet_shard
@@ -85,10 +87,10 @@ def test_convert_refuses_maps_and_skips_bad_folders(tmp_path: Path) -> None:
 
 def test_readers_refuse_a_dataset_or_version_mismatch(tmp_path: Path) -> None:
     scenes = [s for s in _real_scenes() if s.split != "test"]
-    table = schema.scenes_to_table(scenes)
+    table = scenes_to_table(scenes)
     with pytest.raises(AdmbenchError, match="holds argoverse2 scenes, but argoverse1 scenes were asked for"):
-        schema.decode_table(table, "t", dataset="av1")
-    assert schema.decode_table(table, "t", dataset="av2").positions.shape[1] == 110
+        decode_table(table, "t", dataset="av1")
+    assert decode_table(table, "t", dataset="av2").positions.shape[1] == 110
     # an AV2 file that claims the AV1 version (or no dataset key) is refused
     meta = dict(table.schema.metadata)
     meta[schema.VERSION_KEY] = b"4"
@@ -102,7 +104,7 @@ def test_readers_refuse_a_dataset_or_version_mismatch(tmp_path: Path) -> None:
         schema.check_schema(table.schema.with_metadata(meta), "t")
     mixed = dataclasses.replace(scenes[0], dataset="argoverse1")
     with pytest.raises(AdmbenchError, match="several datasets"):
-        schema.scenes_to_table([mixed, scenes[1]])
+        scenes_to_table([mixed, scenes[1]])
     path = tmp_path / "s.parquet"
     write_parquet_shard(scenes, path)
     assert {s.scenario_id for s in read_parquet_shard(path)} == {s.scenario_id for s in scenes}

@@ -13,7 +13,8 @@ from admbench.datasets.argoverse2.layout import split_folders
 from admbench.datasets.argoverse2.load import load_scenario_folder
 from admbench.datasets.argoverse2.scenario import read_av2_scenario
 from admbench.datasets.synth import write_synthetic_root
-from admbench.datasets.synth.traffic import AV2_ROUTES, route_library, simulate_batch
+from admbench.datasets.synth.routes import AV2_ROUTES, route_library
+from admbench.datasets.synth.traffic import simulate_batch
 from admbench.errors import AdmbenchError
 from admbench.maps.argoverse2_json import read_av2_map
 from admbench.scene.contract import TRACK_CATEGORIES

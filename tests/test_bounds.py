@@ -245,9 +245,9 @@ def test_av2_scenario_folder_linked_out_of_the_split_is_refused(tmp_path: Path) 
 @pytest.mark.parametrize(("kind", "cap"), [("vector_map", "MAX_VECTOR_MAP_BYTES"), ("bbox_table", "MAX_NPY_BYTES"),
                                            ("table_index", "MAX_TABLE_INDEX_BYTES")])
 def test_av1_map_files_are_capped_by_size(tmp_path: Path, real_maps: Path, kind: str, cap: str) -> None:
-    from admbench.maps import argoverse1_xml, hdmap
+    from admbench.maps import argoverse1_xml, hdmap, map_files
 
-    limit = getattr(argoverse1_xml if kind == "vector_map" else hdmap, cap)
+    limit = getattr(argoverse1_xml if kind == "vector_map" else map_files, cap)
     for name in hdmap.map_filenames("PIT").values():
         (tmp_path / name).symlink_to(real_maps / name)  # AV1 map folders may link their files
     target = tmp_path / hdmap.map_filenames("PIT")[kind]

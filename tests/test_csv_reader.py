@@ -400,7 +400,7 @@ def test_track_hash_collisions_fall_back_to_exact_grouping(monkeypatch: pytest.M
 
     rows = rows_rich()
     expected = read(to_csv(rows))
-    monkeypatch.setattr(reader, "_MIX", np.zeros_like(reader._MIX))  # every id of a length collides
+    monkeypatch.setattr(reader, "MIX", np.zeros_like(reader.MIX))  # every id of a length collides
     got = read(to_csv(rows))
     assert got.track_ids == expected.track_ids and np.array_equal(got.positions, expected.positions)
 

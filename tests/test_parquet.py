@@ -14,13 +14,9 @@ import pytest
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
 from admbench.scene.frames import build_scene
-from admbench.shards.arrow_schema import (
-    FLAG_IMPLICIT,
-    SCHEMA,
-    SCHEMA_VERSION,
-    scenes_to_table,
-    table_to_scenes,
-)
+from admbench.shards.arrow_decode import table_to_scenes
+from admbench.shards.arrow_encode import scenes_to_table
+from admbench.shards.arrow_schema import FLAG_IMPLICIT, SCHEMA, SCHEMA_VERSION
 from admbench.shards.parquet import read_parquet_shard, write_parquet_shard
 from tests.helpers.maps import ToyMap, lane
 from tests.helpers.rows import random_rows, raw_from_rows

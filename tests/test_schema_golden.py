@@ -9,7 +9,8 @@ import pytest
 from google.protobuf import descriptor_pb2
 
 from admbench.shards import mcap_schema
-from admbench.shards.arrow_schema import scenes_to_table, schema_for
+from admbench.shards.arrow_encode import scenes_to_table
+from admbench.shards.arrow_schema import schema_for
 
 _T = descriptor_pb2.FieldDescriptorProto
 OPTIONAL, REPEATED = _T.LABEL_OPTIONAL, _T.LABEL_REPEATED

@@ -15,7 +15,8 @@ import pytest
 
 from admbench.datasets.synth import split_counts, write_synthetic_root
 from admbench.datasets.synth.network import LANE_WIDTH, build_network
-from admbench.datasets.synth.traffic import AGENT, AV, route_library, simulate_batch
+from admbench.datasets.synth.routes import route_library
+from admbench.datasets.synth.traffic import AGENT, AV, simulate_batch
 from admbench.errors import AdmbenchError
 
 CITIES = {"PIT": "PIT_10314", "MIA": "MIA_10316"}

@@ -46,7 +46,8 @@ def _check_cost(shardset, split: str, repeat: int, nbytes: int) -> dict[str, dic
     ShardSet does it the first time in a process (all bytes read, sha256 checked, parsed from the
     buffer), interleaved shard by shard (order alternating) so that load on the machine hits both
     alike; the ratio of the two is what the check costs. Times are means of ``repeat`` passes."""
-    from admbench.shards.arrow_schema import BATCH_COLUMNS, decode_table
+    from admbench.shards.arrow_decode import decode_table
+    from admbench.shards.arrow_schema import BATCH_COLUMNS
     from admbench.shards.parquet import read_parquet_table
     from admbench.shards.shardset import forget_verified
 

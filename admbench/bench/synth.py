@@ -61,7 +61,8 @@ def run_synth_bench(scenes: int = 2000, repeat: int = 3, seed: int = 0, workers:
     from admbench.core.provenance import machine_description
     from admbench.datasets.synth import write_synthetic_root
     from admbench.datasets.synth.csvfiles import batch_csv_texts
-    from admbench.datasets.synth.traffic import route_library, simulate_batch
+    from admbench.datasets.synth.routes import route_library
+    from admbench.datasets.synth.traffic import simulate_batch
 
     t0 = time.perf_counter()
     libs = [route_library(c) for c in ("PIT", "MIA")]

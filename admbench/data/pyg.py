@@ -51,7 +51,7 @@ import torch
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
-from admbench.shards.arrow_schema import SceneColumns
+from admbench.shards.arrow_decode import SceneColumns
 
 try:
     from torch_geometric.data import Data as _Data

@@ -32,12 +32,8 @@ import torch
 
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
-from admbench.shards.arrow_schema import (
-    BATCH_COLUMNS,
-    SceneColumns,
-    concat_columns,
-    decode_table,
-)
+from admbench.shards.arrow_decode import SceneColumns, concat_columns, decode_table
+from admbench.shards.arrow_schema import BATCH_COLUMNS
 from admbench.shards.errors import ShardCorrupt
 from admbench.shards.shardset import Shard, ShardSet
 

@@ -13,23 +13,24 @@ it defines them; every file is checked on load and any problem raises
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from admbench.core.files import read_capped, size_within
 from admbench.errors import AdmbenchError
 from admbench.maps.argoverse1_xml import TURN_NAMES, XmlLanes, read_vector_map
 from admbench.maps.lane_index import DEFAULT_CELL_SIZE, LaneBoxIndex, rows_of_ids
+from admbench.maps.map_files import (
+    load_npy,
+    npy_header,
+    read_table_index,
+)
 from admbench.scene.limits import MAX_CITY_COORD
 
 CITY_IDS: dict[str, int] = {"PIT": 10314, "MIA": 10316}
 TURN_NONE, TURN_LEFT, TURN_RIGHT = 0, 1, 2
 # the largest map files read, checked by their size before a byte is read (the test pack's, with the
 # official maps' extent: rasters 6.4-13.9 MB, bbox tables 0.16-0.40 MB, table indices 83-215 KB)
-MAX_NPY_BYTES = 1 << 30
-MAX_TABLE_INDEX_BYTES = 64 << 20
 
 MAP_FILE_KINDS: tuple[str, ...] = (
     "vector_map",
@@ -233,73 +234,6 @@ class CityMap:
 # ---- loading -------------------------------------------------------------------------------------
 
 
-NPY_MAGIC = b"\x93NUMPY"
-
-
-def _npy_error(path: Path, exc: Exception) -> AdmbenchError:
-    """One line for a .npy file numpy cannot read, without numpy's advice to unpickle it: a map file
-    is numbers, so a file that does not start like a .npy or claims an object dtype is not one."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(len(NPY_MAGIC))
-    except OSError as err:
-        return AdmbenchError(f"cannot read the map file ({err.strerror or err})", path)
-    if head != NPY_MAGIC:
-        return AdmbenchError("not a .npy array file (it does not start with the .npy signature)", path)
-    if "pickle" in str(exc):
-        return AdmbenchError("not a numeric .npy array (its header declares Python objects, which admbench "
-                             "never loads)", path)
-    return AdmbenchError(f"not a readable .npy array ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})",
-                         path)
-
-
-def _load_npy(path: Path) -> np.ndarray:
-    size_within(path, MAX_NPY_BYTES, "a map raster or table")
-    try:
-        return np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise AdmbenchError("map file not found", path) from None
-    except (ValueError, OSError, EOFError) as exc:
-        raise _npy_error(path, exc) from None
-
-
-def _npy_header(path: Path) -> tuple[tuple[int, ...], np.dtype]:
-    """Shape and dtype of a .npy file without reading its data (the ground-height raster is unused)."""
-    size_within(path, MAX_NPY_BYTES, "a map raster or table")
-    try:
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-        shape, dtype = arr.shape, arr.dtype
-        del arr
-    except FileNotFoundError:
-        raise AdmbenchError("map file not found", path) from None
-    except (ValueError, OSError, EOFError) as exc:
-        raise _npy_error(path, exc) from None
-    return tuple(shape), np.dtype(dtype)
-
-
-def _read_table_index(path: Path, num_rows: int) -> np.ndarray:
-    data = read_capped(path, MAX_TABLE_INDEX_BYTES, "a lane table index", missing="map file not found")
-    try:
-        doc = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise AdmbenchError(f"not valid JSON ({exc})", path) from None
-    except RecursionError:
-        raise AdmbenchError("nested too deeply to read (arrays or objects inside one another past the JSON reader's limit)", path) from None
-    if not isinstance(doc, dict):
-        raise AdmbenchError("expected a JSON object {\"row\": lane_id}", path)
-    if len(doc) != num_rows:
-        raise AdmbenchError(f"has {len(doc)} entries but the bbox table has {num_rows} rows", path)
-    ids = np.empty(num_rows, dtype=np.int64)
-    for i in range(num_rows):  # one pass over L keys; the official API looks rows up as str(row)
-        v = doc.get(str(i))
-        if v is None:
-            raise AdmbenchError(f"no entry for row {i!r} (keys must be \"0\"..\"{num_rows - 1}\")", path)
-        if type(v) is not int or not 0 <= v < 2**63:
-            raise AdmbenchError(f"row {i}: lane id {v!r} is not a non-negative integer", path)
-        ids[i] = v
-    return ids
-
-
 def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SIZE) -> CityMap:
     """Read and cross-check the six files of ``city`` under ``root``."""
     root = Path(root)
@@ -311,7 +245,7 @@ def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SI
     lanes = read_vector_map(paths["vector_map"])
 
     p = paths["bbox_table"]
-    bboxes = _load_npy(p)
+    bboxes = load_npy(p)
     if bboxes.ndim != 2 or bboxes.shape[1] != 4 or bboxes.dtype.kind not in "fiu":
         raise AdmbenchError(f"expected a numeric (L, 4) array, got {bboxes.dtype} {bboxes.shape}", p)
     bboxes = bboxes.astype(np.float64)
@@ -329,7 +263,7 @@ def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SI
                             f"{len(lanes.lane_ids)} lanes", p)
 
     p = paths["table_index"]
-    table_ids = _read_table_index(p, len(bboxes))
+    table_ids = read_table_index(p, len(bboxes))
     order = np.argsort(lanes.lane_ids)
     srt = lanes.lane_ids[order]
     pos = np.minimum(np.searchsorted(srt, table_ids), len(srt) - 1)
@@ -343,17 +277,17 @@ def load_city(root: str | Path, city: str, *, cell_size: float = DEFAULT_CELL_SI
     table_rows = order[pos]
 
     p = paths["driveable_area"]
-    da = _load_npy(p)
+    da = load_npy(p)
     if da.ndim != 2 or da.dtype != np.uint8 or min(da.shape) == 0:
         raise AdmbenchError(f"expected a non-empty 2-D uint8 raster, got {da.dtype} {da.shape}", p)
 
     p = paths["city_se2"]
-    se2 = _load_npy(p)
+    se2 = load_npy(p)
     if se2.shape != (3, 3) or se2.dtype.kind not in "fiu" or not np.isfinite(se2).all():
         raise AdmbenchError(f"expected a finite 3x3 matrix, got {se2.dtype} {se2.shape}", p)
 
     p = paths["ground_height"]
-    gh_shape, gh_dtype = _npy_header(p)
+    gh_shape, gh_dtype = npy_header(p)
     if gh_shape != da.shape or gh_dtype.kind not in "fiub":
         raise AdmbenchError(f"expected a numeric raster of the drivable-area shape {da.shape}, "
                             f"got {gh_dtype} {gh_shape}", p)

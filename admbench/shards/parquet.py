@@ -18,7 +18,9 @@ import pyarrow.parquet as pq
 
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import Scene
-from admbench.shards.arrow_schema import FLOAT_COLUMNS, check_schema, scenes_to_table, table_to_scenes
+from admbench.shards.arrow_decode import table_to_scenes
+from admbench.shards.arrow_encode import scenes_to_table
+from admbench.shards.arrow_schema import FLOAT_COLUMNS, check_schema
 
 # zstd level 1: on the synthetic AV2 city it wrote 256 scenes in 0.30-0.33 ms a scene against level 3's
 # 0.40, for files 0.7 % larger (27.0 against 26.8 kB a scene; docs/shards-parquet.md)

@@ -32,7 +32,8 @@ def write_shard_set(root: str | Path, scenes: Mapping[str, Sequence[Scene]], *, 
 
     ``radius`` is the one the scenes were framed with (recorded, and checked against models).
     Each split is sorted by seq id and cut into shards of ``shard_size`` scenes, as convert does."""
-    from admbench.shards.arrow_schema import SCHEMA_VERSIONS, scenes_dataset
+    from admbench.shards.arrow_encode import scenes_dataset
+    from admbench.shards.arrow_schema import SCHEMA_VERSIONS
     from admbench.shards.mcap import write_mcap_shard
     from admbench.shards.parquet import write_parquet_shard
 

@@ -16,21 +16,19 @@ from __future__ import annotations
 
 import contextlib
 import gc
-import json
 import math
 import sys
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import torch
 from torch import nn
 
 from admbench.core.atomic import make_dirs
 from admbench.core.memory import retain_freed_memory
-from admbench.core.provenance import machine_description, provenance
 from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.base import ForecastModel
@@ -39,27 +37,28 @@ from admbench.models.checkpoint import (
     load_checkpoint,
     load_state,
     model_config_dict,
-    save_checkpoint,
 )
 from admbench.shards.shardset import ShardSet
-from admbench.training.config import LOCKED_ON_RESUME, TrainConfig
+from admbench.training.config import TrainConfig
 from admbench.training.distributed import DistContext
+from admbench.training.epoch_stats import _EpochStats
 from admbench.training.metrics_log import MetricsLog
 from admbench.training.optim import build_optimizer, cosine_schedule
-from admbench.training.rng import capture_rng, restore_rng, seed_everything
+from admbench.training.resume import RunState
+from admbench.training.rng import seed_everything
+from admbench.training.setup import (
+    Loader,
+    _has_split,
+    _resolve_config,
+    _run_lock,
+    open_loader,
+    set_deterministic,
+)
 from admbench.training.tb_log import EventLog
 from admbench.training.validate import validate
 
 DEFAULT_MODEL = "adm"
 STAGE1_VAL_DDIM_STEPS = 10
-
-
-class Loader(Protocol):
-    """What the loop needs of a loader (admbench.data.reader.SceneLoader is one)."""
-
-    def __iter__(self) -> Iterator[Batch]: ...
-    def __len__(self) -> int: ...
-    def set_epoch(self, epoch: int) -> None: ...
 
 
 @dataclass
@@ -85,113 +84,6 @@ class _StageLoss(nn.Module):
 
     def forward(self, batch: Batch) -> dict[str, torch.Tensor]:
         return self.model.losses(batch, self.stage)
-
-
-class _EpochStats:
-    """Running sums for one epoch; kept in checkpoints so a resumed epoch reports the whole epoch."""
-
-    def __init__(self, state: Mapping[str, Any] | None = None) -> None:
-        state = state or {}
-        self.terms: dict[str, float] = dict(state.get("terms", {}))
-        self.steps = int(state.get("steps", 0))
-        self.scenes = int(state.get("scenes", 0))
-        self.data_time = float(state.get("data_time", 0.0))
-        self.step_time = float(state.get("step_time", 0.0))
-        self._pending: dict[str, torch.Tensor] = {}
-
-    def add(self, terms: Mapping[str, torch.Tensor], scenes: int, data_time: float, step_time: float) -> None:
-        for k, v in terms.items():
-            v = v.detach().float()
-            self._pending[k] = self._pending[k] + v if k in self._pending else v
-        self.steps += 1
-        self.scenes += scenes
-        self.data_time += data_time
-        self.step_time += step_time
-
-    def _flush(self) -> None:
-        for k, v in self._pending.items():
-            self.terms[k] = self.terms.get(k, 0.0) + float(v)
-        self._pending = {}
-
-    def state(self) -> dict[str, Any]:
-        self._flush()
-        return {"terms": dict(self.terms), "steps": self.steps, "scenes": self.scenes,
-                "data_time": self.data_time, "step_time": self.step_time}
-
-
-def package_versions() -> dict[str, str]:
-    from importlib import metadata
-
-    out = {"python": sys.version.split()[0]}
-    for name in ("torch", "numpy", "polars", "pyarrow", "tqdm", "click"):
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
-
-
-def open_loader(shards: str | Path, split: str, batch_size: int, *, shuffle: bool, seed: int, rank: int,
-                world_size: int, drop_last: bool) -> Loader:
-    """A :class:`admbench.data.reader.SceneLoader` over ``shards/<split>``."""
-    from admbench.data.reader import SceneLoader
-
-    return SceneLoader(shards, split, batch_size=batch_size, shuffle=shuffle, seed=seed, rank=rank,
-                       world_size=world_size, drop_last=drop_last)
-
-
-def _has_split(shards: str | Path, split: str) -> bool:
-    """Whether the manifest lists ``split``. A split it lists but whose shards are missing or
-    damaged is refused (ShardSet.open raises), never taken as "no validation"."""
-    return ShardSet.open(shards).has_split(split)
-
-
-@contextlib.contextmanager
-def _run_lock(run_dir: Path, stage: int) -> Iterator[None]:
-    """Hold RUN/.stage{k}.lock so two trainings never write the same stage's files at once."""
-    from admbench.core.lock import hold_lock
-
-    with hold_lock(run_dir / f".stage{stage}.lock", f"admbench train --stage {stage}", target=run_dir):
-        yield
-
-
-def _write_json_atomic(path: Path, data: Any) -> None:
-    from admbench.core.atomic import write_text_atomic
-
-    write_text_atomic(path, json.dumps(data, indent=2, default=str) + "\n")
-
-
-def _resolve_config(config: TrainConfig | Mapping[str, Any] | None, stored: Mapping[str, Any] | None,
-                    where: Path | None) -> TrainConfig:
-    base = TrainConfig.from_dict(stored, where) if stored is not None else TrainConfig()
-    if config is None:
-        cfg = base
-    elif isinstance(config, TrainConfig):
-        cfg = config
-    else:
-        cfg = base.replace(config)
-    if stored is not None:
-        changed = [f"{k} ({getattr(base, k)!r} -> {getattr(cfg, k)!r})"
-                   for k in LOCKED_ON_RESUME if getattr(cfg, k) != getattr(base, k)]
-        if changed:
-            raise AdmbenchError(f"--resume cannot change {', '.join(changed)}; start a new run instead", where)
-    cfg.check()
-    return cfg
-
-
-def set_deterministic(mode: bool, warn_only: bool) -> None:
-    """``torch.use_deterministic_algorithms(mode, warn_only=...)`` without its import of TorchInductor.
-
-    The public call imports ``torch._inductor.config`` (and with it TorchDynamo) to set inductor's
-    own flag: 5 s of a 2-core CPU on every ``admbench train``, for a compiler training never uses.
-    The flag that eager kernels read is set the same way here; inductor's is set too when inductor
-    is already loaded (something compiled in this process), so nothing that compiles loses it."""
-    import sys
-
-    torch._C._set_deterministic_algorithms(mode, warn_only=warn_only)
-    inductor_config = sys.modules.get("torch._inductor.config")
-    if inductor_config is not None:
-        inductor_config.deterministic = mode
 
 
 def train(
@@ -274,7 +166,7 @@ def train(
         ctx.close()
 
 
-class _Run:
+class _Run(RunState):
     """One call of :func:`train` (state that the helpers share)."""
 
     def __init__(self, ctx: DistContext, cfg: TrainConfig, run_dir: Path, stage: int, model: str | None,
@@ -386,115 +278,6 @@ class _Run:
 
             load_encoder(net, encoder_state, self.init_encoder_from)
         return net
-
-    def _restore(self, s: dict[str, Any]) -> None:
-        old_world = int(s.get("world_size", 1))
-        if old_world != self.ctx.world_size:
-            self._restore_rescaled(s, old_world)
-        else:
-            if int(s["total_steps"]) != self.total_steps:
-                raise AdmbenchError(
-                    f"checkpoint was planned for {s['total_steps']} steps, this run has {self.total_steps} "
-                    f"({self.cfg.epochs} epochs x {self.steps_per_epoch} batches): the data changed",
-                    self.latest)
-            self.optimizer.load_state_dict(s["optimizer"])
-            self.scheduler.load_state_dict(s["scheduler"])
-            self.step, self.epoch, self.position = int(s["step"]), int(s["epoch"]), int(s["position"])
-        self.best = s.get("best_val_minFDE")
-        self.stats = _EpochStats(s.get("epoch_stats"))
-        states = s["rng"]
-        if len(states) == self.ctx.world_size:
-            restore_rng(states[self.ctx.rank])
-        else:  # a different number of ranks: the old streams cannot be continued; reseed deterministically
-            seed_everything(self.cfg.seed + self.ctx.rank + 7919 * self.step)
-
-    def _restore_rescaled(self, s: dict[str, Any], old_world: int) -> None:
-        """Continue a run checkpointed on ``old_world`` ranks on this run's number of ranks.
-
-        The loader deals the epoch's order round-robin (rank r takes positions r, r + W, ...), so after
-        ``position`` batches of B scenes on each of W ranks exactly the first ``position * B * W``
-        scenes of the epoch order were consumed. On W' ranks the epoch resumes after
-        ``floor(position * W / W')`` batches per rank (at most W' - 1 batches of B scenes are seen
-        twice, none skipped); the step count and the cosine schedule are rebuilt for W' ranks at that
-        point, so the learning rate continues from the same fraction of the run. The batch size per
-        rank is locked, so the global batch becomes B * W'. AdamW's moments carry over unchanged."""
-        old_spe = int(s["steps_per_epoch"])
-        if abs(old_spe * old_world - self.steps_per_epoch * self.ctx.world_size) > old_world + self.ctx.world_size:
-            raise AdmbenchError(
-                f"checkpoint has {old_spe} batches per epoch on {old_world} rank(s), this run "
-                f"{self.steps_per_epoch} on {self.ctx.world_size}: the training data changed", self.latest)
-        self.optimizer.load_state_dict(s["optimizer"])
-        self.epoch = int(s["epoch"])
-        self.position = min(int(s["position"]) * old_world // self.ctx.world_size, self.steps_per_epoch)
-        self.step = self.epoch * self.steps_per_epoch + self.position
-        self.scheduler.last_epoch = self.step
-        factor = self.scheduler.lr_lambdas[0](self.step)
-        for group, base in zip(self.optimizer.param_groups, self.scheduler.base_lrs, strict=True):
-            group["lr"] = base * factor
-        self.scheduler._last_lr = [g["lr"] for g in self.optimizer.param_groups]  # noqa: SLF001 - get_last_lr()
-
-    def _write_run_config(self) -> None:
-        path = self.run_dir / "config.json"
-        try:
-            doc = json.loads(path.read_text()) if path.exists() else {}
-        except (ValueError, RecursionError):
-            doc = {}
-        doc[f"stage{self.stage}"] = {
-            "model": self.model_name,
-            "model_config": self.model_config,
-            "train": self.cfg.to_dict(),
-            "stage": self.stage,
-            "init_from": self.init_from,
-            "init_encoder_from": self.init_encoder_from,
-            "shards": None if self.shards is None else str(Path(self.shards).resolve()),
-            "world_size": self.ctx.world_size,
-            "device": str(self.ctx.device),
-            "steps_per_epoch": self.steps_per_epoch,
-            "total_steps": self.total_steps,
-            "resumed_at_step": self.step if self.stored is not None else None,
-            "command": list(self.argv) if self.argv is not None else None,
-            "provenance": provenance(),
-            "versions": package_versions(),
-            "machine": machine_description(),
-            "written_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        }
-        _write_json_atomic(path, doc)
-
-    # -- checkpoints -------------------------------------------------------------------------------
-
-    def _payload(self, metrics: Mapping[str, Any] | None) -> dict[str, Any]:
-        return {
-            "model_name": self.model_name,
-            "model_config": self.model_config,
-            "model_state": {k: v.detach().cpu() for k, v in self.model.state_dict().items()},
-            "stage": self.stage,
-            "step": self.step,
-            "epoch": self.epoch,
-            "position": self.position,
-            "steps_per_epoch": self.steps_per_epoch,
-            "total_steps": self.total_steps,
-            "world_size": self.ctx.world_size,
-            "optimizer": self.optimizer.state_dict(),
-            "scheduler": self.scheduler.state_dict(),
-            "rng": None,  # filled by _save (needs every rank)
-            "epoch_stats": self.stats.state(),
-            "best_val_minFDE": self.best,
-            "metrics": dict(metrics or {}),
-            "train_config": self.cfg.to_dict(),
-            "init_from": self.init_from,
-            "init_encoder_from": self.init_encoder_from,
-            **provenance(),
-            "versions": package_versions(),
-        }
-
-    def _save(self, metrics: Mapping[str, Any] | None = None, best: bool = False) -> None:
-        rng = self.ctx.gather(capture_rng())  # collective: every rank calls _save
-        if self.ctx.is_main:
-            payload = self._payload(metrics)
-            payload["rng"] = rng
-            save_checkpoint(self.latest, payload)
-            if best:
-                save_checkpoint(self.best_path, payload)
 
     # -- the loop ----------------------------------------------------------------------------------
 

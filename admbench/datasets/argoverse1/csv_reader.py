@@ -27,13 +27,21 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from admbench.core.files import read_capped
+from admbench.datasets.argoverse1.csv_words import (
+    CITIES,
+    LOW_BYTES,
+    MAX_ID,
+    MIX,
+    WORD_INDEX,
+    WORD_KEYS,
+    group_codes,
+)
 from admbench.errors import AdmbenchError
 from admbench.scene import NUM_HISTORY, NUM_STEPS, OBJECT_TYPES
 from admbench.scene.limits import MAX_CITY_COORD, MAX_STEP_JUMP, MAX_TRACKS, max_rows
 from admbench.scene.raw import RawScene
 
 COLUMNS = ("TIMESTAMP", "TRACK_ID", "OBJECT_TYPE", "X", "Y", "CITY_NAME")
-CITIES = ("MIA", "PIT")
 # shard split name -> (fewest, most) unique timestamps a file of that split may hold
 TIMESTAMP_RANGE: dict[str, tuple[int, int]] = {
     "train": (NUM_STEPS, NUM_STEPS),
@@ -52,38 +60,6 @@ MAX_CSV_BYTES = 64 << 20  # real scenario CSVs are well under 1 MB; anything lar
 # bytes a text CSV never holds: C0 controls other than tab, LF, CR, and DEL
 _BINARY = np.zeros(256, dtype=bool)
 _BINARY[[*range(0, 9), 11, 12, *range(14, 32), 127]] = True
-
-
-_MAX_ID = 256  # longest TRACK_ID accepted, in bytes (official ids have 36)
-# odd 64-bit multipliers for the TRACK_ID hash, one per 8-byte word (wrapping uint64 arithmetic)
-_MIX = (np.arange(1, _MAX_ID // 8 + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)) | np.uint64(1)
-# _LOW_BYTES[n] keeps the low n bytes of a little-endian word; n = 9 stands for "longer than 8"
-_LOW_BYTES = np.array([(1 << (8 * n)) - 1 for n in range(9)] + [0], dtype=np.uint64)
-
-
-def _group(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Dense group codes for equal keys (one sort), and the first row of each group."""
-    order = np.argsort(keys)
-    ranked = keys[order]
-    new_group = np.empty(keys.size, dtype=bool)
-    new_group[0] = True
-    np.not_equal(ranked[1:], ranked[:-1], out=new_group[1:])
-    codes = np.empty(keys.size, dtype=np.int64)
-    codes[order] = np.cumsum(new_group) - 1
-    first = np.full(int(new_group.sum()), keys.size, dtype=np.int64)
-    np.minimum.at(first, codes, np.arange(keys.size))
-    return codes, first
-
-
-def _pack(word: str) -> int:
-    """The little-endian integer of a word of at most 8 bytes, zero padded."""
-    return int.from_bytes(word.encode().ljust(8, b"\0"), "little")
-
-
-# every OBJECT_TYPE then every CITY_NAME word, packed and sorted for a binary search
-_WORDS = [(_pack(w), i) for i, w in enumerate(OBJECT_TYPES + CITIES)]
-_WORD_KEYS = np.array([k for k, _ in sorted(_WORDS)], dtype=np.uint64)
-_WORD_INDEX = np.array([i for _, i in sorted(_WORDS)], dtype=np.int64)
 
 
 def seq_id_from_name(name: str) -> int:
@@ -283,9 +259,9 @@ class _Parser:
         cols = [self.col[c] for c, _ in columns]
         starts = self.starts[:, cols].T.reshape(-1)
         lengths = np.minimum(self.ends[:, cols].T.reshape(-1) - starts, 9)
-        keys = self._windows(starts, 8).view("<u8")[:, 0] & _LOW_BYTES[lengths]
-        pos = np.minimum(np.searchsorted(_WORD_KEYS, keys), _WORD_KEYS.size - 1)
-        index = np.where(_WORD_KEYS[pos] == keys, _WORD_INDEX[pos], -1).reshape(2, self.n)
+        keys = self._windows(starts, 8).view("<u8")[:, 0] & LOW_BYTES[lengths]
+        pos = np.minimum(np.searchsorted(WORD_KEYS, keys), WORD_KEYS.size - 1)
+        index = np.where(WORD_KEYS[pos] == keys, WORD_INDEX[pos], -1).reshape(2, self.n)
         for (column, vocabulary), got, offset in zip(columns, index, (0, len(OBJECT_TYPES))):
             bad = (got < offset) | (got >= offset + len(vocabulary))
             if bad.any():
@@ -309,10 +285,10 @@ class _Parser:
         if (lengths == 0).any():
             self.fail(f"line {self.line(np.flatnonzero(lengths == 0)[0])}: empty TRACK_ID")
         longest = int(lengths.max())
-        if longest > _MAX_ID:
+        if longest > MAX_ID:
             self.fail(
                 f"line {self.line(np.argmax(lengths))}: TRACK_ID of {longest} bytes "
-                f"(at most {_MAX_ID} supported)"
+                f"(at most {MAX_ID} supported)"
             )
         width = -(-longest // 8) * 8
         chars = self._windows(starts, width)
@@ -321,13 +297,13 @@ class _Parser:
         else:
             chars[np.arange(width)[None, :] >= lengths[:, None]] = 0
         words = chars.view("<u8")
-        digest = words @ _MIX[: words.shape[1]] + lengths.astype(np.uint64)
-        codes, first = _group(digest)
+        digest = words @ MIX[: words.shape[1]] + lengths.astype(np.uint64)
+        codes, first = group_codes(digest)
         if not (np.array_equal(words, words[first[codes]]) and np.array_equal(lengths, lengths[first[codes]])):
             # two different ids share a hash (astronomically rare): group by the exact bytes instead
             exact = np.ascontiguousarray(np.concatenate([words, lengths[:, None].astype(np.uint64)], axis=1))
             _, codes = np.unique(exact.view(np.dtype((np.void, exact.shape[1] * 8))).reshape(-1), return_inverse=True)
-            codes, first = _group(codes.reshape(-1))
+            codes, first = group_codes(codes.reshape(-1))
         head = chars[first]
         try:
             if (head < 128).all():  # ASCII, as official ids are: decode all in one NumPy cast

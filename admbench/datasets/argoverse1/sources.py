@@ -30,6 +30,7 @@ from pathlib import Path
 
 from admbench.core.files import refuse_link
 from admbench.datasets.argoverse1.csv_reader import MAX_CSV_BYTES, read_csv_file
+from admbench.datasets.argoverse1.tar_members import member_kind, member_parts, why
 from admbench.errors import AdmbenchError
 from admbench.scene.splits import ARGOVERSE1_FOLDERS, split_name
 
@@ -161,7 +162,7 @@ class ArchiveSource(SplitSource):
             gz.close()
             if isinstance(exc, (EOFError, zlib.error)):
                 raise self._broken(None, exc) from None
-            raise AdmbenchError(f"cannot read as a .tar.gz archive: {_why(exc)}", self.location) from None
+            raise AdmbenchError(f"cannot read as a .tar.gz archive: {why(exc)}", self.location) from None
 
     def _members(self, tar: tarfile.TarFile) -> Iterator[tarfile.TarInfo]:
         """The archive's members, translating a broken stream into one AdmbenchError."""
@@ -178,14 +179,14 @@ class ArchiveSource(SplitSource):
 
     def _broken(self, last: str | None, exc: BaseException) -> AdmbenchError:
         where = f"after member {last!r}" if last else "before its first member"
-        return AdmbenchError(f"archive is truncated or corrupt {where}: {_why(exc)}", self.location)
+        return AdmbenchError(f"archive is truncated or corrupt {where}: {why(exc)}", self.location)
 
     def _first_split(self) -> str:
         """The split folder named by the first member (every member is checked when read)."""
         gz, tar = self._open()
         try:
             for member in self._members(tar):
-                parts = _member_parts(self.location, member)
+                parts = member_parts(self.location, member)
                 if not parts:
                     continue
                 if parts[0] not in SHARD_SPLIT_NAMES:
@@ -202,7 +203,7 @@ class ArchiveSource(SplitSource):
 
     def _scenario_id(self, member: tarfile.TarInfo) -> int | None:
         """The member's scenario id; None for a directory entry on the way to ``<split>/data/``."""
-        parts = _member_parts(self.location, member)
+        parts = member_parts(self.location, member)
         if not parts:
             return None
         if parts[0] != self.split:
@@ -216,7 +217,7 @@ class ArchiveSource(SplitSource):
             raise AdmbenchError(f"unexpected directory member {member.name!r}", self.location)
         if not member.isreg() or member.issparse():
             raise AdmbenchError(
-                f"member {member.name!r} is a {_kind(member)}, not a regular file", self.location
+                f"member {member.name!r} is a {member_kind(member)}, not a regular file", self.location
             )
         match = _CSV_NAME.fullmatch(parts[-1]) if len(parts) == 3 and parts[1] == "data" else None
         if not match:
@@ -367,43 +368,6 @@ class _Held:
 
     data: bytes
     members: dict[int, tuple[str, int, int]]
-
-
-def _why(exc: BaseException) -> str:
-    text = str(exc) or type(exc).__name__
-    return text if isinstance(exc, (tarfile.TarError, OSError)) else f"{type(exc).__name__}: {text}"
-
-
-def _kind(member: tarfile.TarInfo) -> str:
-    if member.issym():
-        return f"symbolic link to {member.linkname!r}"
-    if member.islnk():
-        return f"hard link to {member.linkname!r}"
-    if member.isdev():
-        return "device or FIFO"
-    if member.issparse():
-        return "sparse file"
-    return f"tar member of type {member.type!r}"
-
-
-def _member_parts(archive: Path, member: tarfile.TarInfo) -> list[str]:
-    """The member's path components, refusing absolute paths and ``..`` (a leading ``./`` is fine;
-    the top directory ``.`` itself gives no components)."""
-    name = member.name
-    if name.startswith("/") or "\\" in name or re.match(r"[A-Za-z]:", name):
-        raise AdmbenchError(f"member {name!r} has an absolute path", archive)
-    parts = name.split("/")
-    if ".." in parts:
-        raise AdmbenchError(f"member {name!r} has a '..' component", archive)
-    while parts and parts[0] == ".":
-        parts.pop(0)
-    if parts and parts[-1] == "":
-        parts.pop()  # "train/" names a directory
-    if not parts and member.isdir():
-        return []  # "." or "./": the archive's own top directory
-    if not parts or "" in parts or "." in parts:
-        raise AdmbenchError(f"member {name!r} is not a plain relative path", archive)
-    return parts
 
 
 def _is_archive(path: Path) -> bool:

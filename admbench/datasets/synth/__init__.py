@@ -32,7 +32,8 @@ import numpy as np
 from admbench.core.atomic import make_dirs, os_error
 from admbench.datasets.synth.csvfiles import batch_csv_texts, write_scene_files
 from admbench.datasets.synth.mapfiles import write_map_files
-from admbench.datasets.synth.traffic import AV2_ROUTES, NUM_STEPS, route_library, simulate_batch
+from admbench.datasets.synth.routes import AV2_ROUTES, route_library
+from admbench.datasets.synth.traffic import NUM_STEPS, simulate_batch
 from admbench.errors import AdmbenchError
 from admbench.scene.contract import NUM_HISTORY
 from admbench.scene.spec import ARGOVERSE2

@@ -41,7 +41,8 @@ import pyarrow.parquet as pq
 from admbench.core.atomic import injected_fault
 from admbench.datasets.argoverse2.scenario import COLUMNS
 from admbench.datasets.synth.network import LANE_WIDTH, RoadNetwork, build_network
-from admbench.datasets.synth.traffic import AGENT, AV, DS, RouteLibrary, SceneBatch
+from admbench.datasets.synth.routes import DS, RouteLibrary
+from admbench.datasets.synth.traffic import AGENT, AV, SceneBatch
 from admbench.maps.argoverse2_json import map_archive_name
 from admbench.scene.spec import ARGOVERSE2
 
