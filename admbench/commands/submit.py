@@ -91,14 +91,6 @@ def validate(file: Path, shards: Path | None, split: str, modes: int, allow_no_p
     click.echo(f"{file}: {fmt.valid_line(expected, source, split, modes)}")
 
 
-def shard_focal_tracks(shards: Path, split: str) -> dict[str, set[str]]:
-    """``{scenario_id: {focal track id}}`` of an Argoverse 2 shard split: what a submission for it covers."""
-    from admbench.submission.formats import ChallengeParquet
-
-    return ChallengeParquet().expected(shards, split)
-
-
-
 @submit.command()
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("--shards", type=click.Path(path_type=Path), help="Argoverse 1: shard directory with the split's futures.")
