@@ -161,7 +161,7 @@ def test_robustness_table(run, monkeypatch: pytest.MonkeyPatch) -> None:
     from admbench.reports import make_table, robustness
     from tests.helpers.maps import NoLanes
 
-    monkeypatch.setattr(robustness, "load_city_maps", lambda maps: NoLanes())
+    monkeypatch.setattr(robustness, "load_maps", lambda maps, dataset, centerline="json": NoLanes())
     out = run["root"] / "tables"
     table, paths = make_table("robustness", out=out, paper=True, checkpoints=[("ADM", run["stage2"]), ("CV", "cv")],
                               shards=run["shards"], maps=run["root"], stds=(0.0, 0.5, 1.0),

@@ -14,15 +14,17 @@ from typing import Any
 
 import numpy as np
 
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.inference.predict import Predictions
 from admbench.metrics import by_dataset
 from admbench.metrics.argoverse1 import MISS_THRESHOLD, per_scene_dac
-from admbench.scene.spec import ARGOVERSE1, ARGOVERSE2, dataset_spec
+from admbench.scene.spec import ARGOVERSE1, dataset_spec
 
 
 def spec_is_av2(dataset: str) -> bool:
-    return dataset_spec(dataset).name == ARGOVERSE2.name
+    """Whether ``dataset`` is scored by Argoverse 2's definitions (gaps masked, no DAC)."""
+    return by_dataset.masks_gaps(dataset)
 
 
 def leaderboard_ks(k: int, dataset: str = ARGOVERSE1.name) -> tuple[int, ...]:
@@ -100,7 +102,7 @@ def score(pred: Predictions, ks: Sequence[int] | None = None, city_maps: Mapping
     import polars as pl
 
     spec = dataset_spec(pred.dataset)
-    if city_maps is not None and spec.name != ARGOVERSE1.name:
+    if city_maps is not None and not get_dataset(spec.name).drivable_area:
         raise AdmbenchError(f"--maps (drivable area compliance) applies to Argoverse 1 only; {spec.name} scenes "
                             "carry their own maps")
     if pred.ground_truth is None:

@@ -51,6 +51,12 @@ def summary_definitions(dataset: str) -> str:
     return SUMMARY_DEFINITIONS[get_dataset(dataset).metrics]
 
 
+def masks_gaps(dataset: str) -> bool:
+    """Whether ``dataset``'s definitions score a forecast actor with missing future steps (Argoverse 2's,
+    QCNet's rule) rather than only actors with the whole future (Argoverse 1's)."""
+    return definitions(dataset) is argoverse2
+
+
 def leaderboard_ks(dataset: str, k: int) -> tuple[int, ...]:
     """The leaderboard's K (AV1: 1, 3, 6; AV2: 1, 6) that fit under the model's K, and K itself."""
     board = definitions(dataset).LEADERBOARD_KS

@@ -9,11 +9,11 @@ from pathlib import Path
 
 from admbench.core.device import resolve_device
 from admbench.core.paths import shown_path
+from admbench.datasets.registry import get_dataset
 from admbench.inference.options import PredictOptions
 from admbench.reports import paper
 from admbench.reports.common import FORECAST_NOTE, Table, parameter_count
 from admbench.reports.scenes import dataset_notes, load, load_eval_scenes, run_metrics
-from admbench.scene.spec import ARGOVERSE1
 
 FORECAST_COLUMNS = ["diversity_m", "smooth_m", "smooth_gt_m"]  # admbench.evaluation.forecast_stats
 COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "minFDE@1", "MR", "brier-minFDE", "p-minFDE",
@@ -21,6 +21,8 @@ COLUMNS = ["method", "model", "params", "scenes", "minADE", "minFDE", "minFDE@1"
 # Argoverse 2 has no p-minFDE; both minADE readings are shown (minADE, the challenge's, is the default)
 AV2_COLUMNS = ["method", "model", "params", "scenes", "minADE", "minADE@FDE", "minFDE", "minFDE@1", "MR",
                "brier-minFDE", *FORECAST_COLUMNS]
+
+TABLE_COLUMNS = {"argoverse1": COLUMNS, "argoverse2": AV2_COLUMNS}  # by the adapter's metric definitions
 
 
 def accuracy_table(
@@ -35,7 +37,7 @@ def accuracy_table(
     device = resolve_device(opts.device)
     scenes = load_eval_scenes(shards, split, max_scenes)
     specs = list(checkpoints) + ([("constant velocity", "cv")] if include_cv else [])
-    columns = COLUMNS if scenes[0].spec.name == ARGOVERSE1.name else AV2_COLUMNS
+    columns = TABLE_COLUMNS[get_dataset(scenes[0].dataset).metrics]  # the columns of its definitions
     rows = []
     for name, ck in specs:
         model, _ = load(ck, device, shards)

@@ -8,14 +8,15 @@ from pathlib import Path
 from typing import Any
 
 from admbench.core.seeds import DEFAULT_SEED
+from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.evaluation.evaluate import evaluate
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
+from admbench.metrics import by_dataset
 from admbench.metrics.by_dataset import definitions_note
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
-from admbench.scene.spec import ARGOVERSE1
 from admbench.shards.shardset import ShardSet
 
 # Up to this many scenes a table holds them in memory (~140 KB each decoded: ~290 MB); more are streamed
@@ -74,11 +75,11 @@ def dataset_notes(scenes: Sequence[Scene]) -> list[str]:
     """The note a table on other than Argoverse 1 scenes carries: whose definitions its numbers follow
     (an AV1 table's notes are as they always were)."""
     spec = scenes[0].spec
-    if spec.name == ARGOVERSE1.name:
+    if get_dataset(spec.name).reference_metrics:
         return []
     notes = [f"{spec.name}: {spec.num_history} observed / {spec.num_future} future steps at {spec.hz:g} Hz; "
              + definitions_note(spec.name)]
-    if spec.name != ARGOVERSE1.name:
+    if by_dataset.masks_gaps(spec.name):  # the smallest ADE of the K, taken apart from the min-FDE one
         notes.append("minADE can exceed minFDE here: the two are minima over the K forecasts taken separately, "
                      "and K spread-out forecasts bring an end point close to the truth more easily than a whole "
                      f"path (minADE averages all {spec.num_future} steps; the ADE of the min-FDE forecast, "
