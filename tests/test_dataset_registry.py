@@ -64,6 +64,13 @@ def test_builtin_datasets_by_name_and_alias() -> None:
         register(Argoverse2())
 
 
+def test_inspect_picks_the_dataset_from_the_raw_layout(av2_root: Path, tmp_path: Path) -> None:
+    from admbench.datasets.registry import raw_dataset
+
+    assert raw_dataset(av2_root).name == "argoverse2" and raw_dataset(av2_root / "val").name == "argoverse2"
+    assert raw_dataset(tmp_path).name == "argoverse1"  # the default dataset names what it cannot read
+
+
 def test_a_registered_dataset_is_known_to_the_scene_contract(toyset: Toyset) -> None:
     assert get_dataset("toy") is toyset and dataset_spec("toy").num_future == 40
     from admbench.metrics.by_dataset import leaderboard_ks

@@ -29,7 +29,7 @@ from typing import Any
 
 import click
 
-from admbench.datasets.registry import get_dataset
+from admbench.datasets.registry import DEFAULT, get_dataset
 from admbench.errors import AdmbenchError
 
 
@@ -269,7 +269,7 @@ def run_bench(roots: Sequence[Path], maps: Path | None, workers: int, limit: int
 def format_report(r: dict[str, Any], command: str) -> str:
     floor = r["floor"]
     raw_per = floor["bytes"] / max(floor["scenes"], 1)
-    adapter = get_dataset(r.get("dataset", "argoverse1"))
+    adapter = get_dataset(r.get("dataset", DEFAULT))
     raw, floor_label = adapter.raw_kind, f"floor: {adapter.reading} alone"
     av2 = adapter.maps_in_scenes  # a map archive read per scene, no HD map loaded per process
     lines = [f"admbench bench convert  ({command})",

@@ -24,17 +24,8 @@ def inspect(path: Path, verify: bool, scene: int | None) -> None:
 
         click.echo(inspect_shards(path, verify, scene))
         return
-    from admbench.datasets.argoverse2.layout import looks_like_av2
+    from admbench.datasets.registry import raw_dataset
 
-    if looks_like_av2(path):
-        from admbench.datasets.argoverse2.inspect_raw import inspect_av2_raw
-
-        report = inspect_av2_raw(path, verify=verify, scene=scene)
-        click.echo(report.text)
-        report.raise_if_problems()
-        return
-    from admbench.datasets.argoverse1.inspect_raw import inspect_raw
-
-    report = inspect_raw(path, verify=verify, scene=scene)
+    report = raw_dataset(path).inspect_raw(path, verify=verify, scene=scene)
     click.echo(report.text)
     report.raise_if_problems()

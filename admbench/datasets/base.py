@@ -56,6 +56,14 @@ class Dataset:
     def check_sources(self, by_split: dict[str, Any]) -> None:
         """Refuse sources that cannot be converted together (checked after listing); default: none."""
 
+    def recognises(self, path: Path) -> bool:
+        """Whether ``path`` is laid out as this dataset's raw data (``inspect`` picks the dataset by it)."""
+        return False
+
+    def inspect_raw(self, path: Path, *, verify: bool = False, scene: int | None = None) -> Any:
+        """A summary of raw data at ``path`` (``.text``; ``.raise_if_problems()``): ``admbench inspect``."""
+        raise NotImplementedError
+
     def default_maps(self, root: Path) -> Path:
         """Where the maps of a raw root are when ``--maps`` is not given."""
         return root

@@ -6,6 +6,8 @@ also becomes known to the scene contract (:func:`admbench.scene.spec.dataset_spe
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from admbench.datasets.argoverse1.adapter import Argoverse1
 from admbench.datasets.argoverse2.adapter import Argoverse2
 from admbench.datasets.base import Dataset
@@ -13,6 +15,7 @@ from admbench.errors import AdmbenchError
 from admbench.scene.spec import register_spec, unregister_spec
 
 BUILTIN: tuple[type[Dataset], ...] = (Argoverse1, Argoverse2)
+DEFAULT = Argoverse1.spec.name  # what a command converts or inspects when no dataset is named
 _BY_NAME: dict[str, Dataset] = {}
 _ALIASES: dict[str, str] = {}
 
@@ -43,6 +46,15 @@ def get_dataset(name: str) -> Dataset:
         choices = ", ".join(f"{n} ({d.alias})" for n, d in _BY_NAME.items())
         raise AdmbenchError(f"unknown dataset {name!r} (expected one of {choices})")
     return dataset
+
+
+def raw_dataset(path: Path) -> Dataset:
+    """The dataset whose raw layout ``path`` has; the default dataset (Argoverse 1, whose reader names
+    what is wrong with a path it cannot read) when none recognises it."""
+    for dataset in _BY_NAME.values():
+        if dataset.recognises(path):
+            return dataset
+    return _BY_NAME[DEFAULT]
 
 
 def dataset_names() -> tuple[str, ...]:

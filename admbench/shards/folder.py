@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from admbench.datasets.registry import get_dataset
+from admbench.datasets.registry import DEFAULT, get_dataset
 from admbench.errors import AdmbenchError
 from admbench.scene.spec import SPECS
 from admbench.shards.errors import (
@@ -124,8 +124,8 @@ def _resume_hint(root: Path) -> str:
             words += ["--maps", str(inputs["maps"])]
         words += ["--out", str(root)]
         if flags is None:  # a run file written before the flags were recorded
-            alias = get_dataset(run.get("options", {}).get("dataset") or "argoverse1").alias
-            words += ["--dataset", alias] if alias != get_dataset("argoverse1").alias else []  # av1: the default
+            dataset = get_dataset(run.get("options", {}).get("dataset") or DEFAULT)
+            words += ["--dataset", dataset.alias] if dataset.name != DEFAULT else []  # the default takes no flag
             tail = " (with the options it was started with)"
         else:
             words += [str(w) for w in flags]

@@ -44,6 +44,12 @@ class Argoverse1(Dataset):
             raise AdmbenchError("map directory not found", maps)
         return maps
 
+    def inspect_raw(self, path: Path, *, verify: bool = False, scene: int | None = None) -> Any:
+        """A CSV, a split folder, a ``.tar.gz`` archive or a root."""
+        from admbench.datasets.argoverse1.inspect_raw import inspect_raw
+
+        return inspect_raw(path, verify=verify, scene=scene)
+
     def discover_sources(self, roots: Sequence[Path], splits: tuple[str, ...] | None = None) -> dict[str, Any]:
         from admbench.datasets.argoverse1.sources import discover_sources
 

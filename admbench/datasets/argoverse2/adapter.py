@@ -27,6 +27,17 @@ class Argoverse2(Dataset):
             raise AdmbenchError("Argoverse 2 scenarios carry their own maps: drop --maps")
         return None
 
+    def recognises(self, path: Path) -> bool:
+        from admbench.datasets.argoverse2.layout import looks_like_av2
+
+        return looks_like_av2(path)
+
+    def inspect_raw(self, path: Path, *, verify: bool = False, scene: int | None = None) -> Any:
+        """A root, a split folder or plain folder of scenario folders, one scenario folder."""
+        from admbench.datasets.argoverse2.inspect_raw import inspect_av2_raw
+
+        return inspect_av2_raw(path, verify=verify, scene=scene)
+
     def discover_sources(self, roots: Sequence[Path], splits: tuple[str, ...] | None = None) -> dict[str, Any]:
         from admbench.datasets.argoverse2.layout import discover_av2_sources
 
