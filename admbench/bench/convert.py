@@ -29,7 +29,7 @@ from typing import Any
 
 import click
 
-from admbench.datasets.registry import DEFAULT, get_dataset
+from admbench.datasets.registry import BUILTIN, DEFAULT, get_dataset
 from admbench.errors import AdmbenchError
 
 
@@ -314,7 +314,8 @@ def format_report(r: dict[str, Any], command: str) -> str:
               help="Argoverse 1 root or archives; with --dataset av2 an Argoverse 2 root (repeatable).")
 @click.option("--maps", type=click.Path(exists=True, file_okay=False, path_type=Path),
               help="map_files directory (Argoverse 1 only).")
-@click.option("--dataset", type=click.Choice(["av1", "av2"]), default="av1", show_default=True)
+@click.option("--dataset", type=click.Choice([d.alias for d in BUILTIN]), default=get_dataset(DEFAULT).alias,
+              show_default=True)
 @click.option("--workers", type=int, default=2, show_default=True)
 @click.option("--limit", type=int, default=None, help="Only the first N scenes (sorted ids, splits in order).")
 @click.option("--shard-size", type=int, default=256, show_default=True)
