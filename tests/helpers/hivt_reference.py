@@ -27,6 +27,7 @@ import inspect
 import json
 import sys
 import tarfile
+import time
 import types
 from pathlib import Path
 
@@ -270,6 +271,35 @@ def train_compare(code: types.SimpleNamespace, root: Path, split: str, n: int, h
             "decayed_tensors": sum(1 for v in my_split.values() if v > 0)}
 
 
+def train_on_shards(code: types.SimpleNamespace, shards: Path, split: str, hidden: int, epochs: int,
+                    batch_size: int) -> dict[str, object]:
+    """HiVT's own model and ``training_step`` (its loss), with its AdamW, trained on an admbench shard
+    folder through :class:`admbench.data.pyg.ShardDataset` and torch_geometric's DataLoader: HiVT's
+    code on admbench shards with no preprocessing of its own. The mean loss of each epoch."""
+    from torch_geometric.loader import DataLoader
+
+    from admbench.data.pyg import ShardDataset
+
+    torch.manual_seed(2022)
+    model = hivt_model(code, hidden)
+    opt = model.configure_optimizers()[0][0]
+    data = ShardDataset(shards, split)
+    loader = DataLoader(data, batch_size=batch_size, shuffle=True)
+    t0, means = time.perf_counter(), []
+    model.train()
+    for _ in range(epochs):
+        total = 0.0
+        for step, batch in enumerate(loader):
+            loss = model.training_step(batch, step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach())
+        means.append(total / len(loader))
+    return {"scenes": len(data), "hidden": hidden, "batch": batch_size, "epoch_mean_loss": means,
+            "seconds": round(time.perf_counter() - t0, 1)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hivt", type=Path, required=True, help="checkout of github.com/ZikangZhou/HiVT")
@@ -287,11 +317,19 @@ def main() -> None:
     tr.add_argument("--hidden", type=int, default=32)
     tr.add_argument("--steps", type=int, default=20)
     tr.add_argument("--batch-size", type=int, default=32)
+    sh = sub.add_parser("shards")
+    sh.add_argument("--shards", type=Path, required=True, help="an admbench shard folder (Argoverse 1)")
+    sh.add_argument("--split", default="train")
+    sh.add_argument("--hidden", type=int, default=64)
+    sh.add_argument("--epochs", type=int, default=3)
+    sh.add_argument("--batch-size", type=int, default=32)
     args = parser.parse_args()
     torch.set_num_threads(1)
     code = load_hivt_code(args.hivt)
     if args.mode == "fixture":
         print(json.dumps(fixture(code, args.data, args.out)))
+    elif args.mode == "shards":
+        print(json.dumps(train_on_shards(code, args.shards, args.split, args.hidden, args.epochs, args.batch_size)))
     elif args.mode == "train":
         print(json.dumps(train_compare(code, args.data, args.split, args.scenes, args.hidden, args.steps,
                                        args.batch_size)))
