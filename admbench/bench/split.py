@@ -26,7 +26,7 @@ def adm_parts(model: Any, batch: Any, k: int, generator: torch.Generator | None)
         held["local"], held["glob"], held["phi"] = model.encode(batch, batch.agent_index)
 
     def estimator() -> None:
-        held["start"] = model.estimator(held["phi"]).prior
+        held["start"] = model.prior(batch, batch.agent_index, held["phi"])
 
     def denoiser() -> None:
         model.run(smp, held["phi"], k, start=held["start"], generator=generator)

@@ -19,12 +19,20 @@ from admbench.data.batch import Batch
 from admbench.errors import AdmbenchError
 from admbench.models.base import Forecast, ForecastModel
 from admbench.models.config import DiffusionConfig
+from admbench.models.cv import constant_velocity
 from admbench.models.denoiser import Aggregator, Conditioning, TransformerDenoiser
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.encoder import HiVTEncoder
 from admbench.models.estimator import MLPEstimator, MotionEstimator
 from admbench.models.heads import ModeHeads
-from admbench.models.losses import best_of_k, laplace_nll, masked_mean, soft_target_ce, summed_l2
+from admbench.models.losses import (
+    best_of_k,
+    laplace_nll,
+    masked_mean,
+    other_modes_nll,
+    soft_target_ce,
+    summed_l2,
+)
 from admbench.models.samplers import ADMSampler, Sampler, make_sampler
 from admbench.models.targets import local_future
 
@@ -47,6 +55,8 @@ class DiffusionForecaster(ForecastModel):
         self.encoder = build_encoder(c)
         self.aggregator = Aggregator(c.hidden)
         self.denoiser = TransformerDenoiser(c.hidden, c.denoiser_layers, c.denoiser_heads, c.dropout, c.num_future)
+        if c.estimator_anchor not in ("none", "cv"):
+            raise AdmbenchError(f"model {name}: estimator_anchor must be none or cv, got {c.estimator_anchor!r}")
         if c.estimator == "adm":
             self.estimator: nn.Module | None = MotionEstimator(c.hidden, c.num_modes, c.estimator_enc_width,
                                                                c.estimator_dec_width, c.num_future)
@@ -131,6 +141,16 @@ class DiffusionForecaster(ForecastModel):
 
         return fn
 
+    def prior(self, batch: Batch, actors: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+        """The estimator's K priors [A, K, F, 2] (normalised) for ``actors`` with contexts phi [A, D]; with
+        ``estimator_anchor = "cv"`` they are offsets from the actors' constant-velocity futures, so an
+        estimator that has learned little still starts its modes where the actor is heading."""
+        prior = self.estimator(phi).prior  # type: ignore[misc]
+        if self.config.estimator_anchor == "cv":
+            cv = constant_velocity(batch, actors, self.config.num_future) / self.config.trajectory_scale
+            prior = prior + cv[:, None].to(prior.dtype)
+        return prior
+
     def sampler(self, name: str | None = None, steps: int | None = None) -> Sampler:
         c = self.config
         name = name or c.sampler
@@ -203,13 +223,18 @@ class DiffusionForecaster(ForecastModel):
         with torch.set_grad_enabled(torch.is_grad_enabled() and c.stage2_train_encoder):
             local, global_, phi = self.encode(batch)
         local, global_, phi = local[sel], global_[sel], phi[sel]
-        prior = self.estimator(phi).prior  # type: ignore[misc]
+        prior = self.prior(batch, sel, phi)
         sampler = ADMSampler(self.schedule, c.prediction_type, c.gamma, c.ddpm_variance, c.clip_sample_range,
                              c.sampler_noise_scale)
         traj = self.run(sampler, phi, c.num_modes, start=prior)
         best, l2 = best_of_k(traj, y, mask)
         feats = self.heads.features(local, global_)
-        nll = laplace_nll(best, self.heads.scale(feats), y, mask)
+        scale = self.heads.scale(feats)
+        nll = laplace_nll(best, scale, y, mask)
+        if c.stage2_wta_epsilon > 0:
+            nll = (1 - c.stage2_wta_epsilon) * nll + c.stage2_wta_epsilon * other_modes_nll(traj, l2, scale, y, mask)
+        if c.stage2_central_weight > 0:  # mode 0 also regresses to every future: the central forecast
+            nll = nll + c.stage2_central_weight * laplace_nll(traj[:, 0], scale, y, mask)
         ce = soft_target_ce(self.heads.logits(feats), l2, mask)
         return {"loss": nll + c.stage2_cls_weight * ce, "nll": nll, "cls": ce}
 
@@ -230,7 +255,7 @@ class DiffusionForecaster(ForecastModel):
         try:
             local, global_, phi = self.encode(batch, idx)
             if smp.name == "adm":
-                start = self.estimator(phi).prior  # type: ignore[misc]
+                start = self.prior(batch, idx, phi)
                 traj = self.run(smp, phi, k, start=start, generator=generator)
                 probs = F.softmax(self.heads.logits(self.heads.features(local, global_)), dim=-1)
             else:

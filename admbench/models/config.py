@@ -58,6 +58,7 @@ class DiffusionConfig(EncoderConfig):
     denoiser_layers: int = 3
     denoiser_heads: int = 4
     estimator: str = "adm"
+    estimator_anchor: str = "none"
     estimator_enc_width: int = 256
     estimator_dec_width: int = 664
     mlp_estimator_width: int = 344
@@ -75,6 +76,8 @@ class DiffusionConfig(EncoderConfig):
     stage1_samples: int = 1
     stage2_train_encoder: bool = False
     stage2_cls_weight: float = 1.0
+    stage2_wta_epsilon: float = 0.0
+    stage2_central_weight: float = 0.0
 
 
 @dataclass

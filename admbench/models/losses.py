@@ -48,3 +48,19 @@ def soft_target_ce(logits: torch.Tensor, l2: torch.Tensor, mask: torch.Tensor) -
         return logits.sum() * 0.0
     target = F.softmax(-l2[keep] / steps[keep, None].to(l2.dtype), dim=-1).detach()
     return -(target * F.log_softmax(logits[keep], dim=-1)).sum(-1).mean()
+
+
+def other_modes_nll(trajectories: torch.Tensor, l2: torch.Tensor, scale: torch.Tensor, target: torch.Tensor,
+                    mask: torch.Tensor) -> torch.Tensor:
+    """Laplace NLL of every mode but the best (by ``l2`` [A, K]) of ``trajectories`` [A, K, F, 2]: the
+    share of relaxed winner-takes-all (Rupprecht et al. 2017) that pulls the losing modes towards the
+    future, so that no mode is left where no future ever goes."""
+    a, k = l2.shape
+    if k < 2:
+        return trajectories.sum() * 0.0
+    lose = torch.ones_like(l2, dtype=torch.bool)
+    lose[torch.arange(a, device=l2.device), l2.argmin(dim=1)] = False
+    f = trajectories.shape[2]
+    loc = trajectories[lose]  # [A*(K-1), F, 2]
+    rep = lambda x: x[:, None].expand(a, k, *x.shape[1:])[lose]  # noqa: E731 - the same row for each mode
+    return laplace_nll(loc.view(-1, f, 2), rep(scale), rep(target), rep(mask))
