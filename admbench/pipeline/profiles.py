@@ -55,10 +55,17 @@ _SMALL: dict[str, Any] = {
 _DIFFUSION: dict[str, Any] = {
     "denoiser_layers": 2, "denoiser_heads": 4, "estimator_enc_width": 64, "estimator_dec_width": 128,
     "mlp_estimator_width": 48,
-    # the demo's verified runs and the committed real-mini runs diffuse in 10 m units; the zoo default
-    # is now 1 m (docs/models.md, "End of the chain"): pinned here so that they stay the runs they are
+    # the committed real-mini runs and the AV2 demo diffuse in 10 m units (not yet measured with the AV1
+    # demo's recipe, _DEMO_RECIPE); the zoo default is 1 m (docs/models.md, "End of the chain")
     "trajectory_scale": 10.0,
 }
+
+# The AV1 demo's recipe, chosen on the train split of synthetic cities (docs/training.md, "What was tried"):
+# diffusion in metres, and the estimator's K priors as offsets from the actor's constant-velocity future.
+# With the paper's free priors and 10 m units the probability head learns no more than one constant
+# ranking and its first forecast was 2.3x constant velocity's error; with these it is below it, and the
+# forecasts are as smooth as the ground truth.
+_DEMO_RECIPE: dict[str, Any] = {"trajectory_scale": 1.0, "estimator_anchor": "cv"}
 
 # Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).
 TRAIN_SHARES: dict[str, float] = {"adm-stage1": 0.22, "adm-stage2": 0.50, "adm-mlp-stage2": 0.10, "hivt": 0.18}
@@ -113,7 +120,7 @@ class Profile:
 
 QUICK = Profile(
     name="demo-quick", budget_minutes=1.5, synth_scenes=360,
-    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(DEFAULT_SEED,), distill_max_steps=3,
     smoke=True,
@@ -123,7 +130,7 @@ PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp
 PINNED_DEMO_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 22}
 DEMO = Profile(
     name="demo", budget_minutes=9.0, synth_scenes=1000,
-    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
@@ -148,6 +155,7 @@ DEMO_AV2 = Profile(
 )
 QUICK_AV2 = dataclasses.replace(
     QUICK, name="demo-av2-quick", synth_scenes=160, dataset="argoverse2", eval_scenes=12, fast_scenes=3,
+    adm_config=dict(DEMO_AV2.adm_config),
     ablation_ks=(6,), robustness_stds=(0.0, 1.0), distill_max_steps=2,
 )
 # reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
