@@ -46,7 +46,10 @@ class DiffusionConfig(EncoderConfig):
     NLL of x0 rebuilt from eps, S = ``stage1_samples`` noised copies per actor, only copies with
     t < ``stage1_nll_max_t`` count for the NLL (x0 from eps is meaningless when alpha_bar ~ 0).
     Stage 2 (reading 8): NLL + ``stage2_cls_weight`` * soft CE; ``stage2_train_encoder`` unfreezes
-    the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train).
+    the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train);
+    ``stage2_wta_epsilon`` relaxes winner-takes-all (the other modes' NLL weighs epsilon) and
+    ``stage2_central_weight`` adds mode 0's NLL against every future. ``estimator_anchor``: 'none'
+    (the paper's priors) or 'cv' (priors offset from the actor's constant-velocity future).
     """
 
     diffusion_steps: int = 1000

@@ -13,7 +13,8 @@ scale (``trajectory_scale`` metres). The zoo default is 1 m, chosen on train sce
 10 m, 3 s futures (mostly under 40 m) sit in a few units, comparable with N(0, I), but the
 beta-noise of ADM's last steps is 10x larger in metres. On the demo city's train scenes, 1 m gave
 ADM-5 minFDE 4.31 m against 4.79 m and forecasts 5x smoother (docs/models.md, "End of the chain").
-The demo and reproduce profiles pin 10 m, the scale of their verified and committed runs.
+The AV2 demo and reproduce profiles pin 10 m, the scale of their committed runs; the AV1 demo
+diffuses in metres.
 """
 
 from __future__ import annotations
