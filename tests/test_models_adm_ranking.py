@@ -89,7 +89,7 @@ def test_stage2_options_change_only_their_term(batch) -> None:
         model = adm(**overrides)
         model.configure_stage(2)
         torch.manual_seed(7)  # the sampler's injected noise
-        return model.losses(batch, 2)
+        return {k: v.detach() for k, v in model.losses(batch, 2).items()}
 
     base = stage2()
     assert float(base["loss"]) == pytest.approx(float(base["nll"] + base["cls"]), rel=1e-6)
