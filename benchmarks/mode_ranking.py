@@ -37,7 +37,7 @@ def ranking_stats(model, batch) -> dict[str, object]:  # noqa: ANN001 - an ADM D
     target = torch.softmax(-l2 / mask.sum(-1, keepdim=True), -1)
     probs = torch.softmax(logits, -1)
     focal = torch.isin(sel, batch.agent_index)
-    out: dict[str, object] = {"actors": int(sel.numel()), "agents": int(focal.sum()),
+    out: dict[str, object] = {"num_actors": int(sel.numel()), "num_agents": int(focal.sum()),
                               "logit_std_across_actors": logits.std(0).tolist()}
     for name, keep in (("trained_actors", torch.ones_like(focal)), ("agents", focal)):
         best = l2[keep].argmin(1)
