@@ -55,7 +55,7 @@ def test_probabilities_follow_their_modes_through_the_sort(batch, monkeypatch) -
         assert fc.probabilities[i, 0] == pytest.approx(float(torch.softmax(logits[i], 0)[favourite[i]]), rel=1e-6)
 
 
-def test_cv_anchor_offsets_the_priors_by_constant_velocity(batch) -> None:
+def test_cv_anchor_and_increments_shape_the_priors(batch) -> None:
     plain, anchored = adm(), adm(estimator_anchor="cv", trajectory_scale=2.0)
     anchored.load_state_dict(plain.state_dict())
     idx = batch.agent_index
@@ -65,6 +65,10 @@ def test_cv_anchor_offsets_the_priors_by_constant_velocity(batch) -> None:
     cv = constant_velocity(batch, idx, anchored.config.num_future) / 2.0
     assert float(cv.abs().max()) > 0.1  # the scenes' actors move
     torch.testing.assert_close(diff, cv[:, None].expand_as(diff), atol=1e-5, rtol=0)
+    summed = adm(estimator_increments=True)
+    summed.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        torch.testing.assert_close(summed.prior(batch, idx, phi), plain.prior(batch, idx, phi).cumsum(2))
     with pytest.raises(AdmbenchError, match="estimator_anchor must be none or cv"):
         adm(estimator_anchor="kmeans")
 

@@ -144,8 +144,12 @@ class DiffusionForecaster(ForecastModel):
     def prior(self, batch: Batch, actors: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
         """The estimator's K priors [A, K, F, 2] (normalised) for ``actors`` with contexts phi [A, D]; with
         ``estimator_anchor = "cv"`` they are offsets from the actors' constant-velocity futures, so an
-        estimator that has learned little still starts its modes where the actor is heading."""
+        estimator that has learned little still starts its modes where the actor is heading. With
+        ``estimator_increments`` the estimator's outputs are per-step displacements, summed over the
+        future: an error in one output then shifts the rest of the path instead of one point of it."""
         prior = self.estimator(phi).prior  # type: ignore[misc]
+        if self.config.estimator_increments:  # per-step displacements -> positions
+            prior = prior.cumsum(dim=2)
         if self.config.estimator_anchor == "cv":
             cv = constant_velocity(batch, actors, self.config.num_future) / self.config.trajectory_scale
             prior = prior + cv[:, None].to(prior.dtype)

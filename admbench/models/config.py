@@ -49,7 +49,8 @@ class DiffusionConfig(EncoderConfig):
     the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train);
     ``stage2_wta_epsilon`` relaxes winner-takes-all (the other modes' NLL weighs epsilon) and
     ``stage2_central_weight`` adds mode 0's NLL against every future. ``estimator_anchor``: 'none'
-    (the paper's priors) or 'cv' (priors offset from the actor's constant-velocity future).
+    (the paper's priors) or 'cv' (priors offset from the actor's constant-velocity future);
+    ``estimator_increments``: the estimator's outputs are per-step displacements, summed into positions.
     """
 
     diffusion_steps: int = 1000
@@ -62,6 +63,7 @@ class DiffusionConfig(EncoderConfig):
     denoiser_heads: int = 4
     estimator: str = "adm"
     estimator_anchor: str = "none"
+    estimator_increments: bool = False
     estimator_enc_width: int = 256
     estimator_dec_width: int = 664
     mlp_estimator_width: int = 344
