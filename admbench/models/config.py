@@ -46,7 +46,11 @@ class DiffusionConfig(EncoderConfig):
     NLL of x0 rebuilt from eps, S = ``stage1_samples`` noised copies per actor, only copies with
     t < ``stage1_nll_max_t`` count for the NLL (x0 from eps is meaningless when alpha_bar ~ 0).
     Stage 2 (reading 8): NLL + ``stage2_cls_weight`` * soft CE; ``stage2_train_encoder`` unfreezes
-    the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train).
+    the encoder (default frozen: only estimator, g_prob, g_proj and g_laplace train);
+    ``stage2_wta_epsilon`` relaxes winner-takes-all (the other modes' NLL weighs epsilon) and
+    ``stage2_central_weight`` adds mode 0's NLL against every future. ``estimator_anchor``: 'none'
+    (the paper's priors) or 'cv' (priors offset from the actor's constant-velocity future);
+    ``estimator_increments``: the estimator's outputs are per-step displacements, summed into positions.
     """
 
     diffusion_steps: int = 1000
@@ -58,6 +62,8 @@ class DiffusionConfig(EncoderConfig):
     denoiser_layers: int = 3
     denoiser_heads: int = 4
     estimator: str = "adm"
+    estimator_anchor: str = "none"
+    estimator_increments: bool = False
     estimator_enc_width: int = 256
     estimator_dec_width: int = 664
     mlp_estimator_width: int = 344
@@ -75,6 +81,8 @@ class DiffusionConfig(EncoderConfig):
     stage1_samples: int = 1
     stage2_train_encoder: bool = False
     stage2_cls_weight: float = 1.0
+    stage2_wta_epsilon: float = 0.0
+    stage2_central_weight: float = 0.0
 
 
 @dataclass
