@@ -21,25 +21,12 @@ import pytest
 
 from admbench import __version__
 from tests.helpers.cli import assert_usage_error, assert_user_error, run_admbench
+from tests.helpers.tiny import Tiny
 
 
 @dataclass(frozen=True)
-class Site:
+class Site(Tiny):
     """A tiny synthetic Argoverse root, its shards, and a few hostile files, in one folder."""
-
-    base: Path
-
-    @property
-    def root(self) -> Path:
-        return self.base / "root"
-
-    @property
-    def maps(self) -> Path:
-        return self.root / "map_files"
-
-    @property
-    def shards(self) -> Path:
-        return self.base / "shards"
 
     @property
     def good_h5(self) -> Path:
