@@ -30,7 +30,7 @@ scenario's focal track with M forecasts:
 
 **Futures with gaps.** The challenge script scores complete 60-step futures (av2's functions take
 no mask, and its test annotations hold a full focal track). A val focal track can miss steps
-(av2-api issues #47 and #209); given a per-step ``valid`` mask, the rule is QCNet's
+(github.com/argoverse/av2-api/issues/47 and /209); given a per-step ``valid`` mask, the rule is QCNet's
 (``metrics/min_ade.py``, ``min_fde.py``, ``mr.py``, ``brier.py`` with ``valid_filter``'s
 ``keep_invalid_final_step=True``): ADE is the mean distance over the valid steps, FDE the distance
 at the *last valid* step, a miss is that FDE above the threshold, and brier-minFDE adds

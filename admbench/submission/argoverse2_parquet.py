@@ -16,7 +16,7 @@ tie at the top probability between different trajectories makes K=1 depend on th
 :func:`validate_submission_parquet` reports each of these, and everything else that makes the file
 fail or score differently from what its author meant (:data:`PROBLEM_KINDS`).
 
-The test annotations, released when the EvalAI server closed (av2-api issues #323, #336), are a
+The test annotations, released when the EvalAI server closed (github.com/argoverse/av2-api/issues/323 and /336), are a
 Parquet table ``scenario_id, track_id, is_focal_track, gt_trajectory_x, gt_trajectory_y`` (60
 positions each); :func:`score_submission_parquet` scores the focal tracks exactly as the challenge
 script does (admbench.metrics.argoverse2).

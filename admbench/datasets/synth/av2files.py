@@ -168,7 +168,7 @@ GAP_RUN_MAX = 6  # ... or a run of 1..6 steps inside the scenario, clear of the 
 
 def gap_focal_tracks(batch: SceneBatch, rng: np.random.Generator, fraction: float) -> int:
     """Remove steps from the focal track of about ``fraction`` of the scenes (in place, on
-    ``batch.valid``), as real AV2 train/val files sometimes have (av2-api issues #47, #209): half
+    ``batch.valid``), as real AV2 train/val files sometimes have (github.com/argoverse/av2-api/issues/47 and /209): half
     of them lose their last steps, half a run in the middle; the last observed step (49) always
     stays, so every such scenario converts and scores (docs/readers.md). Returns how many scenes
     were gapped. ``fraction`` 0 draws nothing, so the files are those of a run without gaps."""
