@@ -70,25 +70,32 @@ def _module_name(path: Path) -> str:
     return ".".join(["admbench", *parts])
 
 
-def imports_of(source: str, package: str) -> list[tuple[int, str, str]]:
-    """``(line, imported module, its room)`` for every admbench import in ``source``, a module of
-    ``package`` (against which relative imports are resolved)."""
+def _imports(source: str, package: str) -> list[tuple[int, str, list[str]]]:
+    """``(line, imported module, names taken from it)`` for every import statement in ``source``, a
+    module of ``package`` (against which relative imports are resolved); ``import a.b`` takes no names."""
     found = []
     for node in ast.walk(ast.parse(source)):
-        names: list[str] = []
         if isinstance(node, ast.Import):
-            names = [a.name for a in node.names]
+            found += [(node.lineno, a.name, []) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")
                 base = base[: len(base) - node.level + 1]
-                names = [".".join([*base, *([node.module] if node.module else [])])]
+                module = ".".join([*base, *([node.module] if node.module else [])])
             else:
-                names = [node.module or ""]
-        for name in names:
-            parts = name.split(".")
-            if parts[0] == "admbench":
-                found.append((node.lineno, name, parts[1] if len(parts) > 1 else "__init__"))
+                module = node.module or ""
+            found.append((node.lineno, module, [a.name for a in node.names]))
+    return found
+
+
+def imports_of(source: str, package: str) -> list[tuple[int, str, str]]:
+    """``(line, imported module, its room)`` for every admbench import in ``source``, a module of
+    ``package`` (against which relative imports are resolved)."""
+    found = []
+    for line, name, _ in _imports(source, package):
+        parts = name.split(".")
+        if parts[0] == "admbench":
+            found.append((line, name, parts[1] if len(parts) > 1 else "__init__"))
     return found
 
 
@@ -97,6 +104,71 @@ def imported_rooms(path: Path) -> list[tuple[int, str, str]]:
     name = _module_name(path)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     return imports_of(path.read_text(), package)
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the package's modules it imports (lazily or not): ``from pkg import sub`` counts as an
+    import of the module ``pkg.sub`` where there is one, of ``pkg`` otherwise."""
+    paths = {_module_name(p): p for p in _modules()}
+    graph: dict[str, set[str]] = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        targets: set[str] = set()
+        for _, module, names in _imports(path.read_text(), package):
+            subs = {f"{module}.{n}" for n in names if f"{module}.{n}" in paths}
+            targets |= subs
+            if module in paths and (not names or len(subs) < len(names)):
+                targets.add(module)
+        graph[name] = targets - {name}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Each strongly connected component of more than one module, as one cycle through its first
+    module (``[a, b, ..., a]``): a circle of imports between files."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    components: list[set[str]] = []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = set()
+            while True:
+                w = stack.pop()
+                component.add(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(component)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    cycles = []
+    for component in components:
+        start = min(component)
+        paths = {start: [start]}
+        frontier = [start]
+        while frontier:  # breadth first inside the component, back to its first module
+            v = frontier.pop(0)
+            for w in sorted(graph[v] & component):
+                if w == start:
+                    cycles.append([*paths[v], start])
+                    frontier = []
+                    break
+                if w not in paths:
+                    paths[w] = [*paths[v], w]
+                    frontier.append(w)
+    return sorted(cycles)
 
 
 def flow_violations() -> tuple[list[str], set[str]]:
@@ -153,6 +225,27 @@ def test_every_import_runs_down_the_flow() -> None:
     assert not problems, "imports against docs/architecture.md's flow:\n" + "\n".join(problems)
     stale = sorted(set(KNOWN_EXCEPTIONS) - excused)
     assert not stale, f"KNOWN_EXCEPTIONS no longer needed (remove them): {stale}"
+
+
+def test_no_circle_between_files() -> None:
+    """No module imports, directly or through others, a module that imports it back (lazy imports
+    included): each file can be read, tested and moved after the files it builds on."""
+    cycles = import_cycles(import_graph())
+    assert not cycles, "import cycles between files (move the shared definition to its own module):\n" + \
+        "\n".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_cycle_checker_sees_a_circle() -> None:
+    """The graph holds lazy imports and ``from package import module``; a circle is found and named."""
+    graph = import_graph()
+    assert "admbench.models.zoo" in graph["admbench.models.checkpoint"]  # lazy, from admbench.models import zoo
+    xml = graph["admbench.maps.argoverse1_xml"]  # from admbench.maps import argoverse1_plain: the module
+    assert "admbench.maps.argoverse1_plain" in xml and "admbench.maps" not in xml
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}) == [["a", "b", "c", "a"]]
+    back = {**graph, "admbench.errors": {"admbench.models.zoo"}}  # the zoo imports errors
+    [cycle] = import_cycles(back)
+    assert cycle[0] == cycle[-1] and "admbench.errors" in cycle and "admbench.models.zoo" in cycle
+    assert all(b in back[a] for a, b in zip(cycle, cycle[1:])), cycle
 
 
 def test_no_room_holds_more_than_a_quarter_of_the_code() -> None:

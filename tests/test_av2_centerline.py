@@ -11,7 +11,7 @@ import pytest
 
 from admbench.convert.convert import ConvertOptions, convert
 from admbench.errors import AdmbenchError, OptionError
-from admbench.maps.argoverse2_json import read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.maps.av2_centerline import resample_arcs
 from admbench.shards.shardset import ShardSet
 from tests.av2_support import real_av2_root, real_cases

@@ -15,7 +15,7 @@ import torch
 
 from admbench.datasets.argoverse2.layout import scenario_files
 from admbench.datasets.argoverse2.scenario import read_av2_scenario, seq_id_of, to_raw_scene
-from admbench.maps.argoverse2_json import read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.maps.lane_index import overlaps_official
 from admbench.scene.contract import TRACK_CATEGORIES
 from admbench.scene.frames import build_scene, perturb_history, raw_from_scene

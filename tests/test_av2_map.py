@@ -10,7 +10,8 @@ import pytest
 
 from admbench.datasets.argoverse2.layout import scenario_files
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_json import LANE_MARK_TYPES, LANE_TYPES, read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
+from admbench.maps.argoverse2_map import LANE_MARK_TYPES, LANE_TYPES
 from admbench.maps.lane_index import overlaps_official
 from tests.av2_support import real_av2_root, real_cases
 

@@ -1,4 +1,4 @@
-"""The fast AV2 map reader (admbench.maps.argoverse2_plain) gives exactly the arrays of json + Av2LogMap,
+"""The fast AV2 map reader (admbench.maps.argoverse2_plain) gives exactly the arrays of json + parse_json_map,
 and declines, rather than misreads, every document it does not take; the grid-free box query
 gives the grid index's pairs."""
 
@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from admbench.maps.argoverse2_json import Av2LogMap, read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
+from admbench.maps.argoverse2_json import parse_json_map
+from admbench.maps.argoverse2_map import Av2LogMap
 from admbench.maps.argoverse2_plain import read_plain_map
 from admbench.maps.lane_index import LaneBoxIndex, query_all
 from tests.av2_support import real_av2_root
@@ -29,7 +31,7 @@ def _assert_same(a: Av2LogMap, b: Av2LogMap) -> None:
 
 
 def _slow(data: bytes) -> Av2LogMap:
-    return Av2LogMap(json.loads(data), "m")
+    return parse_json_map(json.loads(data), "m")
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from admbench.datasets.synth import write_synthetic_root
 from admbench.datasets.synth.routes import AV2_ROUTES, route_library
 from admbench.datasets.synth.traffic import simulate_batch
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_json import read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.scene.contract import TRACK_CATEGORIES
 from admbench.scene.frames import build_scene
 from admbench.scene.spec import ARGOVERSE2

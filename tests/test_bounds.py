@@ -20,7 +20,7 @@ from admbench.datasets.argoverse1.csv_reader import read_scenario
 from admbench.datasets.argoverse2.layout import scenario_files, split_folders
 from admbench.datasets.argoverse2.scenario import read_av2_scenario
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_json import MAX_MAP_BYTES, read_av2_map
+from admbench.maps.argoverse2_archive import MAX_MAP_BYTES, read_av2_map
 from admbench.scene import limits
 from tests.av2_support import real_av2_root
 from tests.helpers.scenes import framed_scenes
@@ -178,7 +178,7 @@ def test_av2_map_archive_is_capped_by_its_size(tmp_path: Path) -> None:
 def test_av2_map_lanes_are_capped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     _, _, archive = _real_av2(tmp_path)
     assert read_av2_map(archive).num_lanes > 10
-    monkeypatch.setattr("admbench.maps.argoverse2_json.MAX_AV2_MAP_LANES", 10)
+    monkeypatch.setattr("admbench.maps.argoverse2_archive.MAX_AV2_MAP_LANES", 10)
     with pytest.raises(AdmbenchError) as err:
         read_av2_map(archive)
     _one_line(err, "lane segments, more than a scenario map holds (10)")

@@ -11,8 +11,9 @@ import torch
 from admbench.data.batch import collate
 from admbench.errors import AdmbenchError
 from admbench.models.checkpoint import load_checkpoint, load_model, model_config_dict, save_checkpoint
+from admbench.models.derive import derive_student
 from admbench.models.random_scene import random_scenes
-from admbench.models.student import StudentForecaster, derive_student
+from admbench.models.student import StudentForecaster
 from admbench.models.zoo import build_model
 from admbench.training.distill import distill
 from tests.helpers.train import MemoryLoader, make_scenes
@@ -56,7 +57,7 @@ def test_derive_stage1_carries_every_weight_but_the_estimator(tmp_path: Path) ->
     """ADM-MLP's stage 1 from ADM's (the one derivation the student's uses too): the encoder, denoiser
     and heads carried exactly, a fresh MLP estimator seeded by the source's training seed, and a
     source whose other weights do not fit refused with one line."""
-    from admbench.models.checkpoint import derive_stage1
+    from admbench.models.derive import derive_stage1
 
     src = _teacher(tmp_path)
     first = derive_stage1(src, "adm-mlp", {"estimator": "mlp"}, tmp_path / "mlp" / "stage1.pt")

@@ -27,7 +27,7 @@ RECORDED = ("splits", "shard_size", "formats", "mcap_viz", "on_error", "radius",
             "dataset", "centerline")
 # the command line's choices: every built-in dataset by alias and by name
 DATASETS = tuple(n for d in BUILTIN for n in (d.alias, d.spec.name))
-CENTERLINES = ("json", "av2")  # admbench.maps.argoverse2_json.CENTERLINES
+CENTERLINES = ("json", "av2")  # admbench.maps.argoverse2_archive.CENTERLINES
 
 
 @dataclass(frozen=True)

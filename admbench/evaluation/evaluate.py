@@ -9,7 +9,7 @@ city-frame forecasts by descending probability) then :func:`admbench.evaluation.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,23 +20,15 @@ from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
 from admbench.evaluation.forecast_stats import forecast_stats
 from admbench.evaluation.outputs import write_eval_outputs
+from admbench.evaluation.result import EvalResult
 from admbench.evaluation.score import left_out, score
 from admbench.inference.load import load_model_or_baseline
 from admbench.inference.options import PredictOptions
-from admbench.inference.predict import Predictions, predict
+from admbench.inference.predict import predict
 from admbench.models.base import ForecastModel
 from admbench.scene.contract import Scene
 
 EvalOptions = PredictOptions  # eval scores exactly what it predicted: its options are the prediction's
-
-
-@dataclass
-class EvalResult:
-    """What :func:`evaluate` returns: predictions, one metrics row per scored actor, and a summary."""
-
-    predictions: Predictions
-    per_actor: Any  # polars.DataFrame
-    summary: dict[str, Any] = field(default_factory=dict)
 
 
 def evaluate(

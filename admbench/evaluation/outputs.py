@@ -11,8 +11,8 @@ from admbench.core.atomic import make_dirs, write_atomic
 from admbench.metrics.by_dataset import summary_definitions
 from admbench.scene.spec import ARGOVERSE1
 
-if TYPE_CHECKING:
-    from admbench.evaluation.evaluate import EvalResult
+if TYPE_CHECKING:  # the writer needs only the result's attributes, not torch
+    from admbench.evaluation.result import EvalResult
 
 
 def _definitions(dataset: str) -> str:

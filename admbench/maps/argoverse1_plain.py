@@ -31,7 +31,7 @@ import re
 import xml.parsers.expat
 from operator import itemgetter
 
-from admbench.maps.argoverse1_xml import RawColumns
+from admbench.maps.argoverse1_columns import RawColumns
 
 _VALUE = r'"([^"<&\t\n\r]*)"'
 _NODE = re.compile(rf"<node id={_VALUE} x={_VALUE} y={_VALUE} ?/>")

@@ -2,7 +2,7 @@
 object per point.
 
 Python's ``json`` builds a dict for each of a map's few thousand ``{"x", "y", "z"}`` points and
-:class:`~admbench.maps.argoverse2_json.Av2LogMap` then walks them: about 11 ms of a 28 ms scene
+:func:`~admbench.maps.argoverse2_json.parse_json_map` then walks them: about 11 ms of a 28 ms scene
 conversion. Here ``msgspec`` decodes the document into typed records whose polylines stay
 undecoded byte spans (``msgspec.Raw``, checked to be valid JSON), and all spans' numbers become
 one float64 array in one pass:
@@ -14,12 +14,13 @@ one float64 array in one pass:
 * the structural characters are turned into blanks (keeping the commas), which leaves a flat JSON
   array of those numbers, decoded in one call.
 
-Every other check of :class:`~admbench.maps.argoverse2_json.Av2LogMap` is made on the records
+Every other check of :func:`~admbench.maps.argoverse2_json.parse_json_map` is made on the records
 (types, ids that match their keys, non-negative ids, known lane and mark types, at least two
 points per polyline, finite coordinates). A document that fails any of them, or is formatted in
 another way, is not an error here: :func:`read_plain_map` returns None and the caller parses it
-with ``json`` and :class:`~admbench.maps.argoverse2_json.Av2LogMap`, which accept the same files,
-give the same arrays (tests/test_av2_map.py compares both readers) and name each defect.
+with ``json`` and :func:`~admbench.maps.argoverse2_json.parse_json_map`, which accept the same files,
+give the same arrays (tests/test_av2_map_plain.py compares both readers) and name each defect. Both
+fill the same container, :class:`~admbench.maps.argoverse2_map.Av2LogMap`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from itertools import chain
 import msgspec
 import numpy as np
 
-from admbench.maps.argoverse2_json import LANE_MARK_TYPES, LANE_TYPES, Av2LogMap
+from admbench.maps.argoverse2_map import LANE_MARK_TYPES, LANE_TYPES, Av2LogMap
 
 _POINT = b'{"x": , "y": , "z": }'
 _NUMBER_CHARS = b"0123456789.eE+-"
@@ -135,7 +136,8 @@ def _polylines(spans: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
 
 def read_plain_map(data: bytes, name: str, cell_size: float) -> Av2LogMap | None:
     """The map of a plainly formatted archive's bytes, or None where this reader does not take the
-    document (then parse it with ``json`` and :class:`Av2LogMap`: same result, named errors)."""
+    document (then parse it with ``json`` and :func:`~admbench.maps.argoverse2_json.parse_json_map`:
+    same result, named errors)."""
     try:
         doc = _DECODER.decode(data)
         lanes = list(doc.lane_segments.values())
@@ -174,4 +176,4 @@ def read_plain_map(data: bytes, name: str, cell_size: float) -> Av2LogMap | None
         first = int(counts[:start].sum())
         arrays[f"{key}_ptr"], arrays[f"{key}_points"] = ptr, xyz[first:first + int(ptr[-1])]
         start += len(raws)
-    return Av2LogMap.from_arrays(name, arrays, cell_size)
+    return Av2LogMap(name, arrays, cell_size)

@@ -22,7 +22,7 @@ import hashlib
 import pickle
 import sys
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -194,41 +194,3 @@ def load_model(
     model.to(device)
     model.eval()
     return model, data
-
-
-def without_estimator(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Every weight of ``state`` but the estimator's (stage 1 never trains an estimator)."""
-    return {k: v for k, v in state.items() if not k.startswith("estimator.")}
-
-
-def derive_stage1(src: str | Path, name: str, overrides: Mapping[str, Any], dst: str | Path, *,
-                  data: Mapping[str, Any] | None = None,
-                  carry: Callable[[Mapping[str, torch.Tensor]], dict[str, torch.Tensor]] = without_estimator,
-                  fresh: tuple[str, ...] = ("estimator.",)) -> Path:
-    """A stage-1 checkpoint at ``dst`` of zoo model ``name`` (``src``'s config with ``overrides``)
-    holding the trained weights of stage-1 checkpoint ``src`` that ``carry`` maps onto it.
-
-    Stage 1 trains the encoder, denoiser and heads but never the estimator, so ADM-MLP's stage 1 *is*
-    ADM's stage 1 with an (untrained) MLP estimator in place of ADM's: Table III then compares the two
-    estimators on the same frozen denoiser, as the paper does; the one-step student starts as a copy
-    of its teacher's denoiser (its ``carry`` copies those weights, ``fresh=()``). Every weight of the
-    new model outside the ``fresh`` prefixes must be carried with its shape; the fresh ones keep their
-    initialisation, seeded by ``src``'s training seed. ``data``: ``src`` already loaded (with, e.g.,
-    its config narrowed to the new model's keys)."""
-    data = load_checkpoint(src, expect_stage=1) if data is None else data
-    torch.manual_seed(int(data.get("train_config", {}).get("seed", 0) or 0))
-    model = build_model_from_dict(name, {**data["model_config"], **overrides}, where=src)
-    state = model.state_dict()
-    carried = carry(data["model_state"])
-    bad = [k for k in state if not k.startswith(fresh) and
-           (k not in carried or tuple(carried[k].shape) != tuple(state[k].shape))]
-    if bad:
-        raise AdmbenchError(f"cannot derive a {name} stage-1 checkpoint: weights differ at {', '.join(bad[:5])}", src)
-    state.update(carried)
-    load_state(model, state, src)
-    return save_checkpoint(dst, {
-        "model_name": name, "model_config": model_config_dict(model),
-        "model_state": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "stage": 1, "step": int(data.get("step", 0)), "epoch": int(data.get("epoch", 0)),
-        "train_config": data.get("train_config", {}), "derived_from": str(src),
-    })

@@ -22,10 +22,7 @@ scene's focal AGENT (the actor the benchmark scores); it needs no ground truth.
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 
 import torch
 from torch import nn
@@ -124,29 +121,3 @@ class StudentForecaster(DiffusionForecaster):
             self.train(was_training)
         probs = torch.full((idx.shape[0], k), 1.0 / k, device=traj.device)
         return Forecast(actor_index=idx, trajectories=traj.float(), probabilities=probs)
-
-
-DIFFUSION_MODELS = ("adm", "adm-mlp", "ddpm", "ddim")
-
-
-def derive_student(teacher: str | Path, dst: str | Path, overrides: dict[str, Any] | None = None) -> Path:
-    """The stage-1 checkpoint of ``adm-student`` holding a diffusion stage-1 checkpoint's weights, the
-    student initialised as a copy of its denoiser (the estimator, if any, is dropped)."""
-    import dataclasses
-
-    from admbench.models.checkpoint import derive_stage1, load_checkpoint, without_estimator
-
-    data = load_checkpoint(teacher, expect_stage=1)
-    if data["model_name"] not in DIFFUSION_MODELS:
-        raise AdmbenchError(f"the teacher must be a diffusion stage-1 checkpoint ({', '.join(DIFFUSION_MODELS)}), "
-                            f"not {data['model_name']!r}", teacher)
-    known = {f.name for f in dataclasses.fields(StudentConfig)}
-    cfg = {k: v for k, v in data["model_config"].items() if k in known}
-
-    def carry(state: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        kept = without_estimator(state)
-        return {**kept, **{"student." + k[len("denoiser."):]: v for k, v in kept.items() if k.startswith("denoiser.")}}
-
-    return derive_stage1(teacher, "adm-student", {"estimator": "none", "sampler": "student", "sampler_steps": None,
-                                                  **(overrides or {})},
-                         dst, data={**data, "model_config": cfg}, carry=carry, fresh=())

@@ -277,7 +277,7 @@ def _run(prof: Profile, root: Path, maps: Path, out: Path, work: Path, budget_s:
         shards, adm2.parent, stage=2, init_from=adm1, config=tcfg("adm-stage2"), resume=True)))
 
     def mlp() -> dict[str, Any]:
-        from admbench.models.checkpoint import derive_stage1
+        from admbench.models.derive import derive_stage1
 
         derive_stage1(adm1, "adm-mlp", {"estimator": "mlp"}, mlp1)
         return trained(train(shards, mlp2.parent, stage=2, init_from=mlp1, config=tcfg("adm-mlp-stage2"),

@@ -44,7 +44,7 @@ The step numbers above are Argoverse 1's; every one of them comes from the raw s
 :class:`~admbench.scene.spec.DatasetSpec` (``now`` = ``num_history - 1``: 19 for AV1, 49 for AV2),
 so Argoverse 2 scenes (50 observed, 60 future) are framed by the same code: origin at the AV's row
 at step 49, heading from its 48 -> 49 displacement, lanes around the actors present at step 49 of
-the scenario's own map (:class:`~admbench.maps.argoverse2_json.Av2LogMap`). AV1 results are
+the scenario's own map (:class:`~admbench.maps.argoverse2_map.Av2LogMap`). AV1 results are
 unchanged bit for bit (tests/test_frames.py, tests/test_av2_frames.py).
 """
 
@@ -206,7 +206,7 @@ def build_scene(raw: RawScene, city_map, split: str, radius: float = RADIUS) -> 
     time axis of ``raw.dataset``'s spec.
 
     ``city_map`` is the map of ``raw.city`` (or a container indexable by city; for AV2 the
-    scenario's own :class:`~admbench.maps.argoverse2_json.Av2LogMap`) exposing
+    scenario's own :class:`~admbench.maps.argoverse2_map.Av2LogMap`) exposing
     ``lane_rows_in_boxes(xy, radius) -> (query_index, lane_row)``, ``centerline_ptr``,
     ``centerline_points``, ``lane_ids``, ``is_intersections``, ``turn_directions``,
     ``traffic_controls``.

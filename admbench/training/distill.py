@@ -32,7 +32,7 @@ def distill(shards: str | Path | None, out: str | Path | None, teacher: str | Pa
             resume: bool = False, argv: Sequence[str] | None = None, **loaders: Any) -> TrainResult:
     """Derive (once) and distil the student of ``teacher`` into ``out`` (default: a sibling
     ``adm-student`` folder); ``model_config`` overrides student keys (e.g. ``distill_teacher_steps``)."""
-    from admbench.models.student import derive_student
+    from admbench.models.derive import derive_student
 
     if teacher is None:
         raise AdmbenchError("--stage distill needs --from TEACHER/stage1.pt (a diffusion stage-1 checkpoint)")

@@ -57,7 +57,7 @@ class Argoverse2(Dataset):
         """Two stages: read the scenario Parquet, then its map archive (checking the listed seq id)."""
         from admbench.datasets.argoverse2.layout import scenario_files
         from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
-        from admbench.maps.argoverse2_json import read_av2_map
+        from admbench.maps.argoverse2_archive import read_av2_map
 
         def scenario(f: Any, _: Any) -> tuple[Any, Any]:
             files = scenario_files(f.name, split)

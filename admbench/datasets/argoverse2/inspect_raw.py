@@ -2,7 +2,7 @@
 of scenario folders, or one scenario folder.
 
 Every scenario is read by the converter's own readers (:func:`~admbench.datasets.argoverse2.scenario.
-read_av2_scenario` and :func:`~admbench.maps.argoverse2_json.read_av2_map`), so inspecting validates
+read_av2_scenario` and :func:`~admbench.maps.argoverse2_archive.read_av2_map`), so inspecting validates
 what converting will: without ``--verify`` the first bad scenario stops the run (one line, exit 2);
 with ``--verify`` every one is read, the summary printed, then each bad one listed before exiting 2.
 Per split: scenarios, cities, tracks, focal-track completeness (complete, with gaps, of those
@@ -32,7 +32,7 @@ from admbench.datasets.argoverse2.layout import (
 )
 from admbench.datasets.argoverse2.scenario import read_av2_scenario, seq_id_of
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_json import read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.scene.spec import ARGOVERSE2
 
 

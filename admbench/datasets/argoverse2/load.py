@@ -6,7 +6,8 @@ from pathlib import Path
 
 from admbench.datasets.argoverse2.layout import scenario_files
 from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
-from admbench.maps.argoverse2_json import Av2LogMap, read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
+from admbench.maps.argoverse2_map import Av2LogMap
 from admbench.scene.raw import RawScene
 
 

@@ -14,7 +14,8 @@ from pathlib import Path
 
 from admbench.datasets.argoverse2.layout import scenario_files
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_json import Av2LogMap, read_av2_map
+from admbench.maps.argoverse2_archive import read_av2_map
+from admbench.maps.argoverse2_map import Av2LogMap
 from admbench.scene.contract import Scene
 
 CACHED_MAPS = 64  # maps kept decoded (a table reads each scene's map once per noise level and model)

@@ -43,7 +43,7 @@ from admbench.datasets.argoverse2.scenario import COLUMNS
 from admbench.datasets.synth.network import LANE_WIDTH, RoadNetwork, build_network
 from admbench.datasets.synth.routes import DS, RouteLibrary
 from admbench.datasets.synth.traffic import AGENT, AV, SceneBatch
-from admbench.maps.argoverse2_json import map_archive_name
+from admbench.maps.argoverse2_archive import map_archive_name
 from admbench.scene.spec import ARGOVERSE2
 
 CITY_NAMES = {"PIT": "pittsburgh", "MIA": "miami"}
