@@ -330,6 +330,8 @@ CONCEPTS = {
                     r"[\"']inference-time[\"'],\s*[\"'](accuracy|ablation)[\"']", ("reports/__init__.py",)),
     "benchmark registry": (r"^\s*BENCHMARKS\s*[:=]", ("bench/__init__.py",)),
     "default seed": (r"(=|\(|,)\s*2022\b|[\"']2022[\"']", ("core/seeds.py",)),
+    "reading an Argoverse 2 scenario folder": (r"(?<!def )\bread_av2_(scenario|map)\(",
+                                               ("datasets/argoverse2/load.py", "maps/argoverse2_archive.py")),
 }
 
 

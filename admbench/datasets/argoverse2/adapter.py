@@ -55,17 +55,16 @@ class Argoverse2(Dataset):
 
     def read_stages(self, split: str, hdmap: Any, centerline: str = "json") -> list[Callable[[Any, Any], Any]]:
         """Two stages: read the scenario Parquet, then its map archive (checking the listed seq id)."""
-        from admbench.datasets.argoverse2.layout import scenario_files
-        from admbench.datasets.argoverse2.scenario import read_av2_scenario, to_raw_scene
-        from admbench.maps.argoverse2_archive import read_av2_map
+        from admbench.datasets.argoverse2.load import ScenarioFolder
+        from admbench.datasets.argoverse2.scenario import to_raw_scene
 
         def scenario(f: Any, _: Any) -> tuple[Any, Any]:
-            files = scenario_files(f.name, split)
-            return files, to_raw_scene(read_av2_scenario(files.scenario, split=split))
+            folder = ScenarioFolder(f.name, split)
+            return folder, to_raw_scene(folder.scenario())
 
         def log_map(f: Any, read: tuple[Any, Any]) -> tuple[Any, Any]:
-            files, raw = read
-            city_map = read_av2_map(files.map, scenario_id=files.scenario_id, centerline=centerline)
+            folder, raw = read
+            city_map = folder.log_map(centerline)
             if raw.seq_id != f.seq_id:
                 raise AdmbenchError(f"scenario id gives seq id {raw.seq_id}, the listing said {f.seq_id}", f.name)
             return raw, city_map
@@ -73,14 +72,15 @@ class Argoverse2(Dataset):
         return [scenario, log_map]
 
     def parse_only(self, files: list[Any], split: str) -> tuple[int, int]:
-        from admbench.datasets.argoverse2.layout import scenario_files
-        from admbench.datasets.argoverse2.load import load_scenario_folder
+        from admbench.datasets.argoverse2.load import ScenarioFolder
+        from admbench.datasets.argoverse2.scenario import to_raw_scene
 
         nbytes = 0
         for f in files:
-            load_scenario_folder(f.name, split)
-            paths = scenario_files(f.name, split)
-            nbytes += paths.scenario.stat().st_size + paths.map.stat().st_size
+            folder = ScenarioFolder(f.name, split)
+            to_raw_scene(folder.scenario())
+            folder.log_map()
+            nbytes += folder.num_bytes
         return len(files), nbytes
 
     def eval_maps(self, maps: Path, centerline: str = "json") -> Any:

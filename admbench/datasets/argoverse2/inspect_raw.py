@@ -1,8 +1,8 @@
 """What ``admbench inspect`` says about raw Argoverse 2 inputs: a root, a split folder, a plain folder
 of scenario folders, or one scenario folder.
 
-Every scenario is read by the converter's own readers (:func:`~admbench.datasets.argoverse2.scenario.
-read_av2_scenario` and :func:`~admbench.maps.argoverse2_archive.read_av2_map`), so inspecting validates
+Every scenario is read by the converter's own reader (:class:`~admbench.datasets.argoverse2.load.
+ScenarioFolder`: the scenario Parquet, then the map archive), so inspecting validates
 what converting will: without ``--verify`` the first bad scenario stops the run (one line, exit 2);
 with ``--verify`` every one is read, the summary printed, then each bad one listed before exiting 2.
 Per split: scenarios, cities, tracks, focal-track completeness (complete, with gaps, of those
@@ -12,7 +12,6 @@ map archives (lanes per map, lanes without a ``centerline`` key, which get av2's
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections import Counter
@@ -28,11 +27,10 @@ from admbench.datasets.argoverse2.layout import (
     discover_av2_sources,
     has_futures,
     is_scenario_folder_set,
-    scenario_files,
 )
-from admbench.datasets.argoverse2.scenario import read_av2_scenario, seq_id_of
+from admbench.datasets.argoverse2.load import ScenarioFolder
+from admbench.datasets.argoverse2.scenario import seq_id_of
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.scene.spec import ARGOVERSE2
 
 
@@ -56,11 +54,6 @@ class Av2SplitSummary:
     problems: list[str] = field(default_factory=list)
 
 
-def _lanes_without_centerline(path: Path) -> int:
-    doc = json.loads(path.read_bytes())
-    return sum("centerline" not in lane for lane in doc.get("lane_segments", {}).values())
-
-
 def summarise_av2_split(source: Av2SplitSource, *, keep_going: bool = False, progress: bool = True) -> Av2SplitSummary:
     """Read every scenario of ``source`` (Parquet and map) and aggregate; raise on the first bad one
     unless ``keep_going``, which collects each problem instead."""
@@ -71,16 +64,15 @@ def summarise_av2_split(source: Av2SplitSource, *, keep_going: bool = False, pro
                 disable=None if progress else True, file=sys.stderr, leave=False)
     for ref in refs:
         try:
-            files = scenario_files(ref.name, source.split)
-            s = read_av2_scenario(files.scenario, split=source.split)
-            amap = read_av2_map(files.map, scenario_id=files.scenario_id)
-            bare = _lanes_without_centerline(files.map)
+            folder = ScenarioFolder(ref.name, source.split)
+            s = folder.scenario()
+            amap = folder.log_map()
         except AdmbenchError as exc:
             if not keep_going:
                 raise
             out.problems.append(str(exc))
             continue
-        out.num_bytes += files.scenario.stat().st_size + files.map.stat().st_size
+        out.num_bytes += folder.num_bytes
         out.scenario_ids.append(s.scenario_id)
         out.cities[s.city] += 1
         out.tracks.append(s.num_tracks)
@@ -90,7 +82,7 @@ def summarise_av2_split(source: Av2SplitSource, *, keep_going: bool = False, pro
             out.focal_gapped += 1
             out.focal_without_now += int(not focal[ARGOVERSE2.now])
         out.lanes.append(amap.num_lanes)
-        out.maps_without_centerlines += int(bare > 0)
+        out.maps_without_centerlines += int(amap.num_lanes_without_centerline > 0)
     out.seconds = time.perf_counter() - start
     out.num_scenes = len(out.scenario_ids)
     return out

@@ -12,9 +12,8 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from admbench.datasets.argoverse2.layout import scenario_files
+from admbench.datasets.argoverse2.load import ScenarioFolder
 from admbench.errors import AdmbenchError
-from admbench.maps.argoverse2_archive import read_av2_map
 from admbench.maps.argoverse2_map import Av2LogMap
 from admbench.scene.contract import Scene
 
@@ -32,8 +31,7 @@ class ScenarioMaps:
         self._read = lru_cache(maxsize=CACHED_MAPS)(self._load)
 
     def _load(self, split: str, scenario_id: str) -> Av2LogMap:
-        files = scenario_files(self.root / split / scenario_id, split)
-        return read_av2_map(files.map, scenario_id=files.scenario_id, centerline=self.centerline)
+        return ScenarioFolder(self.root / split / scenario_id, split).log_map(self.centerline)
 
     def for_scene(self, scene: Scene) -> Av2LogMap:
         """The map of ``scene`` (an AV2 scene: its ``scenario_id`` names the folder)."""
