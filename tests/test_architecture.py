@@ -248,6 +248,14 @@ def test_the_cycle_checker_sees_a_circle() -> None:
     assert all(b in back[a] for a, b in zip(cycle, cycle[1:])), cycle
 
 
+def test_the_pipeline_budget_measures_through_training() -> None:
+    """The budget times a training step with ``training.throughput`` (what ``bench train`` reports too),
+    not through the benchmarks: the pipeline's cost model does not depend on a benchmark's report."""
+    rooms = {name for _, name, _ in imported_rooms(PACKAGE / "pipeline" / "budget.py")}
+    assert "admbench.training.throughput" in rooms
+    assert not [n for n in rooms if n.startswith("admbench.bench")], sorted(rooms)
+
+
 def test_no_room_holds_more_than_a_quarter_of_the_code() -> None:
     lines: dict[str, int] = {}
     for path in _modules():

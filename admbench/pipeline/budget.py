@@ -93,6 +93,7 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     from admbench.training.throughput import measure
 
     t0 = time.perf_counter()
+    shardset = ShardSet.open(shards)  # the lengths and the dataset, from one read of the manifest
     step_s = {}
     for key, name, stage, cfg, steps in (("adm-stage1", "adm", 1, profile.adm_config, 2),
                                          ("adm-stage2", "adm", 2, profile.adm_config, 1),
@@ -104,7 +105,7 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     scenes = list(load_eval_scenes(shards, "val", 2 if quick else CALIBRATION_SCENES))
     repeats = 1 if quick else 2
     n = len(scenes)
-    adm = build_model_from_dict("adm", {**shard_lengths(shards), **profile.adm_config})
+    adm = build_model_from_dict("adm", {**shard_lengths(shardset), **profile.adm_config})
 
     def per_scene(model: Any, **kw: Any) -> float:
         """Best of ``repeats`` (the least disturbed by other load on the machine)."""
@@ -124,8 +125,8 @@ def calibrate(shards: Path, maps: Path, profile: Profile, device: str = "cpu", q
     b1 = float(time_predict(adm, one, device, SamplerOptions(sampler="ddim", steps=15), warmup=0).min()) / 1e3
     den1 = max(b1 - a1, 0.0) / 10
     enc1 = max(a1 - 5 * den1, 0.0)
-    city_map = load_maps(maps, ShardSet.open(shards).options.dataset)
-    cv = build_model_from_dict("cv", shard_lengths(shards))
+    city_map = load_maps(maps, shardset.options.dataset)
+    cv = build_model_from_dict("cv", shard_lengths(shardset))
     reframe = per_scene(cv, noise_std=0.5, city_map=city_map)  # 1st loads the map
     return Costs(step_s, enc, den, enc1, den1, reframe, time.perf_counter() - t0)
 
