@@ -451,3 +451,18 @@ def test_the_sampler_choices_are_the_models_samplers() -> None:
                and isinstance(getattr(cls, "name", None), str)}
     assert classes <= set(samplers.SAMPLER_NAMES)
     assert set(SAMPLERS) == set(samplers.SAMPLER_NAMES) | {StudentConfig().sampler}
+
+
+def test_every_table_has_its_command_and_takes_the_options() -> None:
+    """Each table of ``reports.TABLES`` is ``admbench table NAME`` and its builder takes ``opts`` (the
+    flags every table shares), so a table cannot be listed without a command or a command lack one."""
+    import importlib
+    import inspect
+
+    from admbench.commands.table import table
+    from admbench.reports import TABLES
+
+    assert set(table.commands) == set(TABLES), sorted(set(table.commands) ^ set(TABLES))
+    for module, builder in TABLES.values():
+        params = inspect.signature(getattr(importlib.import_module(module), builder)).parameters
+        assert {"shards", "split", "opts"} <= set(params), f"{module}.{builder} takes {list(params)}"
