@@ -66,6 +66,11 @@ def test_archive_without_centerlines(tmp_path: Path, split: str, folder: Path) -
     for row, lid in enumerate(mixed.lane_ids.tolist()):
         want = full.centerline(row) if row % 3 == 0 else ref[lid]
         np.testing.assert_allclose(mixed.centerline(row), want, rtol=0, atol=1e-6)
+    # the map counts the lanes it gave av2's centerline for lack of one (what inspect reports)
+    lacking = sum(row % 3 != 0 for row in range(mixed.num_lanes))
+    assert (full.num_lanes_without_centerline, ours.num_lanes_without_centerline) == (0, ours.num_lanes)
+    assert mixed.num_lanes_without_centerline == lacking > 0
+    assert read_av2_map(src, centerline="av2").num_lanes_without_centerline == 0  # asked for, not lacking
 
 
 def test_resample_matches_interp_arc_on_random_polylines() -> None:
