@@ -307,12 +307,9 @@ def test_unsorted_archive_with_a_small_buffer_takes_several_passes(synth: Path, 
         [sh["seq_ids"] for sh in single["splits"]["val"]["shards"]]
 
 
-def test_archives_held_in_memory_and_reordered_write_the_same_shards(synth: Path, tmp_path: Path,
-                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    """Archives that fit the listing budget are decompressed once and held; the shard tasks are
-    then submitted largest first. The files are byte for byte those of a streamed one-process run."""
-    from admbench.convert import convert as convert_module
-
+def test_archives_streamed_by_two_workers_write_the_shards_of_one_process(synth: Path, tmp_path: Path) -> None:
+    """The official archives, listed and then streamed again by a two-worker run, give the same files
+    byte for byte as a one-process run over the same archives."""
     archives = []
     for folder in ("train", "val", "test_obs"):
         archive = tmp_path / f"forecasting_{folder}_v1.1.tar.gz"
@@ -320,24 +317,14 @@ def test_archives_held_in_memory_and_reordered_write_the_same_shards(synth: Path
             tar.add(synth / folder, arcname=folder)
         archives.append(archive)
     maps = synth / "map_files"
-    order: list[int] = []
-    release = convert_module._Runner.release
-
-    def spy(self) -> None:
-        order.extend(len(t.files) for t in self.deferred or [])
-        release(self)
-
-    monkeypatch.setattr(convert_module._Runner, "release", spy)
-    held = _convert(archives, maps, tmp_path / "held", workers=2, shard_size=8, formats=("parquet", "mcap"))
-    assert sorted(order) == [4, 4, 8, 8, 8, 8]  # train 8, 8, 8, 4; val 8; test 4: all held back...
-    streamed = _convert(archives, maps, tmp_path / "streamed", workers=1, shard_size=8,
-                        formats=("parquet", "mcap"), listing_keep_bytes=0)
-    assert _shard_view(held) == _shard_view(streamed)
-    files = sorted(p.relative_to(tmp_path / "held") for p in (tmp_path / "held").glob("*/*")
+    streamed = _convert(archives, maps, tmp_path / "streamed", workers=2, shard_size=8, formats=("parquet", "mcap"))
+    one = _convert(archives, maps, tmp_path / "one", workers=1, shard_size=8, formats=("parquet", "mcap"))
+    assert _shard_view(streamed) == _shard_view(one)
+    files = sorted(p.relative_to(tmp_path / "streamed") for p in (tmp_path / "streamed").glob("*/*")
                    if p.suffix in (".parquet", ".mcap"))
     assert len(files) == 12
     for rel in files:
-        assert (tmp_path / "held" / rel).read_bytes() == (tmp_path / "streamed" / rel).read_bytes(), rel
+        assert (tmp_path / "streamed" / rel).read_bytes() == (tmp_path / "one" / rel).read_bytes(), rel
 
 
 def test_runner_releases_the_largest_tasks_first() -> None:

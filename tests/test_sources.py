@@ -95,28 +95,6 @@ def test_archive_streams_members(tmp_path: Path) -> None:
     assert list(source.iter_files({999})) == []
 
 
-def test_archive_held_in_memory_yields_what_the_stream_yields(tmp_path: Path) -> None:
-    """A listing with ``keep_bytes`` holds a small archive decompressed, and the next iter_files
-    yields the same files, names and order from memory; after it, the archive is streamed again."""
-    path = make_archive(tmp_path / "forecasting_val_v1.1.tar.gz", official_layout("val", [30, 4, 100, 7]))
-    streamed = list(ArchiveSource(path).iter_files())
-    held = ArchiveSource(path)
-    assert held.seq_ids(keep_bytes=1 << 20) == [4, 7, 30, 100]
-    assert held.holds_files and held.kept_bytes > 4 * 700
-    assert list(held.iter_files()) == streamed
-    assert not held.holds_files and held.kept_bytes == 0  # freed once yielded
-    assert list(held.iter_files()) == streamed  # streamed again
-    subset = ArchiveSource(path)
-    subset.seq_ids(keep_bytes=1 << 20)
-    assert [f.seq_id for f in subset.iter_files({100, 4})] == [4, 100]
-    small = ArchiveSource(path)
-    assert small.seq_ids(keep_bytes=1000) == [4, 7, 30, 100] and not small.holds_files  # too large to hold
-    assert list(small.iter_files()) == streamed
-    listed = ArchiveSource(path)
-    listed.seq_ids()
-    assert listed.seq_ids(keep_bytes=1 << 20) and not listed.holds_files  # only the listing pass holds
-
-
 def test_archive_accepts_dot_slash_and_any_name(tmp_path: Path) -> None:
     members = [directory("./"), directory("./test_obs"), ("./test_obs/data/5.csv", payload(5))]
     source = ArchiveSource(make_archive(tmp_path / "mine.tar.gz", members))
@@ -151,10 +129,9 @@ def test_archive_refuses_bad_members(tmp_path: Path, member, match: str) -> None
     with pytest.raises(AdmbenchError, match=match) as info:
         list(ArchiveSource(path).iter_files())
     assert str(info.value).startswith(f"{path}: ")
-    for keep in (0, 1 << 20):  # streamed, or read whole into memory: the same refusal
-        with pytest.raises(AdmbenchError, match=match) as info:
-            ArchiveSource(path).seq_ids(keep_bytes=keep)
-        assert str(info.value).startswith(f"{path}: ")
+    with pytest.raises(AdmbenchError, match=match) as info:  # the listing pass refuses it too
+        ArchiveSource(path).seq_ids()
+    assert str(info.value).startswith(f"{path}: ")
 
 
 def test_archive_refuses_huge_members(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -162,9 +139,8 @@ def test_archive_refuses_huge_members(tmp_path: Path, monkeypatch: pytest.Monkey
 
     monkeypatch.setattr(sources, "MAX_MEMBER_BYTES", 100)
     path = make_archive(tmp_path / "a.tar.gz", official_layout("val", [1]))
-    for keep in (0, 1 << 20):
-        with pytest.raises(AdmbenchError, match=r"member 'val/data/1.csv' holds 711 bytes, more than a scenario CSV can \(100\)"):
-            ArchiveSource(path).seq_ids(keep_bytes=keep)
+    with pytest.raises(AdmbenchError, match=r"member 'val/data/1.csv' holds 711 bytes, more than a scenario CSV can \(100\)"):
+        ArchiveSource(path).seq_ids()
 
 
 def test_archive_split_from_first_member(tmp_path: Path) -> None:
@@ -176,21 +152,19 @@ def test_archive_split_from_first_member(tmp_path: Path) -> None:
         ArchiveSource(make_archive(tmp_path / "c.tar.gz", [("/val/data/1.csv", b"x")]))
 
 
-@pytest.mark.parametrize("keep", [0, 1 << 20], ids=["streamed", "held"])
-def test_truncated_and_corrupt_archives(tmp_path: Path, keep: int) -> None:
-    """The same messages whether the listing streams the archive or first tries to hold it whole
-    (a broken archive is then streamed, and the stream names the member where it broke)."""
+def test_truncated_and_corrupt_archives(tmp_path: Path) -> None:
+    """A truncated, cut or flipped archive is named with the member after which its stream broke."""
     good = make_archive(tmp_path / "good.tar.gz", official_layout("val", list(range(1, 40)))).read_bytes()
     for cut in (len(good) // 3, len(good) // 2, len(good) - 30, len(good) - 4):
         path = tmp_path / f"cut{cut}.tar.gz"
         path.write_bytes(good[:cut])
         with pytest.raises(AdmbenchError, match="archive is truncated or corrupt after member 'val/data/") as info:
-            ArchiveSource(path, "val").seq_ids(keep_bytes=keep)
+            ArchiveSource(path, "val").seq_ids()
         assert str(info.value).startswith(f"{path}: ")
     path = tmp_path / "head.tar.gz"
     path.write_bytes(good[:20])
     with pytest.raises(AdmbenchError, match="truncated or corrupt before its first member"):
-        ArchiveSource(path, "val").seq_ids(keep_bytes=keep)
+        ArchiveSource(path, "val").seq_ids()
     flipped = bytearray(good)
     for i in range(len(good) // 2, len(good) // 2 + 16):
         flipped[i] ^= 0x5A
@@ -198,14 +172,14 @@ def test_truncated_and_corrupt_archives(tmp_path: Path, keep: int) -> None:
     path.write_bytes(bytes(flipped))
     with pytest.raises(AdmbenchError, match="truncated or corrupt|not train|not val|is not"):
         source = ArchiveSource(path, "val")
-        source.seq_ids(keep_bytes=keep)
+        source.seq_ids()
         list(source.iter_files())
     crc = bytearray(good)
     crc[-8] ^= 0xFF  # the gzip trailer's CRC32
     path = tmp_path / "crc.tar.gz"
     path.write_bytes(bytes(crc))
     with pytest.raises(AdmbenchError, match="truncated or corrupt after member 'val/data/39.csv'.*CRC"):
-        ArchiveSource(path, "val").seq_ids(keep_bytes=keep)
+        ArchiveSource(path, "val").seq_ids()
     path = tmp_path / "plain.tar.gz"
     path.write_bytes(b"this is not gzip data at all" * 20)
     with pytest.raises(AdmbenchError, match="plain.tar.gz: (cannot read as a .tar.gz archive|archive is truncated)"):

@@ -44,7 +44,6 @@ from admbench.convert.options import (
     DATASETS,
     DEFAULT_SHARD_SIZE,
     FORMATS,
-    LISTING_KEEP_BYTES,
     ON_ERROR,
     RECORDED,
     SPLIT_ORDER,
@@ -69,7 +68,7 @@ from admbench.convert.write import convert_shard, write_shard
 from admbench.shards.manifest import FORMAT_SUFFIX
 
 __all__ = ["BUFFER_BYTES", "CENTERLINES", "DATASETS", "DEFAULT_SHARD_SIZE", "FORMATS", "FORMAT_SUFFIX",
-           "LISTING_KEEP_BYTES", "MIN_PIECE", "ON_ERROR", "RECORDED", "SPLIT_ORDER", "STAGE_CHUNK",
+           "MIN_PIECE", "ON_ERROR", "RECORDED", "SPLIT_ORDER", "STAGE_CHUNK",
            "ConvertOptions", "ShardTask", "_Runner", "_init_worker", "_load_maps", "_mp_context", "convert",
            "convert_files", "convert_scene", "convert_shard", "library_only", "merge", "normalise_splits",
            "pieces_per_shard", "plan_shards", "refuse_av2_as_av1", "refuse_shared_scenarios", "resume_flags",

@@ -16,9 +16,6 @@ from admbench.scene.splits import SPLITS, split_name
 SPLIT_ORDER = SPLITS
 FORMATS = ("parquet", "mcap")
 BUFFER_BYTES = 128 << 20  # raw CSV bytes held for shards still waiting for files
-# Decompressed archive bytes the listings may hold so that the conversion does not decompress those
-# archives a second time (the three mini archives: 274 MB; a full split is larger and holds nothing)
-LISTING_KEEP_BYTES = 384 << 20
 DEFAULT_SHARD_SIZE = 512  # ~0.35 GB per worker while a shard is built (1024: ~0.55 GB)
 
 ON_ERROR = ("fail", "skip")
@@ -56,9 +53,6 @@ class ConvertOptions:
     progress: bool | None = option(None, "Progress (None: a bar on a terminal, a line every 10 s in a log; False: "
                                    "none).", cli=False)
     buffer_bytes: int = option(BUFFER_BYTES, "Raw CSV bytes held for shards still waiting for files.", cli=False)
-    listing_keep_bytes: int = option(LISTING_KEEP_BYTES, "Decompressed archive bytes the listings may hold for "
-                                     "the conversion (an archive that fits is decompressed once, not twice).",
-                                     cli=False)
     dataset: str = option("argoverse1", "av1: Argoverse 1 CSVs + --maps; av2: Argoverse 2 roots "
                           "(<split>/<scenario_id>/ folders, maps inside).", choices=DATASETS)
     centerline: str = option("json", "Argoverse 2 lane centerlines: json, the map archive's own (a lane "

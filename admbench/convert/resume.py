@@ -90,10 +90,9 @@ def _listing_path(out: Path, split: str) -> Path:
     return out / STATE_DIR / f"listing-{split}.json"
 
 
-def _listing(out: Path, split: str, source: Any, keep_bytes: int = 0) -> tuple[list[int], dict[str, Any]]:
+def _listing(out: Path, split: str, source: Any) -> tuple[list[int], dict[str, Any]]:
     """The split's seq ids. Listing an archive is a full decompression pass, so a resumed run reuses
-    the listing saved by the first one while the archive has the same path, size and mtime, and a
-    fresh listing holds the decompressed archive when it fits in ``keep_bytes`` (``source.kept_bytes``)."""
+    the listing saved by the first one while the archive has the same path, size and mtime."""
     location = Path(source.location)
     if not location.is_file():  # a folder: listing it is a directory scan
         return list(source.seq_ids()), {}
@@ -107,5 +106,5 @@ def _listing(out: Path, split: str, source: Any, keep_bytes: int = 0) -> tuple[l
             cached = None
         if isinstance(cached, dict) and cached.get("key") == key:
             return list(cached["seq_ids"]), {}
-    ids = list(source.seq_ids(keep_bytes=keep_bytes))
+    ids = list(source.seq_ids())
     return ids, {"key": key, "seq_ids": sorted(ids)}

@@ -99,10 +99,8 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
     try:
         seq_ids = {}
         listings: dict[str, dict[str, Any]] = {}
-        keep_bytes = options.listing_keep_bytes
         for split, source in by_split.items():
-            ids, listings[split] = _listing(out, split, source, keep_bytes)
-            keep_bytes -= getattr(source, "kept_bytes", 0)
+            ids, listings[split] = _listing(out, split, source)
             if len(set(ids)) != len(ids):
                 raise AdmbenchError(f"split {split}: the inputs hold the same seq id more than once")
             seq_ids[split] = ids
@@ -145,7 +143,7 @@ def _convert(roots: Sequence[Path], maps: Path | None, out: Path, options: Conve
 
         runner.bind(out, options, on_done, pieces_per_shard(len(todo), workers, shard_size))
         if workers > 1 and all(getattr(by_split[s], "holds_files", False) for s in options.splits):
-            runner.defer()  # every split's files are in memory or are references: order the tasks freely
+            runner.defer()  # every split's files are references (AV2 folders): order the tasks freely
         try:
             for split in options.splits:
                 split_tasks = [t for t in todo if t.split == split]

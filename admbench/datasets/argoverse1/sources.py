@@ -19,7 +19,6 @@ by the manifest and the reader (train, val, test, sample): see :data:`SHARD_SPLI
 from __future__ import annotations
 
 import gzip
-import io
 import re
 import tarfile
 import zlib
@@ -41,7 +40,6 @@ FOLDER_NAMES: dict[str, str] = {v: k for k, v in SHARD_SPLIT_NAMES.items()}
 _CSV_NAME = re.compile(r"([0-9]+)\.csv")
 MAX_MEMBER_BYTES = MAX_CSV_BYTES  # the same cap as a plain file's, checked from the member header
 _ARCHIVE_ERRORS = (tarfile.TarError, EOFError, zlib.error, OSError)
-_INFLATE_CHUNK = 1 << 20  # compressed bytes per zlib call when an archive is read whole
 
 
 def split_for_reader(split: str) -> str:
@@ -146,8 +144,6 @@ class ArchiveSource(SplitSource):
         self.location = Path(archive)
         self.split = folder_for_split(split) if split is not None else self._first_split()
         self._ids: list[int] | None = None
-        # the decompressed archive, held from the listing for the conversion's pass (None: not held)
-        self._held: _Held | None = None
 
     def _open(self) -> tuple[gzip.GzipFile, tarfile.TarFile]:
         """A forward-only tar stream (tarfile mode "r|") over a GzipFile, which, unlike tarfile's own
@@ -279,95 +275,20 @@ class ArchiveSource(SplitSource):
             tar.close()
             gz.close()
 
-    def _read_whole(self, budget: int) -> _Held | None:
-        """The whole archive decompressed in memory with its members located, if it fits in
-        ``budget`` bytes and reads cleanly; None otherwise (the caller then streams it, and the
-        stream names any defect). The inflation runs in zlib calls of a megabyte of input each,
-        which release the GIL (a converter's parent parses the HD map meanwhile), where the stream
-        through ``GzipFile`` and ``tarfile`` makes tens of thousands of small ones for the 46 MB train mini
-        archive; the tar headers are then read from memory."""
-        try:
-            if self.location.stat().st_size > budget:
-                return None
-            raw = self.location.read_bytes()
-        except OSError:
-            return None
-        if len(raw) < 18 or int.from_bytes(raw[-4:], "little") > budget:  # gzip's ISIZE: a hint
-            return None
-        inflater = zlib.decompressobj(16 + zlib.MAX_WBITS)  # checks the gzip header, CRC and length
-        parts: list[bytes] = []
-        size = 0
-        try:
-            for start in range(0, len(raw), _INFLATE_CHUNK):  # chunks: one large output buffer is
-                parts.append(inflater.decompress(raw[start:start + _INFLATE_CHUNK]))  # regrown, slower
-                size += len(parts[-1])
-                if size > budget:
-                    return None
-        except zlib.error:
-            return None
-        if not inflater.eof or inflater.unused_data:
-            return None  # truncated, or several gzip members
-        del raw
-        data = b"".join(parts)
-        del parts
-        members: dict[int, tuple[str, int, int]] = {}
-        seen: dict[int, str] = {}
-        try:
-            tar = tarfile.open(fileobj=io.BytesIO(data), mode="r:")
-            for member in tar:
-                seq_id = self._checked_id(member, seen)
-                if seq_id is None:
-                    continue
-                if member.offset_data + member.size > len(data):
-                    return None
-                members[seq_id] = (f"{self.location}!{member.name}", member.offset_data, member.size)
-        except tarfile.TarError:
-            return None
-        self._ids = sorted(seen)
-        return _Held(data, members)
-
-    def seq_ids(self, keep_bytes: int = 0) -> list[int]:
-        """Every scenario id, ascending. Listing is a full decompression pass; with ``keep_bytes``
-        an archive that decompresses to at most that many bytes is held in memory for the next
-        :meth:`iter_files`, which then yields from it instead of decompressing again (a larger
-        archive keeps nothing). Only the pass that lists keeps: the ids are cached after it."""
+    def seq_ids(self) -> list[int]:
+        """Every scenario id, ascending. Listing is a full decompression pass (the ids are cached
+        after it); the conversion streams the archive again rather than holding it decompressed: a
+        full split decompresses to gigabytes (about 90 KB a scenario, as the mini archives hold:
+        some 3.5 GB for the 39,472 val scenarios)."""
         if self._ids is None:
-            if keep_bytes > 0:
-                self._held = self._read_whole(keep_bytes)
-            if self._held is None:
-                for _ in self._stream(None, read=False):
-                    pass
+            for _ in self._stream(None, read=False):
+                pass
         assert self._ids is not None
         return list(self._ids)
 
-    @property
-    def holds_files(self) -> bool:
-        """Whether the next :meth:`iter_files` yields from memory (the listing kept the archive)."""
-        return self._held is not None
-
-    @property
-    def kept_bytes(self) -> int:
-        """Bytes of the decompressed archive held from the listing (0 when nothing is held)."""
-        return len(self._held.data) if self._held is not None else 0
-
     def iter_files(self, wanted: set[int] | None = None) -> Iterator[ScenarioFile]:
-        held, self._held = self._held, None  # held data is yielded once, and freed after it
-        if held is not None and (wanted is None or wanted <= held.members.keys()):
-            for seq_id, (name, offset, size) in held.members.items():
-                if wanted is None or seq_id in wanted:
-                    yield ScenarioFile(seq_id, name, held.data[offset:offset + size])
-            return
         for seq_id, name, data in self._stream(wanted, read=True):
             yield ScenarioFile(seq_id, name, data)
-
-
-@dataclass(frozen=True)
-class _Held:
-    """A decompressed archive in memory: its bytes, and each scenario's (name, offset, size) in
-    member order."""
-
-    data: bytes
-    members: dict[int, tuple[str, int, int]]
 
 
 def _is_archive(path: Path) -> bool:
