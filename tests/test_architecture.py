@@ -239,8 +239,8 @@ def test_the_cycle_checker_sees_a_circle() -> None:
     """The graph holds lazy imports and ``from package import module``; a circle is found and named."""
     graph = import_graph()
     assert "admbench.models.zoo" in graph["admbench.models.checkpoint"]  # lazy, from admbench.models import zoo
-    xml = graph["admbench.maps.argoverse1_xml"]  # from admbench.maps import argoverse1_plain: the module
-    assert "admbench.maps.argoverse1_plain" in xml and "admbench.maps" not in xml
+    scenes = graph["admbench.convert.scenes"]  # from admbench.convert import worker: the module
+    assert "admbench.convert.worker" in scenes and "admbench.convert" not in scenes
     assert import_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}) == [["a", "b", "c", "a"]]
     back = {**graph, "admbench.errors": {"admbench.models.zoo"}}  # the zoo imports errors
     [cycle] = import_cycles(back)

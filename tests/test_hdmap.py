@@ -377,82 +377,10 @@ def test_attribute_order_and_extras_are_accepted(synth_dir: Path) -> None:
     np.testing.assert_array_equal(after.turn_directions, before.turn_directions)
 
 
-# ---- the fast path of the vector-map reader (admbench.maps.argoverse1_plain) ---------------------
+# ---- other layouts of the same XML (what the official files never hold, and the reader still takes) ---
 
 
-def _both_paths(path: Path):
-    """(fast-path columns or None, expat-pass columns) of one vector-map file."""
-    import dataclasses
-
-    from admbench.maps import argoverse1_xml
-    from admbench.maps.argoverse1_plain import plain_columns
-
-    data = path.read_bytes()
-    plain = plain_columns(data)
-    expat = argoverse1_xml._collect(path, data)
-    return (None if plain is None else dataclasses.asdict(plain)), dataclasses.asdict(expat)
-
-
-def test_fast_path_reads_the_official_layout_as_expat_does(synth_dir: Path) -> None:
-    plain, expat = _both_paths(synth_dir / map_filenames("PIT")["vector_map"])
-    assert plain is not None and plain == expat and len(expat["lane_ids"]) == len(_lanes())
-
-
-@pytest.mark.realdata
-@pytest.mark.parametrize("city", ["PIT", "MIA"])
-def test_fast_path_reads_the_real_maps_as_expat_does(real_maps: Path, city: str) -> None:
-    plain, expat = _both_paths(real_maps / map_filenames(city)["vector_map"])
-    assert plain is not None and plain == expat
-
-
-_VALUES = st.sampled_from(["0", "1", "2", "3", "-1", "1.5", "2e1", "abc", "", " 7", "None", "True", "NONE"])
-_NODE = st.one_of(st.builds('<node id="{}" x="{}" y="{}" />'.format, _VALUES, _VALUES, _VALUES),
-                  st.builds('<node id="{}" x="{}" y="{}"/>'.format, _VALUES, _VALUES, _VALUES))
-_CHILD = st.one_of(
-    st.builds('<tag k="{}" v="{}" />'.format, st.sampled_from(["turn_direction", "is_intersection",
-                                                               "has_traffic_control", "l_neighbor_id",
-                                                               "r_neighbor_id", "successor", "x"]), _VALUES),
-    st.builds('<nd ref="{}" />'.format, _VALUES))
-_WAY = st.builds(lambda lane, children: [f'<way lane_id="{lane}">', *children, "</way>"], _VALUES,
-                 st.lists(_CHILD, max_size=5))
-_ODD = st.sampled_from(["<!-- c -->", "<![CDATA[<nd ref='1' />]]>", "&amp;", "&#49;", "<?pi x?>", "<relation />",
-                        '<node id="9" x="1" y="1"></node>', '<tag v="a" k="b" />', '<node id="9" y="1" x="1" />',
-                        '<nd ref="1" extra="2" />', "hello", ">", "]]>", "<way>", '<way lane_id="5" a="b">',
-                        '<node id="1\t" x="1" y="1" />', "</way>", "</node>", "<", "\x01",
-                        '<nd ref="1" />', '<tag k="a" v="b" />', '<way lane_id="1">'])
-
-
-@st.composite
-def _vector_map_tokens(draw) -> list[str]:
-    """Mostly the official layout (nodes, and ways of tags and refs), sometimes with odd tokens
-    inserted anywhere: the ones either path must treat specially."""
-    tokens = [t for block in draw(st.lists(st.one_of(_NODE.map(lambda n: [n]), _WAY), max_size=8)) for t in block]
-    for _ in range(draw(st.integers(0, 2))):
-        tokens.insert(draw(st.integers(0, len(tokens))), draw(_ODD))
-    return tokens
-
-
-@settings(max_examples=500, deadline=None)
-@given(tokens=_vector_map_tokens(), sep=st.sampled_from(["\n", "", " "]))
-def test_fast_path_never_disagrees_with_the_expat_pass(tokens: list[str], sep: str) -> None:
-    """On any document, the fast path either declines or gives the expat pass's columns; where the
-    expat pass refuses the document (malformed XML, an element out of place), it declines."""
-    import dataclasses
-
-    from admbench.maps import argoverse1_xml
-    from admbench.maps.argoverse1_plain import plain_columns
-
-    data = ("<ArgoverseVectorMap>" + sep + sep.join(tokens) + sep + "</ArgoverseVectorMap>\n").encode()
-    plain = plain_columns(data)
-    try:
-        expat = argoverse1_xml._collect(Path("m.xml"), data)
-    except AdmbenchError:
-        assert plain is None
-        return
-    assert plain is None or dataclasses.asdict(plain) == dataclasses.asdict(expat)
-
-
-FAST_PATH_DECLINES = {
+OTHER_LAYOUTS = {
     "attribute order": _sub('<node id="1" x="5.0" y="0.0" />', '<node x="5.0" id="1" y="0.0" />'),
     "extra attribute": _sub('<node id="1" x="5.0" y="0.0" />', '<node id="1" x="5.0" y="0.0" height="2" />'),
     "comment": _sub('<tag k="turn_direction"', '<!-- <node id="77" x="1" y="1" /> --><tag k="turn_direction"'),
@@ -468,42 +396,28 @@ FAST_PATH_DECLINES = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(FAST_PATH_DECLINES))
-def test_fast_path_declines_other_layouts_and_expat_reads_them(synth_dir: Path, case: str) -> None:
-    """Whatever the fast path does not recognise goes to the expat pass, which reads it (or names
-    its defect) exactly as it did before the fast path existed."""
+# the layouts that still describe the same lanes (the rest are refused, naming the file)
+SAME_LANES = {"attribute order", "extra attribute", "comment", "character reference", "CDATA", "not self-closing",
+              "way with a second attribute", "processing instruction"}
+
+
+@pytest.mark.parametrize("case", sorted(OTHER_LAYOUTS))
+def test_other_layouts_read_to_the_same_lanes_or_are_refused(synth_dir: Path, case: str) -> None:
+    """expat's pass reads any well-formed layout of the same elements to the same arrays; an element out
+    of place is one error naming the file."""
     from admbench.maps import argoverse1_xml
-    from admbench.maps.argoverse1_plain import plain_columns
 
     path = synth_dir / map_filenames("PIT")["vector_map"]
-    path.write_text(FAST_PATH_DECLINES[case](path.read_text()))
-    assert plain_columns(path.read_bytes()) is None
-    try:
-        expected = argoverse1_xml._assemble(argoverse1_xml._collect(path, path.read_bytes()))
-    except (AdmbenchError, argoverse1_xml._XmlProblem) as exc:
+    expected = argoverse1_xml.read_vector_map(path)
+    path.write_text(OTHER_LAYOUTS[case](path.read_text()))
+    if case not in SAME_LANES:
         with pytest.raises(AdmbenchError) as err:
             argoverse1_xml.read_vector_map(path)
-        assert str(exc) in str(err.value)
+        assert str(err.value).startswith(f"{path}: "), err.value
         return
     got = argoverse1_xml.read_vector_map(path)
     for name in ("lane_ids", "centerline_ptr", "centerline_points", "turn_directions", "successor_ids"):
         np.testing.assert_array_equal(getattr(got, name), getattr(expected, name))
-
-
-@pytest.mark.parametrize("case", sorted(XML_BREAKS))
-def test_every_rejection_reads_the_same_without_the_fast_path(synth_dir: Path, case: str,
-                                                              monkeypatch: pytest.MonkeyPatch) -> None:
-    from admbench.maps import argoverse1_plain
-
-    edit, _ = XML_BREAKS[case]
-    path = synth_dir / map_filenames("PIT")["vector_map"]
-    path.write_text(edit(path.read_text()))
-    with pytest.raises(AdmbenchError) as fast:
-        load_city(synth_dir, "PIT")
-    monkeypatch.setattr(argoverse1_plain, "plain_columns", lambda data: None)
-    with pytest.raises(AdmbenchError) as expat:
-        load_city(synth_dir, "PIT")
-    assert str(fast.value) == str(expat.value)
 
 
 def _json_edit(fn):

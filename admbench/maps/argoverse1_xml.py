@@ -30,8 +30,6 @@ import numpy as np
 
 from admbench.core.files import read_capped
 from admbench.errors import AdmbenchError
-from admbench.maps import argoverse1_plain
-from admbench.maps.argoverse1_columns import RawColumns
 from admbench.scene.limits import MAX_CITY_COORD, MAX_CITY_MAP_LANES
 
 MAX_VECTOR_MAP_BYTES = 256 << 20
@@ -184,6 +182,29 @@ def _neighbors(values: np.ndarray, lane_ids: np.ndarray, key: str) -> np.ndarray
     return out
 
 
+@dataclass
+class RawColumns:
+    """A vector map's attribute strings, in file order, before any conversion or check.
+    ``*_problem`` is the first layout defect the expat pass saw in that kind of element (None:
+    none), raised by the assembly at the point where it checks that kind, so the first error named
+    is the first one the checks meet."""
+
+    node_ids: list[str]
+    node_xs: list[str]
+    node_ys: list[str]
+    lane_ids: list[str]
+    way_nodes_before: list[int]  # nodes defined before each way
+    nd_start: list[int]  # [W+1] offsets into nd_refs
+    nd_refs: list[str]
+    tag_start: list[int]  # [W+1] offsets into tag_keys / tag_vals
+    tag_keys: list[str]
+    tag_vals: list[str]
+    node_problem: str | None = None
+    lane_problem: str | None = None
+    nd_problem: int | None = None  # index of the first <nd> whose first attribute is not ref
+    tag_problem: int | None = None  # index of the first <tag> without k then v
+
+
 def _columns(col: _Collector) -> RawColumns:
     """The expat collector's attribute lists as columns, noting (not raising) layout defects."""
     nodes = col.nodes
@@ -241,16 +262,9 @@ def _collect(path: Path, data: bytes) -> RawColumns:
 
 
 def read_vector_map(path: str | Path) -> XmlLanes:
-    """Parse and validate one vector-map XML file; any problem raises AdmbenchError naming the file.
-
-    A file laid out as the official ones are takes the fast path (:mod:`admbench.maps.argoverse1_plain`:
-    no Python call per element); any other file, or any defect, takes the expat pass, which accepts
-    the same files, gives the same arrays and names each defect."""
+    """Parse and validate one vector-map XML file; any problem raises AdmbenchError naming the file."""
     path = Path(path)
-    data = _read(path)
-    raw = argoverse1_plain.plain_columns(data)  # identical columns to the expat pass's wherever it answers
-    if raw is None:
-        raw = _collect(path, data)
+    raw = _collect(path, _read(path))
     try:
         return _assemble(raw)
     except _XmlProblem as exc:
