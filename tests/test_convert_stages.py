@@ -1,6 +1,6 @@
-"""convert_files runs the per-scene stages over chunks of files; the outcome must be that of one
-file at a time: the same scenes, the errors in file order, and the first bad file in file order
-named under on_error="fail" even when a later file fails at an earlier stage."""
+"""convert_files runs each file through the per-scene stages: the scenes equal convert_scene's, the
+errors come in file order, and on_error="fail" names the first bad file in file order even when a
+later file would fail at an earlier stage."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from admbench.convert import scenes as convert_module
 from admbench.convert.convert import ConvertOptions, ShardTask, convert_files, convert_scene
 from admbench.datasets.argoverse2.layout import Av2SplitSource
 from admbench.datasets.synth import write_synthetic_root
@@ -47,9 +46,7 @@ def _same(a, b) -> None:
         assert np.array_equal(va, vb) if isinstance(va, np.ndarray) else va == vb, f.name
 
 
-@pytest.mark.parametrize("chunk", [1, 2, 64])
-def test_chunks_give_the_file_by_file_outcome(folders: list, chunk: int, monkeypatch) -> None:
-    monkeypatch.setattr(convert_module, "STAGE_CHUNK", chunk)
+def test_a_shard_gives_the_scenes_and_errors_of_its_files_one_by_one(folders: list) -> None:
     scenes, errors = convert_files(_task(folders), SKIP)
     assert [e["file"] for e in errors] == [folders[2].name, folders[4].name]
     assert "not valid JSON" in errors[0]["reason"] and "not a readable Parquet file" in errors[1]["reason"]

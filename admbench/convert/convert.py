@@ -62,13 +62,13 @@ from admbench.convert.plan import (
 )
 from admbench.convert.pool import _mp_context, _Runner
 from admbench.convert.run import convert
-from admbench.convert.scenes import STAGE_CHUNK, convert_files, convert_scene, scene_stages
+from admbench.convert.scenes import convert_files, convert_scene, scene_stages
 from admbench.convert.worker import _init_worker, _load_maps
 from admbench.convert.write import convert_shard, write_shard
 from admbench.shards.manifest import FORMAT_SUFFIX
 
 __all__ = ["BUFFER_BYTES", "CENTERLINES", "DATASETS", "DEFAULT_SHARD_SIZE", "FORMATS", "FORMAT_SUFFIX",
-           "MIN_PIECE", "ON_ERROR", "RECORDED", "SPLIT_ORDER", "STAGE_CHUNK",
+           "MIN_PIECE", "ON_ERROR", "RECORDED", "SPLIT_ORDER",
            "ConvertOptions", "ShardTask", "_Runner", "_init_worker", "_load_maps", "_mp_context", "convert",
            "convert_files", "convert_scene", "convert_shard", "library_only", "merge", "normalise_splits",
            "pieces_per_shard", "plan_shards", "refuse_av2_as_av1", "refuse_shared_scenarios", "resume_flags",

@@ -1,18 +1,15 @@
 """The per-scene path: one raw file (an Argoverse 1 CSV, an Argoverse 2 scenario folder) -> a
-validated Scene, cut into stages that a chunk of files goes through together."""
+validated Scene, through the dataset's read stages and the framing, one file at a time."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 from admbench.convert import worker
 from admbench.convert.options import ConvertOptions, ShardTask
 from admbench.datasets.registry import get_dataset
 from admbench.errors import AdmbenchError
-
-STAGE_CHUNK = 64  # files that go through each stage of the per-scene path together (convert_files)
 
 
 def scene_stages(*, split: str, hdmap: Any, radius: float, dataset: str,
@@ -52,38 +49,25 @@ def _reason(exc: Exception) -> str:
 def convert_files(task: ShardTask, options: ConvertOptions, hdmap: Any = None) -> tuple[list[Any], list[dict]]:
     """The scenes of ``task.files`` (in their order) and the rejected ones' error records.
 
-    The files go through the stages of :func:`scene_stages` :data:`STAGE_CHUNK` at a time, each
-    stage over the whole chunk before the next: one library's code (pyarrow, msgspec, the framing's
-    numpy and torch) then stays hot in the core's caches, which made an Argoverse 2 scene ~10 %
-    cheaper than going file by file (docs/convert.md). The outcome is that of one file at a time:
-    scenes and errors in file order, and with ``on_error="fail"`` the first bad file in file order
-    is the one named (a chunk's later files are converted in vain before the error is raised)."""
+    Each file goes through every stage of :func:`scene_stages` before the next file starts, and its
+    raw bytes are released once converted; with ``on_error="fail"`` the first bad file is named and
+    nothing after it is read."""
     hdmap = hdmap if hdmap is not None else worker._HDMAP
     stages = scene_stages(split=task.split, hdmap=hdmap, radius=options.radius, dataset=options.dataset,
                           centerline=options.centerline)
     scenes, errors = [], []
     files, task.files = task.files, []
-    for start in range(0, len(files), STAGE_CHUNK):
-        chunk = files[start:start + STAGE_CHUNK]
-        files[start:start + len(chunk)] = [None] * len(chunk)
-        results: list[Any] = [None] * len(chunk)
-        failed: dict[int, Exception] = {}
-        for n, stage in enumerate(stages):
-            for i, f in enumerate(chunk):
-                if i in failed:
-                    continue
-                try:
-                    results[i] = stage(f, results[i])
-                except Exception as exc:  # any failure of one file is that file's error, named with it
-                    failed[i] = exc
-            if n == 0:  # the CSV bytes are parsed: release them
-                chunk = [replace(f, data=b"") if f.data else f for f in chunk]
-        for i, f in enumerate(chunk):
-            if i not in failed:
-                scenes.append(results[i])
-            elif options.on_error == "fail":
-                raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {_reason(failed[i])} "
+    for i, f in enumerate(files):
+        files[i] = None  # the shard's raw bytes go as its scenes come
+        result: Any = None
+        try:
+            for stage in stages:
+                result = stage(f, result)
+        except Exception as exc:  # any failure of one file is that file's error, named with it
+            if options.on_error == "fail":
+                raise AdmbenchError(f"scene {f.seq_id} ({f.name}) rejected: {_reason(exc)} "
                                     "(use --on-error skip to convert the rest and list rejected scenes)") from None
-            else:
-                errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": _reason(failed[i])})
+            errors.append({"file": f.name, "seq_id": int(f.seq_id), "reason": _reason(exc)})
+            continue
+        scenes.append(result)
     return scenes, errors
