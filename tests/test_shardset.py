@@ -465,3 +465,21 @@ def test_eval_and_submit_read_the_manifest_once_and_leave_the_options_as_given(
     pred = checkpoint_predictions("cv", shard_dir, "test", opts)
     assert reads == [shard_dir] and int(pred.is_focal.sum()) == pred.num_actors == 3
     assert (opts.device, opts.agents) == ("auto", "all")
+
+
+def test_a_table_reads_the_manifest_once(shard_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """make_table opens the shard folder once and every row (each model's fit check, the scenes, the
+    dataset note) reads that one ShardSet; the written table names the folder, not the object."""
+    from admbench.inference.options import PredictOptions
+    from admbench.reports import make_table
+    from admbench.shards import shardset
+
+    reads: list[Path] = []
+    real = shardset._read_manifest
+    monkeypatch.setattr(shardset, "_read_manifest", lambda root: reads.append(root) or real(root))
+    table, paths = make_table("accuracy", out=tmp_path / "t", checkpoints=[("CV again", "cv")], shards=shard_dir,
+                              split="val", opts=PredictOptions(device="cpu"))
+    assert reads == [shard_dir]
+    assert [r["method"] for r in table.rows] == ["CV again", "constant velocity"]
+    text = next(Path(p) for p in paths.values() if str(p).endswith(".md")).read_text()
+    assert "ShardSet(" not in text and "val split of `" in text

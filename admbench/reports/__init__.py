@@ -42,11 +42,13 @@ def _make_table(name: str, out: str | Path | None, paper: bool, command: str | N
     import importlib
 
     module, attr = TABLES[name]
-    table = getattr(importlib.import_module(module), attr)(**kwargs)
-    if kwargs.get("shards") is not None:
+    if kwargs.get("shards") is not None:  # opened (and checked) once; every row reads this one
         from admbench.shards.shardset import ShardSet
 
-        dataset = ShardSet.open(kwargs["shards"]).options.dataset
+        kwargs["shards"] = ShardSet.open(kwargs["shards"])
+    table = getattr(importlib.import_module(module), attr)(**kwargs)
+    if kwargs.get("shards") is not None:
+        dataset = kwargs["shards"].options.dataset
         if dataset != "argoverse1":  # the paper's numbers are Argoverse 1's: never beside another dataset's
             table.paper_rows, table.paper_source = [], f"ADM paper: Argoverse 1 only (no published {dataset} numbers)"
     paths = {}

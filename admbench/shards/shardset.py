@@ -118,6 +118,14 @@ class ShardSet:
         splits = {name: _split(root, real_root, name, s, file) for name, s in doc["splits"].items()}
         return cls(root, doc, options, splits)
 
+    def __fspath__(self) -> str:
+        """The folder: an open ShardSet goes wherever its path would (``Path(shard_set)``, a message's
+        file name), so a caller that opened it once passes it down instead of the path."""
+        return str(self.root)
+
+    def __str__(self) -> str:
+        return str(self.root)
+
     def __repr__(self) -> str:
         counts = ", ".join(f"{k} {v.num_scenes}" for k, v in self.splits.items())
         return f"ShardSet({str(self.root)!r}: {counts})"
