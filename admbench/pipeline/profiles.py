@@ -55,8 +55,8 @@ _SMALL: dict[str, Any] = {
 _DIFFUSION: dict[str, Any] = {
     "denoiser_layers": 2, "denoiser_heads": 4, "estimator_enc_width": 64, "estimator_dec_width": 128,
     "mlp_estimator_width": 48,
-    # the committed real-mini runs and the AV2 demo diffuse in 10 m units (not yet measured with the AV1
-    # demo's recipe, _DEMO_RECIPE); the zoo default is 1 m (docs/models.md, "End of the chain")
+    # the committed real-mini runs diffuse in 10 m units (not yet measured with the demos' recipes,
+    # _DEMO_RECIPE and _DEMO_AV2_RECIPE); the zoo default is 1 m (docs/models.md, "End of the chain")
     "trajectory_scale": 10.0,
 }
 
@@ -135,20 +135,23 @@ DEMO = Profile(
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
 # demo --dataset av2: the synthetic city in Argoverse 2's format (50 observed + 60 future steps at 10 Hz). A
-# step costs 4-5x AV1's, not only 2.5x (measured by the calibration of demo --dataset av2 --quick on the
-# 2-core Intel Xeon VM, load ~1.8: ADM stage 1 1.55 s, stage 2 10.2 s, HiVT 1.20 s per step at batch 16,
-# against the AV1 demo's 0.38 s and 1.95 s): attention runs over 50 observed and 60 future steps and the
-# synthetic AV2 scenes hold more actors. So a smaller city (300 scenes: 210 train, 14 steps an epoch at
-# batch 16), far fewer pinned steps (ADM stage 1 70, stage 2 12, ADM-MLP 4, HiVT 56) and fewer table scenes
-# than the AV1 demo, to stay under 10 minutes on a 2-core Intel Xeon VM (measured:
-# docs/demo.md#argoverse-2). This is a smoke run of the whole AV2 path, not a trained model: with 12 stage-2
-# steps ADM is not expected to beat constant velocity. Same model sizes, learning rate and thread pinning as
-# the AV1 demo.
-PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 1, "adm-mlp-stage2": 1, "hivt": 4}
-PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-stage2": 12, "adm-mlp-stage2": 4}
+# step costs more than AV1's (attention over 50 observed and 60 future steps, more actors per scene; on a
+# 2-core AMD EPYC, 1 thread: ADM stage 1 0.4 s, stage 2 3.3 s per step at batch 16), so a smaller city (300
+# scenes: 210 train, 14 steps an epoch at batch 16) and fewer pinned steps than the AV1 demo: ADM stage 1 70
+# (5 epochs), stage 2 42 (3 epochs), ADM-MLP 4, HiVT 56 (4 epochs), and fewer table scenes.
+# Its recipe, chosen on the train split of the demo's own city (docs/training.md, "What was tried: the
+# Argoverse 2 demo"): the AV1 demo's constant-velocity anchor, the estimator's outputs as per-step
+# displacements (estimator_increments), and diffusion in 0.25 m units. Over a 6 s horizon the estimator's
+# untrained per-step output noise is what makes a forecast jagged, and it is in the diffusion's units: on
+# 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m and 0.26 m at 0.25 m (ground truth 0.22 m),
+# with minFDE@6 11.7 m and minFDE@1 20.3 m against constant velocity's 22.2 m. Same model sizes, learning
+# rate and thread pinning as the AV1 demo.
+_DEMO_AV2_RECIPE: dict[str, Any] = {"trajectory_scale": 0.25, "estimator_anchor": "cv", "estimator_increments": True}
+PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 4}
+PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(
     name="demo-av2", budget_minutes=9.0, synth_scenes=300, dataset="argoverse2",
-    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_AV2_RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=32, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, fast_scenes=6, fast_nfes=(1, 5, 10), fast_seeds=(DEFAULT_SEED,), distill_max_steps=8,
     pinned_epochs=dict(PINNED_DEMO_AV2_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_AV2_STEP_CAPS), pinned_threads=1,
