@@ -141,12 +141,12 @@ DEMO = Profile(
 # (5 epochs), stage 2 42 (3 epochs), ADM-MLP 4, HiVT 56 (4 epochs), and fewer table scenes.
 # Its recipe, chosen on the train split of the demo's own city (docs/training.md, "What was tried: the
 # Argoverse 2 demo"): the AV1 demo's constant-velocity anchor, the estimator's outputs as per-step
-# displacements (estimator_increments), and diffusion in 0.25 m units. Over a 6 s horizon the estimator's
+# displacements (estimator_increments), and diffusion in 0.1 m units. Over a 6 s horizon the estimator's
 # untrained per-step output noise is what makes a forecast jagged, and it is in the diffusion's units: on
-# 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m and 0.26 m at 0.25 m (ground truth 0.22 m),
-# with minFDE@6 11.7 m and minFDE@1 20.3 m against constant velocity's 22.2 m. Same model sizes, learning
-# rate and thread pinning as the AV1 demo.
-_DEMO_AV2_RECIPE: dict[str, Any] = {"trajectory_scale": 0.25, "estimator_anchor": "cv", "estimator_increments": True}
+# 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m, 0.26 m at 0.25 m and 0.19 m at 0.1 m
+# (ground truth 0.22 m); at 0.1 m minFDE@6 was 10.3 m and minFDE@1 20.3 m, against constant velocity's
+# 22.2 m. Same model sizes, learning rate and thread pinning as the AV1 demo.
+_DEMO_AV2_RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
 PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 4}
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(
