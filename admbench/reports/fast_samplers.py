@@ -150,7 +150,8 @@ def fast_samplers_table(
         r.setdefault("pareto", False)
     scale = getattr(m1.config, "sampler_noise_scale", 1.0)
     gt_smooth = gt_values[0] if gt_values else float("nan")
-    notes = [
+    verdict = estimator_verdict(rows, gamma)
+    notes = [*([f"**Estimator against the anchored prior.** {verdict}"] if verdict else []),
         f"{split} split of `{shards}`: {len(scenes)} scenes, focal AGENT, K={k} (official definitions, miss > 2 m); "
         f"every row on these scenes and the stage-1 weights `{Path(stage1).name}` of `{Path(stage1).parent.name}`.",
         f"accuracy: mean over sampling seeds {seeds}; minFDE_seed_sd: its standard deviation over them "
@@ -177,6 +178,29 @@ def fast_samplers_table(
     return Table("fast-samplers", f"Few-step samplers on one stage-1 denoiser ({split}, K={k})", COLUMNS, rows,
                  notes=notes, paper_rows=paper_rows, paper_source=paper.TABLE_II_SOURCE,
                  figure=lambda path: plot(rows, path))
+
+
+def estimator_verdict(rows: list[dict[str, Any]], gamma: int) -> str | None:
+    """One sentence from the measured rows: does ADM's learned estimator beat the estimator-free anchored
+    prior at ADM's own NFE, at K=6 and at K=1, and where the prior wins at K=6, the measured spread of
+    the two (the prior's anchors are K-means of the train futures; it has no ranking, uniform 1/K)."""
+    adm = next((r for r in rows if r["method"] == "ADM"), None)
+    anchored = next((r for r in rows if r["method"].startswith("anchored prior") and r["nfe"] == gamma), None)
+    if adm is None or anchored is None:
+        return None
+    a, p = adm["minFDE"], anchored["minFDE"]
+    parts = [f"ADM's learned estimator against the estimator-free anchored prior, both at NFE {gamma}: minFDE "
+             f"{a:.3f} against {p:.3f} m, so " + ("ADM is at least as good at K=6" if a <= p
+                                                   else "the anchored prior is better at K=6")]
+    ad, pd = adm.get("diversity_m"), anchored.get("diversity_m")
+    if a > p and ad is not None and pd is not None and pd > ad:
+        parts.append(f"its anchors end {pd:.2f} m apart on average, ADM's modes {ad:.2f} m")
+    a1, p1 = adm.get("minFDE@1"), anchored.get("minFDE@1")
+    if a1 is not None and p1 is not None:
+        parts.append(f"at K=1 ADM's most probable forecast scores {a1:.3f} m against {p1:.3f} m for the prior's "
+                     "first anchor (the prior has no ranking: uniform 1/K), so ADM is "
+                     + ("better" if a1 < p1 else "not better") + " there")
+    return "; ".join(parts) + "."
 
 
 def pareto_front(points: Sequence[tuple[float, float]], worst: float | None = None) -> list[int]:
