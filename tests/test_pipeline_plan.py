@@ -11,7 +11,7 @@ import pytest
 
 from admbench.errors import AdmbenchError
 from admbench.pipeline.budget import Costs, make_plan, pinned_plan
-from admbench.pipeline.profiles import DEMO, QUICK, REAL
+from admbench.pipeline.profiles import DEMO, DEMO_AV2, QUICK, QUICK_AV2, REAL
 from admbench.pipeline.runner import _check_stored_plan
 
 
@@ -44,6 +44,18 @@ def test_demo_pins_its_steps_and_threads() -> None:
     assert steps == {"adm-stage1": (6, None, 264), "adm-stage2": (3, None, 132), "adm-mlp-stage2": (1, 22, 22),
                      "hivt": (6, None, 264)}  # the README's good run (revision 47d8514)
     assert slow.eval_scenes == fast.eval_scenes == 96 and DEMO.pinned_threads == 1
+
+
+def test_av2_demo_pins_its_steps_and_recipe() -> None:
+    # 300 synthetic scenes split 70/20/10: 210 train scenes, 14 steps per epoch at batch 16
+    plan = pinned_plan(_costs(1.0), DEMO_AV2, 10.0, n_train=210, n_val=60, n_test=30)
+    steps = {k: (v.epochs, v.max_steps, v.steps) for k, v in plan.train.items()}
+    assert steps == {"adm-stage1": (5, None, 70), "adm-stage2": (3, None, 42), "adm-mlp-stage2": (1, 4, 4),
+                     "hivt": (4, None, 56)}  # docs/training.md, "What was tried: the Argoverse 2 demo", row J
+    recipe = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
+    for prof in (DEMO_AV2, QUICK_AV2):
+        assert {k: prof.adm_config[k] for k in recipe} == recipe, prof.name
+    assert DEMO_AV2.pinned_threads == 1 and plan.eval_scenes == 32
 
 
 def test_pinned_plan_needs_pinned_epochs() -> None:
