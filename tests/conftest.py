@@ -30,6 +30,38 @@ def real_maps(real_root: Path) -> Path:
     return real_root / "map_files"
 
 
+# The modules that take longest (seconds of CPU, measured on the 2-core dev machine), run first: the
+# suite runs on every core (pytest-xdist, ``--dist loadfile``: one module on one worker), and a long
+# module started last would leave the other workers idle while it runs.
+LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_scale.py", "test_frames.py", "test_pyg.py",
+                 "test_exit_clean.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Modules in LONGEST_FIRST first, then the other modules holding a slow test, then the rest; the
+    order within a module is kept (a stable sort), and every worker sorts the same way."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        name = item.path.name
+        if name in LONGEST_FIRST:
+            return 0, LONGEST_FIRST.index(name)
+        return (1, 0) if item.path in slow else (2, 0)
+
+    items.sort(key=rank)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In a pytest-xdist worker: torch's threads are the worker's share of the cores. Each worker is a
+    process; with torch's default (one thread per core in each) two workers on two cores wait for
+    each other's OpenMP threads, and the tiny models here run several times slower."""
+    workers = getattr(config, "workerinput", {}).get("workercount")
+    if workers:
+        import torch
+
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(workers)))
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread() -> Iterator[None]:
     """One torch thread for a module of model tests (``pytestmark = pytest.mark.usefixtures(...)``):
