@@ -30,17 +30,30 @@ def real_maps(real_root: Path) -> Path:
     return real_root / "map_files"
 
 
+@pytest.fixture(scope="session")
+def hivt_pack(real_root: Path):
+    """HiVT's reference frames of every real scene, each computed once per process
+    (:class:`tests.helpers.hivt.PackReferences`; the modules using it share one xdist group)."""
+    from tests.helpers.hivt import PackReferences
+
+    return PackReferences(real_root)
+
+
 # The modules that take longest (seconds of CPU, measured on the 2-core dev machine), run first: the
-# suite runs on every core (pytest-xdist, ``--dist loadfile``: one module on one worker), and a long
-# module started last would leave the other workers idle while it runs.
-LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_scale.py", "test_frames.py", "test_pyg.py",
+# suite runs on every core (pytest-xdist, ``--dist loadgroup``: one module, or one xdist_group of
+# modules, on one worker), and a long module started last would leave the other workers idle meanwhile.
+LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_frames.py", "test_pyg.py", "test_scale.py",
                  "test_exit_clean.py")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Modules in LONGEST_FIRST first, then the other modules holding a slow test, then the rest; the
-    order within a module is kept (a stable sort), and every worker sorts the same way."""
+    """Each test without an ``xdist_group`` joins its module's group (its module fixtures are then built
+    once, on one worker); modules in LONGEST_FIRST first, then the other modules holding a slow test,
+    then the rest; the order within a module is kept (a stable sort), and every worker sorts alike."""
     slow = {item.path for item in items if item.get_closest_marker("slow")}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
 
     def rank(item: pytest.Item) -> tuple[int, int]:
         name = item.path.name

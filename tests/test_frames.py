@@ -20,9 +20,12 @@ import torch
 from admbench.errors import AdmbenchError
 from admbench.scene.frames import build_scene, perturb_history, raw_from_scene
 from admbench.scene.raw import AV_TRACK_ID
-from tests.helpers.hivt import RealMap, hivt_reference, real_pack_csvs, real_rows
+from tests.helpers.hivt import RealMap, hivt_reference, real_rows
 from tests.helpers.maps import ToyMap, lane, random_map
 from tests.helpers.rows import AV, STAMPS, Row, interleave, random_rows, raw_from_rows, track
+
+# one worker runs this module and tests/test_pyg.py (pytest-xdist): both read the conftest's hivt_pack
+pytestmark = pytest.mark.xdist_group("hivt-pack")
 
 FLOAT_FIELDS = ("positions", "x", "rotate_angles", "lane_positions", "lane_vectors", "lane_actor_vectors")
 
@@ -233,21 +236,19 @@ def test_real_scenes_match_reference_and_csv_reader(real_root):
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_every_real_scene_is_hivts_bit_for_bit(real_root):
+def test_every_real_scene_is_hivts_bit_for_bit(real_root, hivt_pack):
     """The converter's path (csv_reader -> build_scene on the real maps) against the HiVT
     re-statement on every scene of the pack (609: val 396, test_obs 208, sample 5), every field."""
     from admbench.datasets.argoverse1.csv_reader import read_scenario
     from admbench.maps.hdmap import HDMap
 
     hd = HDMap(real_root / "map_files")
-    maps = {city: RealMap(hd.city(city)) for city in ("PIT", "MIA")}
     counts: dict[str, int] = {}
     differing = []
-    for split, name, data in real_pack_csvs(real_root):
-        rows, city = real_rows(data)
+    for split, name, data, _rows, city, ref in hivt_pack:  # hivt_reference(rows, RealMap(city's map), split)
         scene = build_scene(read_scenario(data, name=name, split=split), hd.city(city), split)
         scene.validate()
-        bad = mismatches(scene, hivt_reference(rows, maps[city], split))
+        bad = mismatches(scene, ref)
         if bad:
             differing.append(f"{name}: {', '.join(bad)}")
         counts[split] = counts.get(split, 0) + 1

@@ -32,8 +32,11 @@ from admbench.data.pyg import (  # noqa: E402
 )
 from admbench.errors import AdmbenchError  # noqa: E402
 from admbench.shards.write import write_shard_set  # noqa: E402
-from tests.helpers.hivt import RealMap, hivt_process_argoverse, real_pack_csvs, real_rows  # noqa: E402
+from tests.helpers.hivt import PackReferences, hivt_process_argoverse, real_pack_csvs  # noqa: E402
 from tests.helpers.scenes import framed_scenes  # noqa: E402
+
+# one worker runs this module and tests/test_frames.py (pytest-xdist): both read the conftest's hivt_pack
+pytestmark = pytest.mark.xdist_group("hivt-pack")
 
 HIVT_KEYS = ("x", "positions", "edge_index", "y", "num_nodes", "padding_mask", "bos_mask", "rotate_angles",
              "lane_vectors", "is_intersections", "turn_directions", "traffic_controls", "lane_actor_index",
@@ -70,21 +73,17 @@ def real_shards(real_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Pa
     return out
 
 
-def _compare_real(real_root: Path, shards: Path, per_split: int | None) -> dict[str, int]:
-    from admbench.maps.hdmap import HDMap
-
-    hd = HDMap(real_root / "map_files")
-    maps = {city: RealMap(hd.city(city)) for city in ("PIT", "MIA")}
+def _compare_real(pack: PackReferences, shards: Path, per_split: int | None) -> dict[str, int]:
     datasets = {split: ShardDataset(shards, split) for split in ("val", "test", "sample")}
     where = {split: {seq: i for i, seq in enumerate(ds.seq_ids)} for split, ds in datasets.items()}
     counts: dict[str, int] = {}
     differing = []
-    for split, name, data in real_pack_csvs(real_root):
+    for split, name, data in real_pack_csvs(pack.root):
         if per_split is not None and counts.get(split, 0) >= per_split:
             continue
         seq_id = int(Path(name).stem)
-        rows, city = real_rows(data)
-        ref = hivt_process_argoverse(rows, maps[city], split, seq_id, city)
+        rows, city, frames = pack.rows_and_reference(split, name, data)  # on RealMap(the city's map)
+        ref = hivt_process_argoverse(rows, pack.maps[city], split, seq_id, city, ref=frames)
         mine = datasets[split].get(where[split][seq_id])
         bad = differences(mine, ref)
         if bad:
@@ -97,14 +96,14 @@ def _compare_real(real_root: Path, shards: Path, per_split: int | None) -> dict[
 
 
 @pytest.mark.realdata
-def test_real_scenes_are_hivts_temporal_data(real_root: Path, real_shards: Path) -> None:
-    assert _compare_real(real_root, real_shards, per_split=4) == {"val": 4, "test": 4, "sample": 4}
+def test_real_scenes_are_hivts_temporal_data(hivt_pack: PackReferences, real_shards: Path) -> None:
+    assert _compare_real(hivt_pack, real_shards, per_split=4) == {"val": 4, "test": 4, "sample": 4}
 
 
 @pytest.mark.realdata
 @pytest.mark.slow
-def test_every_real_scene_is_hivts_temporal_data(real_root: Path, real_shards: Path) -> None:
-    assert _compare_real(real_root, real_shards, per_split=None) == {"val": 396, "test": 208, "sample": 5}
+def test_every_real_scene_is_hivts_temporal_data(hivt_pack: PackReferences, real_shards: Path) -> None:
+    assert _compare_real(hivt_pack, real_shards, per_split=None) == {"val": 396, "test": 208, "sample": 5}
 
 
 def test_edge_index_is_permutations_order() -> None:

@@ -24,6 +24,7 @@ class RealMap:
 
     def __init__(self, city_map) -> None:
         self.cm = city_map
+        self._rows: dict[int, int] = {}  # lane id -> table row, looked up once per lane (both calls below)
 
     def lane_rows_in_boxes(self, xy, radius):
         return self.cm.lane_rows_in_boxes(xy, radius)
@@ -34,11 +35,17 @@ class RealMap:
     def get_lane_ids_in_xy_bbox(self, x, y, radius: float) -> list[int]:
         return official_lane_ids_in_xy_bbox(self.cm.bboxes, self.cm.lane_ids, x, y, radius)
 
+    def _row(self, lane_id: int) -> int:
+        row = self._rows.get(lane_id)
+        if row is None:
+            row = self._rows[lane_id] = int(self.cm.row_of(lane_id))
+        return row
+
     def centerline_of(self, lane_id: int) -> np.ndarray:
-        return self.cm.centerline(int(self.cm.row_of(lane_id)))
+        return self.cm.centerline(self._row(lane_id))
 
     def attributes_of(self, lane_id: int) -> tuple[bool, str, bool]:
-        row = int(self.cm.row_of(lane_id))
+        row = self._row(lane_id)
         return (bool(self.cm.is_intersections[row]), TURN_DIRECTIONS[int(self.cm.turn_directions[row])],
                 bool(self.cm.traffic_controls[row]))
 
@@ -108,8 +115,8 @@ def hivt_reference(rows: list[Row], amap: ToyMap, split: str, radius: float = 50
                    is_intersections=torch.zeros(0), turn_directions=torch.zeros(0), traffic_controls=torch.zeros(0))
         return out
     lp, lv = torch.cat(lp), torch.cat(lv)
-    pairs = [(seg, node) for seg in range(lp.size(0)) for node in inds19]
-    index = torch.tensor(pairs, dtype=torch.long).reshape(-1, 2).t()
+    # HiVT's list(product(torch.arange(segments), node_inds)): every (segment, actor) pair, segment-major
+    index = torch.cartesian_prod(torch.arange(lp.size(0)), torch.tensor(inds19, dtype=torch.long)).reshape(-1, 2).t()
     vec = lp.repeat_interleave(len(inds19), dim=0) - p19.repeat(lp.size(0), 1)
     keep = torch.norm(vec, p=2, dim=-1) < radius
     out.update(lane_positions=lp, lane_vectors=lv, lane_actor_index=index[:, keep], lane_actor_vectors=vec[keep],
@@ -143,11 +150,38 @@ def real_pack_csvs(root):
         yield "sample", str(path.relative_to(root)), path.read_bytes()
 
 
+class PackReferences:
+    """:func:`hivt_reference` of each scene of the real pack on its real map, computed on first use and
+    kept: tests/test_frames.py and tests/test_pyg.py both hold admbench to it on all 609 scenes, and
+    the reference (one actor, one lane at a time) is most of their time. Callers only read it."""
+
+    def __init__(self, root) -> None:
+        from admbench.maps.hdmap import HDMap
+
+        hd = HDMap(root / "map_files")
+        self.root = root
+        self.maps = {city: RealMap(hd.city(city)) for city in ("PIT", "MIA")}
+        self._kept: dict[tuple[str, str], tuple[list[Row], str, dict]] = {}
+
+    def __iter__(self):
+        """(split, name, bytes, rows, city, reference) of every CSV of the pack, in real_pack_csvs' order."""
+        for split, name, data in real_pack_csvs(self.root):
+            yield (split, name, data, *self.rows_and_reference(split, name, data))
+
+    def rows_and_reference(self, split: str, name: str, data: bytes) -> tuple[list[Row], str, dict]:
+        kept = self._kept.get((split, name))
+        if kept is None:
+            rows, city = real_rows(data)
+            kept = self._kept[split, name] = (rows, city, hivt_reference(rows, self.maps[city], split))
+        return kept
+
+
 def hivt_process_argoverse(rows: list[Row], amap, split: str, seq_id: int, city: str,
-                           radius: float = 50.0) -> dict:
+                           radius: float = 50.0, ref: dict | None = None) -> dict:
     """The dict HiVT's ``process_argoverse`` returns (its keys, shapes and dtypes), from
-    :func:`hivt_reference` and the statements of HiVT's function that it does not restate."""
-    ref = hivt_reference(rows, amap, split, radius)
+    :func:`hivt_reference` (``ref``, when already computed for these rows, map, split and radius)
+    and the statements of HiVT's function that it does not restate."""
+    ref = hivt_reference(rows, amap, split, radius) if ref is None else ref
     stamps = sorted({r.ts for r in rows})
     hist = set(stamps[:20])
     actor_ids = list(dict.fromkeys(r.track for r in rows if r.ts in hist))
