@@ -31,6 +31,15 @@ def real_maps(real_root: Path) -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_site(tmp_path_factory: pytest.TempPathFactory):
+    """A 12-scene synthetic Argoverse 1 root and its Parquet shards (tests.helpers.tiny), built once per
+    process for the modules that only read it (tests/test_locks.py, test_odd_inputs.py, test_faults.py)."""
+    from tests.helpers.tiny import build_tiny
+
+    return build_tiny(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(scope="session")
 def hivt_pack(real_root: Path):
     """HiVT's reference frames of every real scene, each computed once per process
     (:class:`tests.helpers.hivt.PackReferences`; the modules using it share one xdist group)."""

@@ -16,14 +16,15 @@ import pytest
 
 from admbench.core.atomic import FAULT_ENV, inject_write_faults, write_text_atomic
 from admbench.errors import AdmbenchError
-from tests.helpers.tiny import Tiny, build_tiny, cli, one_error_line
+from tests.helpers.tiny import Tiny, cli, one_error_line
 
 FAULTS = ("ENOSPC", "EROFS", "EACCES", "ENOTDIR")
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
-    return build_tiny(tmp_path_factory.mktemp("faults"))
+def tiny(tiny_site: Tiny) -> Tiny:
+    """The conftest's tiny site (read only here: every output goes to the test's own folder)."""
+    return tiny_site
 
 
 # writer -> arguments given the site and the output

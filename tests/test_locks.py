@@ -13,12 +13,13 @@ from pathlib import Path
 import pytest
 
 from admbench.core.lock import LockHeld, hold_lock, lock_path, output_lock
-from tests.helpers.tiny import Tiny, build_tiny, cli, one_error_line
+from tests.helpers.tiny import Tiny, cli, one_error_line
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
-    return build_tiny(tmp_path_factory.mktemp("locks"))
+def tiny(tiny_site: Tiny) -> Tiny:
+    """The conftest's tiny site (read only here: every output goes to the test's own folder)."""
+    return tiny_site
 
 
 def _dead_pid() -> int:

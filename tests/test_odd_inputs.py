@@ -15,14 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.tiny import Tiny, build_tiny, cli, one_error_line
+from tests.helpers.tiny import Tiny, cli, one_error_line
 
 DEEP = "[" * 200_000 + "]" * 200_000
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Tiny:
-    return build_tiny(tmp_path_factory.mktemp("odd"))
+def tiny(tiny_site: Tiny) -> Tiny:
+    """The conftest's tiny site (read only here: every output goes to the test's own folder)."""
+    return tiny_site
 
 
 @pytest.fixture(scope="module")
