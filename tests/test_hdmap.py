@@ -286,13 +286,15 @@ def test_cli_info_and_query(synth_dir: Path) -> None:
     assert [int(v) for v in res.output.split()] == expect
 
 
-def test_cli_error_is_one_line(tmp_path: Path) -> None:
-    import subprocess
-    import sys
+def test_cli_error_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """In process (the installed script's exit statuses are tests/test_exit_status.py's)."""
+    from admbench.cli import main
 
-    out = subprocess.run([sys.executable, "-m", "admbench", "maps", "info", "--maps", str(tmp_path)],
-                         capture_output=True, text=True)
-    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "no complete city" in out.stderr
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_:
+        main(["maps", "info", "--maps", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1 and "no complete city" in err
 
 
 def test_cli_info_refuses_a_city_missing_one_file(synth_dir: Path) -> None:

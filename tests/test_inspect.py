@@ -168,27 +168,29 @@ def _shards(root: Path) -> Path:
     return root
 
 
-def _subprocess_error(*args: str) -> str:
-    """``admbench ARGS`` in a subprocess must fail as bad input does: exit 2, one line, no traceback."""
-    out = subprocess.run([sys.executable, "-m", "admbench", *args], capture_output=True, text=True)
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2 and len(lines) == 1 and "Traceback" not in out.stderr, out.stderr
-    assert out.stdout == ""
+def _error_line(capsys: pytest.CaptureFixture[str], *args: str) -> str:
+    """``admbench ARGS`` (``admbench.cli.main`` in this process) must fail as bad input does: exit 2,
+    one line, no traceback (the installed script's exit statuses are tests/test_exit_status.py's)."""
+    capsys.readouterr()
+    code, out, err = run(list(args), capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    assert out == ""
     return lines[0]
 
 
-def test_missing_or_truncated_shard_is_one_line_exit_2(tmp_path: Path) -> None:
+def test_missing_or_truncated_shard_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root = _shards(tmp_path / "shards")
     missing = root / "train" / "train-00001.parquet"
     missing.unlink()
-    line = _subprocess_error("inspect", str(root))
+    line = _error_line(capsys, "inspect", str(root))
     assert line == f"admbench: error: {missing}: listed in {root / 'manifest.json'} but missing"
     root = _shards(tmp_path / "again")
     cut = root / "train" / "train-00000.mcap"
     size = cut.stat().st_size
     cut.write_bytes(cut.read_bytes()[:100])
     for args in (("inspect", str(root)), ("inspect", str(root), "--verify")):
-        line = _subprocess_error(*args)
+        line = _error_line(capsys, *args)
         assert line == f"admbench: error: {cut}: 100 bytes, the manifest says {size} (truncated or modified)"
 
 

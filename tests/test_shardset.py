@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -53,12 +52,6 @@ def shard_dir(tmp_path: Path) -> Path:
     write_shard_set(root, {"train": _scenes("train", 6, 1), "val": _scenes("val", 4, 2),
                            "test": _scenes("test", 3, 3)}, radius=50.0, shard_size=2)
     return root
-
-
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    """The installed entry point in a subprocess (what a user runs)."""
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, "-m", "admbench", *args], capture_output=True, text=True, env=env)
 
 
 def _main(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess:
@@ -131,11 +124,11 @@ def test_scenes_round_trip_through_the_verified_path(shard_dir: Path) -> None:
     assert [b.seq_id.tolist() for b in batches] == [[2000, 2001, 2002], [2003]]
 
 
-def test_flipped_bytes_in_a_val_shard_eval_refuses(shard_dir: Path) -> None:
+def test_flipped_bytes_in_a_val_shard_eval_refuses(shard_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     victim = shard_dir / "val" / "val-00001.parquet"
     _flip(victim)
-    line = _one_line_error(_cli("eval", "--checkpoint", "cv", "--shards", str(shard_dir), "--split", "val",
-                                "--device", "cpu"))
+    line = _one_line_error(_main(capsys, "eval", "--checkpoint", "cv", "--shards", str(shard_dir), "--split", "val",
+                                 "--device", "cpu"))
     assert line == f"admbench: error: {victim}: sha256 differs from the manifest (corrupt or modified)"
     # every reader: the batch loader, scene iteration, one scene by id
     with pytest.raises(ShardCorrupt, match="val-00001.parquet: sha256 differs"):

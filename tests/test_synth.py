@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -344,16 +342,30 @@ def test_atomic_write(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert not (tmp_path / "full" / "keep.txt").exists() and (tmp_path / "full" / "map_files").is_dir()
 
 
-def test_cli(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "admbench", "synth", "--out", str(tmp_path / "r"), "--scenes", "12", "--seed", "2",
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``admbench ARGS`` through ``admbench.cli.main`` in this process: (exit status, stdout, stderr).
+    The installed script's exit statuses are tests/test_exit_status.py's."""
+    from admbench.cli import main
+
+    capsys.readouterr()
+    try:
+        main(list(args))
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cmd = ["synth", "--out", str(tmp_path / "r"), "--scenes", "12", "--seed", "2",
            "--val-fraction", "0.25", "--test-fraction", "0.25", "--json"]
-    out = subprocess.run(cmd, capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    summary = json.loads(out.stdout)
+    code, out, err = _main(capsys, *cmd)
+    assert code == 0, err
+    summary = json.loads(out)
     assert summary["splits"] == {"train": 6, "val": 3, "test_obs": 3}
-    bad = subprocess.run(cmd[:5] + [str(tmp_path / "s"), "--val-fraction", "0.8", "--test-fraction", "0.5"],
-                         capture_output=True, text=True)
-    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "exceeds 1" in bad.stderr
+    code, _, err = _main(capsys, *cmd[:2], str(tmp_path / "s"), "--val-fraction", "0.8", "--test-fraction", "0.5")
+    assert code == 2 and err.count("\n") == 1 and "exceeds 1" in err
 
 
 def test_actors_do_not_drive_through_each_other() -> None:
