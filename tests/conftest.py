@@ -51,8 +51,10 @@ def hivt_pack(real_root: Path):
 # The modules that take longest (seconds of CPU, measured on the 2-core dev machine), run first: the
 # suite runs on every core (pytest-xdist, ``--dist loadgroup``: one module, or one xdist_group of
 # modules, on one worker), and a long module started last would leave the other workers idle meanwhile.
-LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_frames.py", "test_pyg.py", "test_scale.py",
-                 "test_exit_clean.py")
+LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_scale.py", "test_exit_clean.py", "test_frames.py",
+                 "test_pyg.py", "test_ddp.py", "test_exit_status.py", "test_convert.py", "test_models_zoo.py",
+                 "test_demo_folders.py", "test_kill.py", "test_scale_resume.py", "test_benchmarks_floor.py",
+                 "test_hdmap.py", "test_notebook.py")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
