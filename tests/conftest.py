@@ -30,6 +30,70 @@ def real_maps(real_root: Path) -> Path:
     return real_root / "map_files"
 
 
+@pytest.fixture(scope="session")
+def tiny_site(tmp_path_factory: pytest.TempPathFactory):
+    """A 12-scene synthetic Argoverse 1 root and its Parquet shards (tests.helpers.tiny), built once per
+    process for the modules that only read it (tests/test_locks.py, test_odd_inputs.py, test_faults.py)."""
+    from tests.helpers.tiny import build_tiny
+
+    return build_tiny(tmp_path_factory.mktemp("tiny"))
+
+
+@pytest.fixture(scope="session")
+def hivt_pack(real_root: Path):
+    """HiVT's reference frames of every real scene, each computed once per process
+    (:class:`tests.helpers.hivt.PackReferences`; the modules using it share one xdist group)."""
+    from tests.helpers.hivt import PackReferences
+
+    return PackReferences(real_root)
+
+
+# The modules that take longest (seconds of CPU, measured on the 2-core dev machine), run first: the
+# suite runs on every core (pytest-xdist, ``--dist loadgroup``: one module, or one xdist_group of
+# modules, on one worker), and a long module started last would leave the other workers idle meanwhile.
+LONGEST_FIRST = ("test_demo.py", "test_demo_av2.py", "test_scale.py", "test_exit_clean.py", "test_frames.py",
+                 "test_pyg.py", "test_ddp.py", "test_exit_status.py", "test_convert.py", "test_models_zoo.py",
+                 "test_demo_folders.py", "test_kill.py", "test_scale_resume.py", "test_benchmarks_floor.py",
+                 "test_hdmap.py", "test_notebook.py")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Each test without an ``xdist_group`` joins its module's group (its module fixtures are then built
+    once, on one worker); modules in LONGEST_FIRST first, then the other modules holding a slow test,
+    then the rest; the order within a module is kept (a stable sort), and every worker sorts alike."""
+    slow = {item.path for item in items if item.get_closest_marker("slow")}
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        name = item.path.name
+        if name in LONGEST_FIRST:
+            return 0, LONGEST_FIRST.index(name)
+        return (1, 0) if item.path in slow else (2, 0)
+
+    items.sort(key=rank)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """In a pytest-xdist worker: torch's threads are the worker's share of the cores. Each worker is a
+    process; with torch's default (one thread per core in each) two workers on two cores wait for
+    each other's OpenMP threads, and the tiny models here run several times slower."""
+    workers = getattr(config, "workerinput", {}).get("workercount")
+    if workers:
+        import torch
+
+        from admbench.pipeline import runner
+
+        share = max(1, (os.cpu_count() or 1) // int(workers))
+        torch.set_num_threads(share)
+        # a budget run (demo --quick) picks its threads from the 1-minute load average, which does not
+        # yet show the other workers when the suite starts: two threads beside a busy worker on two
+        # cores doubled the quick demos' time (OpenMP threads spinning against each other)
+        from_load = runner.default_threads
+        runner.default_threads = lambda: min(from_load(), share)
+
+
 @pytest.fixture(scope="module")
 def one_torch_thread() -> Iterator[None]:
     """One torch thread for a module of model tests (``pytestmark = pytest.mark.usefixtures(...)``):
