@@ -14,6 +14,8 @@ from click.testing import CliRunner
 TABLES = ("inference-time", "accuracy", "ablation", "robustness")
 
 pytestmark = pytest.mark.slow
+# every step of the smoke run, with its training fitted to half a minute (the pipeline is what is checked)
+BUDGET_MINUTES = 0.5
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +24,8 @@ def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, str
 
     out = tmp_path_factory.mktemp("demo") / "out"
     t0 = time.perf_counter()
-    res = CliRunner().invoke(cli, ["demo", "--quick", "--out", str(out)], catch_exceptions=False)
+    res = CliRunner().invoke(cli, ["demo", "--quick", "--budget-minutes", str(BUDGET_MINUTES), "--out", str(out)],
+                             catch_exceptions=False)
     seconds = time.perf_counter() - t0
     assert res.exit_code == 0, res.output
     return out, seconds, res.output
@@ -72,7 +75,8 @@ def test_demo_rerun_reuses_finished_steps(demo_dir: tuple[Path, float, str]) -> 
 
     out, _, _ = demo_dir
     before = (out / "tables" / "accuracy.csv").read_text()
-    res = CliRunner().invoke(cli, ["demo", "--quick", "--out", str(out)], catch_exceptions=False)
+    res = CliRunner().invoke(cli, ["demo", "--quick", "--budget-minutes", str(BUDGET_MINUTES), "--out", str(out)],
+                             catch_exceptions=False)
     assert res.exit_code == 0, res.output
     report = (out / "report.md").read_text()
     assert "| train adm stage 1 | reused |" in report and "| table accuracy | reused |" in report
