@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from admbench.cli import main
 from admbench.datasets.argoverse1.inspect_raw import inspect_raw
+from tests.helpers.cli import main_in_process
 
 AV = "00000000-0000-0000-0000-000000000000"
 AGENT = "00000000-0000-0000-0000-000000000001"
@@ -46,21 +46,12 @@ def make_root(root: Path, bad: bool = False) -> Path:
     return root
 
 
-def run(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
-    try:
-        main(args)
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
 
 def test_inspect_one_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = tmp_path / "val" / "data" / "42.csv"
     path.parent.mkdir(parents=True)
     path.write_bytes(scene_csv())
-    code, out, _ = run(["inspect", str(path)], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(path))
     assert code == 0
     assert f"{path}: scene 42, split val" in out
     assert "city                 PIT" in out
@@ -70,13 +61,13 @@ def test_inspect_one_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
     # outside a split folder: the test split's 20..50 timestamps are accepted
     loose = tmp_path / "5.csv"
     loose.write_bytes(scene_csv(steps=20))
-    code, out, _ = run(["inspect", str(loose)], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(loose))
     assert code == 0 and "scene 5, split unknown" in out and "timestamps           20" in out
 
 
 def test_inspect_root_folder_and_archive(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root = make_root(tmp_path)
-    code, out, _ = run(["inspect", str(root)], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(root))
     assert code == 0, out
     assert "2 split(s), 5 scenes read and checked" in out
     _, train, test = out.split("\nsplit ")
@@ -87,37 +78,37 @@ def test_inspect_root_folder_and_archive(tmp_path: Path, capsys: pytest.CaptureF
     assert "timestamps per scene 50 (every scene)" in train
     assert "(folder train/data)" in out and "(archive forecasting_test_v1.1.tar.gz)" in out
     assert "scenes               2 (seq ids 7 .. 8)" in test and "timestamps per scene 20 (every scene)" in test
-    code, out, _ = run(["inspect", str(root / "forecasting_test_v1.1.tar.gz")], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(root / "forecasting_test_v1.1.tar.gz"))
     assert code == 0 and "1 split(s), 2 scenes" in out
-    code, out, _ = run(["inspect", str(root / "train")], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(root / "train"))
     assert code == 0 and "1 split(s), 3 scenes" in out
 
 
 def test_inspect_one_scene_of_a_root(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root = make_root(tmp_path)
-    code, out, _ = run(["inspect", str(root), "--scene", "8"], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(root), "--scene", "8")
     assert code == 0
     assert f"{root / 'forecasting_test_v1.1.tar.gz'}!test_obs/data/8.csv: scene 8, split test" in out
-    code, _, err = run(["inspect", str(root), "--scene", "99"], capsys)
+    code, _, err = main_in_process(capsys, "inspect", str(root), "--scene", "99")
     assert code == 2 and "no scenario 99 in train, test" in err
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root = make_root(tmp_path, bad=True)
-    code, out, err = run(["inspect", str(root)], capsys)
+    code, out, err = main_in_process(capsys, "inspect", str(root))
     assert code == 2 and out == ""
     assert err.strip().count("\n") == 0
     assert err.startswith(f"admbench: error: {root / 'train' / 'data' / '10.csv'}: 49 unique timestamps")
     # --verify reads on, prints the summary, lists the bad scene, then exits 2
-    code, out, err = run(["inspect", str(root), "--verify"], capsys)
+    code, out, err = main_in_process(capsys, "inspect", str(root), "--verify")
     assert code == 2
     assert "scenes               2 (seq ids 1 .. 2)" in out and "rejected scenes      1" in out
     assert "1 scene(s) rejected; first: " in err and "10.csv: 49 unique timestamps" in err
-    code, _, err = run(["inspect", str(tmp_path / "nothing")], capsys)
+    code, _, err = main_in_process(capsys, "inspect", str(tmp_path / "nothing"))
     assert code == 2 and "nothing: no such file or directory" in err
     other = tmp_path / "notes.txt"
     other.write_text("x")
-    code, _, err = run(["inspect", str(other)], capsys)
+    code, _, err = main_in_process(capsys, "inspect", str(other))
     assert code == 2 and "not a .tar.gz archive or a folder" in err
 
 
@@ -141,7 +132,7 @@ def test_manifest_directory_is_delegated(tmp_path: Path, capsys: pytest.CaptureF
 
     monkeypatch.setattr(shard_inspect, "inspect_shards", fake)
     (tmp_path / "manifest.json").write_text("{}")
-    code, out, _ = run(["inspect", str(tmp_path), "--verify", "--scene", "3"], capsys)
+    code, out, _ = main_in_process(capsys, "inspect", str(tmp_path), "--verify", "--scene", "3")
     assert code == 0 and out == "shard summary\n" and calls == [(tmp_path, True, 3)]
 
 
@@ -172,7 +163,7 @@ def _error_line(capsys: pytest.CaptureFixture[str], *args: str) -> str:
     """``admbench ARGS`` (``admbench.cli.main`` in this process) must fail as bad input does: exit 2,
     one line, no traceback (the installed script's exit statuses are tests/test_exit_status.py's)."""
     capsys.readouterr()
-    code, out, err = run(list(args), capsys)
+    code, out, err = main_in_process(capsys, *args)
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
     assert out == ""
@@ -198,10 +189,10 @@ def test_damaged_shard_of_the_right_size_is_one_line(tmp_path: Path, capsys: pyt
     root = _shards(tmp_path / "shards")
     victim = root / "train" / "train-00000.parquet"
     victim.write_bytes(bytes(victim.stat().st_size))  # zeros: the summary's own read fails
-    code, out, err = run(["inspect", str(root)], capsys)
+    code, out, err = main_in_process(capsys, "inspect", str(root))
     assert code == 2 and out == ""
     assert err.startswith(f"admbench: error: {victim}: unreadable parquet shard (") and err.count("\n") == 1
-    code, out, err = run(["inspect", str(root), "--verify"], capsys)
+    code, out, err = main_in_process(capsys, "inspect", str(root), "--verify")
     assert code == 2 and "1 of 4 shard files failed verification" in err and f"{victim}: sha256 differs" in err
 
 
@@ -210,6 +201,6 @@ def test_unfinished_conversion_is_inspected_as_shards(tmp_path: Path, capsys: py
     (root / "manifest.json").unlink()
     (root / ".convert").mkdir()
     (root / ".convert" / "run.json").write_text('{"inputs": {"roots": ["r"], "maps": "m"}}')
-    code, out, err = run(["inspect", str(root)], capsys)
+    code, out, err = main_in_process(capsys, "inspect", str(root))
     assert code == 2 and err.count("\n") == 1
     assert "did not finish" in err and f"admbench convert --root r --maps m --out {root}" in err

@@ -34,6 +34,7 @@ from admbench.shards.errors import (
 )
 from admbench.shards.shardset import ShardSet
 from admbench.shards.write import write_shard_set
+from tests.helpers.cli import main_in_process
 
 
 def _scenes(split: str, n: int, seed: int) -> list:
@@ -56,16 +57,7 @@ def shard_dir(tmp_path: Path) -> Path:
 
 def _main(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess:
     """``admbench.cli.main`` in this process (no interpreter start-up), as a CompletedProcess."""
-    from admbench.cli import main
-
-    capsys.readouterr()
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return subprocess.CompletedProcess(args, code, out, err)
+    return subprocess.CompletedProcess(args, *main_in_process(capsys, *args))
 
 
 def _one_line_error(res: subprocess.CompletedProcess) -> str:

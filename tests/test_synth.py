@@ -16,6 +16,7 @@ from admbench.datasets.synth.network import LANE_WIDTH, build_network
 from admbench.datasets.synth.routes import route_library
 from admbench.datasets.synth.traffic import AGENT, AV, simulate_batch
 from admbench.errors import AdmbenchError
+from tests.helpers.cli import main_in_process
 
 CITIES = {"PIT": "PIT_10314", "MIA": "MIA_10316"}
 HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME"
@@ -342,29 +343,14 @@ def test_atomic_write(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     assert not (tmp_path / "full" / "keep.txt").exists() and (tmp_path / "full" / "map_files").is_dir()
 
 
-def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """``admbench ARGS`` through ``admbench.cli.main`` in this process: (exit status, stdout, stderr).
-    The installed script's exit statuses are tests/test_exit_status.py's."""
-    from admbench.cli import main
-
-    capsys.readouterr()
-    try:
-        main(list(args))
-        code = 0
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def test_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cmd = ["synth", "--out", str(tmp_path / "r"), "--scenes", "12", "--seed", "2",
            "--val-fraction", "0.25", "--test-fraction", "0.25", "--json"]
-    code, out, err = _main(capsys, *cmd)
+    code, out, err = main_in_process(capsys, *cmd)
     assert code == 0, err
     summary = json.loads(out)
     assert summary["splits"] == {"train": 6, "val": 3, "test_obs": 3}
-    code, _, err = _main(capsys, *cmd[:2], str(tmp_path / "s"), "--val-fraction", "0.8", "--test-fraction", "0.5")
+    code, _, err = main_in_process(capsys, *cmd[:2], str(tmp_path / "s"), "--val-fraction", "0.8", "--test-fraction", "0.5")
     assert code == 2 and err.count("\n") == 1 and "exceeds 1" in err
 
 

@@ -79,3 +79,18 @@ def admbench_in_process(*args: object) -> Result:
     if res.exception is not None and not isinstance(res.exception, SystemExit):
         raise res.exception
     return Result(res.exit_code, res.stdout, res.stderr)
+
+
+def main_in_process(capsys, *args: object) -> tuple[int, str, str]:  # noqa: ANN001 - pytest's capsys
+    """``admbench ARGS...`` through :func:`admbench.cli.main` in this process (its one-line error and exit
+    status 2 included): ``(exit status, stdout, stderr)``, read from pytest's ``capsys``."""
+    from admbench.cli import main
+
+    capsys.readouterr()
+    try:
+        main([str(a) for a in args])
+        code = 0
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
