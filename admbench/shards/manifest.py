@@ -1,6 +1,6 @@
 """The shard directory's bookkeeping: atomic files, checksums, per-shard sidecars, manifest.json.
 
-Layout (docs/HELPERS.md)::
+Layout (docs/convert.md)::
 
     O/manifest.json                          the whole run (or manifest.part-I-of-P.json per partition)
     O/<split>/<split>-<NNNNN>.parquet|.mcap  the shards
