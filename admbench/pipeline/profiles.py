@@ -145,8 +145,8 @@ DEMO = Profile(
 # untrained per-step output noise is what makes a forecast jagged, and it is in the diffusion's units: on
 # 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m, 0.26 m at 0.25 m and 0.19 m at 0.1 m
 # (ground truth 0.22 m); at 0.1 m minFDE@6 was 10.3 m and minFDE@1 20.3 m, against constant velocity's
-# 22.2 m (training seed 2023: 11.7 m, 20.1 m, 0.16 m). The whole demo took 7.4 min on a loaded 2-core AMD
-# EPYC (docs/demo.md#argoverse-2). Same model sizes, learning rate and thread pinning as the AV1 demo.
+# 22.2 m (training seed 2023: 11.7 m, 20.1 m, 0.16 m). The whole demo takes 4.2 min on a 2-core AMD EPYC
+# at load ~2 (docs/demo.md#argoverse-2). Same model sizes, learning rate and thread pinning as the AV1 demo.
 _DEMO_AV2_RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
 PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 4}
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 4}
