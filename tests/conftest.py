@@ -83,15 +83,7 @@ def pytest_configure(config: pytest.Config) -> None:
     if workers:
         import torch
 
-        from admbench.pipeline import runner
-
-        share = max(1, (os.cpu_count() or 1) // int(workers))
-        torch.set_num_threads(share)
-        # a budget run (demo --quick) picks its threads from the 1-minute load average, which does not
-        # yet show the other workers when the suite starts: two threads beside a busy worker on two
-        # cores doubled the quick demos' time (OpenMP threads spinning against each other)
-        from_load = runner.default_threads
-        runner.default_threads = lambda: min(from_load(), share)
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(workers)))
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,10 @@ from click.testing import CliRunner
 TABLES = ("inference-time", "accuracy", "ablation", "robustness")
 
 pytestmark = pytest.mark.slow
-# every step of the smoke run, with its training fitted to half a minute (the pipeline is what is checked)
-BUDGET_MINUTES = 0.5
+# every step of the smoke run, with its training fitted to half a minute (the pipeline is what is checked);
+# one torch thread, as the demo's pinned runs take: a thread count chosen from the load average would not
+# yet see the suite's other workers
+DEMO = ("demo", "--quick", "--budget-minutes", "0.5", "--num-threads", "1")
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +26,7 @@ def demo_dir(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, float, str
 
     out = tmp_path_factory.mktemp("demo") / "out"
     t0 = time.perf_counter()
-    res = CliRunner().invoke(cli, ["demo", "--quick", "--budget-minutes", str(BUDGET_MINUTES), "--out", str(out)],
+    res = CliRunner().invoke(cli, [*DEMO, "--out", str(out)],
                              catch_exceptions=False)
     seconds = time.perf_counter() - t0
     assert res.exit_code == 0, res.output
@@ -75,7 +77,7 @@ def test_demo_rerun_reuses_finished_steps(demo_dir: tuple[Path, float, str]) -> 
 
     out, _, _ = demo_dir
     before = (out / "tables" / "accuracy.csv").read_text()
-    res = CliRunner().invoke(cli, ["demo", "--quick", "--budget-minutes", str(BUDGET_MINUTES), "--out", str(out)],
+    res = CliRunner().invoke(cli, [*DEMO, "--out", str(out)],
                              catch_exceptions=False)
     assert res.exit_code == 0, res.output
     report = (out / "report.md").read_text()

@@ -19,9 +19,9 @@ def test_demo_av2_quick_writes_everything(tmp_path: Path) -> None:
     from admbench.submission.argoverse2_parquet import validate_submission_parquet
 
     out = tmp_path / "out"
-    # every step of the smoke run, with its training fitted to half a minute (the pipeline is what is checked)
-    res = CliRunner().invoke(cli, ["demo", "--dataset", "av2", "--quick", "--budget-minutes", "0.5", "--out", str(out)],
-                             catch_exceptions=False)
+    # every step of the smoke run, training fitted to half a minute, one torch thread (as tests/test_demo.py)
+    res = CliRunner().invoke(cli, ["demo", "--dataset", "av2", "--quick", "--budget-minutes", "0.5", "--num-threads",
+                                   "1", "--out", str(out)], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     assert "Argoverse 2 definitions" in res.output
     shards = ShardSet.open(out / "shards")

@@ -122,7 +122,8 @@ def test_a_smoke_run_and_its_rerun(tmp_path: Path) -> None:
     from admbench.pipeline import run_pipeline
 
     said: list[str] = []
-    kw = {"profile": "demo-quick", "max_steps": 1, "max_scenes": 2, "workers": 1, "log": said.append}
+    kw = {"profile": "demo-quick", "max_steps": 1, "max_scenes": 2, "workers": 1, "num_threads": 1,
+          "log": said.append}
     first = run_pipeline(tmp_path / "city", None, tmp_path / "out", **kw)
     report = first.report.read_text()
     assert report.splitlines()[0].startswith("# admbench pipeline report: demo-quick (SMOKE TEST")

@@ -64,7 +64,6 @@ def read_av2_map(path: str | Path, *, scenario_id: str | None = None,
 
 
 def _read(path: Path, scenario_id: str | None, cell_size: float) -> Av2LogMap:
-    path = Path(path)
     if scenario_id is not None and path.name != map_archive_name(scenario_id):
         raise AdmbenchError(f"map file name does not match scenario {scenario_id} "
                             f"(expected {map_archive_name(scenario_id)})", path)
