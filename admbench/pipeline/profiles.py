@@ -55,17 +55,18 @@ _SMALL: dict[str, Any] = {
 _DIFFUSION: dict[str, Any] = {
     "denoiser_layers": 2, "denoiser_heads": 4, "estimator_enc_width": 64, "estimator_dec_width": 128,
     "mlp_estimator_width": 48,
-    # the committed real-mini runs diffuse in 10 m units (not yet measured with the demos' recipes,
-    # _DEMO_RECIPE and _DEMO_AV2_RECIPE); the zoo default is 1 m (docs/models.md, "End of the chain")
-    "trajectory_scale": 10.0,
 }
 
-# The AV1 demo's recipe, chosen on the train split of synthetic cities (docs/training.md, "What was tried"):
-# diffusion in metres, and the estimator's K priors as offsets from the actor's constant-velocity future.
-# With the paper's free priors and 10 m units the probability head learns no more than one constant
-# ranking and its first forecast was 2.3x constant velocity's error; with these it is below it, and the
-# forecasts are as smooth as the ground truth.
-_DEMO_RECIPE: dict[str, Any] = {"trajectory_scale": 1.0, "estimator_anchor": "cv"}
+# ADM's recipe in every pipeline profile, chosen on the train splits of the demos' synthetic cities
+# (docs/training.md, "What was tried"): the estimator's K priors as offsets from the actor's
+# constant-velocity future (estimator_anchor), emitted as per-step displacements (estimator_increments),
+# and diffusion in 0.1 m units. With the paper's free priors in 10 m units the probability head learned
+# one constant ranking (its first forecast 2.3x constant velocity's error on the AV1 city) and the
+# forecasts zig-zagged; with the anchor the first forecast beats constant velocity, and at 0.1 m the
+# estimator's per-step noise no longer roughens them. On the AV1 demo city's train split, training
+# seeds 2022 / 2023: minFDE@6 3.914 / 3.913 m, minFDE@1 7.238 / 7.369 m (constant velocity 7.719 m),
+# smoothness 0.112 / 0.121 m (ground truth 0.229 m); at 1 m seed 2023 gave 4.775 m and 0.749 m.
+RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
 
 # Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).
 TRAIN_SHARES: dict[str, float] = {"adm-stage1": 0.22, "adm-stage2": 0.50, "adm-mlp-stage2": 0.10, "hivt": 0.18}
@@ -120,7 +121,7 @@ class Profile:
 
 QUICK = Profile(
     name="demo-quick", budget_minutes=1.5, synth_scenes=360,
-    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_RECIPE}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(DEFAULT_SEED,), distill_max_steps=3,
     smoke=True,
@@ -130,7 +131,7 @@ PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp
 PINNED_DEMO_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 22}
 DEMO = Profile(
     name="demo", budget_minutes=9.0, synth_scenes=1000,
-    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_RECIPE}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
@@ -139,20 +140,17 @@ DEMO = Profile(
 # 2-core AMD EPYC, 1 thread: ADM stage 1 0.4 s, stage 2 3.3 s per step at batch 16), so a smaller city (300
 # scenes: 210 train, 14 steps an epoch at batch 16) and fewer pinned steps than the AV1 demo: ADM stage 1 70
 # (5 epochs), stage 2 42 (3 epochs), ADM-MLP 4, HiVT 56 (4 epochs), and fewer table scenes.
-# Its recipe, chosen on the train split of the demo's own city (docs/training.md, "What was tried: the
-# Argoverse 2 demo"): the AV1 demo's constant-velocity anchor, the estimator's outputs as per-step
-# displacements (estimator_increments), and diffusion in 0.1 m units. Over a 6 s horizon the estimator's
-# untrained per-step output noise is what makes a forecast jagged, and it is in the diffusion's units: on
-# 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m, 0.26 m at 0.25 m and 0.19 m at 0.1 m
-# (ground truth 0.22 m); at 0.1 m minFDE@6 was 10.3 m and minFDE@1 20.3 m, against constant velocity's
-# 22.2 m (training seed 2023: 11.7 m, 20.1 m, 0.16 m). The whole demo takes 4.2 min on a 2-core AMD EPYC
-# at load ~2 (docs/demo.md#argoverse-2). Same model sizes, learning rate and thread pinning as the AV1 demo.
-_DEMO_AV2_RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
+# ADM's recipe is the AV1 demo's (RECIPE), measured on the train split of this city too (docs/training.md,
+# "What was tried: the Argoverse 2 demo"): over a 6 s horizon the estimator's per-step output noise is in
+# the diffusion's units, and on 64 train scenes smoothness was 1.14 m at 1 m, 0.60 m at 0.5 m, 0.26 m at
+# 0.25 m and 0.19 m at 0.1 m (ground truth 0.22 m); at 0.1 m minFDE@6 was 10.3 m and minFDE@1 20.3 m,
+# against constant velocity's 22.2 m (training seed 2023: 11.7 m, 20.1 m, 0.16 m). Same model sizes,
+# learning rate and thread pinning as the AV1 demo.
 PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 3, "adm-mlp-stage2": 1, "hivt": 4}
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(
     name="demo-av2", budget_minutes=9.0, synth_scenes=300, dataset="argoverse2",
-    adm_config={**_SMALL, **_DIFFUSION, **_DEMO_AV2_RECIPE}, hivt_config=dict(_SMALL),
+    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
     eval_scenes=32, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, fast_scenes=6, fast_nfes=(1, 5, 10), fast_seeds=(DEFAULT_SEED,), distill_max_steps=8,
     pinned_epochs=dict(PINNED_DEMO_AV2_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_AV2_STEP_CAPS), pinned_threads=1,
@@ -167,10 +165,10 @@ QUICK_AV2 = dataclasses.replace(
 PINNED_REAL_EPOCHS: dict[str, int] = {"adm-stage1": 10, "adm-stage2": 3, "adm-mlp-stage2": 3, "hivt": 10}
 REAL = Profile(
     name="real-mini", budget_minutes=60.0, synth_scenes=None,
-    adm_config={**_SMALL, **_DIFFUSION}, hivt_config=dict(_SMALL),
-    eval_scenes=200, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
+    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
+    eval_scenes=None, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
-    fast_scenes=200, fast_seeds=(DEFAULT_SEED, DEFAULT_SEED + 1, DEFAULT_SEED + 2), distill_epochs=3,
+    fast_scenes=100, fast_seeds=(DEFAULT_SEED, DEFAULT_SEED + 1, DEFAULT_SEED + 2), distill_epochs=3,
 )
 PROFILES: dict[str, Profile] = {p.name: p for p in (QUICK, DEMO, REAL, QUICK_AV2, DEMO_AV2)}
 
