@@ -37,11 +37,12 @@ def test_spread_matches_rows_and_reports_mean_and_range(tmp_path: Path) -> None:
     adm = [r for r in rows if r["table"] == "accuracy" and r["row"] == "ADM" and r["metric"] == "minFDE"]
     assert len(adm) == 1 and adm[0]["values"] == [4.0, 4.5]
     assert adm[0]["mean"] == pytest.approx(4.25) and adm[0]["range"] == pytest.approx(0.5)
+    assert adm[0]["sd"] == pytest.approx(0.5 / 2**0.5)  # sample sd of two values: |a - b| / sqrt(2)
     assert not any(r["row"].startswith("only-a") for r in rows)  # not in every run: not compared
     res = CliRunner().invoke(cli, ["spread", str(a), str(b), "--out", str(tmp_path / "spread")])
     assert res.exit_code == 0, res.output
     md = (tmp_path / "spread.md").read_text()
-    assert "| accuracy | ADM | minFDE | 4 | 4.5 | 4.25 | 0.5 |" in md
+    assert "| accuracy | ADM | minFDE | 4 | 4.5 | 4.25 | 0.354 | 0.5 |" in md
     assert (tmp_path / "spread.csv").read_text().count("\n") == len(rows) + 1
 
 
