@@ -27,7 +27,7 @@ def test_pinned_plan_is_the_same_on_a_slow_and_a_fast_machine() -> None:
     assert {k: (v.epochs, v.max_steps, v.steps) for k, v in slow.train.items()} == \
            {k: (v.epochs, v.max_steps, v.steps) for k, v in fast.train.items()}
     assert {k: v.epochs for k, v in slow.train.items()} == REAL.pinned_epochs
-    assert slow.train["adm-stage1"].steps == 10 * 163 and slow.eval_scenes == fast.eval_scenes == 200
+    assert slow.train["adm-stage1"].steps == 10 * 163 and slow.eval_scenes == fast.eval_scenes == 396  # all of val
     assert slow.budget_s > 5 * fast.budget_s  # the prediction, not the plan, follows the machine
     # a budget plan does follow the machine
     b_slow = make_plan(_costs(3.0), REAL, 3600.0, 10.0, 2593, 396, 208)
@@ -52,10 +52,14 @@ def test_av2_demo_pins_its_steps_and_recipe() -> None:
     steps = {k: (v.epochs, v.max_steps, v.steps) for k, v in plan.train.items()}
     assert steps == {"adm-stage1": (5, None, 70), "adm-stage2": (3, None, 42), "adm-mlp-stage2": (1, 4, 4),
                      "hivt": (4, None, 56)}  # docs/training.md, "What was tried: the Argoverse 2 demo", row J
-    recipe = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
-    for prof in (DEMO_AV2, QUICK_AV2):
-        assert {k: prof.adm_config[k] for k in recipe} == recipe, prof.name
     assert DEMO_AV2.pinned_threads == 1 and plan.eval_scenes == 32
+
+
+def test_every_pipeline_profile_trains_adm_with_the_chosen_recipe() -> None:
+    # docs/training.md, "What was tried": both demo cities' train splits, two training seeds each
+    recipe = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
+    for prof in (QUICK, DEMO, QUICK_AV2, DEMO_AV2, REAL):
+        assert {k: prof.adm_config[k] for k in recipe} == recipe, prof.name
 
 
 def test_pinned_plan_needs_pinned_epochs() -> None:
