@@ -51,5 +51,9 @@ def test_spread_names_a_folder_without_tables(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(AdmbenchError, match="no accuracy table"):
         seed_spread([a, tmp_path / "empty"])
+    b = _run(tmp_path / "b", {"ADM": 4.5})
+    (b / "tables" / "fast-samplers.csv").unlink()  # a folder from before the fast-samplers table
+    tables = {r["table"] for r in seed_spread([a, b])}
+    assert "fast-samplers" not in tables and "accuracy" in tables
     with pytest.raises(AdmbenchError, match="at least two"):
         seed_spread([a])

@@ -25,6 +25,8 @@ TABLE_KEYS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "robustness": (("method", "noise_std"), ("minADE", "minFDE", "MR")),
     "fast-samplers": (("method", "nfe"), ("minADE", "minFDE", "minFDE@1", "MR", "smooth_m", "ms")),
 }
+# tables that older pipeline folders lack: compared only when every run has them
+OPTIONAL = frozenset({"fast-samplers"})
 
 
 def _read(path: Path) -> list[dict[str, str]]:
@@ -41,9 +43,11 @@ def seed_spread(runs: Sequence[Path]) -> list[dict[str, object]]:
         raise AdmbenchError("seed spread needs at least two pipeline output folders")
     rows: list[dict[str, object]] = []
     for table, (keys, metrics) in TABLE_KEYS.items():
+        paths = [Path(run) / "tables" / f"{table}.csv" for run in runs]
+        if table in OPTIONAL and not all(p.is_file() for p in paths):
+            continue
         per_run = []
-        for run in runs:
-            path = Path(run) / "tables" / f"{table}.csv"
+        for path in paths:
             if not path.is_file():
                 raise AdmbenchError(f"no {table} table (is this a pipeline output folder?)", path)
             per_run.append({tuple(r.get(k, "") for k in keys): r for r in _read(path)})
