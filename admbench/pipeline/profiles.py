@@ -68,6 +68,8 @@ _DIFFUSION: dict[str, Any] = {
 # seeds 2022 / 2023: minFDE@6 3.914 / 3.913 m, minFDE@1 7.238 / 7.369 m (constant velocity 7.719 m),
 # smoothness 0.112 / 0.121 m (ground truth 0.229 m); at 1 m seed 2023 gave 4.775 m and 0.749 m.
 RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
+# ADM and ADM-MLP of every pipeline profile: the small sizes, the diffusion parts, the recipe
+_ADM: dict[str, Any] = {**_SMALL, **_DIFFUSION, **RECIPE}
 
 # Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).
 TRAIN_SHARES: dict[str, float] = {"adm-stage1": 0.22, "adm-stage2": 0.50, "adm-mlp-stage2": 0.10, "hivt": 0.18}
@@ -122,7 +124,7 @@ class Profile:
 
 QUICK = Profile(
     name="demo-quick", budget_minutes=1.5, synth_scenes=360,
-    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
+    adm_config=dict(_ADM), hivt_config=dict(_SMALL),
     eval_scenes=24, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, min_steps=3, fast_scenes=4, fast_nfes=(1, 5), fast_seeds=(DEFAULT_SEED,), distill_max_steps=3,
     smoke=True,
@@ -132,7 +134,7 @@ PINNED_DEMO_EPOCHS: dict[str, int] = {"adm-stage1": 6, "adm-stage2": 3, "adm-mlp
 PINNED_DEMO_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 22}
 DEMO = Profile(
     name="demo", budget_minutes=9.0, synth_scenes=1000,
-    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
+    adm_config=dict(_ADM), hivt_config=dict(_SMALL),
     eval_scenes=96, ddpm_scenes=2, timing_scenes=5, render_scenes=3, fast_scenes=16, distill_max_steps=30,
     pinned_epochs=dict(PINNED_DEMO_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_STEP_CAPS), pinned_threads=1,
 )
@@ -151,14 +153,13 @@ PINNED_DEMO_AV2_EPOCHS: dict[str, int] = {"adm-stage1": 5, "adm-stage2": 3, "adm
 PINNED_DEMO_AV2_STEP_CAPS: dict[str, int] = {"adm-mlp-stage2": 4}
 DEMO_AV2 = Profile(
     name="demo-av2", budget_minutes=9.0, synth_scenes=300, dataset="argoverse2",
-    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
+    adm_config=dict(_ADM), hivt_config=dict(_SMALL),
     eval_scenes=32, ddpm_scenes=1, timing_scenes=3, ablation_ks=(6, 20), robustness_stds=(0.0, 0.5, 1.0),
     render_scenes=2, fast_scenes=6, fast_nfes=(1, 5, 10), fast_seeds=(DEFAULT_SEED,), distill_max_steps=8,
     pinned_epochs=dict(PINNED_DEMO_AV2_EPOCHS), pinned_step_caps=dict(PINNED_DEMO_AV2_STEP_CAPS), pinned_threads=1,
 )
 QUICK_AV2 = dataclasses.replace(
     QUICK, name="demo-av2-quick", synth_scenes=160, dataset="argoverse2", eval_scenes=12, fast_scenes=3,
-    adm_config=dict(DEMO_AV2.adm_config),
     ablation_ks=(6,), robustness_stds=(0.0, 1.0), distill_max_steps=2,
 )
 # reproduce: pinned epochs (see PINNED_REAL_EPOCHS); budget_minutes only applies to --budget-minutes runs
@@ -166,7 +167,7 @@ QUICK_AV2 = dataclasses.replace(
 PINNED_REAL_EPOCHS: dict[str, int] = {"adm-stage1": 10, "adm-stage2": 3, "adm-mlp-stage2": 3, "hivt": 10}
 REAL = Profile(
     name="real-mini", budget_minutes=60.0, synth_scenes=None,
-    adm_config={**_SMALL, **_DIFFUSION, **RECIPE}, hivt_config=dict(_SMALL),
+    adm_config=dict(_ADM), hivt_config=dict(_SMALL),
     eval_scenes=None, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
     fast_scenes=100, fast_seeds=(DEFAULT_SEED, DEFAULT_SEED + 1, DEFAULT_SEED + 2), distill_epochs=3,
