@@ -106,10 +106,16 @@ def load_hivt_code(root: Path) -> types.SimpleNamespace:
     return types.SimpleNamespace(HiVT=HiVT, TemporalData=utils.TemporalData)
 
 
-def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8, dropout: float = 0.1):  # noqa: ANN201
-    return code.HiVT(historical_steps=20, future_steps=30, num_modes=6, rotate=True, node_dim=2, edge_dim=2,
-                     embed_dim=hidden, num_heads=heads, dropout=dropout, num_temporal_layers=4, num_global_layers=3,
-                     local_radius=50, parallel=False, lr=5e-4, weight_decay=1e-4, T_max=64)
+def hivt_hparams(hidden: int, heads: int = 8, dropout: float = 0.1, t_max: int = 64) -> dict[str, object]:
+    """HiVT's constructor arguments (its train.py defaults but for the width, heads, dropout, T_max)."""
+    return dict(historical_steps=20, future_steps=30, num_modes=6, rotate=True, node_dim=2, edge_dim=2,
+                embed_dim=hidden, num_heads=heads, dropout=dropout, num_temporal_layers=4, num_global_layers=3,
+                local_radius=50, parallel=False, lr=5e-4, weight_decay=1e-4, T_max=t_max)
+
+
+def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8, dropout: float = 0.1,  # noqa: ANN201
+               t_max: int = 64):
+    return code.HiVT(**hivt_hparams(hidden, heads, dropout, t_max))
 
 
 def _pyg_batch(code: types.SimpleNamespace, scenes: list, dtype: torch.dtype):  # noqa: ANN202
@@ -300,6 +306,45 @@ def train_on_shards(code: types.SimpleNamespace, shards: Path, split: str, hidde
             "seconds": round(time.perf_counter() - t0, 1)}
 
 
+def fit(code: types.SimpleNamespace, shards: Path, split: str, hidden: int, epochs: int, batch_size: int,
+        seed: int, out: Path) -> dict[str, object]:
+    """HiVT trained as its ``train.py`` trains it, on an admbench shard folder: seeded init, its
+    ``configure_optimizers`` (AdamW, its decay split, ``CosineAnnealingLR(T_max=epochs)`` stepped
+    once per epoch), dropout on, shuffled batches. Writes a Lightning-style checkpoint
+    (``state_dict`` + ``hyper_parameters``) that ``admbench models import-hivt`` reads, so that
+    admbench's own ``eval`` scores HiVT's weights and admbench's side by side."""
+    from torch_geometric.loader import DataLoader
+
+    from admbench.data.pyg import ShardDataset
+
+    torch.manual_seed(seed)
+    hparams = hivt_hparams(hidden, t_max=epochs)
+    model = code.HiVT(**hparams)
+    (opt,), (sched,) = model.configure_optimizers()
+    data = ShardDataset(shards, split)
+    loader = DataLoader(data, batch_size=batch_size, shuffle=True,
+                        generator=torch.Generator().manual_seed(seed))
+    t0, means = time.perf_counter(), []
+    model.train()
+    for epoch in range(epochs):
+        total = 0.0
+        for step, batch in enumerate(loader):
+            loss = model.training_step(batch, step)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            total += float(loss.detach())
+        sched.step()
+        means.append(round(total / len(loader), 5))
+        print(json.dumps({"epoch": epoch, "loss": means[-1], "s": round(time.perf_counter() - t0, 1)}),
+              file=sys.stderr, flush=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": model.state_dict(),
+                "hyper_parameters": hparams, "epoch": epochs - 1, "global_step": epochs * len(loader)}, out)
+    return {"scenes": len(data), "hidden": hidden, "batch": batch_size, "seed": seed, "epochs": epochs,
+            "epoch_mean_loss": means, "seconds": round(time.perf_counter() - t0, 1), "checkpoint": str(out)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hivt", type=Path, required=True, help="checkout of github.com/ZikangZhou/HiVT")
@@ -323,6 +368,14 @@ def main() -> None:
     sh.add_argument("--hidden", type=int, default=64)
     sh.add_argument("--epochs", type=int, default=3)
     sh.add_argument("--batch-size", type=int, default=32)
+    ft = sub.add_parser("fit")
+    ft.add_argument("--shards", type=Path, required=True, help="an admbench shard folder (Argoverse 1)")
+    ft.add_argument("--split", default="train")
+    ft.add_argument("--hidden", type=int, default=64)
+    ft.add_argument("--epochs", type=int, default=10)
+    ft.add_argument("--batch-size", type=int, default=32)
+    ft.add_argument("--seed", type=int, default=2022)
+    ft.add_argument("--out", type=Path, required=True, help="checkpoint to write (for admbench models import-hivt)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     code = load_hivt_code(args.hivt)
@@ -330,6 +383,9 @@ def main() -> None:
         print(json.dumps(fixture(code, args.data, args.out)))
     elif args.mode == "shards":
         print(json.dumps(train_on_shards(code, args.shards, args.split, args.hidden, args.epochs, args.batch_size)))
+    elif args.mode == "fit":
+        print(json.dumps(fit(code, args.shards, args.split, args.hidden, args.epochs, args.batch_size, args.seed,
+                             args.out)))
     elif args.mode == "train":
         print(json.dumps(train_compare(code, args.data, args.split, args.scenes, args.hidden, args.steps,
                                        args.batch_size)))
