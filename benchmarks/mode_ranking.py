@@ -32,7 +32,7 @@ def ranking_stats(model, batch) -> dict[str, object]:  # noqa: ANN001 - an ADM D
         local, glob, phi = model.encode(batch)
         local, glob, phi = local[sel], glob[sel], phi[sel]
         traj = model.run(model.sampler("adm"), phi, c.num_modes, start=model.prior(batch, sel, phi))
-        logits = model.heads.logits(model.heads.features(local, glob))
+        logits = model.heads.logits(model.heads.features(local, glob), traj)
     l2 = summed_l2(traj, y, mask)
     target = torch.softmax(-l2 / mask.sum(-1, keepdim=True), -1)
     probs = torch.softmax(logits, -1)

@@ -39,7 +39,7 @@ def test_probabilities_follow_their_modes_through_the_sort(batch, monkeypatch) -
     favourite = torch.arange(a) % 6 + 0  # actor i favours mode i mod 6
     logits = torch.full((a, 6), -3.0)
     logits[torch.arange(a), favourite] = 3.0
-    monkeypatch.setattr(model.heads, "logits", lambda feats: logits.to(feats.dtype))
+    monkeypatch.setattr(model.heads, "logits", lambda feats, trajectories=None: logits.to(feats.dtype))
     g = torch.Generator().manual_seed(1)
     raw = model.predict(batch, k=6, generator=g)
     g = torch.Generator().manual_seed(1)

@@ -29,10 +29,12 @@ def adm_parts(model: Any, batch: Any, k: int, generator: torch.Generator | None)
         held["start"] = model.prior(batch, batch.agent_index, held["phi"])
 
     def denoiser() -> None:
-        model.run(smp, held["phi"], k, start=held["start"], generator=generator)
+        held["traj"] = model.run(smp, held["phi"], k, start=held["start"], generator=generator)
 
     def heads() -> None:
-        model.heads.logits(model.heads.features(held["local"], held["glob"])).softmax(-1)
+        feats = model.heads.features(held["local"], held["glob"])
+        ranks_trajectories = getattr(model.config, "ranking", "actor") == "trajectory"
+        (model.heads.logits(feats, held["traj"]) if ranks_trajectories else model.heads.logits(feats)).softmax(-1)
 
     return [("encoder", encoder), ("estimator", estimator), ("denoiser steps", denoiser), ("heads", heads)]
 

@@ -24,7 +24,7 @@ from admbench.models.denoiser import Aggregator, Conditioning, TransformerDenois
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.encoder import HiVTEncoder
 from admbench.models.estimator import MLPEstimator, MotionEstimator
-from admbench.models.heads import ModeHeads
+from admbench.models.heads import RANKINGS, ModeHeads
 from admbench.models.losses import (
     best_of_k,
     laplace_nll,
@@ -66,7 +66,9 @@ class DiffusionForecaster(ForecastModel):
             self.estimator = None
         else:
             raise AdmbenchError(f"model {name}: estimator must be adm, mlp or none, got {c.estimator!r}")
-        self.heads = ModeHeads(c.hidden, c.num_modes, c.num_future)
+        if c.ranking not in RANKINGS:
+            raise AdmbenchError(f"model {name}: ranking must be one of {', '.join(RANKINGS)}, got {c.ranking!r}")
+        self.heads = ModeHeads(c.hidden, c.num_modes, c.num_future, c.ranking)
         self.stages = (1, 2) if self.estimator is not None else (1,)
         self._frozen: list[nn.Module] = []
 
@@ -93,6 +95,16 @@ class DiffusionForecaster(ForecastModel):
             m.requires_grad_(id(m) in train_ids)
         self.train(self.training)
         return [p for m in train for p in m.parameters()]
+
+    def from_earlier_stage(self, state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Stage 2 may switch ``ranking`` over a stage-1 checkpoint: g_prob is not trained in stage 1,
+        so when the stored g_prob is not this model's (other tensor names or shapes) it starts from
+        this model's own initialisation. Every other tensor is taken as stored."""
+        mine = {k: v for k, v in self.state_dict().items() if k.startswith("heads.prob.")}
+        theirs = {k: v for k, v in state.items() if k.startswith("heads.prob.")}
+        if mine.keys() == theirs.keys() and all(mine[k].shape == theirs[k].shape for k in mine):
+            return state
+        return {**{k: v for k, v in state.items() if k not in theirs}, **mine}
 
     def _components(self) -> dict[str, nn.Module]:
         comps = {"encoder": self.encoder, "aggregator": self.aggregator, "denoiser": self.denoiser}
@@ -239,7 +251,7 @@ class DiffusionForecaster(ForecastModel):
             nll = (1 - c.stage2_wta_epsilon) * nll + c.stage2_wta_epsilon * other_modes_nll(traj, l2, scale, y, mask)
         if c.stage2_central_weight > 0:  # mode 0 also regresses to every future: the central forecast
             nll = nll + c.stage2_central_weight * laplace_nll(traj[:, 0], scale, y, mask)
-        ce = soft_target_ce(self.heads.logits(feats), l2, mask)
+        ce = soft_target_ce(self.heads.logits(feats, traj), l2, mask)
         return {"loss": nll + c.stage2_cls_weight * ce, "nll": nll, "cls": ce}
 
     # ------------------------------------------------------------------ inference
@@ -261,7 +273,7 @@ class DiffusionForecaster(ForecastModel):
             if smp.name == "adm":
                 start = self.prior(batch, idx, phi)
                 traj = self.run(smp, phi, k, start=start, generator=generator)
-                probs = F.softmax(self.heads.logits(self.heads.features(local, global_)), dim=-1)
+                probs = F.softmax(self.heads.logits(self.heads.features(local, global_), traj), dim=-1)
             else:
                 traj = self.run(smp, phi, k, generator=generator)
                 probs = torch.full((idx.shape[0], k), 1.0 / k, device=traj.device)

@@ -66,6 +66,12 @@ class ForecastModel(nn.Module):
         """Scalar loss terms for ``stage``; key ``"loss"`` is the total to back-propagate."""
         raise NotImplementedError
 
+    def from_earlier_stage(self, state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """The weights of an earlier stage's checkpoint as this model loads them. A model whose next
+        stage may rebuild a head the earlier stage did not train (a ``[model]`` override of stage 2)
+        takes that head's fresh weights here; by default the state is loaded as it is."""
+        return state
+
     @torch.no_grad()
     def predict(
         self,

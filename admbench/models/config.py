@@ -51,6 +51,8 @@ class DiffusionConfig(EncoderConfig):
     ``stage2_central_weight`` adds mode 0's NLL against every future. ``estimator_anchor``: 'none'
     (the paper's priors) or 'cv' (priors offset from the actor's constant-velocity future);
     ``estimator_increments``: the estimator's outputs are per-step displacements, summed into positions.
+    ``ranking``: what g_prob scores, 'actor' (the paper's: the actor's features alone) or
+    'trajectory' (them and each mode's own trajectory, :class:`~admbench.models.heads.TrajectoryScorer`).
     """
 
     diffusion_steps: int = 1000
@@ -83,6 +85,7 @@ class DiffusionConfig(EncoderConfig):
     stage2_cls_weight: float = 1.0
     stage2_wta_epsilon: float = 0.0
     stage2_central_weight: float = 0.0
+    ranking: str = "actor"
 
 
 @dataclass

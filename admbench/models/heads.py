@@ -2,6 +2,11 @@
 
 ADM (adm-paper.md §7, reading 9): both heads read D_L ⊕ g_proj(D_G); P = g_prob(.) are logits
 over K modes and b = g_laplace(.) is one [30, 2] scale per actor, shared by all K modes.
+
+``ranking = "trajectory"`` replaces g_prob by :class:`TrajectoryScorer`, which scores each mode
+from the actor's features *and that mode's own trajectory*. The paper's g_prob sees only the
+actor, so with a frozen encoder whose features barely vary across actors it learns one ranking
+for every actor (docs/training.md, "Why the first forecast was bad").
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from admbench.models.layers import init_weights, mlp
 from admbench.scene.contract import NUM_FUTURE
 
 MIN_SCALE = 1e-3
+RANKINGS = ("actor", "trajectory")  # what g_prob reads: the actor's features, or them and each mode
+TRAJECTORY_UNIT = 10.0  # metres per unit of the trajectories the scorer reads (forecasts span ~0-100 m)
 
 
 def positive_scale(x: torch.Tensor) -> torch.Tensor:
@@ -21,22 +28,47 @@ def positive_scale(x: torch.Tensor) -> torch.Tensor:
     return F.elu(x, alpha=1.0) + 1.0 + MIN_SCALE
 
 
+class TrajectoryScorer(nn.Module):
+    """One logit per mode from the actor's features [N, 2D] and its K trajectories [N, K, F, 2]
+    (metres, local frame): MLP(feats ⊕ e_k ⊕ (e_k - mean_j e_j)), e_k = embed(trajectory k). The
+    last term lets a mode be scored against its siblings. Trajectories are read, not trained: the
+    ranking loss moves only the scorer."""
+
+    def __init__(self, dim: int, num_future: int = NUM_FUTURE) -> None:
+        super().__init__()
+        self.embed = mlp([num_future * 2, dim, dim])
+        self.score = mlp([4 * dim, dim, 1])
+
+    def forward(self, feats: torch.Tensor, trajectories: torch.Tensor) -> torch.Tensor:
+        n, k = trajectories.shape[:2]
+        e = self.embed(trajectories.detach().reshape(n, k, -1) / TRAJECTORY_UNIT)
+        x = torch.cat([feats[:, None].expand(n, k, feats.shape[-1]), e, e - e.mean(1, keepdim=True)], dim=-1)
+        return self.score(x).squeeze(-1)
+
+
 class ModeHeads(nn.Module):
     """g_proj, g_prob (logits [N, K]) and g_laplace (scale [N, 30, 2], metres)."""
 
-    def __init__(self, dim: int, num_modes: int, num_future: int = NUM_FUTURE) -> None:
+    def __init__(self, dim: int, num_modes: int, num_future: int = NUM_FUTURE, ranking: str = "actor") -> None:
         super().__init__()
-        self.num_future = num_future
+        if ranking not in RANKINGS:
+            raise ValueError(f"ranking must be one of {', '.join(RANKINGS)}, got {ranking!r}")
+        self.num_future, self.ranking = num_future, ranking
         self.proj = nn.Linear(dim, dim)
-        self.prob = mlp([2 * dim, dim, num_modes])
+        self.prob: nn.Module = mlp([2 * dim, dim, num_modes]) if ranking == "actor" else TrajectoryScorer(dim, num_future)
         self.laplace = mlp([2 * dim, dim, num_future * 2])
         self.apply(init_weights)
 
     def features(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
         return torch.cat([local, self.proj(global_)], dim=-1)
 
-    def logits(self, feats: torch.Tensor) -> torch.Tensor:
-        return self.prob(feats)
+    def logits(self, feats: torch.Tensor, trajectories: torch.Tensor | None = None) -> torch.Tensor:
+        """[N, K] mode logits; ``trajectories`` [N, K, F, 2] (metres) are needed by the trajectory ranking."""
+        if self.ranking == "actor":
+            return self.prob(feats)
+        if trajectories is None:
+            raise ValueError("the trajectory ranking scores the modes' trajectories: pass them")
+        return self.prob(feats, trajectories)
 
     def scale(self, feats: torch.Tensor) -> torch.Tensor:
         return positive_scale(self.laplace(feats)).view(-1, self.num_future, 2)

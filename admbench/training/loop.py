@@ -258,7 +258,7 @@ class _Run(RunState):
             src = load_checkpoint(self.init_from, expect_model=name, expect_stage=1)
             net = build_model_from_dict(src["model_name"], {**src["model_config"], **(overrides or {})},
                                         self.init_from)
-            load_state(net, src["model_state"], self.init_from)
+            load_state(net, net.from_earlier_stage(src["model_state"]), self.init_from)
             return net
         encoder_state = None
         if self.init_encoder_from is not None:
