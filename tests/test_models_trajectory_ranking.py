@@ -64,16 +64,20 @@ def test_trajectory_ranking_learns_a_ranking_per_actor_where_the_actor_head_cann
     assert accuracy["trajectory"] > 0.8
 
 
-def test_trajectory_scorer_follows_the_modes_and_leaves_them_alone() -> None:
-    """Reordering the modes reorders their logits alike; the ranking loss reaches no trajectory."""
+def test_trajectory_scorer_starts_as_the_actor_head_and_follows_the_modes() -> None:
+    """Untrained, the scorer ranks as the paper's g_prob; its correction is reordered with the modes
+    and the ranking loss reaches no trajectory."""
     torch.manual_seed(1)
     heads = ModeHeads(D, K, F, "trajectory")
     feats = torch.randn(5, 2 * D)
     traj = torch.randn(5, K, F, 2, requires_grad=True)
+    actor = heads.prob.actor(feats)
+    torch.testing.assert_close(heads.logits(feats, traj), actor)
+    torch.nn.init.normal_(heads.prob.score[-1].weight)  # as if trained
     perm = torch.tensor([3, 0, 5, 1, 4, 2])
     logits = heads.logits(feats, traj)
-    torch.testing.assert_close(heads.logits(feats, traj[:, perm]), logits[:, perm])
-    assert float(logits.detach().std(-1).min()) > 0  # the modes are told apart
+    torch.testing.assert_close(heads.logits(feats, traj[:, perm]) - actor, (logits - actor)[:, perm])
+    assert float((logits - actor).detach().std(-1).min()) > 0  # the modes are told apart
     logits.sum().backward()
     assert traj.grad is None
     with pytest.raises(ValueError, match="pass them"):

@@ -29,21 +29,29 @@ def positive_scale(x: torch.Tensor) -> torch.Tensor:
 
 
 class TrajectoryScorer(nn.Module):
-    """One logit per mode from the actor's features [N, 2D] and its K trajectories [N, K, F, 2]
-    (metres, local frame): MLP(feats ⊕ e_k ⊕ (e_k - mean_j e_j)), e_k = embed(trajectory k). The
-    last term lets a mode be scored against its siblings. Trajectories are read, not trained: the
-    ranking loss moves only the scorer."""
+    """The paper's g_prob plus a correction read from each mode's own trajectory: logit_k =
+    g_prob(feats)_k + MLP(feats ⊕ e_k ⊕ (e_k - mean_j e_j)), e_k = embed(trajectory k, metres, local
+    frame). The last term lets a mode be scored against its siblings. The correction's last layer
+    starts at zero, so an untrained scorer ranks as g_prob does and departs from it only as far as
+    the ranking loss moves it. Trajectories are read, not trained: the ranking loss moves only the
+    scorer."""
 
-    def __init__(self, dim: int, num_future: int = NUM_FUTURE) -> None:
+    def __init__(self, dim: int, num_modes: int, num_future: int = NUM_FUTURE) -> None:
         super().__init__()
+        self.actor = mlp([2 * dim, dim, num_modes])
         self.embed = mlp([num_future * 2, dim, dim])
         self.score = mlp([4 * dim, dim, 1])
+
+    def zero_correction(self) -> None:
+        last = self.score[-1]
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
 
     def forward(self, feats: torch.Tensor, trajectories: torch.Tensor) -> torch.Tensor:
         n, k = trajectories.shape[:2]
         e = self.embed(trajectories.detach().reshape(n, k, -1) / TRAJECTORY_UNIT)
         x = torch.cat([feats[:, None].expand(n, k, feats.shape[-1]), e, e - e.mean(1, keepdim=True)], dim=-1)
-        return self.score(x).squeeze(-1)
+        return self.actor(feats) + self.score(x).squeeze(-1)
 
 
 class ModeHeads(nn.Module):
@@ -55,9 +63,12 @@ class ModeHeads(nn.Module):
             raise ValueError(f"ranking must be one of {', '.join(RANKINGS)}, got {ranking!r}")
         self.num_future, self.ranking = num_future, ranking
         self.proj = nn.Linear(dim, dim)
-        self.prob: nn.Module = mlp([2 * dim, dim, num_modes]) if ranking == "actor" else TrajectoryScorer(dim, num_future)
+        self.prob: nn.Module = (mlp([2 * dim, dim, num_modes]) if ranking == "actor"
+                                else TrajectoryScorer(dim, num_modes, num_future))
         self.laplace = mlp([2 * dim, dim, num_future * 2])
         self.apply(init_weights)
+        if isinstance(self.prob, TrajectoryScorer):
+            self.prob.zero_correction()
 
     def features(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:
         return torch.cat([local, self.proj(global_)], dim=-1)
