@@ -291,9 +291,19 @@ def train_on_shards(code: types.SimpleNamespace, shards: Path, split: str, hidde
     opt = model.configure_optimizers()[0][0]
     data = ShardDataset(shards, split)
     loader = DataLoader(data, batch_size=batch_size, shuffle=True)
+    t0 = time.perf_counter()
+    means = hivt_epochs(model, opt, loader, epochs)
+    return {"scenes": len(data), "hidden": hidden, "batch": batch_size, "epoch_mean_loss": means,
+            "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def hivt_epochs(model, opt, loader, epochs: int, sched=None, log: bool = False) -> list[float]:  # noqa: ANN001
+    """``epochs`` passes of HiVT's ``training_step`` over ``loader`` with ``opt`` (and ``sched``
+    stepped once per epoch, as Lightning steps HiVT's); the mean loss of each epoch, one JSON line
+    per epoch on stderr with ``log``."""
     t0, means = time.perf_counter(), []
     model.train()
-    for _ in range(epochs):
+    for epoch in range(epochs):
         total = 0.0
         for step, batch in enumerate(loader):
             loss = model.training_step(batch, step)
@@ -301,9 +311,13 @@ def train_on_shards(code: types.SimpleNamespace, shards: Path, split: str, hidde
             loss.backward()
             opt.step()
             total += float(loss.detach())
+        if sched is not None:
+            sched.step()
         means.append(total / len(loader))
-    return {"scenes": len(data), "hidden": hidden, "batch": batch_size, "epoch_mean_loss": means,
-            "seconds": round(time.perf_counter() - t0, 1)}
+        if log:
+            print(json.dumps({"epoch": epoch, "loss": round(means[-1], 5), "s": round(time.perf_counter() - t0, 1)}),
+                  file=sys.stderr, flush=True)
+    return means
 
 
 def fit(code: types.SimpleNamespace, shards: Path, split: str, hidden: int, epochs: int, batch_size: int,
@@ -324,20 +338,8 @@ def fit(code: types.SimpleNamespace, shards: Path, split: str, hidden: int, epoc
     data = ShardDataset(shards, split)
     loader = DataLoader(data, batch_size=batch_size, shuffle=True,
                         generator=torch.Generator().manual_seed(seed))
-    t0, means = time.perf_counter(), []
-    model.train()
-    for epoch in range(epochs):
-        total = 0.0
-        for step, batch in enumerate(loader):
-            loss = model.training_step(batch, step)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            total += float(loss.detach())
-        sched.step()
-        means.append(round(total / len(loader), 5))
-        print(json.dumps({"epoch": epoch, "loss": means[-1], "s": round(time.perf_counter() - t0, 1)}),
-              file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    means = [round(m, 5) for m in hivt_epochs(model, opt, loader, epochs, sched, log=True)]
     out.parent.mkdir(parents=True, exist_ok=True)
     torch.save({"state_dict": model.state_dict(),
                 "hyper_parameters": hparams, "epoch": epochs - 1, "global_step": epochs * len(loader)}, out)
@@ -362,18 +364,13 @@ def main() -> None:
     tr.add_argument("--hidden", type=int, default=32)
     tr.add_argument("--steps", type=int, default=20)
     tr.add_argument("--batch-size", type=int, default=32)
-    sh = sub.add_parser("shards")
-    sh.add_argument("--shards", type=Path, required=True, help="an admbench shard folder (Argoverse 1)")
-    sh.add_argument("--split", default="train")
-    sh.add_argument("--hidden", type=int, default=64)
-    sh.add_argument("--epochs", type=int, default=3)
-    sh.add_argument("--batch-size", type=int, default=32)
-    ft = sub.add_parser("fit")
-    ft.add_argument("--shards", type=Path, required=True, help="an admbench shard folder (Argoverse 1)")
-    ft.add_argument("--split", default="train")
-    ft.add_argument("--hidden", type=int, default=64)
-    ft.add_argument("--epochs", type=int, default=10)
-    ft.add_argument("--batch-size", type=int, default=32)
+    sh, ft = sub.add_parser("shards"), sub.add_parser("fit")
+    for mode, epochs in ((sh, 3), (ft, 10)):  # HiVT's code on a shard folder: mean loss per epoch / a checkpoint
+        mode.add_argument("--shards", type=Path, required=True, help="an admbench shard folder (Argoverse 1)")
+        mode.add_argument("--split", default="train")
+        mode.add_argument("--hidden", type=int, default=64)
+        mode.add_argument("--epochs", type=int, default=epochs)
+        mode.add_argument("--batch-size", type=int, default=32)
     ft.add_argument("--seed", type=int, default=2022)
     ft.add_argument("--out", type=Path, required=True, help="checkpoint to write (for admbench models import-hivt)")
     args = parser.parse_args()
