@@ -24,7 +24,7 @@ from admbench.models.denoiser import Aggregator, Conditioning, TransformerDenois
 from admbench.models.diffusion import NoiseSchedule
 from admbench.models.encoder import HiVTEncoder
 from admbench.models.estimator import MLPEstimator, MotionEstimator
-from admbench.models.heads import RANKINGS, ModeHeads
+from admbench.models.heads import ModeHeads
 from admbench.models.losses import (
     best_of_k,
     laplace_nll,
@@ -66,9 +66,10 @@ class DiffusionForecaster(ForecastModel):
             self.estimator = None
         else:
             raise AdmbenchError(f"model {name}: estimator must be adm, mlp or none, got {c.estimator!r}")
-        if c.ranking not in RANKINGS:
-            raise AdmbenchError(f"model {name}: ranking must be one of {', '.join(RANKINGS)}, got {c.ranking!r}")
-        self.heads = ModeHeads(c.hidden, c.num_modes, c.num_future, c.ranking)
+        try:
+            self.heads = ModeHeads(c.hidden, c.num_modes, c.num_future, c.ranking)
+        except ValueError as exc:  # an unknown ranking
+            raise AdmbenchError(f"model {name}: {exc}") from None
         self.stages = (1, 2) if self.estimator is not None else (1,)
         self._frozen: list[nn.Module] = []
 

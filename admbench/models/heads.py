@@ -67,7 +67,7 @@ class ModeHeads(nn.Module):
                                 else TrajectoryScorer(dim, num_modes, num_future))
         self.laplace = mlp([2 * dim, dim, num_future * 2])
         self.apply(init_weights)
-        if isinstance(self.prob, TrajectoryScorer):
+        if ranking == "trajectory":
             self.prob.zero_correction()
 
     def features(self, local: torch.Tensor, global_: torch.Tensor) -> torch.Tensor:

@@ -113,9 +113,8 @@ def hivt_hparams(hidden: int, heads: int = 8, dropout: float = 0.1, t_max: int =
                 local_radius=50, parallel=False, lr=5e-4, weight_decay=1e-4, T_max=t_max)
 
 
-def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8, dropout: float = 0.1,  # noqa: ANN201
-               t_max: int = 64):
-    return code.HiVT(**hivt_hparams(hidden, heads, dropout, t_max))
+def hivt_model(code: types.SimpleNamespace, hidden: int, heads: int = 8, dropout: float = 0.1):  # noqa: ANN201
+    return code.HiVT(**hivt_hparams(hidden, heads, dropout))
 
 
 def _pyg_batch(code: types.SimpleNamespace, scenes: list, dtype: torch.dtype):  # noqa: ANN202
