@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from admbench.errors import AdmbenchError
+from admbench.models.config import DiffusionConfig
 from admbench.pipeline.budget import Costs, make_plan, pinned_plan
 from admbench.pipeline.profiles import DEMO, DEMO_AV2, QUICK, QUICK_AV2, REAL
 from admbench.pipeline.runner import _check_stored_plan
@@ -55,11 +56,14 @@ def test_av2_demo_pins_its_steps_and_recipe() -> None:
     assert DEMO_AV2.pinned_threads == 1 and plan.eval_scenes == 32
 
 
-def test_every_pipeline_profile_trains_adm_with_the_chosen_recipe() -> None:
-    # docs/training.md, "What was tried": both demo cities' train splits, two training seeds each
-    recipe = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
-    for prof in (QUICK, DEMO, QUICK_AV2, DEMO_AV2, REAL):
-        assert {k: prof.adm_config[k] for k in recipe} == recipe, prof.name
+def test_every_pipeline_profile_trains_adm_with_its_chosen_recipe() -> None:
+    # docs/training.md, "What was tried": both demo cities' train splits, two training seeds each;
+    # "Ranking from the trajectories": the real pack's train scenes, three training seeds
+    demo = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True, "ranking": "actor"}
+    real = {"trajectory_scale": 1.0, "estimator_anchor": "cv", "estimator_increments": False, "ranking": "trajectory"}
+    for prof, recipe in ((QUICK, demo), (DEMO, demo), (QUICK_AV2, demo), (DEMO_AV2, demo), (REAL, real)):
+        config = DiffusionConfig(**prof.adm_config)
+        assert {k: getattr(config, k) for k in recipe} == recipe, prof.name
 
 
 def test_pinned_plan_needs_pinned_epochs() -> None:

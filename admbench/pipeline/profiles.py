@@ -68,8 +68,18 @@ _DIFFUSION: dict[str, Any] = {
 # seeds 2022 / 2023: minFDE@6 3.914 / 3.913 m, minFDE@1 7.238 / 7.369 m (constant velocity 7.719 m),
 # smoothness 0.112 / 0.121 m (ground truth 0.229 m); at 1 m seed 2023 gave 4.775 m and 0.749 m.
 RECIPE: dict[str, Any] = {"trajectory_scale": 0.1, "estimator_anchor": "cv", "estimator_increments": True}
-# ADM and ADM-MLP of every pipeline profile: the small sizes, the diffusion parts, the recipe
+# ADM and ADM-MLP of the demo profiles: the small sizes, the diffusion parts, the recipe
 _ADM: dict[str, Any] = {**_SMALL, **_DIFFUSION, **RECIPE}
+# ADM's recipe on real scenes, chosen on the real mini pack's train scenes (docs/training.md, "Ranking
+# from the trajectories", row R6): diffusion in 1 m units, the priors as offsets from constant velocity
+# emitted as positions (not increments), and the trajectory ranking. On the first 200 train scenes,
+# three training seeds: minFDE@1 8.590 m mean against the demo recipe's 10.078 m (constant velocity
+# 9.956 m), minFDE@6 4.450-5.010 m against 4.769-5.166 m. On the synthetic cities the same ranking did
+# not help (same section), so the demos keep RECIPE.
+REAL_RECIPE: dict[str, Any] = {
+    "trajectory_scale": 1.0, "estimator_anchor": "cv", "estimator_increments": False, "ranking": "trajectory",
+}
+_ADM_REAL: dict[str, Any] = {**_SMALL, **_DIFFUSION, **REAL_RECIPE}
 
 # Share of the training time of each run (the stage-1 denoiser is shared by ADM and ADM-MLP).
 TRAIN_SHARES: dict[str, float] = {"adm-stage1": 0.22, "adm-stage2": 0.50, "adm-mlp-stage2": 0.10, "hivt": 0.18}
@@ -167,7 +177,7 @@ QUICK_AV2 = dataclasses.replace(
 PINNED_REAL_EPOCHS: dict[str, int] = {"adm-stage1": 10, "adm-stage2": 3, "adm-mlp-stage2": 3, "hivt": 10}
 REAL = Profile(
     name="real-mini", budget_minutes=60.0, synth_scenes=None,
-    adm_config=dict(_ADM), hivt_config=dict(_SMALL),
+    adm_config=dict(_ADM_REAL), hivt_config=dict(_SMALL),
     eval_scenes=None, ddpm_scenes=200, timing_scenes=10, render_scenes=4, render_mcap=False,
     pinned_epochs=dict(PINNED_REAL_EPOCHS), stage1_lr=1e-3,
     fast_scenes=100, fast_seeds=(DEFAULT_SEED, DEFAULT_SEED + 1, DEFAULT_SEED + 2), distill_epochs=3,
