@@ -34,3 +34,19 @@ def test_plot_writes_a_png_only_when_a_run_logged(tmp_path: Path) -> None:
     assert plot_learning_curves({"ADM": tmp_path / "adm"}, png) is True
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert [p.name for p in png.parent.iterdir()] == ["learning-curves.png"]  # no temporary left behind
+
+
+def test_each_curve_gets_its_own_panel(tmp_path: Path) -> None:
+    # losses of different objectives (here 0.5 and 200) must not share one axis
+    _log(tmp_path / "adm", 1, [0.9, 0.5])
+    _log(tmp_path / "adm", 2, [3.0, 2.5], val=[6.0, 5.0])
+    _log(tmp_path / "hivt", 1, [3.0, 2.0])
+    _log(tmp_path / "student", 2, [200.0, 100.0])
+    png = tmp_path / "learning-curves.png"
+    runs = {"ADM": tmp_path / "adm", "HiVT": tmp_path / "hivt", "student": tmp_path / "student"}
+    assert plot_learning_curves(runs, png) is True
+    import matplotlib.image
+
+    height, width = matplotlib.image.imread(png).shape[:2]
+    assert width > 1.5 * height  # 3 panels in a row, 4 curves: two rows of three, the last two hidden
+    assert height > 500  # two rows of panels

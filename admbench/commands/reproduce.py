@@ -15,7 +15,7 @@ from admbench.core.seeds import DEFAULT_SEED
 @click.option("--maps", type=click.Path(path_type=Path), help="map_files directory (default: ROOT/map_files).")
 @click.option("--profile", "profile_name", type=click.Choice(["real-mini", "paper"]), default="real-mini",
               show_default=True,
-              help="real-mini: small models, pinned epochs, about 1.5 h on a 2-core CPU (reports/real-mini). "
+              help="real-mini: small models, pinned epochs, about 1.5-2 h on a 2-core CPU (reports/real-mini). "
                    "paper: the paper's models (HiVT-128 encoder), 64 epochs, batch 32, lr 5e-4, the whole val split (docs/scale.md).")
 @click.option("--out", type=click.Path(path_type=Path, file_okay=False),
               help="report.md and the tables (Markdown, CSV, plots): what may be committed "
@@ -24,7 +24,7 @@ from admbench.core.seeds import DEFAULT_SEED
               help="Shards, checkpoints, full tables, submission, renders (default: work/<name of --out>).")
 @click.option("--budget-minutes", type=float,
               help="Fit the epochs to this wall-clock target on this machine (default: the pinned epochs of "
-                   "the real-mini profile, the same on every machine; about 1.5 h on a 2-core CPU).")
+                   "the real-mini profile, the same on every machine; about 1.5-2 h on a 2-core CPU).")
 @click.option("--seed", type=int, help=f"Training and evaluation seed (default {DEFAULT_SEED}, the committed run's).")
 @click.option("--device", default="cpu", show_default=True, help="cpu, cuda[:N] or auto.")
 @click.option("--num-threads", type=int, help="torch.set_num_threads for the run.")

@@ -18,7 +18,7 @@ DDPM-1000 from it scored minFDE 9.7 m while DDIM got worse with more steps (5: 7
 signature of a learned distribution wider than the data (the samplers themselves are checked exactly on
 Gaussian data with the closed-form denoiser, tests/test_models_diffusion.py). So stage 1 gets 10 epochs;
 HiVT the same 10 (same encoder size, same passes over the data); ADM-MLP the same 3 stage-2 epochs as ADM
-(the ablation compares estimators, not budgets). With the fast-samplers table, 82-87 min a run on a 2-core AMD EPYC
+(the ablation compares estimators, not budgets). With the fast-samplers table, 104 min a run on a 2-core AMD EPYC
 (three seeds side by side, one thread each).
 
 ``demo`` pins its work the same way (:data:`PINNED_DEMO_EPOCHS`, :data:`PINNED_DEMO_STEP_CAPS`) and its

@@ -35,23 +35,28 @@ def plot_learning_curves(runs: Mapping[str, Path], path: Path) -> bool:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
-    with_val = any("val_minFDE" in r for rows in found.values() for r in rows)
-    fig, axes = plt.subplots(1, 2 if with_val else 1, figsize=(11 if with_val else 6.5, 3.8), squeeze=False)
-    for label, rows in found.items():
+    # one panel per curve: the runs' losses are different objectives (eps-MSE, NLL, distillation MSE)
+    # whose scales differ by orders of magnitude, so a shared axis would flatten all but the largest
+    cols = min(3, len(found))
+    rows_n = -(-len(found) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(3.9 * cols, 2.9 * rows_n), squeeze=False)
+    for ax, (label, rows) in zip(axes.flat, found.items()):
         epochs = [int(r["epoch"]) + 1 for r in rows]
-        axes[0, 0].plot(epochs, [float(r["loss"]) for r in rows], marker="o", markersize=3, label=label)
-        if with_val:
-            val = [(e, float(r["val_minFDE"])) for e, r in zip(epochs, rows) if "val_minFDE" in r]
-            if val:
-                axes[0, 1].plot([v[0] for v in val], [v[1] for v in val], marker="o", markersize=3, label=label)
-    axes[0, 0].set_ylabel("training loss (epoch mean)")
-    axes[0, 0].legend(fontsize=7)
-    if with_val:
-        axes[0, 1].set_ylabel("val minFDE (m, K from the run's config)")
-    for ax in axes[0]:
+        ax.plot(epochs, [float(r["loss"]) for r in rows], marker="o", markersize=3, color="tab:blue")
+        ax.set_title(label, fontsize=9)
         ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel("training loss (epoch mean)", color="tab:blue", fontsize=8)
         ax.grid(alpha=0.3)
+        val = [(e, float(r["val_minFDE"])) for e, r in zip(epochs, rows) if "val_minFDE" in r]
+        if val:
+            twin = ax.twinx()
+            twin.plot([v[0] for v in val], [v[1] for v in val], marker="s", markersize=3, color="tab:red")
+            twin.set_ylabel("val minFDE (m)", color="tab:red", fontsize=8)
+    for ax in list(axes.flat)[len(found):]:
+        ax.set_visible(False)
     fig.suptitle("Learning curves (each run's metrics-stage{k}.jsonl)")
     fig.tight_layout()
     write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png", dpi=110))
